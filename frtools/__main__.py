@@ -1,0 +1,5 @@
+"""`python -m frtools` runs the CLI."""
+
+from frtools.cli import main
+
+main()

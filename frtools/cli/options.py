@@ -1,0 +1,14 @@
+"""Options shared by several commands, as Annotated aliases (one definition each)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+Seed = Annotated[int, typer.Option("--seed", help="Seed for every random choice of the run.")]
+Workers = Annotated[int, typer.Option("--workers", min=1,
+                                      help="Parallel worker processes (1 = in-process).")]
+OutDir = Annotated[Path, typer.Option("--out", help="Output folder.")]
+Device = Annotated[str, typer.Option("--device", help="auto, cpu or cuda.")]

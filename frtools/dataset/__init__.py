@@ -1,0 +1,1 @@
+"""Logs to Parquet sample tables (DESIGN.md section 5)."""

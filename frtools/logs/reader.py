@@ -1,0 +1,335 @@
+"""Reading contract logs: a tolerant sequential reader and numpy-view decoders.
+
+`read_log` walks the file record by record, so a log whose recorder was killed (no summary, a
+torn last chunk) is read up to its last complete chunk and reported as truncated instead of
+failing. Scans and images are decoded straight from the CDR bytes into numpy views; everything
+else goes through rosbags' deserialiser.
+"""
+
+from __future__ import annotations
+
+import json
+import struct
+from collections.abc import Iterable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from mcap.records import Attachment, Channel, Footer, Message, Metadata, Schema
+from mcap.stream_reader import StreamReader
+from numpy.typing import NDArray
+
+from frtools import constants as C
+from frtools.errors import LogError
+from frtools.logs import topics
+from frtools.logs.typestore import typestore
+
+MCAP_MAGIC = b"\x89MCAP0\r\n"
+
+
+@dataclass(frozen=True)
+class ChannelInfo:
+    """What one topic of a log holds."""
+
+    topic: str
+    typename: str
+    encoding: str
+    count: int
+    first_ns: int
+    last_ns: int
+
+    @property
+    def rate_hz(self) -> float:
+        """Mean message rate over the topic's own span (0 for fewer than two messages)."""
+        if self.count < 2 or self.last_ns <= self.first_ns:
+            return 0.0
+        return (self.count - 1) / ((self.last_ns - self.first_ns) / 1e9)
+
+
+@dataclass
+class LogContents:
+    """A log read into memory: channels, metadata, attachments and the payloads asked for."""
+
+    path: Path
+    channels: dict[str, ChannelInfo]
+    metadata: dict[str, dict[str, str]]
+    attachments: dict[str, bytes]
+    truncated: bool
+    """The file ends before its footer (recorder killed, disk full, copy cut short)."""
+    truncation_reason: str
+    messages: dict[str, list[tuple[int, bytes]]] = field(default_factory=dict)
+    """topic -> [(log_time_ns, cdr payload)] in file order, for the topics requested."""
+
+    @property
+    def last_ns(self) -> int:
+        """The last message time in the file (0 if it has no message)."""
+        return max((c.last_ns for c in self.channels.values()), default=0)
+
+    @property
+    def first_ns(self) -> int:
+        """The first message time in the file (0 if it has no message)."""
+        return min((c.first_ns for c in self.channels.values()), default=0)
+
+    def run_meta(self) -> dict[str, Any]:
+        """`frtools.run` metadata with JSON values decoded (raises LogError if absent)."""
+        return _decoded(self.metadata_required(topics.META_RUN))
+
+    def outcome(self) -> dict[str, Any] | None:
+        """`frtools.outcome` metadata with JSON values decoded, or None (run did not finish)."""
+        raw = self.metadata.get(topics.META_OUTCOME)
+        return None if raw is None else _decoded(raw)
+
+    def scene(self) -> dict[str, Any] | None:
+        """The scene attachment as a dict, or None for a log without one (robot logs)."""
+        data = self.attachments.get(topics.SCENE_ATTACHMENT)
+        return None if data is None else json.loads(data)
+
+    def metadata_required(self, name: str) -> dict[str, str]:
+        """A metadata record that the contract requires (LogError naming the file if absent)."""
+        try:
+            return self.metadata[name]
+        except KeyError:
+            raise LogError(f"{self.path}: no '{name}' metadata; not an frtools log") from None
+
+    def require(self, topic: str, typename: str | None = None) -> list[tuple[int, bytes]]:
+        """The payloads of a required topic, checking its type (LogError naming file and topic)."""
+        info = self.channels.get(topic)
+        if info is None:
+            raise LogError(f"{self.path}: missing required topic {topic}")
+        if typename is not None and info.typename != typename:
+            raise LogError(f"{self.path}: topic {topic} has type {info.typename}, "
+                           f"expected {typename}")
+        return self.messages.get(topic, [])
+
+
+def _decoded(raw: dict[str, str]) -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for key, value in raw.items():
+        try:
+            out[key] = json.loads(value)
+        except (json.JSONDecodeError, ValueError):
+            out[key] = value
+    return out
+
+
+def read_log(path: Path | str, *, topics_wanted: Iterable[str] | None = (),
+             ) -> LogContents:
+    """Read a log. `topics_wanted`: topics whose payloads to keep (None keeps all, () none).
+
+    Raises LogError naming the file if it is not an MCAP file at all; a torn end is not an error
+    (see `LogContents.truncated`).
+    """
+    path = Path(path)
+    keep_all = topics_wanted is None
+    wanted = set() if topics_wanted is None else set(topics_wanted)
+    schemas: dict[int, Schema] = {}
+    chan_by_id: dict[int, Channel] = {}
+    counts: dict[int, list[int]] = {}
+    metadata: dict[str, dict[str, str]] = {}
+    attachments: dict[str, bytes] = {}
+    messages: dict[str, list[tuple[int, bytes]]] = {t: [] for t in wanted}
+    truncated, reason = True, "no footer"
+    try:
+        stream = open(path, "rb")  # noqa: SIM115
+    except OSError as err:
+        raise LogError(f"{path}: cannot open ({err.strerror})") from err
+    with stream:
+        if stream.read(len(MCAP_MAGIC)) != MCAP_MAGIC:
+            raise LogError(f"{path}: not an MCAP file")
+        stream.seek(0)
+        reader = StreamReader(stream, skip_magic=False)
+        try:
+            for record in reader.records:
+                if isinstance(record, Message):
+                    chan = record.channel_id
+                    c = counts.get(chan)
+                    if c is None:
+                        counts[chan] = [1, record.log_time, record.log_time]
+                    else:
+                        c[0] += 1
+                        c[1] = min(c[1], record.log_time)
+                        c[2] = max(c[2], record.log_time)
+                    ch = chan_by_id.get(chan)
+                    if ch is not None and (keep_all or ch.topic in wanted):
+                        messages.setdefault(ch.topic, []).append((record.log_time, record.data))
+                elif isinstance(record, Channel):
+                    chan_by_id[record.id] = record
+                elif isinstance(record, Schema):
+                    schemas[record.id] = record
+                elif isinstance(record, Metadata):
+                    metadata[record.name] = dict(record.metadata)
+                elif isinstance(record, Attachment):
+                    attachments[record.name] = bytes(record.data)
+                elif isinstance(record, Footer):
+                    truncated, reason = False, ""
+        except Exception as err:  # noqa: BLE001  a torn record ends the readable part
+            truncated, reason = True, f"{type(err).__name__} after the last complete record"
+    channels: dict[str, ChannelInfo] = {}
+    for chan_id, ch in chan_by_id.items():
+        schema = schemas.get(ch.schema_id)
+        n, first, last = counts.get(chan_id, [0, 0, 0])
+        prev = channels.get(ch.topic)
+        if prev is not None:  # the same topic on several channels: merge
+            if n:
+                first = min(first, prev.first_ns) if prev.count else first
+                last = max(last, prev.last_ns)
+            else:
+                first, last = prev.first_ns, prev.last_ns
+            n += prev.count
+        channels[ch.topic] = ChannelInfo(topic=ch.topic,
+                                         typename=schema.name if schema else "",
+                                         encoding=ch.message_encoding, count=n, first_ns=first,
+                                         last_ns=last)
+    for msgs in messages.values():
+        msgs.sort(key=lambda m: m[0])
+    return LogContents(path=path, channels=channels, metadata=metadata, attachments=attachments,
+                       truncated=truncated, truncation_reason=reason, messages=messages)
+
+
+# --- CDR decoders --------------------------------------------------------------------------------
+_U32 = struct.Struct("<I")
+_I32 = struct.Struct("<i")
+
+
+def _align(pos: int, n: int) -> int:
+    """CDR alignment is relative to the end of the 4-byte encapsulation header."""
+    rel = pos - 4
+    return 4 + ((rel + n - 1) // n) * n
+
+
+def _header_end(data: bytes) -> tuple[int, int]:
+    """(stamp_ns, offset after std_msgs/Header) of a little-endian CDR payload."""
+    if len(data) < 16 or data[1] != 1:
+        raise ValueError("not a little-endian CDR payload")
+    sec = _I32.unpack_from(data, 4)[0]
+    nsec = _U32.unpack_from(data, 8)[0]
+    slen = _U32.unpack_from(data, 12)[0]
+    return sec * 1_000_000_000 + nsec, _align(16 + slen, 4)
+
+
+@dataclass(frozen=True)
+class Scan:
+    """A decoded sensor_msgs/LaserScan (the fields frtools uses)."""
+
+    stamp_ns: int
+    angle_min: float
+    angle_max: float
+    angle_increment: float
+    range_min: float
+    range_max: float
+    ranges: NDArray[np.float32]
+    """(N,) a read-only view into the payload."""
+
+
+def decode_scan(data: bytes) -> Scan:
+    """Decode a LaserScan CDR payload without copying its ranges."""
+    stamp, pos = _header_end(data)
+    amin, amax, ainc, _ti, _st, rmin, rmax = struct.unpack_from("<7f", data, pos)
+    pos += 28
+    n = _U32.unpack_from(data, pos)[0]
+    ranges = np.frombuffer(data, dtype="<f4", count=n, offset=pos + 4)
+    return Scan(stamp, amin, amax, ainc, rmin, rmax, ranges)
+
+
+def decode_scans(payloads: list[tuple[int, bytes]], *, bearings: int = C.J,
+                 where: str = "") -> tuple[NDArray[np.int64], NDArray[np.float32]]:
+    """(t_ns (N,), ranges (N, bearings) float32 metres) of a scan topic, by log time.
+
+    Raises LogError (naming `where`) if a scan has another number of rays.
+    """
+    t = np.empty(len(payloads), dtype=np.int64)
+    out = np.empty((len(payloads), bearings), dtype=np.float32)
+    for i, (t_ns, data) in enumerate(payloads):
+        scan = decode_scan(data)
+        if scan.ranges.shape[0] != bearings:
+            raise LogError(f"{where}: scan at t={t_ns} ns has {scan.ranges.shape[0]} rays, "
+                           f"expected {bearings}")
+        t[i] = t_ns
+        out[i] = scan.ranges
+    return t, out
+
+
+@dataclass(frozen=True)
+class Image:
+    """A decoded sensor_msgs/Image."""
+
+    stamp_ns: int
+    height: int
+    width: int
+    encoding: str
+    step: int
+    data: memoryview
+
+
+def decode_image_raw(data: bytes) -> Image:
+    """Decode an Image CDR payload header; `data` is a view of the pixel bytes."""
+    stamp, pos = _header_end(data)
+    height, width = struct.unpack_from("<II", data, pos)
+    pos += 8
+    elen = _U32.unpack_from(data, pos)[0]
+    encoding = bytes(data[pos + 4: pos + 4 + elen]).rstrip(b"\0").decode()
+    pos += 4 + elen
+    big_endian = data[pos]
+    pos = _align(pos + 1, 4)
+    step = _U32.unpack_from(data, pos)[0]
+    n = _U32.unpack_from(data, pos + 4)[0]
+    if big_endian:
+        raise ValueError("big-endian image data is not supported")
+    return Image(stamp, height, width, encoding, step, memoryview(data)[pos + 8: pos + 8 + n])
+
+
+def depth_metres(image: Image) -> NDArray[np.float32]:
+    """(H, W) float32 metres of a 16UC1 (mm) or 32FC1 (m) depth image; no return -> 0.
+
+    Raises ValueError for another encoding.
+    """
+    if image.encoding in ("16UC1", "mono16"):
+        px = np.frombuffer(image.data, dtype="<u2")
+        rows = px.reshape(image.height, image.step // 2)[:, : image.width]
+        return rows.astype(np.float32) * np.float32(0.001)
+    if image.encoding == "32FC1":
+        px = np.frombuffer(image.data, dtype="<f4")
+        rows = px.reshape(image.height, image.step // 4)[:, : image.width]
+        return np.nan_to_num(rows, nan=0.0, posinf=0.0, neginf=0.0).astype(np.float32)
+    raise ValueError(f"unsupported depth encoding {image.encoding!r} (16UC1 or 32FC1)")
+
+
+def decode_depth_images(payloads: list[tuple[int, bytes]], *, where: str = ""
+                        ) -> tuple[NDArray[np.int64], NDArray[np.float32]]:
+    """(t_ns (N,), depth (N, H, W) float32 metres) of a depth image topic."""
+    if not payloads:
+        return np.zeros(0, np.int64), np.zeros((0, C.CAM_HEIGHT, C.CAM_WIDTH), np.float32)
+    t = np.empty(len(payloads), dtype=np.int64)
+    frames = []
+    for i, (t_ns, data) in enumerate(payloads):
+        try:
+            frames.append(depth_metres(decode_image_raw(data)))
+        except ValueError as err:
+            raise LogError(f"{where}: image at t={t_ns} ns: {err}") from err
+        t[i] = t_ns
+    return t, np.stack(frames)
+
+
+def decode(data: bytes, typename: str) -> Any:
+    """Any contract message through rosbags' deserialiser."""
+    return typestore().deserialize_cdr(data, typename)
+
+
+def decode_odometry(payloads: list[tuple[int, bytes]]) -> tuple[NDArray[np.int64],
+                                                                 NDArray[np.float64]]:
+    """(t_ns (N,), state (N, 6): x, y, yaw, vx, vy, wz) of an Odometry topic.
+
+    x, y, yaw are the world-frame pose; vx, vy, wz the body-frame twist.
+    """
+    from frtools.logs.messages import quaternion_yaw
+
+    t = np.empty(len(payloads), dtype=np.int64)
+    out = np.empty((len(payloads), 6), dtype=np.float64)
+    for i, (t_ns, data) in enumerate(payloads):
+        msg = decode(data, "nav_msgs/msg/Odometry")
+        p, tw = msg.pose.pose, msg.twist.twist
+        t[i] = t_ns
+        out[i] = (p.position.x, p.position.y, quaternion_yaw(p.orientation), tw.linear.x,
+                  tw.linear.y, tw.angular.z)
+    return t, out

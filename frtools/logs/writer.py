@@ -1,0 +1,168 @@
+"""LogWriter: one MCAP file per run, ROS 2 profile, CDR messages, zstd chunks.
+
+The file is written as `<name>.mcap.partial` and renamed to `<name>.mcap` only when the run
+finished cleanly, so a file without the suffix is always complete. Chunks are flushed at least
+once per second of log time, so a recorder killed mid-run loses at most about one second.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import time
+from pathlib import Path
+from types import TracebackType
+from typing import Any
+
+from mcap.writer import CompressionType, Writer
+
+from frtools import __version__
+from frtools.constants import SCHEMA_VERSION
+from frtools.errors import LogError
+from frtools.logs import topics
+from frtools.logs.typestore import typestore
+
+PARTIAL_SUFFIX = ".partial"
+FLUSH_EVERY_NS = 1_000_000_000
+CHUNK_BYTES = 8 * 1024 * 1024
+"""Big enough that chunks close on the one-second flush, not on size."""
+
+
+def _meta_value(value: Any) -> str:
+    """MCAP metadata values are strings; structured values are JSON."""
+    if isinstance(value, str):
+        return value
+    return json.dumps(value, sort_keys=True)
+
+
+class LogWriter:
+    """Context manager writing one contract log.
+
+    >>> with LogWriter(path, run_meta={...}, scene_json=text) as log:
+    ...     log.write(topics.ODOM, messages.odometry(...), t_ns)
+    ...     log.set_outcome({...})
+
+    On a clean exit the file is finished and renamed into place. If the block raises, the MCAP
+    is still finished (readable) but keeps its `.partial` name so nothing mistakes it for a
+    complete run.
+    """
+
+    def __init__(self, path: Path | str, *, run_meta: dict[str, Any],
+                 scene_json: str | None = None, flush_every_ns: int = FLUSH_EVERY_NS) -> None:
+        self.path = Path(path)
+        if self.path.suffix != ".mcap":
+            raise LogError(f"{self.path}: a log must be named *.mcap")
+        self.partial_path = self.path.with_name(self.path.name + PARTIAL_SUFFIX)
+        self._run_meta = {"schema_version": SCHEMA_VERSION, "frtools_version": __version__,
+                          **run_meta}
+        self._scene_json = scene_json
+        self._flush_every_ns = flush_every_ns
+        self._outcome: dict[str, Any] | None = None
+        self._channels: dict[str, int] = {}
+        self._schemas: dict[str, int] = {}
+        self._last_flush_ns: int | None = None
+        self._writer: Writer | None = None
+        self._stream: Any = None
+        self._store = typestore()
+        self.counts: dict[str, int] = {}
+
+    # --- lifecycle ------------------------------------------------------------------------------
+    def __enter__(self) -> LogWriter:
+        self.open()
+        return self
+
+    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
+                 tb: TracebackType | None) -> None:
+        self.close(complete=exc_type is None)
+
+    def open(self) -> None:
+        """Create the `.partial` file and write the header, run metadata and scene attachment."""
+        try:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            self._stream = open(self.partial_path, "wb")  # noqa: SIM115  (closed in close())
+        except OSError as err:
+            raise LogError(f"{self.path.parent}: cannot write log ({err.strerror})") from err
+        self._writer = Writer(self._stream, chunk_size=CHUNK_BYTES,
+                              compression=CompressionType.ZSTD)
+        self._writer.start(profile="ros2", library=f"frtools {__version__}")
+        self._writer.add_metadata(topics.META_RUN,
+                                  {k: _meta_value(v) for k, v in self._run_meta.items()})
+        if self._scene_json is not None:
+            now = time.time_ns()
+            self._writer.add_attachment(create_time=now, log_time=0,
+                                        name=topics.SCENE_ATTACHMENT, media_type="application/json",
+                                        data=self._scene_json.encode())
+        self._writer.flush()
+
+    def close(self, *, complete: bool = True) -> Path:
+        """Write the outcome metadata and the summary; rename into place if `complete`."""
+        if self._writer is None:
+            return self.path if complete else self.partial_path
+        if self._outcome is not None:
+            self._writer.add_metadata(topics.META_OUTCOME,
+                                      {k: _meta_value(v) for k, v in self._outcome.items()})
+        self._writer.finish()
+        self._stream.flush()
+        os.fsync(self._stream.fileno())
+        self._stream.close()
+        self._writer = None
+        if complete:
+            os.replace(self.partial_path, self.path)
+            return self.path
+        return self.partial_path
+
+    # --- content -------------------------------------------------------------------------------
+    def set_outcome(self, outcome: dict[str, Any]) -> None:
+        """The `frtools.outcome` metadata, written when the log is closed."""
+        self._outcome = dict(outcome)
+
+    def _channel(self, topic: str, typename: str) -> int:
+        channel = self._channels.get(topic)
+        if channel is not None:
+            return channel
+        assert self._writer is not None
+        schema = self._schemas.get(typename)
+        if schema is None:
+            msgdef, _ = self._store.generate_msgdef(typename, ros_version=2)
+            schema = self._writer.register_schema(name=typename, encoding="ros2msg",
+                                                  data=msgdef.encode())
+            self._schemas[typename] = schema
+        qos = ""
+        if topic == topics.TF_STATIC:
+            # Latched, so that late-joining ROS tools see the static transforms.
+            qos = ("- history: 1\n  depth: 1\n  reliability: 1\n  durability: 1\n"
+                   "  deadline:\n    sec: 2147483647\n    nsec: 4294967295\n"
+                   "  lifespan:\n    sec: 2147483647\n    nsec: 4294967295\n"
+                   "  liveliness: 1\n  liveliness_lease_duration:\n    sec: 2147483647\n"
+                   "    nsec: 4294967295\n  avoid_ros_namespace_conventions: false\n")
+        channel = self._writer.register_channel(
+            topic=topic, message_encoding="cdr", schema_id=schema,
+            metadata={"offered_qos_profiles": qos,
+                      "topic_type_hash": self._store.hash_rihs01(typename)},
+        )
+        self._channels[topic] = channel
+        return channel
+
+    def write(self, topic: str, msg: Any, t_ns: int, *, typename: str | None = None) -> None:
+        """Serialise `msg` (a typestore dataclass) and write it at log time `t_ns`."""
+        if self._writer is None:
+            raise LogError(f"{self.path}: write after close")
+        typename = typename or msg.__msgtype__
+        spec = topics.BY_TOPIC.get(topic)
+        if spec is not None and spec.typename != typename:
+            raise LogError(f"{self.path}: topic {topic} must be {spec.typename}, not {typename}")
+        data = self._store.serialize_cdr(msg, typename)
+        self.write_raw(topic, typename, data, t_ns)
+
+    def write_raw(self, topic: str, typename: str, data: bytes | memoryview, t_ns: int) -> None:
+        """Write an already serialised CDR payload."""
+        assert self._writer is not None
+        channel = self._channel(topic, typename)
+        self._writer.add_message(channel_id=channel, log_time=int(t_ns), publish_time=int(t_ns),
+                                 data=bytes(data))
+        self.counts[topic] = self.counts.get(topic, 0) + 1
+        if self._last_flush_ns is None:
+            self._last_flush_ns = int(t_ns)
+        elif t_ns - self._last_flush_ns >= self._flush_every_ns:
+            self._writer.flush()
+            self._last_flush_ns = int(t_ns)
