@@ -114,9 +114,11 @@ def _decoded(raw: dict[str, str]) -> dict[str, Any]:
 
 
 def read_log(path: Path | str, *, topics_wanted: Iterable[str] | None = (),
-             ) -> LogContents:
+             sort_messages: bool = True) -> LogContents:
     """Read a log. `topics_wanted`: topics whose payloads to keep (None keeps all, () none).
 
+    `sort_messages=False` keeps each topic's payloads in file order (to detect timestamps that
+    go backwards); by default they are sorted by log time.
     Raises LogError naming the file if it is not an MCAP file at all; a torn end is not an error
     (see `LogContents.truncated`).
     """
@@ -181,8 +183,9 @@ def read_log(path: Path | str, *, topics_wanted: Iterable[str] | None = (),
                                          typename=schema.name if schema else "",
                                          encoding=ch.message_encoding, count=n, first_ns=first,
                                          last_ns=last)
-    for msgs in messages.values():
-        msgs.sort(key=lambda m: m[0])
+    if sort_messages:
+        for msgs in messages.values():
+            msgs.sort(key=lambda m: m[0])
     return LogContents(path=path, channels=channels, metadata=metadata, attachments=attachments,
                        truncated=truncated, truncation_reason=reason, messages=messages)
 
@@ -232,20 +235,48 @@ def decode_scan(data: bytes) -> Scan:
     return Scan(stamp, amin, amax, ainc, rmin, rmax, ranges)
 
 
+def _stacked(payloads: list[tuple[int, bytes]]) -> NDArray[np.uint8] | None:
+    """(N, L) bytes of payloads that all have the same length and are little-endian CDR, else
+    None. One join and one view, so that fixed-layout messages decode without a Python loop."""
+    if not payloads:
+        return None
+    size = len(payloads[0][1])
+    if size < 16 or any(len(data) != size for _, data in payloads):
+        return None
+    rows = np.frombuffer(b"".join([data for _, data in payloads]), dtype=np.uint8)
+    rows = rows.reshape(len(payloads), size)
+    if not (rows[:, 1] == 1).all() or not (rows[:, 12:16] == rows[0, 12:16]).all():
+        return None  # big-endian, or header frame ids of different lengths
+    return rows
+
+
+def _f_columns(rows: NDArray[np.uint8], offset: int, count: int, dtype: str) -> NDArray[Any]:
+    """(N, count) values of `dtype` at a fixed byte offset of every row (a copy)."""
+    size = np.dtype(dtype).itemsize
+    return np.ascontiguousarray(rows[:, offset: offset + count * size]).view(dtype)
+
+
 def decode_scans(payloads: list[tuple[int, bytes]], *, bearings: int = C.J,
                  where: str = "") -> tuple[NDArray[np.int64], NDArray[np.float32]]:
     """(t_ns (N,), ranges (N, bearings) float32 metres) of a scan topic, by log time.
 
     Raises LogError (naming `where`) if a scan has another number of rays.
     """
-    t = np.empty(len(payloads), dtype=np.int64)
+    t = np.fromiter((t_ns for t_ns, _ in payloads), dtype=np.int64, count=len(payloads))
+    rows = _stacked(payloads)
+    if rows is not None:
+        _stamp, pos = _header_end(payloads[0][1])
+        count_at = pos + 28
+        n = int(_U32.unpack_from(payloads[0][1], count_at)[0])
+        if n == bearings and count_at + 4 + 4 * n <= rows.shape[1] and (
+                rows[:, count_at: count_at + 4] == rows[0, count_at: count_at + 4]).all():
+            return t, _f_columns(rows, count_at + 4, n, "<f4").astype(np.float32, copy=False)
     out = np.empty((len(payloads), bearings), dtype=np.float32)
     for i, (t_ns, data) in enumerate(payloads):
         scan = decode_scan(data)
         if scan.ranges.shape[0] != bearings:
             raise LogError(f"{where}: scan at t={t_ns} ns has {scan.ranges.shape[0]} rays, "
                            f"expected {bearings}")
-        t[i] = t_ns
         out[i] = scan.ranges
     return t, out
 
@@ -320,16 +351,31 @@ def decode_odometry(payloads: list[tuple[int, bytes]]) -> tuple[NDArray[np.int64
                                                                  NDArray[np.float64]]:
     """(t_ns (N,), state (N, 6): x, y, yaw, vx, vy, wz) of an Odometry topic.
 
-    x, y, yaw are the world-frame pose; vx, vy, wz the body-frame twist.
+    x, y, yaw are the world-frame pose; vx, vy, wz the body-frame twist. Messages of one layout
+    (the usual case) are decoded with numpy in one pass; others through rosbags.
     """
+    t = np.fromiter((t_ns for t_ns, _ in payloads), dtype=np.int64, count=len(payloads))
+    rows = _stacked(payloads)
+    if rows is not None:
+        first = payloads[0][1]
+        _stamp, pos = _header_end(first)
+        child_len = int(_U32.unpack_from(first, pos)[0])
+        pose_at = _align(pos + 4 + child_len, 8)
+        twist_at = pose_at + 8 * (7 + 36)
+        if twist_at + 48 <= rows.shape[1] and (rows[:, pos: pos + 4] == rows[0, pos: pos + 4]).all():
+            pose = _f_columns(rows, pose_at, 7, "<f8")  # x y z qx qy qz qw
+            twist = _f_columns(rows, twist_at, 6, "<f8")  # vx vy vz wx wy wz
+            qx, qy, qz, qw = pose[:, 3], pose[:, 4], pose[:, 5], pose[:, 6]
+            yaw = np.arctan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz))
+            state = np.stack([pose[:, 0], pose[:, 1], yaw, twist[:, 0], twist[:, 1], twist[:, 5]],
+                             axis=1)
+            return t, state.astype(np.float64, copy=False)
     from frtools.logs.messages import quaternion_yaw
 
-    t = np.empty(len(payloads), dtype=np.int64)
     out = np.empty((len(payloads), 6), dtype=np.float64)
-    for i, (t_ns, data) in enumerate(payloads):
+    for i, (_t_ns, data) in enumerate(payloads):
         msg = decode(data, "nav_msgs/msg/Odometry")
         p, tw = msg.pose.pose, msg.twist.twist
-        t[i] = t_ns
         out[i] = (p.position.x, p.position.y, quaternion_yaw(p.orientation), tw.linear.x,
                   tw.linear.y, tw.angular.z)
     return t, out
