@@ -1,0 +1,171 @@
+"""Finding and loading the logs replay-eval works on: one `Episode` per finished run.
+
+A method is the log's `controller[-forecaster]` (its `frtools.run` metadata), so runs of several
+methods on the same scenes can share a folder and are paired by scene id. Logs that cannot be
+evaluated (no outcome metadata, a `.partial` file, not an frtools log) are skipped and reported,
+never silently mixed in.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from frtools.errors import EvalError, LogError
+from frtools.logs import read_log, topics
+from frtools.logs.reader import LogContents, decode_odometry
+
+PRIVILEGED_FORECASTERS = frozenset({"oracle"})
+"""Forecasters that read simulator state; marked privileged in every table and plot."""
+
+DISPLAY_NAMES = {
+    "persistence": "Reactive persistence",
+    "kalman": "Kalman rollout",
+    "futureray": "FutureRay",
+    "oracle": "Oracle (privileged)",
+}
+"""Paper-style names of the shared-planner forecasters (Table I)."""
+
+
+def method_id(controller: str, forecaster: str | None) -> str:
+    """The method key of a run: `controller[-forecaster]`, as in the log name."""
+    return controller if not forecaster else f"{controller}-{forecaster}"
+
+
+def display_name(method: str, *, forecaster: str | None, privileged: bool) -> str:
+    """A readable label for tables and plots; privileged methods always say so."""
+    name = DISPLAY_NAMES.get(forecaster or "", method)
+    if privileged and "privileged" not in name:
+        name = f"{name} (privileged)"
+    return name
+
+
+@dataclass(frozen=True)
+class Episode:
+    """One finished run, with what the closed-loop metrics need."""
+
+    path: Path
+    method: str
+    controller: str
+    forecaster: str | None
+    privileged: bool
+    scene_id: str
+    stratum: str
+    outcome: dict[str, Any]
+    scene_json: str | None
+    """The `scene.json` attachment (None for a robot log)."""
+    t_s: NDArray[np.float64]
+    """(N,) episode time of each odometry sample, seconds."""
+    odom: NDArray[np.float64]
+    """(N, 6) x, y, yaw (world) and vx, vy, wz (body) per odometry sample."""
+    run_meta: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def label(self) -> str:
+        """Display name of the method."""
+        return display_name(self.method, forecaster=self.forecaster, privileged=self.privileged)
+
+
+@dataclass(frozen=True)
+class Skipped:
+    """A log left out, and why (reported in report.md and metrics.json)."""
+
+    path: Path
+    reason: str
+
+
+def find_logs(inputs: Sequence[Path | str]) -> list[Path]:
+    """Every `*.mcap` under the given folders (or the files themselves), sorted.
+
+    Raises EvalError naming the input for a path that does not exist, or if none holds a log.
+    """
+    found: list[Path] = []
+    for raw in inputs:
+        path = Path(raw)
+        if path.is_file():
+            found.append(path)
+        elif path.is_dir():
+            found.extend(sorted(path.rglob("*.mcap")))
+        else:
+            raise EvalError(f"{path}: no such file or folder")
+    if not found:
+        names = ", ".join(str(p) for p in inputs) or "(no input)"
+        raise EvalError(f"{names}: no logs (*.mcap) found; record some with `frtools record`")
+    return sorted(dict.fromkeys(found))
+
+
+def episode_t0_ns(contents: LogContents, outcome: dict[str, Any],
+                  run_meta: dict[str, Any]) -> int:
+    """Log time of episode time 0: an explicit `t0_ns` if the recorder wrote one, else 0.
+
+    Simulation logs are stamped in episode time from 0, which is what the scene's obstacle
+    trajectories are parameterised by.
+    """
+    for source in (outcome, run_meta):
+        if "t0_ns" in source:
+            return int(source["t0_ns"])
+    return 0
+
+
+def _odometry(contents: LogContents) -> tuple[NDArray[np.int64], NDArray[np.float64]]:
+    payloads = contents.require(topics.ODOM, "nav_msgs/msg/Odometry")
+    if not payloads:
+        raise LogError(f"{contents.path}: topic {topics.ODOM} has no messages")
+    return decode_odometry(payloads)
+
+
+def episode_from_contents(contents: LogContents) -> Episode:
+    """An Episode from a log read with at least the /odom payloads.
+
+    Raises EvalError (naming the file and field) for a log without outcome metadata or without
+    the run fields that methods are grouped by.
+    """
+    path = contents.path
+    run_meta = contents.run_meta()
+    outcome = contents.outcome()
+    if outcome is None:
+        raise EvalError(f"{path}: no '{topics.META_OUTCOME}' metadata (the run did not finish); "
+                        "left out")
+    for key in ("controller", "scene_id"):
+        if not run_meta.get(key):
+            raise EvalError(f"{path}: '{topics.META_RUN}' metadata has no '{key}'")
+    controller = str(run_meta["controller"])
+    forecaster = run_meta.get("forecaster") or None
+    forecaster = None if forecaster is None else str(forecaster)
+    privileged = bool(run_meta.get("privileged", False)) or forecaster in PRIVILEGED_FORECASTERS
+    t_ns, odom = _odometry(contents)
+    t0 = episode_t0_ns(contents, outcome, run_meta)
+    data = contents.attachments.get(topics.SCENE_ATTACHMENT)
+    return Episode(
+        path=path, method=method_id(controller, forecaster), controller=controller,
+        forecaster=forecaster, privileged=privileged, scene_id=str(run_meta["scene_id"]),
+        stratum=str(run_meta.get("stratum") or "unknown"), outcome=outcome,
+        scene_json=None if data is None else data.decode(), t_s=(t_ns - t0) / 1e9, odom=odom,
+        run_meta=run_meta,
+    )
+
+
+def load_episode(path: Path | str) -> Episode:
+    """Read one log's odometry, metadata and scene (see `episode_from_contents`)."""
+    path = Path(path)
+    if path.name.endswith(".partial"):
+        raise EvalError(f"{path}: an unfinished log (.partial); left out")
+    contents = read_log(path, topics_wanted=[topics.ODOM])
+    return episode_from_contents(contents)
+
+
+def load_episodes(paths: Iterable[Path]) -> tuple[list[Episode], list[Skipped]]:
+    """Load every log that can be evaluated; the others come back as Skipped with the reason."""
+    episodes: list[Episode] = []
+    skipped: list[Skipped] = []
+    for path in paths:
+        try:
+            episodes.append(load_episode(path))
+        except (EvalError, LogError) as err:
+            skipped.append(Skipped(path=path, reason=str(err)))
+    return episodes, skipped

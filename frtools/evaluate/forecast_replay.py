@@ -1,0 +1,229 @@
+"""Open-loop forecast replay: every forecaster over each log's recorded histories, scored against
+the later logged geometry (paper section 4 validation metrics; DESIGN.md section 9).
+
+Anchors are the 20 Hz ticks of `/frtools/ranges` that have a full history (t-0.20 ... t) and a
+full horizon (t+0.05 ... t+0.50). The label is the 90-ray field at each later tick: the geometry
+topic in a simulation log, the later observed ranges in a robot log (`label_source`). Context
+features come from odometry through frtools.features, as online.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any, Protocol
+
+import numpy as np
+from numpy.typing import NDArray
+
+from frtools import constants as C
+from frtools.errors import EvalError
+from frtools.features import encounter_label, trigger_label
+
+OVERESTIMATE_WITHIN = 1.2
+"""Overestimation is counted on label entries below this range (m), as in eq. ray-weight."""
+DEFAULT_RISK_THRESHOLD = 0.5
+"""Risk threshold of a forecaster that does not carry its own (analytic baselines)."""
+
+
+@dataclass(frozen=True)
+class Anchors:
+    """The replayable ticks of one log."""
+
+    log: str
+    scene_id: str
+    stratum: str
+    label_source: str
+    """'geometry' (ranges_gt) or 'observed' (later /frtools/ranges)."""
+    t_ns: NDArray[np.int64]
+    """(B,) log time of each anchor."""
+    t_s: NDArray[np.float64]
+    """(B,) episode time of each anchor, seconds."""
+    history: NDArray[np.float32]
+    """(B, HISTORY, J) observed fields, oldest first, metres."""
+    context: NDArray[np.float32]
+    """(B, 6) a_t."""
+    future: NDArray[np.float32]
+    """(B, K, J) labels, step 1 first, metres."""
+    pose: NDArray[np.float64]
+    """(B, 3) x, y, yaw of each anchor (odometry)."""
+    scene_json: str | None
+
+    @property
+    def current(self) -> NDArray[np.float32]:
+        """(B, J) the observed field at each anchor."""
+        return self.history[:, -1]
+
+    def __len__(self) -> int:
+        return len(self.t_ns)
+
+
+class Forecaster(Protocol):
+    """The PLANNER's forecaster interface (frtools.planner.forecasters.make_forecaster)."""
+
+    name: str
+    privileged: bool
+
+    def forecast(self, history: NDArray[np.float32], context: NDArray[np.float32],
+                 current: NDArray[np.float32], privileged: list[Any] | None = None
+                 ) -> tuple[NDArray[np.float32], NDArray[np.float32]]:
+        """(ranges (B, K, J) float32 metres, risk (B,) float32 in [0, 1])."""
+
+
+# --- metrics ---------------------------------------------------------------------------------------
+def auroc(score: NDArray[np.floating], label: NDArray[np.bool_]) -> float:
+    """Area under the ROC curve (Mann-Whitney, ties averaged); NaN with one class only."""
+    score = np.asarray(score, dtype=np.float64)
+    label = np.asarray(label, dtype=bool)
+    n_pos, n_neg = int(label.sum()), int((~label).sum())
+    if n_pos == 0 or n_neg == 0:
+        return float("nan")
+    order = np.argsort(score, kind="mergesort")
+    sorted_scores = score[order]
+    ranks = np.empty(len(score), dtype=np.float64)
+    # Average ranks over runs of equal scores.
+    _, first, counts = np.unique(sorted_scores, return_index=True, return_counts=True)
+    avg = first + (counts + 1) / 2.0
+    ranks[order] = np.repeat(avg, counts)
+    return float((ranks[label].sum() - n_pos * (n_pos + 1) / 2.0) / (n_pos * n_neg))
+
+
+def sensitivity_specificity(pred: NDArray[np.bool_], label: NDArray[np.bool_]
+                            ) -> tuple[float, float]:
+    """(TP / positives, TN / negatives); NaN where a class is absent."""
+    pred = np.asarray(pred, dtype=bool)
+    label = np.asarray(label, dtype=bool)
+    pos, neg = label.sum(), (~label).sum()
+    sens = float((pred & label).sum() / pos) if pos else float("nan")
+    spec = float((~pred & ~label).sum() / neg) if neg else float("nan")
+    return sens, spec
+
+
+def forecast_metrics(ranges: NDArray[np.floating], risk: NDArray[np.floating],
+                     future: NDArray[np.floating], *, risk_threshold: float) -> dict[str, float]:
+    """The section-4 validation metrics of forecasts against labels.
+
+    ranges, future: (B, K, J) metres; risk: (B,) in [0, 1]. MAEs in metres, rates in [0, 1].
+    """
+    f = np.asarray(ranges, dtype=np.float64)
+    y = np.asarray(future, dtype=np.float64)
+    if len(f) == 0:
+        return {"n": 0.0}
+    err = np.abs(f - y)
+    near = y < OVERESTIMATE_WITHIN
+    center_f = f[:, :, C.CENTER].min(axis=(1, 2))
+    center_y = y[:, :, C.CENTER].min(axis=(1, 2))
+    trig_sens, trig_spec = sensitivity_specificity(trigger_label(f), trigger_label(y))
+    encounter = encounter_label(y)
+    risk = np.asarray(risk, dtype=np.float64)
+    risk_sens, risk_spec = sensitivity_specificity(risk >= risk_threshold, encounter)
+    return {
+        "n": float(len(f)),
+        "mae_all_m": float(err.mean()),
+        "mae_first3_m": float(err[:, :3].mean()),
+        "mae_center_min_m": float(np.abs(center_f - center_y).mean()),
+        "overestimation_rate_1p2": float((f[near] > y[near]).mean()) if near.any()
+        else float("nan"),
+        "trigger_sensitivity": trig_sens,
+        "trigger_specificity": trig_spec,
+        "trigger_positive_rate": float(trigger_label(y).mean()),
+        "risk_auroc": auroc(risk, encounter),
+        "risk_threshold": float(risk_threshold),
+        "risk_sensitivity": risk_sens,
+        "risk_specificity": risk_spec,
+        "encounter_rate": float(encounter.mean()),
+    }
+
+
+METRIC_TITLES = {
+    "mae_all_m": "MAE all (m)", "mae_first3_m": "MAE k<=3 (m)",
+    "mae_center_min_m": "MAE center min (m)", "overestimation_rate_1p2": "over. <1.2 m",
+    "trigger_sensitivity": "trig. sens.", "trigger_specificity": "trig. spec.",
+    "risk_auroc": "risk AUROC", "risk_sensitivity": "risk sens.",
+    "risk_specificity": "risk spec.",
+}
+
+
+# --- replay ----------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class ForecastReplay:
+    """Forecast metrics per forecaster, over all anchors and per stratum and label source."""
+
+    forecasters: tuple[str, ...]
+    privileged: dict[str, bool]
+    metrics: dict[str, dict[str, dict[str, float]]]
+    """forecaster -> group ('all', a stratum, 'source:<label_source>') -> metric -> value."""
+    anchors: int
+    logs: int
+    ticks: int
+    """Forecaster evaluations made (anchors x forecasters)."""
+
+
+def risk_threshold_of(forecaster: Any) -> float:
+    """The forecaster's own risk threshold (the model's validation choice), else 0.5."""
+    value = getattr(forecaster, "risk_threshold", None)
+    return DEFAULT_RISK_THRESHOLD if value is None else float(value)
+
+
+def privileged_inputs(anchors: Anchors) -> list[Any]:
+    """Privileged(scene, t_s) per anchor, for the oracle (simulation logs only)."""
+    if anchors.scene_json is None:
+        raise EvalError(f"{anchors.log}: the oracle needs the scene attachment (a simulation "
+                        "log); robot logs have none")
+    from frtools.sim.control import Privileged
+    from frtools.sim.scenes import Scene
+
+    scene = Scene.from_json(anchors.scene_json)
+    return [Privileged(scene=scene, t_s=float(t)) for t in anchors.t_s]
+
+
+def run_forecaster(forecaster: Forecaster, anchors: Anchors
+                   ) -> tuple[NDArray[np.float32], NDArray[np.float32]]:
+    """(ranges (B, K, J), risk (B,)) of one forecaster over one log's anchors, batched."""
+    priv = privileged_inputs(anchors) if getattr(forecaster, "privileged", False) else None
+    ranges, risk = forecaster.forecast(anchors.history, anchors.context, anchors.current,
+                                       privileged=priv)
+    ranges = np.asarray(ranges, dtype=np.float32)
+    risk = np.asarray(risk, dtype=np.float32).reshape(-1)
+    if ranges.shape != (len(anchors), C.K, C.J):
+        raise EvalError(f"forecaster {forecaster.name}: returned ranges of shape {ranges.shape} "
+                        f"for {len(anchors)} anchors of {anchors.log}, expected "
+                        f"({len(anchors)}, {C.K}, {C.J})")
+    return ranges, risk
+
+
+def replay_forecasts(anchor_sets: Sequence[Anchors], forecasters: Sequence[Forecaster]
+                     ) -> ForecastReplay:
+    """Run every forecaster over every log's anchors and score them (see forecast_metrics).
+
+    A privileged forecaster (oracle) is skipped on logs without a scene (robot logs).
+    """
+    names = tuple(f.name for f in forecasters)
+    usable = [a for a in anchor_sets if len(a)]
+    if not usable:
+        raise EvalError("no log has a replayable anchor (5 history fields and 10 later fields "
+                        "at 20 Hz on /frtools/ranges)")
+    metrics: dict[str, dict[str, dict[str, float]]] = {}
+    ticks = 0
+    for fc in forecasters:
+        chunks: dict[str, list[tuple[NDArray[np.float32], ...]]] = {}
+        for anchors in usable:
+            if getattr(fc, "privileged", False) and anchors.scene_json is None:
+                continue
+            ranges, risk = run_forecaster(fc, anchors)
+            ticks += len(anchors)
+            for group in ("all", anchors.stratum, f"source:{anchors.label_source}"):
+                chunks.setdefault(group, []).append((ranges, risk, anchors.future))
+        threshold = risk_threshold_of(fc)
+        metrics[fc.name] = {
+            group: forecast_metrics(np.concatenate([c[0] for c in parts]),
+                                    np.concatenate([c[1] for c in parts]),
+                                    np.concatenate([c[2] for c in parts]),
+                                    risk_threshold=threshold)
+            for group, parts in chunks.items()
+        }
+    return ForecastReplay(forecasters=names,
+                          privileged={f.name: bool(getattr(f, "privileged", False))
+                                      for f in forecasters},
+                          metrics=metrics, anchors=sum(len(a) for a in usable),
+                          logs=len(usable), ticks=ticks)

@@ -1,0 +1,197 @@
+"""The closed-loop tables: Table I's layout (method, S, C, d, v_x), the extended columns (timeout,
+fall, path speed), per-stratum completion counts (Figure 5(b)) and differences to a reference
+method with within-stratum paired bootstrap intervals.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from frtools.errors import UsageError
+from frtools.evaluate.bootstrap import DRAWS, BootstrapResult, Interval, paired_bootstrap
+from frtools.evaluate.outcomes import (
+    ALL,
+    METRICS,
+    RATE_METRICS,
+    PairedSet,
+    stratum_counts,
+    stratum_means,
+    stratum_sort_key,
+)
+
+PERCENT = {m: 100.0 for m in RATE_METRICS}
+"""Rates are shown (and differenced) in percent / percentage points."""
+COLUMN_TITLES = {
+    "completion": "S (%)", "collision": "C (%)", "timeout": "T (%)", "fall": "F (%)",
+    "clearance_m": "d (m)", "vx_mps": "vx (m/s)", "path_speed_mps": "path speed (m/s)",
+}
+TABLE1 = ("completion", "collision", "clearance_m", "vx_mps")
+"""The paper's Table I columns."""
+HIGHER_IS_BETTER = {"completion": True, "collision": False, "timeout": False, "fall": False,
+                    "clearance_m": True, "vx_mps": True, "path_speed_mps": True}
+
+
+def _scale(metric: str) -> float:
+    return PERCENT.get(metric, 1.0)
+
+
+@dataclass(frozen=True)
+class MethodSummary:
+    """One method's means (rates in percent) per stratum and over all paired scenes."""
+
+    method: str
+    label: str
+    privileged: bool
+    means: dict[str, dict[str, float]]
+    """stratum (or ALL) -> metric -> mean (rates in percent)."""
+    counts: dict[str, tuple[int, int]]
+    """stratum (or ALL) -> (completed, scenes)."""
+
+
+@dataclass(frozen=True)
+class Difference:
+    """method - reference on the paired scenes, with bootstrap intervals (rates in points)."""
+
+    method: str
+    reference: str
+    result: BootstrapResult
+
+
+def summarise(paired: PairedSet) -> list[MethodSummary]:
+    """Per-method means and completion counts over the paired scenes."""
+    out = []
+    for method in paired.methods:
+        values = paired.values[method]
+        means = stratum_means(values, paired.strata)
+        out.append(MethodSummary(
+            method=method, label=paired.labels[method], privileged=paired.privileged[method],
+            means={s: {m: float(v[i]) * _scale(m) for i, m in enumerate(METRICS)}
+                   for s, v in means.items()},
+            counts=stratum_counts(values, paired.strata)))
+    return out
+
+
+def resolve_reference(paired: PairedSet, reference: str | None) -> str | None:
+    """The method key for `--reference` (a method key or a forecaster name); None if absent.
+
+    Raises UsageError naming the choices if `reference` matches no method or several.
+    """
+    if reference is None:
+        return None
+    if reference in paired.methods:
+        return reference
+    hits = [m for m in paired.methods if m.rsplit("-", 1)[-1] == reference]
+    if len(hits) == 1:
+        return hits[0]
+    choices = ", ".join(paired.methods)
+    if not hits:
+        raise UsageError(f"--reference {reference}: no such method in the logs ({choices})")
+    raise UsageError(f"--reference {reference}: ambiguous, matches {', '.join(hits)}")
+
+
+def differences(paired: PairedSet, *, reference: str, draws: int = DRAWS,
+                seed: int = 0) -> list[Difference]:
+    """Every other method minus `reference`, paired by scene, within-stratum bootstrap."""
+    scale = np.array([_scale(m) for m in METRICS])
+    ref = paired.values[reference] * scale
+    out = []
+    for method in paired.methods:
+        if method == reference:
+            continue
+        diff = paired.values[method] * scale - ref
+        result = paired_bootstrap(diff, paired.strata, draws=draws,
+                                  seed_parts=(seed, method, reference))
+        out.append(Difference(method=method, reference=reference, result=result))
+    return out
+
+
+# --- rendering -----------------------------------------------------------------------------------
+def _fmt(value: float, metric: str) -> str:
+    if not math.isfinite(value):
+        return "n/a"
+    return f"{value:.1f}" if metric in PERCENT else f"{value:.3f}"
+
+
+def _bests(summaries: list[MethodSummary], metric: str) -> set[str]:
+    """Methods with the best value of a metric among non-privileged ones (ties included)."""
+    vals = {s.method: s.means[ALL][metric] for s in summaries
+            if not s.privileged and math.isfinite(s.means[ALL][metric])}
+    if not vals:
+        return set()
+    best = (max if HIGHER_IS_BETTER[metric] else min)(vals.values())
+    return {m for m, v in vals.items() if round(v, 3) == round(best, 3)}
+
+
+def markdown_table(headers: list[str], rows: list[list[str]]) -> str:
+    """A GitHub-flavoured markdown table."""
+    lines = ["| " + " | ".join(headers) + " |",
+             "|" + "|".join("---" if i == 0 else "---:" for i in range(len(headers))) + "|"]
+    lines += ["| " + " | ".join(r) + " |" for r in rows]
+    return "\n".join(lines)
+
+
+def table1_markdown(summaries: list[MethodSummary], *,
+                    columns: tuple[str, ...] = TABLE1) -> str:
+    """Table I layout: method, then the columns; bests in bold (privileged methods excluded)."""
+    bests = {c: _bests(summaries, c) for c in columns}
+    n = summaries[0].counts[ALL][1] if summaries else 0
+    rows = []
+    for s in summaries:
+        cells = [f"**{_fmt(s.means[ALL][c], c)}**" if s.method in bests[c]
+                 else _fmt(s.means[ALL][c], c) for c in columns]
+        rows.append([s.label + (" \u2020" if s.privileged else "")] + cells)
+    return markdown_table([f"Method (n={n})"] + [COLUMN_TITLES[c] for c in columns], rows)
+
+
+def table1_text(summaries: list[MethodSummary]) -> str:
+    """Table I as fixed-width text for the terminal."""
+    headers = ["Method", "S (%)", "C (%)", "d (m)", "vx (m/s)", "n"]
+    rows = [[s.label + (" [privileged]" if s.privileged else "")]
+            + [_fmt(s.means[ALL][c], c) for c in TABLE1] + [str(s.counts[ALL][1])]
+            for s in summaries]
+    widths = [max(len(r[i]) for r in [headers, *rows]) for i in range(len(headers))]
+    fmt = lambda r: "  ".join(c.ljust(w) if i == 0 else c.rjust(w)  # noqa: E731
+                              for i, (c, w) in enumerate(zip(r, widths, strict=True)))
+    return "\n".join([fmt(headers), fmt(["-" * w for w in widths]), *map(fmt, rows)])
+
+
+def counts_markdown(summaries: list[MethodSummary]) -> str:
+    """Completed / scenes per stratum (Figure 5(b) as a table)."""
+    strata = sorted({k for s in summaries for k in s.counts if k != ALL}, key=stratum_sort_key)
+    rows = [[s.label + (" \u2020" if s.privileged else "")]
+            + [f"{s.counts[k][0]}/{s.counts[k][1]}" if k in s.counts else "-"
+               for k in [*strata, ALL]] for s in summaries]
+    return markdown_table(["Method", *strata, ALL], rows)
+
+
+def _ci(interval: Interval, i: int, metric: str) -> str:
+    return (f"{_fmt(interval.estimate[i], metric)} "
+            f"[{_fmt(interval.lo[i], metric)}, {_fmt(interval.hi[i], metric)}]")
+
+
+def differences_markdown(diffs: list[Difference], labels: dict[str, str]) -> str:
+    """method - reference per metric with 95% intervals (rates in percentage points)."""
+    if not diffs:
+        return "(no other method to compare)"
+    rows = [[labels[d.method]] + [_ci(d.result.overall, i, m) for i, m in enumerate(METRICS)]
+            for d in diffs]
+    return markdown_table([f"Method - {labels[diffs[0].reference]}"]
+                          + [COLUMN_TITLES[m] for m in METRICS], rows)
+
+
+def difference_json(diff: Difference) -> dict[str, Any]:
+    """Every number of one Difference, as plain JSON values."""
+    def one(iv: Interval) -> dict[str, Any]:
+        return {"n": iv.n, **{m: {"estimate": _num(iv.estimate[i]), "lo": _num(iv.lo[i]),
+                                  "hi": _num(iv.hi[i])} for i, m in enumerate(METRICS)}}
+    return {"method": diff.method, "reference": diff.reference, "draws": diff.result.draws,
+            "level": diff.result.level, "overall": one(diff.result.overall),
+            "strata": {k: one(v) for k, v in diff.result.strata.items()}}
+
+
+def _num(x: float) -> float | None:
+    return float(x) if math.isfinite(float(x)) else None
