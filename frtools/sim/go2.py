@@ -190,6 +190,7 @@ class Go2Robot:
         self._input = self._session.get_inputs()[0].name
         self._visual = visual
         self._obs = np.zeros((1, 45), dtype=np.float32)
+        self._obs64 = np.zeros(45)
         self._last_action = np.zeros(12)
         self._command = np.zeros(3)
         self._measured = np.zeros(3)
@@ -301,14 +302,13 @@ class Go2Robot:
 
         # The applied (lagged) torque lives in data.ctrl itself: one fewer copy per substep.
         q, qd, applied = self._qpos, self._qvel, self._ctrl
-        kp_targets, torque, scratch = self._targets, self._torque, self._scratch
-        kp_targets *= KP
+        targets, torque, scratch = self._targets, self._torque, self._scratch
         lo, hi, alpha = self._torque_lo, self._torque_hi, self._alpha
         for _ in range(SUBSTEPS):
-            np.multiply(q, KP, out=torque)
+            np.subtract(targets, q, out=torque)
+            torque *= KP
             np.multiply(qd, KD, out=scratch)
-            torque += scratch
-            np.subtract(kp_targets, torque, out=torque)  # Kp (target - q) - Kd qd
+            torque -= scratch
             np.minimum(torque, hi, out=torque)
             np.maximum(torque, lo, out=torque)
             torque -= applied
@@ -320,17 +320,17 @@ class Go2Robot:
 
     def _act(self, walk: NDArray[np.float64]) -> NDArray[np.float64]:
         """Run the policy on the current state for the (trimmed) command; (12,) policy order."""
-        obs = self._obs[0]
+        # Built in float64 and cast once, as the policy's own runner does.
+        obs = self._obs64
         obs[0:3] = self._base_ang
         obs[0:3] *= ANG_VEL_SCALE
         obs[3:6] = projected_gravity(self._base_quat)
         obs[6:9] = walk
-        obs[9:21] = self._qpos[self._to_policy]
-        obs[9:21] -= DEFAULT_POSE
-        obs[21:33] = self._qvel[self._to_policy]
-        obs[21:33] *= JOINT_VEL_SCALE
+        np.subtract(self._qpos[self._to_policy], DEFAULT_POSE, out=obs[9:21])
+        np.multiply(self._qvel[self._to_policy], JOINT_VEL_SCALE, out=obs[21:33])
         obs[33:45] = self._last_action
         np.clip(obs, -OBS_CLIP, OBS_CLIP, out=obs)
+        self._obs[0] = obs
         (out,) = self._session.run(None, {self._input: self._obs})
         np.clip(out[0], -OBS_CLIP, OBS_CLIP, out=self._last_action)
         return self._last_action

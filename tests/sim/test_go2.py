@@ -78,10 +78,7 @@ def robot_root(model: mujoco.MjModel) -> int:
 def test_tracks_forward_and_does_not_fall(go2: tuple[Go2Robot, mujoco.MjModel, mujoco.MjData]
                                           ) -> None:
     robot, model, data = go2
-    start = time.perf_counter()
     run = walk(robot, model, data, (0.8, 0.0, 0.0), 10.0)
-    wall = time.perf_counter() - start
-    print(f"go2 10 s walk at 0.8 m/s without depth: {10.0 / wall:.1f}x real time")
     after = run["velocity"][2 * STEPS_PER_S:]
     assert after[:, 0].mean() == pytest.approx(0.8, rel=0.10)
     # every 1 s window after the first 2 s is on target too, not only the mean
@@ -90,6 +87,20 @@ def test_tracks_forward_and_does_not_fall(go2: tuple[Go2Robot, mujoco.MjModel, m
     assert abs(after[:, 1].mean()) < 0.05
     assert not run["fell"].any()
     assert run["height"].min() > 0.2
+
+
+def test_real_time_factor_is_reported(go2: tuple[Go2Robot, mujoco.MjModel, mujoco.MjData]
+                                      ) -> None:
+    # Printed, not asserted (no timed assertions): simulated s per wall s, no depth, no callback.
+    robot, model, data = go2
+    robot.reset(model, data, x=0.0, y=0.0, yaw=0.0)
+    command = np.array([0.8, 0.0, 0.0])
+    start = time.perf_counter()
+    for _ in range(10 * STEPS_PER_S):
+        robot.step(model, data, command)
+    wall = time.perf_counter() - start
+    print(f"go2 10 s walk at 0.8 m/s without depth: {10.0 / wall:.1f}x real time")
+    assert robot.pose(data)[0] > 7.0
 
 
 def test_tracks_lateral(go2: tuple[Go2Robot, mujoco.MjModel, mujoco.MjData]) -> None:
