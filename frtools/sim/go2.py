@@ -174,6 +174,9 @@ class Go2Robot:
     """
 
     name = "go2"
+    max_command = tuple(float(v) for v in COMMAND_LIMIT)
+    """(vx m/s, vy m/s, wz rad/s) per-axis limits step() clips commands to: clip before logging
+    /cmd_vel so the log shows what the robot was asked to do."""
     camera_height_m = STAND_HEIGHT_M + CAMERA_UP_M
     camera_forward_m = CAMERA_FORWARD_M
 
@@ -201,6 +204,7 @@ class Go2Robot:
         self._scratch = np.zeros(12)
         self._alpha = TIMESTEP / (ACTUATOR_TAU + TIMESTEP)
         self._bound = False
+        self._data: mujoco.MjData | None = None
 
     # --- composition ------------------------------------------------------------------------------
     def attach(self, spec: mujoco.MjSpec) -> None:
@@ -237,15 +241,7 @@ class Go2Robot:
         self._trunk = trunk
         self._base_q = int(model.jnt_qposadr[free])
         self._base_d = int(model.jnt_dofadr[free])
-        self._qpos = data.qpos[q0:q0 + 12]
-        self._qvel = data.qvel[d0:d0 + 12]
-        self._ctrl = data.ctrl[a0:a0 + 12]
-        self._base_pos = data.qpos[self._base_q:self._base_q + 3]
-        self._base_quat = data.qpos[self._base_q + 3:self._base_q + 7]
-        self._base_lin = data.qvel[self._base_d:self._base_d + 3]
-        self._base_ang = data.qvel[self._base_d + 3:self._base_d + 6]
-        self._joint_q = slice(q0, q0 + 12)
-        self._joint_d = slice(d0, d0 + 12)
+        self._joint_q0, self._joint_d0, self._act0 = q0, d0, a0
         self._dofs = slice(self._base_d, d0 + 12)
         limit = model.actuator_ctrlrange[a0:a0 + 12, 1].copy()
         self._torque_lo, self._torque_hi = -limit, limit
@@ -255,6 +251,21 @@ class Go2Robot:
             if model.geom_contype[g] or model.geom_conaffinity[g])
         self._feet = np.array([model.geom(GO2_PREFIX + leg).id for leg in LEGS])
         self._bound = True
+        self._view(data)
+
+    def _view(self, data: mujoco.MjData) -> None:
+        """Keep numpy views of `data`'s robot state (again when handed a new MjData)."""
+        self._require_bound()
+        self._data = data
+        q0, d0, a0, bq, bd = (self._joint_q0, self._joint_d0, self._act0, self._base_q,
+                              self._base_d)
+        self._qpos = data.qpos[q0:q0 + 12]
+        self._qvel = data.qvel[d0:d0 + 12]
+        self._ctrl = data.ctrl[a0:a0 + 12]
+        self._base_pos = data.qpos[bq:bq + 3]
+        self._base_quat = data.qpos[bq + 3:bq + 7]
+        self._base_lin = data.qvel[bd:bd + 3]
+        self._base_ang = data.qvel[bd + 3:bd + 6]
 
     def _require_bound(self) -> None:
         if not self._bound:
@@ -269,6 +280,8 @@ class Go2Robot:
         time, is left as it is); then mj_forward.
         """
         self._require_bound()
+        if data is not self._data:
+            self._view(data)
         self._base_pos[:] = (x, y, 0.5)
         self._base_quat[:] = (math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2))
         self._qpos[:] = DEFAULT_POSE[self._from_policy]
@@ -288,6 +301,8 @@ class Go2Robot:
              on_substep: Callable[[], None] | None = None) -> None:
         """Track body command (vx m/s, vy m/s, wz rad/s) for CONTROL_DT: one policy step, then
         SUBSTEPS physics substeps, calling `on_substep()` after each."""
+        if data is not self._data:
+            self._view(data)
         wanted = np.clip(np.asarray(command, dtype=np.float64), -COMMAND_LIMIT, COMMAND_LIMIT)
         self._command += np.clip(wanted - self._command, -COMMAND_SLEW, COMMAND_SLEW)
         # integral trim on the low-passed measured velocity
@@ -338,6 +353,8 @@ class Go2Robot:
     # --- state ------------------------------------------------------------------------------------
     def pose(self, data: mujoco.MjData) -> NDArray[np.float64]:
         """(x m, y m, yaw rad) of the root in the world, from qpos (valid right after mj_step)."""
+        if data is not self._data:
+            self._view(data)
         w, x, y, z = self._base_quat
         yaw = math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
         return np.array([self._base_pos[0], self._base_pos[1], yaw])
@@ -345,6 +362,8 @@ class Go2Robot:
     def body_velocity(self, data: mujoco.MjData) -> NDArray[np.float64]:
         """(vx, vy) m/s in the heading frame (body x and y levelled) and the yaw rate wz rad/s:
         the frame a velocity command is given in."""
+        if data is not self._data:
+            self._view(data)
         w, x, y, z = (float(v) for v in self._base_quat)
         yaw = math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
         c, s = math.cos(yaw), math.sin(yaw)

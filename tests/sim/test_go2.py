@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import time
+from pathlib import Path
 
 import mujoco
 import numpy as np
@@ -143,10 +144,12 @@ def test_same_commands_give_the_same_final_pose() -> None:
     model, data = flat_world(robot)
     first = commanded_run(robot, model, data)
     again = commanded_run(robot, model, data)  # the same robot and data, after reset()
+    new_data = commanded_run(robot, model, mujoco.MjData(model))  # a new MjData, no re-bind
     other = Go2Robot()
     fresh = commanded_run(other, *flat_world(other))  # a new robot in a new model
     assert np.linalg.norm(first[:2] - np.array([1.0, -2.0])) > 1.0  # it really walked
     np.testing.assert_array_equal(first, again)
+    np.testing.assert_array_equal(first, new_data)
     np.testing.assert_array_equal(first, fresh)
 
 
@@ -228,5 +231,15 @@ def test_bind_rejects_a_foreign_timestep() -> None:
 
 
 def test_unbound_robot_says_so() -> None:
+    robot = Go2Robot()
     with pytest.raises(SimError, match="bind"):
-        Go2Robot().robot_body_ids()
+        robot.robot_body_ids()
+    model = mujoco.MjModel.from_xml_string("<mujoco/>")
+    with pytest.raises(SimError, match="bind"):
+        robot.step(model, mujoco.MjData(model), np.zeros(3))
+
+
+def test_missing_policy_file_names_it(tmp_path: Path) -> None:
+    missing = tmp_path / "nope.onnx"
+    with pytest.raises(SimError, match="nope.onnx"):
+        Go2Robot(policy=missing)
