@@ -1,0 +1,465 @@
+"""`frtools build-dataset`: a folder of MCAP logs -> Parquet sample tables and dataset.json.
+
+The phases: find the logs of each split (or split one pool by scene), turn each log into rows
+in a worker (one log in memory per worker), write the rows in a fixed order into a temporary
+folder next to the output, write the manifest last, and rename the folder into place. A build
+that fails or is killed leaves no folder under the output name.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import shutil
+from collections.abc import Callable, Iterator
+from concurrent.futures import Future, ProcessPoolExecutor
+from dataclasses import asdict, dataclass, field
+from multiprocessing import get_context
+from pathlib import Path
+from typing import Any
+
+from mcap.records import Channel, Message, Metadata, Schema
+from mcap.stream_reader import StreamReader
+
+from frtools import constants as C
+from frtools.dataset import io
+from frtools.dataset.manifest import (MANIFEST_NAME, LabelCounts, LogRecord, Manifest,
+                                      SkippedLog, TableCounts, new_manifest)
+from frtools.dataset.samples import (PerceptionFrames, Samples, draw, extract_perception,
+                                     extract_samples, odom_stream, scan_stream)
+from frtools.dataset.schema import PERCEPTION, SAMPLES
+from frtools.errors import DatasetError, LogError, UsageError
+from frtools.logs import topics
+from frtools.logs.reader import MCAP_MAGIC, read_log
+from frtools.logs.writer import PARTIAL_SUFFIX
+
+LASER_SCAN = "sensor_msgs/msg/LaserScan"
+ODOMETRY = "nav_msgs/msg/Odometry"
+IMAGE = "sensor_msgs/msg/Image"
+VAL_SPLIT_SALT = "frtools.val-split"
+"""Scenes are ranked by derive_seed(VAL_SPLIT_SALT, scene_id): stable, seed-independent."""
+
+
+# --- Config ---------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class BuildOptions:
+    """Everything a build depends on (all but `workers` are recorded in the manifest)."""
+
+    out: Path
+    """The dataset folder to create (replaced if it already holds a dataset)."""
+    train: Path
+    """Folder of training logs, or the single pool split by `val_fraction`."""
+    val: Path | None = None
+    """Folder of validation logs (scene-disjoint from `train`)."""
+    val_fraction: float | None = None
+    """Split the `train` pool instead: this fraction of each stratum's scenes go to val."""
+    samples_per_log: int | None = None
+    """Anchors (and perception frames) drawn per log without replacement; None = all."""
+    perception: bool = False
+    """Also write perception/{train,val} (depth frames with 11- and 90-ray targets)."""
+    seed: int = 0
+    """Seeds the per-log draws (frtools.seeding)."""
+    tolerance_ms: float = 10.0
+    """A message matches a frame time within this many milliseconds."""
+    skip_bad: bool = False
+    """Skip (and count) logs with a missing topic, wrong type or bad metadata instead of failing."""
+    workers: int = 1
+    """Worker processes; the output does not depend on it."""
+
+    def validate(self) -> None:
+        """UsageError for options that cannot be combined or are out of range."""
+        if self.val is not None and self.val_fraction is not None:
+            raise UsageError("--val and --val-fraction exclude each other")
+        if self.val_fraction is not None and not 0.0 < self.val_fraction < 1.0:
+            raise UsageError(f"--val-fraction {self.val_fraction}: must be in (0, 1)")
+        if self.samples_per_log is not None and self.samples_per_log < 1:
+            raise UsageError(f"--samples-per-log {self.samples_per_log}: must be at least 1")
+        if not 0.0 < self.tolerance_ms < C.DT * 1000 / 2:
+            raise UsageError(f"--tolerance-ms {self.tolerance_ms}: must be in (0, "
+                             f"{C.DT * 1000 / 2:g}) so that frames 50 ms apart stay distinct")
+        if self.workers < 1:
+            raise UsageError(f"--workers {self.workers}: must be at least 1")
+        for name, folder in (("--train", self.train), ("--val", self.val)):
+            if folder is not None and not folder.is_dir():
+                raise UsageError(f"{name} {folder}: not a folder")
+
+    @property
+    def tolerance_ns(self) -> int:
+        return round(self.tolerance_ms * 1e6)
+
+    def recorded(self) -> dict[str, Any]:
+        """The options as written into dataset.json (paths as given; no worker count)."""
+        out = {k: (str(v) if isinstance(v, Path) else v) for k, v in asdict(self).items()}
+        out.pop("workers")
+        return out
+
+
+ProgressFn = Callable[[int, int, str], None]
+"""progress(logs_done, logs_total, last_log)."""
+
+
+# --- Finding logs ---------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class LogTask:
+    """One log to turn into rows (picklable: sent to a worker)."""
+
+    path: Path
+    rel: str
+    split: str
+    samples_per_log: int | None
+    perception: bool
+    seed: int
+    tolerance_ns: int
+
+
+def find_logs(folder: Path) -> tuple[list[Path], list[Path]]:
+    """(logs, superseded partials) under a folder, sorted: `*.mcap` and `*.mcap.partial`
+    files (a recorder killed mid-run leaves the latter); a partial next to its complete log is
+    superseded."""
+    complete = sorted(folder.rglob("*.mcap"))
+    names = {p.with_name(p.name + PARTIAL_SUFFIX) for p in complete}
+    partial = sorted(folder.rglob("*.mcap" + PARTIAL_SUFFIX))
+    logs = sorted([*complete, *(p for p in partial if p not in names)])
+    return logs, [p for p in partial if p in names]
+
+
+def peek_run_meta(path: Path) -> dict[str, Any]:
+    """The `frtools.run` metadata, read from the start of the file only (it is written first)."""
+    try:
+        with open(path, "rb") as stream:
+            if stream.read(len(MCAP_MAGIC)) != MCAP_MAGIC:
+                raise LogError(f"{path}: not an MCAP file")
+            stream.seek(0)
+            for record in StreamReader(stream, skip_magic=False).records:
+                if isinstance(record, Metadata) and record.name == topics.META_RUN:
+                    return {k: _json_value(v) for k, v in record.metadata.items()}
+                if isinstance(record, Message | Channel | Schema):
+                    break
+    except LogError:
+        raise
+    except Exception as err:  # noqa: BLE001  a torn or foreign file
+        raise LogError(f"{path}: unreadable start of file ({type(err).__name__})") from err
+    raise LogError(f"{path}: no '{topics.META_RUN}' metadata; not an frtools log")
+
+
+def _json_value(text: str) -> Any:
+    try:
+        return json.loads(text)
+    except ValueError:
+        return text
+
+
+def check_run_meta(path: Path, meta: dict[str, Any]) -> tuple[str, str]:
+    """(scene_id, stratum) of a log's run metadata; LogError naming the field if unusable."""
+    version = meta.get("schema_version")
+    if version != C.SCHEMA_VERSION:
+        raise LogError(f"{path}: {topics.META_RUN}.schema_version {version!r} is unknown; "
+                       f"this frtools reads {C.SCHEMA_VERSION}")
+    scene_id, stratum = meta.get("scene_id"), meta.get("stratum")
+    if not isinstance(scene_id, str) or not scene_id:
+        raise LogError(f"{path}: {topics.META_RUN}.scene_id missing")
+    if stratum not in C.STRATA:
+        raise LogError(f"{path}: {topics.META_RUN}.stratum {stratum!r} is not one of "
+                       f"{', '.join(C.STRATA)}")
+    return scene_id, str(stratum)
+
+
+def assign_val_scenes(scenes: dict[str, str], fraction: float) -> set[str]:
+    """Scene ids that go to val: per stratum the first round(fraction * n) scenes (at least one
+    of a stratum with two or more) in a stable hash order of the scene id."""
+    from frtools.seeding import derive_seed
+
+    by_stratum: dict[str, list[str]] = {}
+    for scene_id, stratum in scenes.items():
+        by_stratum.setdefault(stratum, []).append(scene_id)
+    val: set[str] = set()
+    for ids in by_stratum.values():
+        ranked = sorted(ids, key=lambda s: (derive_seed(VAL_SPLIT_SALT, s), s))
+        n_val = round(fraction * len(ranked))
+        if len(ranked) >= 2:
+            n_val = min(max(n_val, 1), len(ranked) - 1)
+        val.update(ranked[:n_val])
+    return val
+
+
+# --- One log --------------------------------------------------------------------------------------
+@dataclass
+class LogResult:
+    """What a worker sends back for one log."""
+
+    task: LogTask
+    record: LogRecord | None = None
+    samples: Samples | None = None
+    frames: PerceptionFrames | None = None
+    error: LogError | None = None
+
+
+def _sha256(path: Path) -> tuple[str, int]:
+    with open(path, "rb") as stream:
+        digest = hashlib.file_digest(stream, "sha256")
+    return digest.hexdigest(), path.stat().st_size
+
+
+def process_log(task: LogTask) -> LogResult:
+    """Read one log and build its rows; a LogError is returned, not raised (the parent decides
+    whether it is fatal)."""
+    try:
+        return _process(task)
+    except LogError as err:
+        return LogResult(task=task, error=err)
+
+
+def _process(task: LogTask) -> LogResult:
+    wanted = [topics.RANGES, topics.RANGES_GT, topics.ODOM]
+    if task.perception:
+        wanted += [topics.DEPTH, topics.RANGES11_GT]
+    sha, size = _sha256(task.path)
+    contents = read_log(task.path, topics_wanted=wanted, sort_messages=False)
+    scene_id, stratum = check_run_meta(task.path, contents.run_meta())
+    contents.require(topics.RANGES, LASER_SCAN)
+    contents.require(topics.ODOM, ODOMETRY)
+    has_gt = topics.RANGES_GT in contents.channels
+    if has_gt:
+        contents.require(topics.RANGES_GT, LASER_SCAN)
+    observed = scan_stream(contents, topics.RANGES)
+    labels = scan_stream(contents, topics.RANGES_GT) if has_gt else observed
+    source = "geometry" if has_gt else "observed"
+    samples = extract_samples(observed=observed, labels=labels, odom=odom_stream(contents),
+                              label_source=source, tolerance_ns=task.tolerance_ns)
+    samples = samples.take(draw(len(samples), task.samples_per_log, seed=task.seed,
+                                log=task.rel, table="samples"))
+    frames: PerceptionFrames | None = None
+    perception: TableCounts | None = None
+    if task.perception:
+        missing = [t for t in (topics.DEPTH, topics.RANGES11_GT, topics.RANGES_GT)
+                   if t not in contents.channels]
+        if missing:
+            n_depth = len(contents.messages.get(topics.DEPTH, []))
+            perception = TableCounts(candidates=n_depth,
+                                     skipped={f"{missing[0]}:missing_topic": n_depth})
+        else:
+            contents.require(topics.DEPTH, IMAGE)
+            contents.require(topics.RANGES11_GT, LASER_SCAN)
+            frames = extract_perception(contents, ranges90=labels, tolerance_ns=task.tolerance_ns)
+            frames = frames.take(draw(len(frames), task.samples_per_log, seed=task.seed,
+                                      log=task.rel, table="perception"))
+            perception = TableCounts(candidates=frames.candidates, valid=frames.valid,
+                                     written=len(frames), skipped=frames.skipped)
+    record = LogRecord(
+        path=task.rel, split=task.split, scene_id=scene_id, stratum=stratum, sha256=sha,
+        size_bytes=size, label_source=source, truncated=contents.truncated,
+        truncation_reason=contents.truncation_reason,
+        samples=TableCounts(candidates=samples.candidates, valid=samples.valid,
+                            written=len(samples), skipped=samples.skipped),
+        perception=perception,
+    )
+    return LogResult(task=task, record=record, samples=samples, frames=frames)
+
+
+def _results(tasks: list[LogTask], workers: int) -> Iterator[LogResult]:
+    """Results in task order; at most 2 x workers logs in flight, so memory stays bounded."""
+    if workers == 1 or len(tasks) <= 1:
+        for task in tasks:
+            yield process_log(task)
+        return
+    with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn")) as pool:
+        window: list[Future[LogResult]] = []
+        pending = iter(tasks)
+        for task in pending:
+            window.append(pool.submit(process_log, task))
+            if len(window) >= 2 * workers:
+                break
+        while window:
+            result = window.pop(0).result()
+            nxt = next(pending, None)
+            if nxt is not None:
+                window.append(pool.submit(process_log, nxt))
+            yield result
+
+
+# --- The build ------------------------------------------------------------------------------------
+@dataclass
+class _Split:
+    samples: io.PartWriter
+    perception: io.PartWriter | None
+    scenes: set[str] = field(default_factory=set)
+
+
+def _plan(options: BuildOptions) -> tuple[Path, list[LogTask], list[SkippedLog]]:
+    """The runs root, the tasks in output order, and the logs left out before reading."""
+    folders = [options.train] + ([options.val] if options.val is not None else [])
+    root = Path(os.path.commonpath([f.resolve() for f in folders]))
+    sources: list[tuple[str, Path]] = [("train", options.train)]
+    if options.val is not None:
+        sources.append(("val", options.val))
+    found: list[tuple[str, Path]] = []
+    skipped: list[SkippedLog] = []
+    for split, folder in sources:
+        logs, superseded = find_logs(folder)
+        if not logs:
+            raise DatasetError(f"{folder}: no logs (*.mcap) found")
+        found += [(split, p) for p in logs]
+        skipped += [SkippedLog(path=p.resolve().relative_to(root).as_posix(), split=split,
+                               reason="superseded by the complete log of the same name")
+                    for p in superseded]
+    if options.val_fraction is not None:
+        scenes: dict[str, str] = {}
+        scene_of: dict[Path, str] = {}
+        kept: list[tuple[str, Path]] = []
+        for split, path in found:
+            try:
+                scene_id, stratum = check_run_meta(path, peek_run_meta(path))
+            except LogError as err:
+                if not options.skip_bad:
+                    raise
+                skipped.append(SkippedLog(path=path.resolve().relative_to(root).as_posix(),
+                                          split=split, reason=str(err)))
+                continue
+            scenes.setdefault(scene_id, stratum)
+            scene_of[path] = scene_id
+            kept.append((split, path))
+        val = assign_val_scenes(scenes, options.val_fraction)
+        found = [("val" if scene_of[p] in val else "train", p) for _, p in kept]
+    found.sort(key=lambda sp: (sp[0] != "train", sp[1]))
+    tasks = [LogTask(path=p, rel=p.resolve().relative_to(root).as_posix(), split=s,
+                     samples_per_log=options.samples_per_log, perception=options.perception,
+                     seed=options.seed, tolerance_ns=options.tolerance_ns) for s, p in found]
+    return root, tasks, skipped
+
+
+def _add(total: dict[str, int], more: dict[str, int]) -> None:
+    for key, n in more.items():
+        total[key] = total.get(key, 0) + n
+
+
+def _write_all(options: BuildOptions, tmp: Path, root: Path, tasks: list[LogTask],
+               manifest: Manifest, progress: ProgressFn | None) -> None:
+    splits: dict[str, _Split] = {}
+    for name in manifest.splits:
+        perception = None
+        if options.perception:
+            perception = io.PartWriter(tmp / "perception" / name, schema=PERCEPTION,
+                                       row_group_rows=io.PERCEPTION_ROW_GROUP,
+                                       part_rows=io.PERCEPTION_PART_ROWS, relative_to=tmp)
+        splits[name] = _Split(samples=io.PartWriter(tmp / name, schema=SAMPLES,
+                                                    row_group_rows=io.SAMPLES_ROW_GROUP,
+                                                    part_rows=io.SAMPLES_PART_ROWS,
+                                                    relative_to=tmp),
+                              perception=perception)
+    for split in splits.values():
+        split.samples.__enter__()
+        if split.perception is not None:
+            split.perception.__enter__()
+    scene_split: dict[str, tuple[str, str]] = {}
+    try:
+        for done, result in enumerate(_results(tasks, options.workers), start=1):
+            task = result.task
+            if result.error is not None:
+                if not options.skip_bad:
+                    raise result.error
+                manifest.skipped_logs.append(SkippedLog(path=task.rel, split=task.split,
+                                                        reason=str(result.error)))
+            else:
+                assert result.record is not None and result.samples is not None
+                record, samples = result.record, result.samples
+                other = scene_split.setdefault(record.scene_id, (task.split, task.rel))
+                if other[0] != task.split:
+                    raise DatasetError(f"{task.path}: scene {record.scene_id} is also in "
+                                       f"{other[0]} ({other[1]}); splits must be scene-disjoint")
+                split = splits[task.split]
+                summary = manifest.splits[task.split]
+                split.samples.write(io.samples_table(samples, log=record.path,
+                                                     scene_id=record.scene_id,
+                                                     stratum=record.stratum))
+                if result.frames is not None and split.perception is not None:
+                    split.perception.write(io.perception_table(
+                        result.frames, log=record.path, scene_id=record.scene_id,
+                        stratum=record.stratum))
+                    summary.perception_frames += len(result.frames)
+                counts = {"samples": len(samples), "encounter": int(samples.encounter.sum()),
+                          "trigger": int(samples.trigger.sum())}
+                summary.labels.add(**counts)
+                summary.strata.setdefault(record.stratum, LabelCounts()).add(**counts)
+                summary.label_sources[record.label_source] = (
+                    summary.label_sources.get(record.label_source, 0) + len(samples))
+                summary.logs += 1
+                split.scenes.add(record.scene_id)
+                manifest.logs.append(record)
+                if record.truncated:
+                    manifest.truncated_logs.append(record.path)
+                _add(manifest.skipped_anchors, record.samples.skipped)
+                if record.perception is not None:
+                    _add(manifest.skipped_perception, record.perception.skipped)
+            if progress is not None:
+                progress(done, len(tasks), task.rel)
+    finally:
+        for split in splits.values():
+            split.samples.close()
+            if split.perception is not None:
+                split.perception.close()
+    for name, split in splits.items():
+        summary = manifest.splits[name]
+        summary.scenes = len(split.scenes)
+        summary.parts = list(split.samples.parts)
+        summary.perception_parts = [] if split.perception is None else list(split.perception.parts)
+        summary.strata = dict(sorted(summary.strata.items()))
+    manifest.skipped_anchors = dict(sorted(manifest.skipped_anchors.items()))
+    manifest.skipped_perception = dict(sorted(manifest.skipped_perception.items()))
+
+
+def _temp_dir(out: Path) -> Path:
+    """A fresh build folder next to `out`; stale ones of dead builds are removed."""
+    out.parent.mkdir(parents=True, exist_ok=True)
+    prefix = f".{out.name}.building-"
+    for stale in out.parent.glob(prefix + "*"):
+        try:
+            pid = int(stale.name[len(prefix):])
+            os.kill(pid, 0)
+        except (ValueError, ProcessLookupError):
+            shutil.rmtree(stale, ignore_errors=True)
+        except PermissionError:
+            pass  # a live build of another user
+    tmp = out.parent / f"{prefix}{os.getpid()}"
+    shutil.rmtree(tmp, ignore_errors=True)
+    tmp.mkdir()
+    return tmp
+
+
+def _replace(tmp: Path, out: Path) -> None:
+    """Move the finished folder into place; an old dataset there is replaced."""
+    if out.exists():
+        if not (out / MANIFEST_NAME).is_file() and any(out.iterdir()):
+            raise DatasetError(f"{out}: exists and is not a dataset; not overwriting it")
+        old = out.parent / f".{out.name}.old-{os.getpid()}"
+        os.replace(out, old)
+        os.replace(tmp, out)
+        shutil.rmtree(old, ignore_errors=True)
+    else:
+        os.replace(tmp, out)
+
+
+def build_dataset(options: BuildOptions, *, progress: ProgressFn | None = None) -> Manifest:
+    """Build the dataset folder `options.out` and return its manifest.
+
+    Raises UsageError for bad options, LogError naming the file and topic for a bad log (unless
+    `skip_bad`), DatasetError for splits that share a scene or an output that is not a dataset.
+    """
+    options.validate()
+    out = options.out
+    if out.exists() and not (out / MANIFEST_NAME).is_file() and any(out.iterdir()):
+        raise DatasetError(f"{out}: exists and is not a dataset; not overwriting it")
+    root, tasks, skipped = _plan(options)
+    manifest = new_manifest(options=options.recorded(), runs_root=str(root))
+    manifest.skipped_logs.extend(skipped)
+    tmp = _temp_dir(out)
+    try:
+        _write_all(options, tmp, root, tasks, manifest, progress)
+        manifest.skipped_logs.sort(key=lambda s: (s.split != "train", s.path))
+        # The manifest is written last: a folder without it is not a finished dataset.
+        (tmp / MANIFEST_NAME).write_text(manifest.to_json())
+        _replace(tmp, out)
+    finally:
+        if tmp.exists():
+            shutil.rmtree(tmp, ignore_errors=True)
+    return manifest

@@ -1,0 +1,239 @@
+"""Reading and writing a dataset folder: manifest, sample tables, perception tables.
+
+Writing is deterministic: rows arrive in a fixed order, row groups have a fixed size (the last
+of a part excepted), compression is zstd at a fixed level, and nothing time-dependent goes into
+the file, so the same logs and options give byte-identical Parquet files.
+
+Reading returns one-chunk Arrow tables, so that `frtools.dataset.schema.as_numpy(table,
+"history")` is a zero-copy (N, 5, 90) float32 view.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from types import TracebackType
+from typing import Any
+
+import numpy as np
+import pyarrow as pa
+import pyarrow.parquet as pq
+
+from frtools import constants as C
+from frtools.dataset.manifest import MANIFEST_NAME, SPLITS, Manifest
+from frtools.dataset.samples import PerceptionFrames, Samples
+from frtools.dataset.schema import PERCEPTION, SAMPLES
+from frtools.errors import DatasetError
+
+COMPRESSION = "zstd"
+COMPRESSION_LEVEL = 1
+"""Fast and deterministic for a given library version; ranges compress about 2x at any level."""
+SAMPLES_ROW_GROUP = 1024
+"""Rows per row group of a sample table (~5.6 MB uncompressed)."""
+SAMPLES_PART_ROWS = 64 * SAMPLES_ROW_GROUP
+PERCEPTION_ROW_GROUP = 128
+"""Rows per row group of a perception table (~7.5 MB uncompressed: a depth image is 57.6 kB)."""
+PERCEPTION_PART_ROWS = 32 * PERCEPTION_ROW_GROUP
+STRING_COLUMNS = ["log", "scene_id", "stratum", "label_source"]
+
+
+def _fixed(values: np.ndarray[Any, Any], size: int) -> pa.FixedSizeListArray:
+    """(N, ...) float32 -> fixed_size_list<float32, size> without copying."""
+    flat = pa.array(np.ascontiguousarray(values, dtype=np.float32).reshape(-1))
+    return pa.FixedSizeListArray.from_arrays(flat, size)
+
+
+def samples_table(samples: Samples, *, log: str, scene_id: str, stratum: str) -> pa.Table:
+    """The SAMPLES rows of one log."""
+    n = len(samples)
+    return pa.Table.from_arrays([
+        pa.array([log] * n, pa.string()), pa.array([scene_id] * n, pa.string()),
+        pa.array([stratum] * n, pa.string()), pa.array(samples.t_ns, pa.int64()),
+        _fixed(samples.history, C.HISTORY * C.J), _fixed(samples.context, C.CONTEXT_DIM),
+        _fixed(samples.future, C.K * C.J), pa.array(samples.encounter, pa.bool_()),
+        pa.array(samples.trigger, pa.bool_()), pa.array([samples.label_source] * n, pa.string()),
+        _fixed(samples.pose, 3),
+    ], schema=SAMPLES)
+
+
+def perception_table(frames: PerceptionFrames, *, log: str, scene_id: str, stratum: str
+                     ) -> pa.Table:
+    """The PERCEPTION rows of one log."""
+    n = len(frames)
+    return pa.Table.from_arrays([
+        pa.array([log] * n, pa.string()), pa.array([scene_id] * n, pa.string()),
+        pa.array([stratum] * n, pa.string()), pa.array(frames.t_ns, pa.int64()),
+        _fixed(frames.depth, C.CAM_HEIGHT * C.CAM_WIDTH), _fixed(frames.ranges11, C.J11),
+        _fixed(frames.ranges90, C.J),
+    ], schema=PERCEPTION)
+
+
+class PartWriter:
+    """Writes one table as `part-00000.parquet`, `part-00001.parquet`, ... in a folder.
+
+    Rows are buffered until a full row group is available, so row groups have exactly
+    `row_group_rows` rows whatever the sizes of the pieces written; memory stays below one
+    row group plus the piece being written.
+    """
+
+    def __init__(self, folder: Path, *, schema: pa.Schema, row_group_rows: int,
+                 part_rows: int, relative_to: Path) -> None:
+        self.folder = folder
+        self.schema = schema
+        self.row_group_rows = row_group_rows
+        self.part_rows = part_rows
+        self.relative_to = relative_to
+        self.parts: list[str] = []
+        self.rows = 0
+        self._pending: list[pa.Table] = []
+        self._pending_rows = 0
+        self._writer: pq.ParquetWriter | None = None
+        self._part_rows = 0
+
+    def __enter__(self) -> PartWriter:
+        self.folder.mkdir(parents=True, exist_ok=True)
+        return self
+
+    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
+                 tb: TracebackType | None) -> None:
+        self.close(flush=exc_type is None)
+
+    def write(self, table: pa.Table) -> None:
+        """Queue rows; full row groups are written at once."""
+        if table.num_rows == 0:
+            return
+        self._pending.append(table)
+        self._pending_rows += table.num_rows
+        if self._pending_rows >= self.row_group_rows:
+            merged = pa.concat_tables(self._pending)
+            full = (merged.num_rows // self.row_group_rows) * self.row_group_rows
+            for start in range(0, full, self.row_group_rows):
+                self._write_group(merged.slice(start, self.row_group_rows))
+            rest = merged.slice(full)
+            self._pending = [rest] if rest.num_rows else []
+            self._pending_rows = rest.num_rows
+
+    def _write_group(self, group: pa.Table) -> None:
+        if self._writer is None:
+            path = self.folder / f"part-{len(self.parts):05d}.parquet"
+            self._writer = pq.ParquetWriter(
+                path, self.schema, compression=COMPRESSION, compression_level=COMPRESSION_LEVEL,
+                use_dictionary=STRING_COLUMNS, write_statistics=["t_ns", *STRING_COLUMNS],
+            )
+            self.parts.append(path.relative_to(self.relative_to).as_posix())
+            self._part_rows = 0
+        self._writer.write_table(group, row_group_size=self.row_group_rows)
+        self._part_rows += group.num_rows
+        self.rows += group.num_rows
+        if self._part_rows >= self.part_rows:
+            self._writer.close()
+            self._writer = None
+
+    def close(self, *, flush: bool = True) -> None:
+        """Write the last, shorter row group and finish the open part."""
+        if flush and self._pending_rows:
+            self._write_group(pa.concat_tables(self._pending))
+        self._pending, self._pending_rows = [], 0
+        if self._writer is not None:
+            self._writer.close()
+            self._writer = None
+
+
+# --- Reading -------------------------------------------------------------------------------------
+def read_manifest(dataset_dir: Path | str) -> dict[str, Any]:
+    """dataset.json as a dict; DatasetError naming the file if it is missing, unreadable or of
+    another schema version."""
+    path = Path(dataset_dir) / MANIFEST_NAME
+    try:
+        data = json.loads(path.read_text())
+    except FileNotFoundError:
+        raise DatasetError(f"{path}: missing; not a finished dataset") from None
+    except (OSError, json.JSONDecodeError) as err:
+        raise DatasetError(f"{path}: unreadable manifest ({err})") from err
+    version = data.get("schema_version") if isinstance(data, dict) else None
+    if version != C.SCHEMA_VERSION:
+        raise DatasetError(f"{path}: schema_version {version!r}, this frtools reads "
+                           f"{C.SCHEMA_VERSION}")
+    return data  # type: ignore[no-any-return]
+
+
+def load_manifest(dataset_dir: Path | str) -> Manifest:
+    """dataset.json as the typed Manifest."""
+    return Manifest.from_dict(read_manifest(dataset_dir))
+
+
+def _split_entry(manifest: dict[str, Any], split: str, where: Path) -> dict[str, Any]:
+    if split not in SPLITS:
+        raise DatasetError(f"{where}: unknown split {split!r} (train or val)")
+    return manifest["splits"][split]  # type: ignore[no-any-return]
+
+
+def read_split(dataset_dir: Path | str, split: str, *,
+               columns: list[str] | None = None) -> pa.Table:
+    """The SAMPLES table of a split ('train' or 'val') as one-chunk columns."""
+    root = Path(dataset_dir)
+    entry = _split_entry(read_manifest(root), split, root)
+    return read_parts(root, entry["parts"], schema=SAMPLES, columns=columns)
+
+
+def read_perception(dataset_dir: Path | str, split: str, *,
+                    columns: list[str] | None = None) -> pa.Table:
+    """The PERCEPTION table of a split as one-chunk columns (empty without --perception)."""
+    root = Path(dataset_dir)
+    entry = _split_entry(read_manifest(root), split, root)
+    return read_parts(root, entry["perception_parts"], schema=PERCEPTION, columns=columns)
+
+
+def read_parts(root: Path, parts: list[str], *, schema: pa.Schema,
+               columns: list[str] | None = None) -> pa.Table:
+    """Concatenate Parquet parts into a table whose columns are single chunks.
+
+    Fixed-size-list columns are copied part by part into one preallocated buffer, so peak memory
+    is the table plus one part, and numpy views of the result need no further copy.
+    """
+    names = list(schema.names) if columns is None else list(columns)
+    unknown = [n for n in names if n not in schema.names]
+    if unknown:
+        raise DatasetError(f"{root}: unknown column(s) {', '.join(unknown)}")
+    fields = [schema.field(n) for n in names]
+    files = [root / p for p in parts]
+    total = 0
+    for path in files:
+        if not path.is_file():
+            raise DatasetError(f"{path}: missing part of the dataset")
+        meta = pq.read_metadata(path)
+        version = (meta.schema.to_arrow_schema().metadata or {}).get(b"frtools.schema_version")
+        if version != str(C.SCHEMA_VERSION).encode():
+            raise DatasetError(f"{path}: schema_version {version!r}, this frtools reads "
+                               f"{C.SCHEMA_VERSION}")
+        total += meta.num_rows
+    buffers: dict[str, np.ndarray[Any, Any]] = {
+        f.name: np.empty(total * f.type.list_size, dtype=np.float32)
+        for f in fields if pa.types.is_fixed_size_list(f.type)}
+    others: dict[str, list[pa.Array]] = {f.name: [] for f in fields if f.name not in buffers}
+    row = 0
+    for path in files:
+        try:
+            part = pq.read_table(path, columns=names)
+        except (OSError, pa.ArrowException) as err:
+            raise DatasetError(f"{path}: unreadable part ({err})") from err
+        n = part.num_rows
+        for name, buf in buffers.items():
+            at = row * schema.field(name).type.list_size
+            for chunk in part.column(name).chunks:
+                values = chunk.flatten().to_numpy(zero_copy_only=False)
+                buf[at: at + len(values)] = values
+                at += len(values)
+        for name, chunks in others.items():
+            chunks.extend(part.column(name).chunks)
+        row += n
+    arrays: list[pa.Array] = []
+    for f in fields:
+        if f.name in buffers:
+            arrays.append(pa.FixedSizeListArray.from_arrays(pa.array(buffers[f.name]),
+                                                            f.type.list_size))
+        elif others[f.name]:
+            arrays.append(pa.concat_arrays(others[f.name]))
+        else:
+            arrays.append(pa.array([], f.type))
+    return pa.Table.from_arrays(arrays, schema=pa.schema(fields, metadata=schema.metadata))

@@ -1,0 +1,156 @@
+"""dataset.json: the typed manifest of a dataset folder (DESIGN.md section 5).
+
+It carries the schema version, the constants the labels were computed with, the build options,
+per-split and per-stratum counts with label rates, every source log with its sha256, and what
+was skipped and why. It holds no wall-clock time, so the same build writes the same manifest.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import asdict, dataclass, field
+from typing import Any
+
+from frtools import __version__
+from frtools import constants as C
+
+MANIFEST_NAME = "dataset.json"
+SPLITS = ("train", "val")
+
+
+def contract_constants() -> dict[str, Any]:
+    """The constants that define the tables' contents (recorded so a reader can check them)."""
+    return {
+        "R_MAX": C.R_MAX, "J": C.J, "J11": C.J11, "K": C.K, "DT": C.DT, "HISTORY": C.HISTORY,
+        "CONTEXT_DIM": C.CONTEXT_DIM, "CENTER": [C.CENTER.start, C.CENTER.stop],
+        "BEARINGS_DEG": [float(C.BEARINGS_DEG[0]), float(C.BEARINGS_DEG[-1])],
+        "BEARINGS11_DEG": [float(C.BEARINGS11_DEG[0]), float(C.BEARINGS11_DEG[-1])],
+        "ENCOUNTER_RANGE": C.ENCOUNTER_RANGE, "TRIGGER_CENTER": C.TRIGGER_CENTER,
+        "TRIGGER_OVERALL": C.TRIGGER_OVERALL, "VEL_CLIP": C.VEL_CLIP, "RATE_CLIP": C.RATE_CLIP,
+        "TAU_CLIP": C.TAU_CLIP, "CAM_WIDTH": C.CAM_WIDTH, "CAM_HEIGHT": C.CAM_HEIGHT,
+    }
+
+
+@dataclass
+class LabelCounts:
+    """Samples and positive labels of one group (a split or a stratum)."""
+
+    samples: int = 0
+    encounter: int = 0
+    trigger: int = 0
+    encounter_rate: float = 0.0
+    trigger_rate: float = 0.0
+
+    def add(self, *, samples: int, encounter: int, trigger: int) -> None:
+        """Add rows and refresh the rates."""
+        self.samples += samples
+        self.encounter += encounter
+        self.trigger += trigger
+        self.encounter_rate = self.encounter / self.samples if self.samples else 0.0
+        self.trigger_rate = self.trigger / self.samples if self.samples else 0.0
+
+
+@dataclass
+class SplitSummary:
+    """One split: its counts, strata and Parquet parts (paths relative to the dataset)."""
+
+    logs: int = 0
+    scenes: int = 0
+    labels: LabelCounts = field(default_factory=LabelCounts)
+    strata: dict[str, LabelCounts] = field(default_factory=dict)
+    label_sources: dict[str, int] = field(default_factory=dict)
+    parts: list[str] = field(default_factory=list)
+    perception_frames: int = 0
+    perception_parts: list[str] = field(default_factory=list)
+
+
+@dataclass
+class TableCounts:
+    """What became of one log's candidates for one table."""
+
+    candidates: int = 0
+    """Anchor frames (samples) or depth frames (perception) in the log."""
+    valid: int = 0
+    """Candidates with complete, clean inputs and labels."""
+    written: int = 0
+    """Rows written (valid, or the --samples-per-log draw from them)."""
+    skipped: dict[str, int] = field(default_factory=dict)
+    """'<topic>:<reason>' -> candidates skipped for it; valid + sum(skipped) == candidates."""
+
+
+@dataclass
+class LogRecord:
+    """One source log that contributed to the dataset."""
+
+    path: str
+    """Relative to `Manifest.runs_root`, POSIX separators."""
+    split: str
+    scene_id: str
+    stratum: str
+    sha256: str
+    size_bytes: int
+    label_source: str
+    truncated: bool
+    truncation_reason: str
+    samples: TableCounts
+    perception: TableCounts | None = None
+
+
+@dataclass
+class SkippedLog:
+    """A log left out entirely (only with --skip-bad, or a superseded partial file)."""
+
+    path: str
+    split: str
+    reason: str
+
+
+@dataclass
+class Manifest:
+    """The content of dataset.json."""
+
+    schema_version: int
+    frtools_version: str
+    constants: dict[str, Any]
+    options: dict[str, Any]
+    runs_root: str
+    splits: dict[str, SplitSummary]
+    logs: list[LogRecord]
+    truncated_logs: list[str]
+    """Paths of logs read only up to their last complete chunk (recorder killed)."""
+    skipped_logs: list[SkippedLog]
+    skipped_anchors: dict[str, int]
+    """Totals over all logs of LogRecord.samples.skipped."""
+    skipped_perception: dict[str, int]
+
+    def to_json(self) -> str:
+        """Stable, indented JSON (sorted keys)."""
+        return json.dumps(asdict(self), indent=2, sort_keys=True) + "\n"
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> Manifest:
+        """Rebuild the typed manifest from its JSON form."""
+        def counts(d: dict[str, Any]) -> LabelCounts:
+            return LabelCounts(**d)
+
+        def split(d: dict[str, Any]) -> SplitSummary:
+            return SplitSummary(**{**d, "labels": counts(d["labels"]),
+                                   "strata": {k: counts(v) for k, v in d["strata"].items()}})
+
+        def log(d: dict[str, Any]) -> LogRecord:
+            perception = d.get("perception")
+            return LogRecord(**{**d, "samples": TableCounts(**d["samples"]),
+                                "perception": None if perception is None
+                                else TableCounts(**perception)})
+
+        return cls(**{**data, "splits": {k: split(v) for k, v in data["splits"].items()},
+                      "logs": [log(d) for d in data["logs"]],
+                      "skipped_logs": [SkippedLog(**d) for d in data["skipped_logs"]]})
+
+
+def new_manifest(*, options: dict[str, Any], runs_root: str) -> Manifest:
+    """An empty manifest for a build with these options."""
+    return Manifest(schema_version=C.SCHEMA_VERSION, frtools_version=__version__,
+                    constants=contract_constants(), options=options, runs_root=runs_root,
+                    splits={s: SplitSummary() for s in SPLITS}, logs=[], truncated_logs=[],
+                    skipped_logs=[], skipped_anchors={}, skipped_perception={})
