@@ -230,6 +230,17 @@ def test_bind_rejects_a_foreign_timestep() -> None:
         robot.bind(model, mujoco.MjData(model))
 
 
+def test_an_unstable_simulation_is_an_error_not_a_silent_reset(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.chdir(tmp_path)  # MuJoCo writes its warning to MUJOCO_LOG.TXT in the cwd
+    robot = Go2Robot()
+    model, data = flat_world(robot)
+    robot.reset(model, data, x=3.0, y=0.0, yaw=0.0)
+    data.qvel[6] = np.nan  # MuJoCo would reset the data and put the robot back at the origin
+    with pytest.raises(SimError, match="unstable"):
+        robot.step(model, data, np.zeros(3))
+
+
 def test_unbound_robot_says_so() -> None:
     robot = Go2Robot()
     with pytest.raises(SimError, match="bind"):
