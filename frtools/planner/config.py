@@ -1,0 +1,188 @@
+"""The planner's open values (pipelines/planner.toml) as a frozen, typed config.
+
+Every key of the TOML file is required and unknown keys are rejected, so a typo cannot silently
+fall back to a default; the reasons for each value are comments in the TOML file.
+"""
+
+from __future__ import annotations
+
+import tomllib
+from dataclasses import dataclass, fields
+from pathlib import Path
+from typing import Any
+
+from frtools.errors import ConfigError
+
+DEFAULT_PATH = Path(__file__).resolve().parents[2] / "pipelines" / "planner.toml"
+"""pipelines/planner.toml of the source tree (the package is installed editable)."""
+
+
+@dataclass(frozen=True)
+class SpeedConfig:
+    """Speed selection along a heading."""
+
+    window_half_deg: float
+    """Half-width of the radial window around a heading for c_mk, degrees."""
+    proximity_speed_factor: float
+    """Speed factor along a heading flagged with predicted proximity."""
+    risk_speed_slowdown: float
+    """Active risk q caps the speed at VX_MAX * (1 - slowdown * q)."""
+    goal_speed_gain: float
+    """v <= gain * distance to goal, 1/s."""
+    realign_speed_mps: float
+    """Translation speed cap while realigning toward a goal outside the field."""
+    current_proximity_m: float
+    """Current corridor clearance at or below which braking is requested, metres."""
+
+
+@dataclass(frozen=True)
+class YawConfig:
+    """The goal-alignment yaw rule."""
+
+    yaw_gain: float
+    """wz = gain * goal bearing (rad/s per rad)."""
+    wz_max_rps: float
+    """Yaw-rate limit, rad/s."""
+    heading_blend: float
+    """Share of the chosen heading in the yaw aim (the rest is the goal bearing)."""
+
+
+@dataclass(frozen=True)
+class RateLimits:
+    """Command rate limits, applied per 0.05 s tick."""
+
+    ax_accel: float
+    """Forward acceleration, m/s^2."""
+    ax_decel: float
+    """Forward deceleration, m/s^2."""
+    ay: float
+    """Lateral acceleration, m/s^2."""
+    ayaw: float
+    """Yaw acceleration, rad/s^2."""
+
+
+@dataclass(frozen=True)
+class UtilityWeights:
+    """Weights and scales of the candidate utility."""
+
+    w_goal: float
+    w_clearance: float
+    clearance_cap_m: float
+    w_risk: float
+    w_side: float
+    side_scale_m: float
+    side_memory_s: float
+    w_proximity_term: float
+    w_trend: float
+    w_proximity_flag: float
+    w_yield: float
+    w_heading_change: float
+    w_command_change: float
+
+
+@dataclass(frozen=True)
+class RiskConfig:
+    """Analytic risk of a range field (persistence, kalman, oracle)."""
+
+    analytic_scale_m: float
+    """Sigmoid scale around the encounter range, metres."""
+    analytic_threshold: float
+    """Risk at or above this is active."""
+
+
+@dataclass(frozen=True)
+class KalmanConfig:
+    """Noise and association of the Cartesian Kalman rollout."""
+
+    meas_sigma_m: float
+    accel_sigma_mps2: float
+    init_vel_sigma_mps: float
+    gate_m: float
+    max_speed_mps: float
+    segment_gap_m: float
+
+
+@dataclass(frozen=True)
+class PerturbConfig:
+    """Seeded command perturbations of the data-collection mode."""
+
+    hold_s: float
+    probability: float
+    dvx_mps: float
+    dvy_mps: float
+    dwz_rps: float
+    speed_relax: float
+
+
+@dataclass(frozen=True)
+class PlannerConfig:
+    """Everything pipelines/planner.toml holds."""
+
+    speed: SpeedConfig
+    yaw: YawConfig
+    rate_limits: RateLimits
+    utility: UtilityWeights
+    risk: RiskConfig
+    kalman: KalmanConfig
+    perturb: PerturbConfig
+    source: str = ""
+    """The file it was read from (for messages and run metadata)."""
+
+
+_SECTIONS: dict[str, type] = {
+    "speed": SpeedConfig, "yaw": YawConfig, "rate_limits": RateLimits,
+    "utility": UtilityWeights, "risk": RiskConfig, "kalman": KalmanConfig,
+    "perturb": PerturbConfig,
+}
+
+
+def _section(path: Path, name: str, cls: type, table: Any) -> Any:
+    if not isinstance(table, dict):
+        raise ConfigError(f"{path}: [{name}] must be a table")
+    names = [f.name for f in fields(cls)]
+    unknown = sorted(set(table) - set(names))
+    if unknown:
+        raise ConfigError(f"{path}: unknown key {name}.{unknown[0]}")
+    missing = [n for n in names if n not in table]
+    if missing:
+        raise ConfigError(f"{path}: missing key {name}.{missing[0]}")
+    values = {}
+    for key in names:
+        value = table[key]
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            raise ConfigError(f"{path}: {name}.{key} must be a number, got {value!r}")
+        values[key] = float(value)
+    return cls(**values)
+
+
+def load_planner_config(path: str | Path | None = None) -> PlannerConfig:
+    """Read and check a planner TOML file (default: pipelines/planner.toml).
+
+    Raises ConfigError naming the file and the key on a missing, unknown or non-numeric key.
+    """
+    path = Path(path) if path is not None else DEFAULT_PATH
+    try:
+        data = tomllib.loads(path.read_text())
+    except FileNotFoundError as err:
+        raise ConfigError(f"{path}: planner config not found") from err
+    except tomllib.TOMLDecodeError as err:
+        raise ConfigError(f"{path}: not valid TOML ({err})") from err
+    unknown = sorted(set(data) - set(_SECTIONS))
+    if unknown:
+        raise ConfigError(f"{path}: unknown section [{unknown[0]}]")
+    missing = [s for s in _SECTIONS if s not in data]
+    if missing:
+        raise ConfigError(f"{path}: missing section [{missing[0]}]")
+    sections = {name: _section(path, name, cls, data[name]) for name, cls in _SECTIONS.items()}
+    return PlannerConfig(**sections, source=str(path))
+
+
+_DEFAULT: PlannerConfig | None = None
+
+
+def default_config() -> PlannerConfig:
+    """pipelines/planner.toml, read once per process."""
+    global _DEFAULT
+    if _DEFAULT is None:
+        _DEFAULT = load_planner_config()
+    return _DEFAULT

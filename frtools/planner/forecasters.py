@@ -1,0 +1,193 @@
+"""The four forecasters the planner compares (DESIGN.md section 8), behind one interface.
+
+`forecast(history (B, 5, 90), context (B, 6), current (B, 90), privileged=None, poses=None)
+ -> (ranges (B, 10, 90) float32 metres in (0, 6], risk (B,) float32 in [0, 1])`
+
+- persistence: the current field repeated; analytic risk.
+- kalman: causal Cartesian Kalman rollout of the observed end points (frtools/planner/kalman.py);
+  analytic risk of its field.
+- futureray: the trained predictor (a train checkpoint or its ONNX export); its risk head, with
+  the risk threshold chosen in training.
+- oracle: PRIVILEGED. Obstacles at their future positions (scene geometry), cast from the current
+  pose; analytic risk. An upper bound for diagnostics, never an online method in a comparison.
+
+`poses` (B, HISTORY, 3) are the odometry poses (world x, y, yaw) of the history frames, oldest
+first: kalman uses them for ego-motion compensation (without them it assumes constant body
+velocity from the context), oracle needs the last one. Analytic risk is
+sigmoid((1.65 m - field minimum) / 0.15 m) (planner.analytic_risk; pipelines/planner.toml [risk]).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Protocol
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from frtools import constants as C
+from frtools.errors import UsageError
+from frtools.planner.config import PlannerConfig, default_config
+from frtools.planner.kalman import kalman_forecast, poses_from_context, relative_poses
+from frtools.planner.planner import analytic_risk
+from frtools.sim.control import Privileged
+
+FORECASTERS = ("persistence", "kalman", "futureray", "oracle")
+"""Names accepted by make_forecaster (and `frtools record --forecaster`)."""
+
+
+class Forecaster(Protocol):
+    """What the planner needs from a forecaster."""
+
+    name: str
+    privileged: bool
+    """True only for the oracle."""
+    risk_threshold: float
+    """Risk at or above this is active in the planner."""
+
+    def forecast(self, history: ArrayLike, context: ArrayLike, current: ArrayLike,
+                 privileged: list[Privileged] | None = None, *,
+                 poses: ArrayLike | None = None) -> tuple[NDArray[np.float32],
+                                                          NDArray[np.float32]]:
+        """(B, 5, 90), (B, 6), (B, 90) -> ranges (B, 10, 90), risk (B,)."""
+
+
+def _check(history: ArrayLike, context: ArrayLike,
+           current: ArrayLike) -> tuple[NDArray[np.float32], NDArray[np.float32],
+                                        NDArray[np.float32]]:
+    h = np.asarray(history, dtype=np.float32)
+    c = np.asarray(context, dtype=np.float32)
+    r = np.asarray(current, dtype=np.float32)
+    b = h.shape[0] if h.ndim == 3 else -1
+    if h.shape != (b, C.HISTORY, C.J) or c.shape != (b, C.CONTEXT_DIM) or r.shape != (b, C.J):
+        raise UsageError(f"forecast() wants history (B, {C.HISTORY}, {C.J}), context "
+                         f"(B, {C.CONTEXT_DIM}), current (B, {C.J}); got {h.shape}, {c.shape}, "
+                         f"{r.shape}")
+    return h, c, r
+
+
+class PersistenceForecaster:
+    """The current field repeated over the horizon; analytic risk."""
+
+    name = "persistence"
+    privileged = False
+
+    def __init__(self, config: PlannerConfig) -> None:
+        self.config = config
+        self.risk_threshold = config.risk.analytic_threshold
+
+    def forecast(self, history: ArrayLike, context: ArrayLike, current: ArrayLike,
+                 privileged: list[Privileged] | None = None, *,
+                 poses: ArrayLike | None = None) -> tuple[NDArray[np.float32],
+                                                          NDArray[np.float32]]:
+        """Repeat `current` K times."""
+        _, _, r = _check(history, context, current)
+        ranges = np.repeat(r[:, None, :], C.K, axis=1)
+        return ranges, analytic_risk(ranges, config=self.config)
+
+
+class KalmanForecaster:
+    """Causal Cartesian Kalman rollout (frtools/planner/kalman.py); analytic risk."""
+
+    name = "kalman"
+    privileged = False
+
+    def __init__(self, config: PlannerConfig) -> None:
+        self.config = config
+        self.risk_threshold = config.risk.analytic_threshold
+
+    def forecast(self, history: ArrayLike, context: ArrayLike, current: ArrayLike,
+                 privileged: list[Privileged] | None = None, *,
+                 poses: ArrayLike | None = None) -> tuple[NDArray[np.float32],
+                                                          NDArray[np.float32]]:
+        """Track the window's end points and roll them out K steps."""
+        h, c, _ = _check(history, context, current)
+        if poses is None:
+            rel = poses_from_context(c)
+            wz = np.zeros(h.shape[0])
+        else:
+            p = np.asarray(poses, dtype=np.float64)
+            if p.shape != (h.shape[0], C.HISTORY, 3):
+                raise UsageError(f"kalman: poses must be (B, {C.HISTORY}, 3); got {p.shape}")
+            rel = relative_poses(p)
+            wz = -rel[:, -2, 2] / C.DT  # yaw of the previous frame relative to now
+        twist = np.stack([c[:, 0].astype(np.float64), c[:, 1].astype(np.float64), wz], axis=-1)
+        ranges = kalman_forecast(h, rel_poses=rel, twist=twist, config=self.config.kalman)
+        return ranges, analytic_risk(ranges, config=self.config)
+
+
+class FutureRayForecaster:
+    """The trained predictor; its risk head and the risk threshold chosen in training."""
+
+    name = "futureray"
+    privileged = False
+
+    def __init__(self, model_path: str | Path) -> None:
+        from frtools.train.checkpoint import load_predictor  # torch only when asked for
+
+        self.loaded = load_predictor(model_path)
+        self.model_path = Path(model_path)
+        self.risk_threshold = float(self.loaded.risk_threshold)
+
+    def forecast(self, history: ArrayLike, context: ArrayLike, current: ArrayLike,
+                 privileged: list[Privileged] | None = None, *,
+                 poses: ArrayLike | None = None) -> tuple[NDArray[np.float32],
+                                                          NDArray[np.float32]]:
+        """Run the model on (history, context)."""
+        h, c, _ = _check(history, context, current)
+        ranges, risk = self.loaded.predict(h, c)
+        ranges = np.clip(np.asarray(ranges, dtype=np.float32), 1e-3, C.R_MAX)
+        return ranges, np.clip(np.asarray(risk, dtype=np.float32).reshape(-1), 0.0, 1.0)
+
+
+class OracleForecaster:
+    """PRIVILEGED upper bound: future obstacle positions cast from the current pose."""
+
+    name = "oracle"
+    privileged = True
+
+    def __init__(self, config: PlannerConfig) -> None:
+        self.config = config
+        self.risk_threshold = config.risk.analytic_threshold
+
+    def forecast(self, history: ArrayLike, context: ArrayLike, current: ArrayLike,
+                 privileged: list[Privileged] | None = None, *,
+                 poses: ArrayLike | None = None) -> tuple[NDArray[np.float32],
+                                                          NDArray[np.float32]]:
+        """planar_ranges of each scene at t + k DT from the last pose of `poses`."""
+        from frtools.sim.geometry import planar_ranges
+
+        h, _, _ = _check(history, context, current)
+        b = h.shape[0]
+        if privileged is None or len(privileged) != b or poses is None:
+            raise UsageError("the oracle forecaster needs privileged scene state and poses for "
+                             "every batch element (it is a privileged diagnostic)")
+        p = np.asarray(poses, dtype=np.float64).reshape(b, -1, 3)[:, -1]
+        steps = np.arange(1, C.K + 1) * C.DT
+        ranges = np.stack([
+            planar_ranges(priv.scene, priv.t_s + steps, np.repeat(p[i:i + 1], C.K, axis=0),
+                          C.BEARINGS_RAD)
+            for i, priv in enumerate(privileged)
+        ]).astype(np.float32)
+        return ranges, analytic_risk(ranges, config=self.config)
+
+
+def make_forecaster(name: str, *, model_path: str | Path | None = None,
+                    config: PlannerConfig | None = None) -> Forecaster:
+    """The forecaster called `name` (one of FORECASTERS); futureray needs model_path."""
+    cfg = config or default_config()
+    if name == "persistence":
+        return PersistenceForecaster(cfg)
+    if name == "kalman":
+        return KalmanForecaster(cfg)
+    if name == "oracle":
+        return OracleForecaster(cfg)
+    if name == "futureray":
+        if model_path is None:
+            raise UsageError("the futureray forecaster needs --model PATH (best.pt or best.onnx)")
+        return FutureRayForecaster(model_path)
+    raise UsageError(f"unknown forecaster {name!r}; expected one of {', '.join(FORECASTERS)}")
+
+
+__all__ = ["FORECASTERS", "Forecaster", "FutureRayForecaster", "KalmanForecaster",
+           "OracleForecaster", "PersistenceForecaster", "make_forecaster"]

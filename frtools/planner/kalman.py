@@ -1,0 +1,183 @@
+"""Causal Cartesian Kalman rollout of observed ray end points (the paper's analytic comparator).
+
+What it does, per batch element, using only the five observed fields and odometry:
+1. Ray end points of each history frame (rays that read R_MAX are no-returns, not points) are
+   put into the current body frame with the odometry pose of their frame (ego-motion
+   compensation). Without poses, the frames are placed by the current body velocity from the
+   context features (constant velocity, zero yaw rate over the 0.2 s window).
+2. Tracking (frames t-0.20 ... t): every end point carries a constant-velocity Kalman filter in
+   Cartesian x, y (state position and velocity; x and y share one covariance because noise is
+   isotropic). Association is nearest neighbour with a fixed gate: each new end point takes the
+   predicted track nearest to it within `gate_m` (a track may feed several points, as a surface
+   seen by more rays when it comes closer) and is updated with its own position; a point with no
+   track in the gate starts a track at rest with a wide velocity prior. The filter restarts every
+   tick from the five-frame window, so it is a pure function of (history, poses) and gives the
+   same forecast online and offline.
+3. Rollout: the tracked points move at their filtered velocities for k * DT, k = 1..K; the robot
+   moves at its current body velocity and yaw rate; points are taken into the predicted body
+   frame of each step.
+4. Cast back: neighbouring end points of the current frame (range step below `segment_gap_m`)
+   form surface segments, an isolated point a short patch one bearing wide; each of the 90 rays
+   takes the nearest segment it crosses, R_MAX if none.
+Noise and gate values are in pipelines/planner.toml [kalman] with their reasons.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import NDArray
+
+from frtools import constants as C
+from frtools.planner.config import KalmanConfig
+
+_COS = np.cos(C.BEARINGS_RAD)
+_SIN = np.sin(C.BEARINGS_RAD)
+_HALF_STEP = np.deg2rad(C.BEARING_STEP_DEG) / 2
+_NO_RETURN = C.R_MAX - 1e-3
+_MIN_RANGE = 0.05
+"""Cast ranges are kept in (0, R_MAX]: a point the rollout puts on the robot reads 5 cm."""
+
+
+def _wrap(angle: NDArray[np.float64]) -> NDArray[np.float64]:
+    return (angle + np.pi) % (2 * np.pi) - np.pi  # type: ignore[no-any-return]
+
+
+def relative_poses(poses: NDArray[np.float64]) -> NDArray[np.float64]:
+    """World poses (B, H, 3) x, y, yaw -> the same poses in the body frame of the last one."""
+    p = np.asarray(poses, dtype=np.float64)
+    last = p[:, -1:, :]
+    c, s = np.cos(last[..., 2]), np.sin(last[..., 2])
+    dx, dy = p[..., 0] - last[..., 0], p[..., 1] - last[..., 1]
+    return np.stack([c * dx + s * dy, -s * dx + c * dy, _wrap(p[..., 2] - last[..., 2])], axis=-1)
+
+
+def poses_from_context(context: NDArray[np.float32]) -> NDArray[np.float64]:
+    """History poses (B, HISTORY, 3) in the current body frame from a_t's body velocity alone."""
+    ctx = np.asarray(context, dtype=np.float64)
+    offsets = (np.arange(C.HISTORY) - (C.HISTORY - 1)) * C.DT  # -0.2 ... 0 s
+    x = ctx[:, None, 0] * offsets[None, :]
+    y = ctx[:, None, 1] * offsets[None, :]
+    return np.stack([x, y, np.zeros_like(x)], axis=-1)
+
+
+def _end_points(ranges: NDArray[np.float64], pose: NDArray[np.float64]) -> NDArray[np.float64]:
+    """(B, J) ranges seen from (B, 3) poses -> (B, J, 2) points in the current body frame."""
+    bx, by = ranges * _COS, ranges * _SIN
+    c, s = np.cos(pose[:, 2:3]), np.sin(pose[:, 2:3])
+    return np.stack([pose[:, 0:1] + c * bx - s * by, pose[:, 1:2] + s * bx + c * by], axis=-1)
+
+
+def track(history: NDArray[np.float64], rel_poses: NDArray[np.float64], *,
+          config: KalmanConfig) -> tuple[NDArray[np.float64], NDArray[np.float64],
+                                         NDArray[np.bool_]]:
+    """Run the filters over the window. Returns positions (B, J, 2) m, velocities (B, J, 2) m/s
+    of the current frame's end points in the current body frame, and their validity (B, J)."""
+    h = np.asarray(history, dtype=np.float64)
+    r2 = config.meas_sigma_m**2
+    q = config.accel_sigma_mps2**2
+    dt = C.DT
+    valid = h[:, 0] < _NO_RETURN
+    pos = _end_points(h[:, 0], rel_poses[:, 0])
+    vel = np.zeros_like(pos)
+    ppp = np.full(valid.shape, r2)
+    ppv = np.zeros(valid.shape)
+    pvv = np.full(valid.shape, config.init_vel_sigma_mps**2)
+    batch = np.arange(h.shape[0])[:, None]
+    for i in range(1, h.shape[1]):  # over the five frames, not over bearings
+        # predict
+        pos = pos + vel * dt
+        ppp = ppp + 2 * dt * ppv + dt * dt * pvv + q * dt**4 / 4
+        ppv = ppv + dt * pvv + q * dt**3 / 2
+        pvv = pvv + q * dt * dt
+        # associate: nearest predicted track within the gate, per new end point
+        z = _end_points(h[:, i], rel_poses[:, i])
+        zvalid = h[:, i] < _NO_RETURN
+        dist = np.linalg.norm(z[:, :, None, :] - pos[:, None, :, :], axis=-1)
+        dist = np.where(valid[:, None, :], dist, np.inf)
+        nearest = dist.argmin(axis=-1)
+        matched = (np.take_along_axis(dist, nearest[..., None], axis=-1)[..., 0]
+                   <= config.gate_m) & zvalid
+        p_pos, p_vel = pos[batch, nearest], vel[batch, nearest]
+        p_ppp, p_ppv, p_pvv = ppp[batch, nearest], ppv[batch, nearest], pvv[batch, nearest]
+        # update matched points; start new tracks elsewhere
+        s = p_ppp + r2
+        kp, kv = p_ppp / s, p_ppv / s
+        innov = z - p_pos
+        m = matched[..., None]
+        pos = np.where(m, p_pos + kp[..., None] * innov, z)
+        vel = np.where(m, p_vel + kv[..., None] * innov, 0.0)
+        ppp = np.where(matched, (1 - kp) * p_ppp, r2)
+        ppv = np.where(matched, (1 - kp) * p_ppv, 0.0)
+        pvv = np.where(matched, p_pvv - kv * p_ppv, config.init_vel_sigma_mps**2)
+        valid = zvalid
+    speed = np.linalg.norm(vel, axis=-1, keepdims=True)
+    vel = vel * np.minimum(1.0, config.max_speed_mps / np.maximum(speed, 1e-12))
+    return pos, np.where(valid[..., None], vel, 0.0), valid
+
+
+def _ego_rollout(twist: NDArray[np.float64]) -> NDArray[np.float64]:
+    """(B, 3) body vx, vy, wz -> (B, K, 3) predicted poses in the current body frame."""
+    b = twist.shape[0]
+    steps = np.arange(C.K + 1) * C.DT
+    yaw = twist[:, None, 2] * steps[None, :]  # (B, K + 1), yaw at the start of each step
+    c, s = np.cos(yaw[:, :-1]), np.sin(yaw[:, :-1])
+    dx = (c * twist[:, None, 0] - s * twist[:, None, 1]) * C.DT
+    dy = (s * twist[:, None, 0] + c * twist[:, None, 1]) * C.DT
+    out = np.empty((b, C.K, 3))
+    out[..., 0] = np.cumsum(dx, axis=1)
+    out[..., 1] = np.cumsum(dy, axis=1)
+    out[..., 2] = yaw[:, 1:]
+    return out
+
+
+def cast_segments(a: NDArray[np.float64], b: NDArray[np.float64],
+                  ok: NDArray[np.bool_]) -> NDArray[np.float64]:
+    """Ranges along the 90 bearings from the origin to segments a -> b.
+
+    a, b: (..., S, 2) segment ends in the frame of the rays; ok: (..., S) which segments exist.
+    Returns (..., J) the nearest crossing, R_MAX where a ray crosses nothing.
+    """
+    ex, ey = b[..., 0] - a[..., 0], b[..., 1] - a[..., 1]  # (..., S)
+    ax, ay = a[..., 0], a[..., 1]
+    dx, dy = _COS[:, None], _SIN[:, None]  # (J, 1)
+    denom = dx * ey[..., None, :] - dy * ex[..., None, :]  # (..., J, S)
+    safe = np.where(np.abs(denom) > 1e-12, denom, np.inf)
+    t = (ax * ey - ay * ex)[..., None, :] / safe
+    u = (ax[..., None, :] * dy - ay[..., None, :] * dx) / safe
+    hit = ok[..., None, :] & (t > 0.0) & (u >= 0.0) & (u <= 1.0)
+    rng = np.where(hit, t, C.R_MAX).min(axis=-1)
+    return np.clip(rng, _MIN_RANGE, C.R_MAX)  # type: ignore[no-any-return]
+
+
+def kalman_forecast(history: NDArray[np.float32], *, rel_poses: NDArray[np.float64],
+                    twist: NDArray[np.float64], config: KalmanConfig) -> NDArray[np.float32]:
+    """The Kalman rollout: (B, HISTORY, J) observed fields -> (B, K, J) forecast ranges (m).
+
+    rel_poses: (B, HISTORY, 3) pose of each history frame in the current body frame;
+    twist: (B, 3) current body vx, vy (m/s), wz (rad/s) for the robot's own predicted motion.
+    """
+    h = np.asarray(history, dtype=np.float64)
+    pos, vel, valid = track(h, rel_poses, config=config)
+    cur = h[:, -1]
+    # surfaces of the current frame: neighbour links and patches for isolated points
+    link = valid[:, :-1] & valid[:, 1:] & (np.abs(np.diff(cur, axis=1)) <= config.segment_gap_m)
+    linked = np.zeros_like(valid)
+    linked[:, :-1] |= link
+    linked[:, 1:] |= link
+    isolated = valid & ~linked
+    tangent = np.stack([-_SIN, _COS], axis=-1) * (cur * np.tan(_HALF_STEP))[..., None]
+
+    steps = np.arange(1, C.K + 1)[None, :, None, None] * C.DT
+    moved = pos[:, None] + vel[:, None] * steps  # (B, K, J, 2)
+    ego = _ego_rollout(np.asarray(twist, dtype=np.float64))  # (B, K, 3)
+    c, s = np.cos(ego[..., 2])[..., None], np.sin(ego[..., 2])[..., None]
+    rx, ry = moved[..., 0] - ego[..., 0:1], moved[..., 1] - ego[..., 1:2]
+    local = np.stack([c * rx + s * ry, -s * rx + c * ry], axis=-1)  # (B, K, J, 2)
+    # rotate the patch tangents into each step's frame too
+    tx, ty = tangent[:, None, :, 0], tangent[:, None, :, 1]
+    tloc = np.stack([c * tx + s * ty, -s * tx + c * ty], axis=-1)
+    seg_a = np.concatenate([local[:, :, :-1], local - tloc], axis=2)
+    seg_b = np.concatenate([local[:, :, 1:], local + tloc], axis=2)
+    ok = np.concatenate([link, isolated], axis=1)[:, None, :]
+    ok = np.broadcast_to(ok, seg_a.shape[:-1])
+    return cast_segments(seg_a, seg_b, ok).astype(np.float32)

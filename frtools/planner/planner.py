@@ -1,0 +1,321 @@
+"""The local planner of the paper ("Querying Future Sensor Space for Control").
+
+`decide` is a pure function of one tick's inputs (current field, forecast, risk, goal in the body
+frame, previous command): the closed-loop controller calls it at 20 Hz and replay-eval can call
+it again on logged ticks. Everything is vectorised over headings x steps x bearings.
+
+Shapes: M = 11 headings, K = 10 forecast steps, J = 90 bearings. Ranges in metres from the robot
+root, bearings and headings in the current body frame (REP-103: x forward, y left).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from functools import lru_cache
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from frtools import constants as C
+from frtools.planner.config import PlannerConfig, default_config
+
+# --- Values the paper fixes -----------------------------------------------------------------------
+M = 11
+HEADINGS_DEG = np.linspace(-C.FIELD_HALF_DEG, C.FIELD_HALF_DEG, M)
+"""(11,) candidate translation headings, degrees, ascending (index 5 is straight ahead)."""
+HEADINGS_RAD = np.deg2rad(HEADINGS_DEG)
+FORWARD = M // 2
+CORRIDOR_HALF_WIDTH = C.R_ROBOT + C.M_C
+"""|b| <= r_robot + m_c (eq. corridor), metres."""
+EARLY_STEPS = 3
+EARLY_HITS = 2
+"""Predicted proximity: clearance <= PROXIMITY_CLEARANCE in >= 2 of the first 3 steps."""
+O_RANGE_SCALE_M = 0.75
+O_TIME_SCALE_S = 0.35
+"""Scales of the discounted proximity term O_m."""
+TREND_STEPS = 3
+"""Clearance trend: mean c over the last 3 steps minus the first 3, over R_MAX."""
+
+ALPHA = np.exp(-np.arange(1, C.K + 1) * C.DT / O_TIME_SCALE_S)
+ALPHA = ALPHA / ALPHA.sum()
+"""(K,) alpha_k of O_m, normalised to sum 1."""
+
+
+# --- Geometry tables ------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class _Tables:
+    cos: NDArray[np.float64]
+    """(M, J) cos(phi_j - theta_m)."""
+    forward: NDArray[np.bool_]
+    """(M, J) cos > 0 (l > 0 for any positive range)."""
+    max_range: NDArray[np.float64]
+    """(M, J) largest range with |b| <= half-width (|b| = R |sin|); inf where sin = 0."""
+    window: NDArray[np.bool_]
+    """(M, J) bearings inside the radial window of each heading."""
+
+
+@lru_cache(maxsize=8)
+def _tables(window_half_deg: float) -> _Tables:
+    delta = C.BEARINGS_RAD[None, :] - HEADINGS_RAD[:, None]
+    sin = np.abs(np.sin(delta))
+    with np.errstate(divide="ignore"):
+        max_range = np.where(sin > 1e-12, CORRIDOR_HALF_WIDTH / sin, np.inf)
+    window = np.abs(C.BEARINGS_DEG[None, :] - HEADINGS_DEG[:, None]) <= window_half_deg
+    return _Tables(cos=np.cos(delta), forward=np.cos(delta) > 0.0, max_range=max_range,
+                   window=window)
+
+
+# --- The paper's equations ------------------------------------------------------------------------
+def safe_speed(c_m: ArrayLike) -> NDArray[np.float64]:
+    """eq. safe-speed: v = -a_b t_r + sqrt((a_b t_r)^2 + 2 a_b d), d = max(c - r_robot - m_c, 0).
+
+    c_m: any shape, radial range from the robot root (m). Returns m/s, same shape.
+    """
+    d = np.maximum(np.asarray(c_m, dtype=np.float64) - C.R_ROBOT - C.M_C, 0.0)
+    abt = C.A_B * C.T_R
+    return -abt + np.sqrt(abt * abt + 2.0 * C.A_B * d)  # type: ignore[no-any-return]
+
+
+def corridor_clearance(fields_m: ArrayLike) -> NDArray[np.float64]:
+    """eq. corridor: per heading, the minimum l over samples with l > 0 and |b| <= r_robot + m_c.
+
+    fields_m: (..., J) range fields. Returns (..., M); an empty corridor gives R_MAX.
+    """
+    f = np.asarray(fields_m, dtype=np.float64)[..., None, :]
+    t = _tables(0.0)
+    inside = t.forward & (f <= t.max_range)
+    return np.where(inside, f * t.cos, C.R_MAX).min(axis=-1)  # type: ignore[no-any-return]
+
+
+def window_minimum(fields_m: ArrayLike, *, window_half_deg: float) -> NDArray[np.float64]:
+    """c: the minimum range in the radial window around each heading. (..., J) -> (..., M)."""
+    f = np.asarray(fields_m, dtype=np.float64)[..., None, :]
+    t = _tables(window_half_deg)
+    return np.where(t.window, f, np.inf).min(axis=-1)  # type: ignore[no-any-return]
+
+
+def predicted_proximity(clearance_m: ArrayLike) -> NDArray[np.bool_]:
+    """Clearance <= 0.58 m in at least 2 of the first 3 steps. (..., K) -> (...) bool."""
+    early = np.asarray(clearance_m)[..., :EARLY_STEPS]
+    return (early <= C.PROXIMITY_CLEARANCE).sum(axis=-1) >= EARLY_HITS  # type: ignore[no-any-return]
+
+
+def lower_quartile(values: ArrayLike) -> NDArray[np.float64]:
+    """The 25th percentile over the last axis (linear interpolation, as numpy's default)."""
+    v = np.sort(np.asarray(values, dtype=np.float64), axis=-1)
+    pos = 0.25 * (v.shape[-1] - 1)
+    lo = int(np.floor(pos))
+    hi = min(lo + 1, v.shape[-1] - 1)
+    return v[..., lo] + (pos - lo) * (v[..., hi] - v[..., lo])  # type: ignore[no-any-return]
+
+
+def discounted_proximity(c_m: ArrayLike) -> NDArray[np.float64]:
+    """O_m = sum_k alpha_k exp(-c_mk / 0.75). c_m: (..., K) -> (...)."""
+    return np.exp(-np.asarray(c_m, dtype=np.float64) / O_RANGE_SCALE_M) @ ALPHA  # type: ignore[no-any-return]
+
+
+def clearance_trend(c_m: ArrayLike) -> NDArray[np.float64]:
+    """(mean c over the last 3 steps - mean over the first 3) / R_MAX. (..., K) -> (...)."""
+    c = np.asarray(c_m, dtype=np.float64)
+    late = c[..., -TREND_STEPS:].mean(axis=-1)
+    early = c[..., :TREND_STEPS].mean(axis=-1)
+    return (late - early) / C.R_MAX  # type: ignore[no-any-return]
+
+
+def rate_limit(target: ArrayLike, previous: ArrayLike, *,
+               config: PlannerConfig) -> NDArray[np.float64]:
+    """Limit the change from the previous command over one tick (DT), then clip to the limits.
+
+    target, previous: (3,) vx, vy (m/s), wz (rad/s). Forward speed is kept in [0, VX_MAX]:
+    every candidate heading points forward.
+    """
+    tgt = np.asarray(target, dtype=np.float64)
+    prev = np.asarray(previous, dtype=np.float64)
+    rl = config.rate_limits
+    lo = prev - np.array([rl.ax_decel, rl.ay, rl.ayaw]) * C.DT
+    hi = prev + np.array([rl.ax_accel, rl.ay, rl.ayaw]) * C.DT
+    out = np.clip(tgt, lo, hi)
+    wz = config.yaw.wz_max_rps
+    return np.clip(out, [0.0, -C.VY_MAX, -wz], [C.VX_MAX, C.VY_MAX, wz])  # type: ignore[no-any-return]
+
+
+def goal_in_body(pose: ArrayLike, goal: ArrayLike) -> NDArray[np.float64]:
+    """The planar goal in the body frame of pose (x, y, yaw). Returns (2,) metres."""
+    x, y, yaw = np.asarray(pose, dtype=np.float64)
+    dx, dy = np.asarray(goal, dtype=np.float64) - (x, y)
+    c, s = np.cos(yaw), np.sin(yaw)
+    return np.array([c * dx + s * dy, -s * dx + c * dy])
+
+
+def analytic_risk(fields_m: ArrayLike, *, config: PlannerConfig) -> NDArray[np.float32]:
+    """Risk of a range field: sigmoid((ENCOUNTER_RANGE - min range) / scale).
+
+    fields_m: (B, ..., J) -> (B,) float32 in [0, 1]; 0.5 when the minimum is the encounter range.
+    The rule of persistence, kalman and oracle alike.
+    """
+    f = np.asarray(fields_m, dtype=np.float64)
+    low = f.reshape(f.shape[0], -1).min(axis=1)
+    z = (C.ENCOUNTER_RANGE - low) / config.risk.analytic_scale_m
+    return (1.0 / (1.0 + np.exp(-z))).astype(np.float32)  # type: ignore[no-any-return]
+
+
+# --- One decision ---------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class PlannerState:
+    """What the planner carries from one tick to the next."""
+
+    command: NDArray[np.float64] = field(default_factory=lambda: np.zeros(3))
+    """(3,) the previous issued command vx, vy, wz."""
+    heading: int = FORWARD
+    """Index of the previously chosen heading."""
+    side_pressure: tuple[float, float] = (0.0, 0.0)
+    """(left, right) obstacle-side pressure, decaying after an obstacle leaves the field."""
+
+
+@dataclass(frozen=True)
+class Decision:
+    """One planner decision; `record_fields()` gives messages.planner_decision's kwargs."""
+
+    clearance_m: NDArray[np.float64]
+    """(M, K) corridor clearance (step 1 includes current geometry)."""
+    window_min_m: NDArray[np.float64]
+    """(M, K) c_mk, radial window minimum (step 1 includes current geometry)."""
+    speed_bound_mps: NDArray[np.float64]
+    """(M,) speed along each heading after all bounds (lower-quartile eq. safe-speed first)."""
+    utility: NDArray[np.float64]
+    """(M,) candidate utility."""
+    proximity: NDArray[np.bool_]
+    """(M,) predicted proximity."""
+    current_proximity: bool
+    chosen: int
+    braking: bool
+    realigning: bool
+    used_forecast: bool
+    """False when the minimum observed range was >= 5 m and persistence planned instead."""
+    command: NDArray[np.float64]
+    """(3,) vx, vy, wz issued, after component and rate limits."""
+    side_pressure: tuple[float, float] = (0.0, 0.0)
+    """(left, right) obstacle-side pressure carried to the next tick."""
+
+    def record_fields(self) -> dict[str, Any]:
+        """Keyword arguments of frtools.logs.messages.planner_decision (without t_ns)."""
+        return dict(
+            headings_rad=HEADINGS_RAD, clearance_m=self.clearance_m,
+            speed_bound_mps=self.speed_bound_mps, utility=self.utility,
+            proximity=self.proximity, current_proximity=self.current_proximity,
+            chosen=self.chosen, braking=self.braking, realigning=self.realigning,
+            vx=float(self.command[0]), vy=float(self.command[1]), wz=float(self.command[2]),
+        )
+
+    def next_state(self) -> PlannerState:
+        """The state to pass to the next tick's decide()."""
+        return PlannerState(command=self.command, heading=self.chosen,
+                            side_pressure=self.side_pressure)
+
+
+_SIN_FWD = np.sin(np.deg2rad(C.FIELD_HALF_DEG))
+_COS_H = np.cos(HEADINGS_RAD)
+_SIN_H = np.sin(HEADINGS_RAD)
+_NOMINAL = np.minimum(C.VX_MAX / _COS_H,
+                      np.where(np.abs(_SIN_H) > 1e-9, C.VY_MAX / np.maximum(np.abs(_SIN_H), 1e-9),
+                               np.inf))
+"""(M,) the largest speed along each heading within the 1.9 / 0.8 m/s component limits."""
+_SIDE = np.sign(C.BEARINGS_RAD)
+
+
+def decide(*, current: ArrayLike, forecast: ArrayLike, risk: float, risk_threshold: float,
+           goal_body: ArrayLike, state: PlannerState | None = None,
+           config: PlannerConfig | None = None, perturbation: ArrayLike | None = None,
+           speed_relax: float = 1.0) -> Decision:
+    """One planner decision from one tick's inputs (pure).
+
+    current: (J,) observed field; forecast: (K, J) the forecaster's field, step 1 first;
+    risk in [0, 1] with the forecaster's activation threshold; goal_body: (2,) goal in the body
+    frame (m); state: the previous tick's (zero command at the start); perturbation: (3,) offset
+    added to the target command before limits (data collection only); speed_relax scales the
+    safe-speed bound (data collection only, 1 otherwise).
+    When min(current) >= 5 m the forecast is not used: persistence plans and risk is analytic.
+    """
+    cfg = config or default_config()
+    st = state or PlannerState()
+    cur = np.asarray(current, dtype=np.float64)
+    used = bool(cur.min() < C.LEARNED_RANGE_GATE)
+    if used:
+        plan = np.asarray(forecast, dtype=np.float64)
+    else:
+        plan = np.broadcast_to(cur, (C.K, C.J))
+        risk = float(analytic_risk(cur[None], config=cfg)[0])
+        risk_threshold = cfg.risk.analytic_threshold
+    fields_m = np.concatenate([cur[None], plan], axis=0)  # (K + 1, J): current, then steps
+
+    # --- corridor clearance and radial window minimum, (M, K) ---------------------------------
+    t = _tables(cfg.speed.window_half_deg)
+    f = fields_m[:, None, :]
+    corr = np.where(t.forward & (f <= t.max_range), f * t.cos, C.R_MAX).min(axis=-1).T
+    win = np.where(t.window, f, np.inf).min(axis=-1).T
+    clearance = corr[:, 1:].copy()
+    clearance[:, 0] = np.minimum(clearance[:, 0], corr[:, 0])
+    c = win[:, 1:].copy()
+    c[:, 0] = np.minimum(c[:, 0], win[:, 0])
+    proximity = predicted_proximity(clearance)
+
+    # --- speed per heading ---------------------------------------------------------------------
+    goal = np.asarray(goal_body, dtype=np.float64)
+    goal_dist = float(np.hypot(goal[0], goal[1]))
+    goal_bearing = float(np.arctan2(goal[1], goal[0]))
+    realigning = abs(goal_bearing) > np.deg2rad(C.FIELD_HALF_DEG)
+    risk_active = risk >= risk_threshold
+    speed = lower_quartile(safe_speed(c)) * speed_relax
+    cap = min(C.VX_MAX, cfg.speed.goal_speed_gain * goal_dist)
+    if risk_active:
+        cap = min(cap, C.VX_MAX * (1.0 - cfg.speed.risk_speed_slowdown * risk))
+    if realigning:
+        cap = min(cap, cfg.speed.realign_speed_mps)
+    speed = np.minimum(np.minimum(speed, _NOMINAL), cap)
+    speed = np.where(proximity, speed * cfg.speed.proximity_speed_factor, speed)
+
+    # --- utility -------------------------------------------------------------------------------
+    u = cfg.utility
+    bearing_in_field = float(np.clip(goal_bearing, HEADINGS_RAD[0], HEADINGS_RAD[-1]))
+    vx_m, vy_m = speed * _COS_H, speed * _SIN_H
+    utility = u.w_goal * speed * np.cos(HEADINGS_RAD - bearing_in_field) / C.VX_MAX
+    utility += u.w_clearance * np.minimum(lower_quartile(clearance), u.clearance_cap_m) \
+        / u.clearance_cap_m
+    if risk_active:
+        utility -= u.w_risk * risk * _COS_H**2
+    near = np.exp(-cur / u.side_scale_m)
+    keep = np.exp(-C.DT / u.side_memory_s)
+    left = max(float(near[_SIDE > 0].max()), keep * st.side_pressure[0])
+    right = max(float(near[_SIDE < 0].max()), keep * st.side_pressure[1])
+    utility -= u.w_side * (left * np.maximum(_SIN_H, 0.0) + right * np.maximum(-_SIN_H, 0.0)) \
+        / _SIN_FWD
+    utility -= u.w_proximity_term * discounted_proximity(c)
+    utility += u.w_trend * clearance_trend(c)
+    utility -= u.w_proximity_flag * proximity
+    if proximity[FORWARD]:
+        utility += u.w_yield * np.abs(_SIN_H) / _SIN_FWD
+    utility -= u.w_heading_change * np.abs(HEADINGS_RAD - HEADINGS_RAD[st.heading]) \
+        / np.deg2rad(C.FIELD_HALF_DEG)
+    utility -= u.w_command_change * np.hypot(vx_m - st.command[0], vy_m - st.command[1]) \
+        / C.VX_MAX
+    chosen = int(np.argmax(utility))
+
+    # --- command ---------------------------------------------------------------------------------
+    current_proximity = bool(corr[chosen, 0] <= cfg.speed.current_proximity_m)
+    braking = current_proximity and not realigning
+    target = np.array([vx_m[chosen], vy_m[chosen], 0.0])
+    if braking:
+        target[:2] = 0.0
+    # yaw: toward the goal, blended with the chosen heading so the camera looks where the robot
+    # goes (a sidestep at 45 deg would otherwise walk into the unseen half of its corridor)
+    blend = 0.0 if realigning else cfg.yaw.heading_blend
+    aim = (1.0 - blend) * goal_bearing + blend * HEADINGS_RAD[chosen]
+    target[2] = np.clip(cfg.yaw.yaw_gain * aim, -cfg.yaw.wz_max_rps, cfg.yaw.wz_max_rps)
+    if perturbation is not None:
+        target = target + np.asarray(perturbation, dtype=np.float64)
+    command = rate_limit(target, st.command, config=cfg)
+    return Decision(clearance_m=clearance, window_min_m=c, speed_bound_mps=speed,
+                    utility=utility, proximity=proximity, current_proximity=current_proximity,
+                    chosen=chosen, braking=braking, realigning=realigning, used_forecast=used,
+                    command=command, side_pressure=(left, right))
