@@ -1,12 +1,61 @@
-"""`frtools build-dataset` (not built yet; see its issue)."""
+"""`frtools build-dataset`: logs -> Parquet sample tables (frtools.dataset.build)."""
 
 from __future__ import annotations
 
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
 from frtools.cli import app
-from frtools.errors import UsageError
+from frtools.cli.options import OutDir, Seed, Workers
 
 
 @app.command("build-dataset")
-def build_dataset_command() -> None:
-    """Not available yet in this version."""
-    raise UsageError("'build-dataset' is not available yet in this version")
+def build_dataset_command(
+    train: Annotated[Path, typer.Option("--train", help="Folder of training logs (*.mcap), or "
+                                        "the single pool that --val-fraction splits.")],
+    out: OutDir,
+    val: Annotated[Path | None, typer.Option("--val", help="Folder of validation logs "
+                                             "(scene-disjoint from --train).")] = None,
+    val_fraction: Annotated[float | None, typer.Option(
+        "--val-fraction", help="Split the --train pool: this fraction of each stratum's scenes "
+        "(by a stable hash of the scene id) goes to val.")] = None,
+    samples_per_log: Annotated[int | None, typer.Option(
+        "--samples-per-log", help="Anchors drawn per log without replacement (the paper: "
+        "100); default all.")] = None,
+    perception: Annotated[bool, typer.Option(
+        "--perception", help="Also write perception/{train,val}: depth frames with their 11- "
+        "and 90-ray geometric targets.")] = False,
+    tolerance_ms: Annotated[float, typer.Option(
+        "--tolerance-ms", help="Match messages to frame times within this many ms.")] = 10.0,
+    skip_bad: Annotated[bool, typer.Option(
+        "--skip-bad", help="Skip and count logs with a missing topic, wrong message type or "
+        "bad metadata instead of failing.")] = False,
+    seed: Seed = 0,
+    workers: Workers = 1,
+) -> None:
+    """Turn MCAP logs into the Parquet sample tables and dataset.json of DESIGN.md section 5."""
+    from rich.console import Console
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
+    from frtools.dataset.build import BuildOptions, build_dataset
+
+    options = BuildOptions(out=out, train=train, val=val, val_fraction=val_fraction,
+                           samples_per_log=samples_per_log, perception=perception, seed=seed,
+                           tolerance_ms=tolerance_ms, skip_bad=skip_bad, workers=workers)
+    console = Console(stderr=True)
+    with Progress(TextColumn("logs"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
+                  TextColumn("{task.description}"), console=console, transient=True) as bar:
+        task = bar.add_task("", total=None)
+
+        def progress(done: int, total: int, log: str) -> None:
+            bar.update(task, completed=done, total=total, description=log)
+
+        manifest = build_dataset(options, progress=progress)
+    train_s, val_s = manifest.splits["train"], manifest.splits["val"]
+    skipped = sum(manifest.skipped_anchors.values())
+    typer.echo(f"{out}: train {train_s.labels.samples} samples from {train_s.logs} logs, "
+               f"val {val_s.labels.samples} from {val_s.logs}; {skipped} anchors skipped, "
+               f"{len(manifest.skipped_logs)} logs skipped, "
+               f"{len(manifest.truncated_logs)} truncated")
