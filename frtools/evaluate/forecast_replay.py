@@ -45,9 +45,18 @@ class Anchors:
     """(B, 6) a_t."""
     future: NDArray[np.float32]
     """(B, K, J) labels, step 1 first, metres."""
-    pose: NDArray[np.float64]
-    """(B, 3) x, y, yaw of each anchor (odometry)."""
+    history_poses: NDArray[np.float64]
+    """(B, HISTORY, 3) odometry x, y, yaw at the history frames, oldest first (last = anchor)."""
+    geometry_now: NDArray[np.float32]
+    """(B, J) the label source's field at the anchor tick itself (what 'actually' is there)."""
+    goal: tuple[float, float] | None
+    """Planar goal (run metadata or scene), None if the log has none."""
     scene_json: str | None
+
+    @property
+    def pose(self) -> NDArray[np.float64]:
+        """(B, 3) x, y, yaw of each anchor."""
+        return self.history_poses[:, -1]
 
     @property
     def current(self) -> NDArray[np.float32]:
@@ -65,7 +74,8 @@ class Forecaster(Protocol):
     privileged: bool
 
     def forecast(self, history: NDArray[np.float32], context: NDArray[np.float32],
-                 current: NDArray[np.float32], privileged: list[Any] | None = None
+                 current: NDArray[np.float32], privileged: list[Any] | None = None, *,
+                 poses: NDArray[np.float64] | None = None
                  ) -> tuple[NDArray[np.float32], NDArray[np.float32]]:
         """(ranges (B, K, J) float32 metres, risk (B,) float32 in [0, 1])."""
 
@@ -99,40 +109,65 @@ def sensitivity_specificity(pred: NDArray[np.bool_], label: NDArray[np.bool_]
     return sens, spec
 
 
+def anchor_stats(ranges: NDArray[np.floating], risk: NDArray[np.floating],
+                 future: NDArray[np.floating]) -> dict[str, NDArray[np.float64]]:
+    """Per-anchor reductions the metrics are built from (so replay keeps (B,) vectors only).
+
+    ranges, future: (B, K, J) metres; risk: (B,). Returns name -> (B,) arrays.
+    """
+    f = np.asarray(ranges, dtype=np.float64)
+    y = np.asarray(future, dtype=np.float64)
+    err = np.abs(f - y)
+    near = y < OVERESTIMATE_WITHIN
+    return {
+        "err_all": err.mean(axis=(1, 2)),
+        "err_first3": err[:, :3].mean(axis=(1, 2)),
+        "center_f": f[:, :, C.CENTER].min(axis=(1, 2)),
+        "center_y": y[:, :, C.CENTER].min(axis=(1, 2)),
+        "near": near.sum(axis=(1, 2)).astype(np.float64),
+        "over": (near & (f > y)).sum(axis=(1, 2)).astype(np.float64),
+        "trigger_f": trigger_label(f).astype(np.float64),
+        "trigger_y": trigger_label(y).astype(np.float64),
+        "encounter": encounter_label(y).astype(np.float64),
+        "risk": np.asarray(risk, dtype=np.float64).reshape(-1),
+    }
+
+
+def metrics_from_stats(stats: dict[str, NDArray[np.float64]], *,
+                       risk_threshold: float) -> dict[str, float]:
+    """The section-4 validation metrics from pooled anchor_stats (MAEs in m, rates in [0, 1])."""
+    n = len(stats["err_all"])
+    if n == 0:
+        return {"n": 0.0}
+    trig_f, trig_y = stats["trigger_f"] > 0.5, stats["trigger_y"] > 0.5
+    encounter = stats["encounter"] > 0.5
+    trig_sens, trig_spec = sensitivity_specificity(trig_f, trig_y)
+    risk_sens, risk_spec = sensitivity_specificity(stats["risk"] >= risk_threshold, encounter)
+    near = stats["near"].sum()
+    return {
+        "n": float(n),
+        "mae_all_m": float(stats["err_all"].mean()),
+        "mae_first3_m": float(stats["err_first3"].mean()),
+        "mae_center_min_m": float(np.abs(stats["center_f"] - stats["center_y"]).mean()),
+        "overestimation_rate_1p2": float(stats["over"].sum() / near) if near else float("nan"),
+        "trigger_sensitivity": trig_sens,
+        "trigger_specificity": trig_spec,
+        "trigger_positive_rate": float(trig_y.mean()),
+        "risk_auroc": auroc(stats["risk"], encounter),
+        "risk_threshold": float(risk_threshold),
+        "risk_sensitivity": risk_sens,
+        "risk_specificity": risk_spec,
+        "encounter_rate": float(encounter.mean()),
+    }
+
+
 def forecast_metrics(ranges: NDArray[np.floating], risk: NDArray[np.floating],
                      future: NDArray[np.floating], *, risk_threshold: float) -> dict[str, float]:
     """The section-4 validation metrics of forecasts against labels.
 
     ranges, future: (B, K, J) metres; risk: (B,) in [0, 1]. MAEs in metres, rates in [0, 1].
     """
-    f = np.asarray(ranges, dtype=np.float64)
-    y = np.asarray(future, dtype=np.float64)
-    if len(f) == 0:
-        return {"n": 0.0}
-    err = np.abs(f - y)
-    near = y < OVERESTIMATE_WITHIN
-    center_f = f[:, :, C.CENTER].min(axis=(1, 2))
-    center_y = y[:, :, C.CENTER].min(axis=(1, 2))
-    trig_sens, trig_spec = sensitivity_specificity(trigger_label(f), trigger_label(y))
-    encounter = encounter_label(y)
-    risk = np.asarray(risk, dtype=np.float64)
-    risk_sens, risk_spec = sensitivity_specificity(risk >= risk_threshold, encounter)
-    return {
-        "n": float(len(f)),
-        "mae_all_m": float(err.mean()),
-        "mae_first3_m": float(err[:, :3].mean()),
-        "mae_center_min_m": float(np.abs(center_f - center_y).mean()),
-        "overestimation_rate_1p2": float((f[near] > y[near]).mean()) if near.any()
-        else float("nan"),
-        "trigger_sensitivity": trig_sens,
-        "trigger_specificity": trig_spec,
-        "trigger_positive_rate": float(trigger_label(y).mean()),
-        "risk_auroc": auroc(risk, encounter),
-        "risk_threshold": float(risk_threshold),
-        "risk_sensitivity": risk_sens,
-        "risk_specificity": risk_spec,
-        "encounter_rate": float(encounter.mean()),
-    }
+    return metrics_from_stats(anchor_stats(ranges, risk, future), risk_threshold=risk_threshold)
 
 
 METRIC_TITLES = {
@@ -182,7 +217,7 @@ def run_forecaster(forecaster: Forecaster, anchors: Anchors
     """(ranges (B, K, J), risk (B,)) of one forecaster over one log's anchors, batched."""
     priv = privileged_inputs(anchors) if getattr(forecaster, "privileged", False) else None
     ranges, risk = forecaster.forecast(anchors.history, anchors.context, anchors.current,
-                                       privileged=priv)
+                                       privileged=priv, poses=anchors.history_poses)
     ranges = np.asarray(ranges, dtype=np.float32)
     risk = np.asarray(risk, dtype=np.float32).reshape(-1)
     if ranges.shape != (len(anchors), C.K, C.J):
@@ -192,38 +227,61 @@ def run_forecaster(forecaster: Forecaster, anchors: Anchors
     return ranges, risk
 
 
+class ForecastAccumulator:
+    """Pools anchor statistics per forecaster and group while logs stream past."""
+
+    def __init__(self) -> None:
+        self._stats: dict[str, dict[str, list[dict[str, NDArray[np.float64]]]]] = {}
+        self._thresholds: dict[str, float] = {}
+        self._privileged: dict[str, bool] = {}
+        self.ticks = 0
+        self.logs: set[str] = set()
+        self.anchors = 0
+
+    def add(self, forecaster: Forecaster, anchors: Anchors, ranges: NDArray[np.float32],
+            risk: NDArray[np.float32]) -> None:
+        """Score one forecaster's output over one log's anchors."""
+        stats = anchor_stats(ranges, risk, anchors.future)
+        groups = self._stats.setdefault(forecaster.name, {})
+        for group in ("all", anchors.stratum, f"source:{anchors.label_source}"):
+            groups.setdefault(group, []).append(stats)
+        self._thresholds[forecaster.name] = risk_threshold_of(forecaster)
+        self._privileged[forecaster.name] = bool(getattr(forecaster, "privileged", False))
+        self.ticks += len(anchors)
+        if anchors.log not in self.logs:
+            self.logs.add(anchors.log)
+            self.anchors += len(anchors)
+
+    def result(self, names: Sequence[str]) -> ForecastReplay:
+        """The pooled metrics, forecasters in `names` order."""
+        metrics = {
+            name: {group: metrics_from_stats(
+                {k: np.concatenate([p[k] for p in parts]) for k in parts[0]},
+                risk_threshold=self._thresholds[name])
+                for group, parts in self._stats.get(name, {}).items()}
+            for name in names}
+        return ForecastReplay(forecasters=tuple(names),
+                              privileged={n: self._privileged.get(n, n == "oracle")
+                                          for n in names},
+                              metrics=metrics, anchors=self.anchors, logs=len(self.logs),
+                              ticks=self.ticks)
+
+
 def replay_forecasts(anchor_sets: Sequence[Anchors], forecasters: Sequence[Forecaster]
                      ) -> ForecastReplay:
     """Run every forecaster over every log's anchors and score them (see forecast_metrics).
 
     A privileged forecaster (oracle) is skipped on logs without a scene (robot logs).
     """
-    names = tuple(f.name for f in forecasters)
     usable = [a for a in anchor_sets if len(a)]
     if not usable:
         raise EvalError("no log has a replayable anchor (5 history fields and 10 later fields "
                         "at 20 Hz on /frtools/ranges)")
-    metrics: dict[str, dict[str, dict[str, float]]] = {}
-    ticks = 0
+    acc = ForecastAccumulator()
     for fc in forecasters:
-        chunks: dict[str, list[tuple[NDArray[np.float32], ...]]] = {}
         for anchors in usable:
             if getattr(fc, "privileged", False) and anchors.scene_json is None:
                 continue
             ranges, risk = run_forecaster(fc, anchors)
-            ticks += len(anchors)
-            for group in ("all", anchors.stratum, f"source:{anchors.label_source}"):
-                chunks.setdefault(group, []).append((ranges, risk, anchors.future))
-        threshold = risk_threshold_of(fc)
-        metrics[fc.name] = {
-            group: forecast_metrics(np.concatenate([c[0] for c in parts]),
-                                    np.concatenate([c[1] for c in parts]),
-                                    np.concatenate([c[2] for c in parts]),
-                                    risk_threshold=threshold)
-            for group, parts in chunks.items()
-        }
-    return ForecastReplay(forecasters=names,
-                          privileged={f.name: bool(getattr(f, "privileged", False))
-                                      for f in forecasters},
-                          metrics=metrics, anchors=sum(len(a) for a in usable),
-                          logs=len(usable), ticks=ticks)
+            acc.add(fc, anchors, ranges, risk)
+    return acc.result([f.name for f in forecasters])

@@ -1,0 +1,96 @@
+"""Clearance from the scene attachment, and open-loop forecast replay on simulated logs."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+
+from frtools import constants as C
+from frtools.evaluate.anchors import load_anchors
+from frtools.evaluate.episodes import load_episode
+from frtools.evaluate.forecast_replay import auroc, forecast_metrics, replay_forecasts
+from frtools.evaluate.outcomes import episode_metrics
+from frtools.planner.forecasters import make_forecaster
+
+
+def test_clearance_is_closest_surface_distance_minus_footprint(tmp_path: Path,
+                                                                 logs: Any) -> None:
+    scene = logs.crossing_scene()
+    # Standing at (3, -1.5): the cylinder comes from y = -3 at 1 m/s, passes at t = 1.5 s.
+    # Closest approach: centre on the robot, surface distance 0 -> clearance -0.35. Stop at
+    # t = 1.0 s instead: centre at y = -2, 0.5 m away, surface 0.2 m -> clearance -0.15 m.
+    t, state = logs.odom(duration_s=1.0, vx=0.0, start=(3.0, -1.5))
+    path = logs.write(tmp_path, scene_id=scene.scene_id, stratum="dynamic", odom=(t, state),
+                      scene_json=scene.to_json(), outcome=logs.outcome(collided=True, t_end=1.0))
+    m = episode_metrics(load_episode(path))
+    assert m.clearance_m == pytest.approx(0.5 - 0.3 - C.R_ROBOT, abs=1e-9)
+    assert m.collision == 1.0
+    assert m.path_speed_mps == 0.0
+
+
+def _static_robot_log(tmp_path: Path, logs: Any, *, at: tuple[float, float]) -> Path:
+    """A 6 s log of a robot standing at `at` facing +x while the cylinder crosses in front."""
+    scene = logs.crossing_scene()
+    pose = lambda t: np.stack([np.full_like(t, at[0]), np.full_like(t, at[1]),  # noqa: E731
+                               np.zeros_like(t)], axis=1)
+    fields = logs.geometry_fields(scene, duration_s=6.0, pose_at=pose)
+    return logs.write(tmp_path, scene_id=scene.scene_id, stratum="dynamic",
+                      odom=logs.odom(duration_s=6.0, vx=0.0, start=at), ranges=fields,
+                      ranges_gt=fields, scene_json=scene.to_json(),
+                      outcome=logs.outcome(timed_out=True, t_end=6.0))
+
+
+def test_oracle_is_near_zero_and_persistence_is_not_on_a_crossing(tmp_path: Path,
+                                                                   logs: Any) -> None:
+    anchors = load_anchors(_static_robot_log(tmp_path, logs, at=(1.0, 0.0)))
+    # 121 ticks; an anchor needs 4 before and 10 after.
+    assert len(anchors) == 121 - 4 - 10
+    assert anchors.label_source == "geometry"
+    np.testing.assert_allclose(anchors.pose[0], [1.0, 0.0, 0.0])
+    fcs = [make_forecaster(n) for n in ("persistence", "kalman", "oracle")]
+    replay = replay_forecasts([anchors], fcs)
+    oracle = replay.metrics["oracle"]["all"]
+    persistence = replay.metrics["persistence"]["all"]
+    assert oracle["mae_all_m"] < 1e-4
+    assert oracle["mae_center_min_m"] < 1e-4
+    assert oracle["trigger_sensitivity"] in (1.0,) or np.isnan(oracle["trigger_sensitivity"])
+    assert persistence["mae_all_m"] > 0.02
+    assert persistence["mae_center_min_m"] > 0.05
+    assert replay.privileged == {"persistence": False, "kalman": False, "oracle": True}
+    assert replay.ticks == 3 * len(anchors)
+    assert set(replay.metrics["kalman"]) == {"all", "dynamic", "source:geometry"}
+
+
+def test_robot_log_labels_come_from_later_observations(tmp_path: Path, logs: Any) -> None:
+    scene = logs.crossing_scene()
+    fields = logs.geometry_fields(scene, duration_s=3.0, pose_at=lambda t: np.zeros((len(t), 3)))
+    path = logs.write(tmp_path, scene_id="robot-0", stratum="robot", ranges=fields,
+                      odom=logs.odom(duration_s=3.0, vx=0.0), outcome=logs.outcome(t_end=3.0))
+    anchors = load_anchors(path)
+    assert anchors.label_source == "observed"
+    np.testing.assert_array_equal(anchors.future[0], fields[5:15])
+    replay = replay_forecasts([anchors], [make_forecaster("persistence"),
+                                          make_forecaster("oracle")])
+    assert "oracle" not in replay.metrics or not replay.metrics["oracle"]  # no scene: skipped
+    assert replay.metrics["persistence"]["source:observed"]["n"] == len(anchors)
+
+
+def test_forecast_metric_definitions() -> None:
+    future = np.full((2, C.K, C.J), 6.0)
+    future[0, :, 45] = 0.5  # trigger and encounter in sample 0
+    forecast = future.copy()
+    forecast[0, :, 45] = 1.0  # over-estimates the near entries by 0.5 m
+    forecast[1] += 0.0
+    m = forecast_metrics(forecast, np.array([0.9, 0.1]), future, risk_threshold=0.5)
+    assert m["mae_all_m"] == pytest.approx(0.5 * C.K / (2 * C.K * C.J))
+    assert m["mae_first3_m"] == pytest.approx(0.5 * 3 / (2 * 3 * C.J))
+    assert m["mae_center_min_m"] == pytest.approx(0.25)
+    assert m["overestimation_rate_1p2"] == 1.0
+    # 1.0 m center minimum: no center trigger (< 0.8) and overall 1.0 > 0.538: missed.
+    assert (m["trigger_sensitivity"], m["trigger_specificity"]) == (0.0, 1.0)
+    assert (m["risk_sensitivity"], m["risk_specificity"], m["risk_auroc"]) == (1.0, 1.0, 1.0)
+    assert auroc(np.array([0.1, 0.1, 0.2]), np.array([False, True, True])) == pytest.approx(0.75)
+    assert np.isnan(auroc(np.array([0.1]), np.array([True])))
