@@ -13,6 +13,8 @@ then clipped to [DEPTH_MIN, DEPTH_MAX] and mapped through log2. The preprocessin
 
 from __future__ import annotations
 
+import math
+
 import torch
 from torch import Tensor, nn
 
@@ -30,15 +32,18 @@ RANGE_FLOOR_M = 0.05
 obstacle's footprint (range 0) would otherwise give -inf."""
 
 
-def log_depth(depth_m: Tensor) -> Tensor:
-    """Clipped log2 depth: (..., H, W) float32 metres -> same shape, log2 metres.
-
-    0 and non-finite pixels (no return) read DEPTH_MAX; the rest is clipped to
-    [DEPTH_MIN, DEPTH_MAX] (DESIGN.md section 1).
-    """
+def fill_no_return(depth_m: Tensor) -> Tensor:
+    """(..., H, W) metres with 0 / non-finite (no return) replaced by DEPTH_MAX, then clipped
+    to [DEPTH_MIN, DEPTH_MAX] (DESIGN.md section 1)."""
     no_return = (depth_m <= 0) | ~torch.isfinite(depth_m)
     depth = torch.where(no_return, torch.full_like(depth_m, C.DEPTH_MAX), depth_m)
-    return torch.log2(depth.clamp(C.DEPTH_MIN, C.DEPTH_MAX))
+    return depth.clamp(C.DEPTH_MIN, C.DEPTH_MAX)
+
+
+def log_depth(depth_m: Tensor) -> Tensor:
+    """Clipped log2 depth: (..., H, W) float32 metres -> same shape, log2 metres (fill_no_return,
+    then log2)."""
+    return torch.log2(fill_no_return(depth_m))
 
 
 def log_ranges(ranges_m: Tensor) -> Tensor:
@@ -48,7 +53,8 @@ def log_ranges(ranges_m: Tensor) -> Tensor:
 
 def ranges_from_log(log2_ranges: Tensor) -> Tensor:
     """Head outputs (..., J) log2 metres -> metres, clipped to [0, R_MAX] like a range field."""
-    return torch.exp2(log2_ranges).clamp(max=C.R_MAX)
+    # exp(x ln 2) rather than exp2: the ONNX exporter has no exp2.
+    return torch.exp(log2_ranges * math.log(2.0)).clamp(max=C.R_MAX)
 
 
 class BasicBlock(nn.Module):
@@ -104,21 +110,18 @@ class PerceptionNet(nn.Module):
         self._init_weights()
 
     def _init_weights(self) -> None:
-        # torchvision's ResNet initialisation, with the last BN of each block zeroed so that
-        # every residual branch starts as identity (eases early training on small batches).
+        # torchvision's ResNet initialisation (He-normal convolutions, unit batch norm, default
+        # linear heads); zeroing the residual branches instead trained several times slower
+        # on the overfit test.
         for module in self.modules():
             if isinstance(module, nn.Conv2d):
                 nn.init.kaiming_normal_(module.weight, mode="fan_out", nonlinearity="relu")
             elif isinstance(module, nn.BatchNorm2d):
                 nn.init.ones_(module.weight)
                 nn.init.zeros_(module.bias)
-        for module in self.modules():
-            if isinstance(module, BasicBlock):
-                nn.init.zeros_(module.bn2.weight)
-        # Start the heads at log2 of a mid-range distance, so the first loss is moderate.
+        # Heads start near log2 of a mid-range distance (2.8 m), so the first loss is moderate.
         for head in (self.head11, self.head90):
-            nn.init.zeros_(head.weight)
-            nn.init.constant_(head.bias, 1.0)
+            nn.init.constant_(head.bias, 1.5)
 
     def features(self, depth_m: Tensor) -> Tensor:
         """(B, 90, 160) metres -> (B, 512) pooled trunk features."""
@@ -142,6 +145,7 @@ __all__ = [
     "BasicBlock",
     "PerceptionNet",
     "count_parameters",
+    "fill_no_return",
     "log_depth",
     "log_ranges",
     "ranges_from_log",

@@ -1,0 +1,128 @@
+"""Runtime depth-to-range perception: a trained net (best.pt or best.onnx) as a batched function
+from depth images to the 11-ray and 90-ray range fields.
+
+Used by `frtools record --ranges learned:PATH` (simulation) and `record --from-bag --perception
+PATH` (robot logs). Both file kinds give the same numbers within float32 rounding.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from frtools import constants as C
+from frtools.errors import ModelError
+
+DEFAULT_BATCH = 64
+"""Frames per inference call inside predict(); bounds memory on long robot logs."""
+
+
+@dataclass
+class LoadedPerception:
+    """A trained perception net ready for inference."""
+
+    model: Any
+    """MetresOutput (torch, from .pt) or onnxruntime.InferenceSession (from .onnx)."""
+    config: dict[str, Any]
+    """The training config the net came from."""
+    schema_version: int
+    path: Path
+    batch_size: int = DEFAULT_BATCH
+    metadata: dict[str, Any] = field(default_factory=dict)
+    """Epoch, seed and validation metrics where the file records them."""
+
+    def predict(self, depth: NDArray[np.floating]) -> tuple[NDArray[np.float32],
+                                                           NDArray[np.float32]]:
+        """depth (B, 90, 160) metres (0 = no return) -> (ranges11 (B, 11), ranges90 (B, 90))
+        metres. An unbatched (90, 160) frame gives (11,) and (90,)."""
+        d = np.ascontiguousarray(depth, dtype=np.float32)
+        single = d.ndim == 2
+        if single:
+            d = d[None]
+        if d.ndim != 3 or d.shape[1:] != (C.CAM_HEIGHT, C.CAM_WIDTH):
+            raise ModelError(f"{self.path}: predict() wants depth (B, {C.CAM_HEIGHT}, "
+                             f"{C.CAM_WIDTH}) metres; got {d.shape}")
+        out11 = np.empty((d.shape[0], C.J11), np.float32)
+        out90 = np.empty((d.shape[0], C.J), np.float32)
+        for start in range(0, d.shape[0], self.batch_size):
+            sl = slice(start, start + self.batch_size)
+            out11[sl], out90[sl] = self._run(d[sl])
+        return (out11[0], out90[0]) if single else (out11, out90)
+
+    def _run(self, depth: NDArray[np.float32]) -> tuple[NDArray[np.float32], NDArray[np.float32]]:
+        import torch
+
+        if isinstance(self.model, torch.nn.Module):
+            with torch.inference_mode():
+                r11, r90 = self.model(torch.from_numpy(depth))
+            return r11.numpy(), r90.numpy()
+        r11, r90 = self.model.run(None, {"depth": depth})
+        return np.asarray(r11, np.float32), np.asarray(r90, np.float32)
+
+
+def load_perception(path: Path | str, *, batch_size: int = DEFAULT_BATCH) -> LoadedPerception:
+    """Load a perception best.pt / last.pt (torch) or best.onnx (onnxruntime) for inference.
+
+    ModelError naming the file when it is missing, is not a perception model, or was written
+    under another schema version.
+    """
+    path = Path(path)
+    if path.suffix == ".onnx":
+        return _load_onnx(path, batch_size=batch_size)
+    from frtools.train.perception_checkpoint import (MetresOutput, model_from_checkpoint,
+                                                     read_checkpoint)
+
+    data = read_checkpoint(path)
+    model = MetresOutput(model_from_checkpoint(data, where=str(path))).eval()
+    return LoadedPerception(model=model, config=dict(data.get("config", {})),
+                            schema_version=int(data["schema_version"]), path=path,
+                            batch_size=batch_size,
+                            metadata={"epoch": data.get("epoch"), "seed": data.get("seed"),
+                                      "metrics": data.get("metrics", {})})
+
+
+def _load_onnx(path: Path, *, batch_size: int) -> LoadedPerception:
+    import onnxruntime as ort
+
+    from frtools.train.perception_checkpoint import FORMAT, INPUT_NAMES
+
+    if not path.is_file():
+        raise ModelError(f"{path}: ONNX model not found")
+    try:
+        session = ort.InferenceSession(str(path), providers=["CPUExecutionProvider"])
+    except Exception as err:  # onnxruntime raises its own untyped errors
+        raise ModelError(f"{path}: not a loadable ONNX model ({err})") from err
+    meta = session.get_modelmeta().custom_metadata_map
+    if meta.get("frtools.format") != FORMAT:
+        raise ModelError(f"{path}: not an frtools perception model "
+                         f"(format {meta.get('frtools.format')!r})")
+    names = tuple(i.name for i in session.get_inputs())
+    if names != INPUT_NAMES:
+        raise ModelError(f"{path}: inputs {list(names)}, expected {list(INPUT_NAMES)}")
+    try:
+        version = int(meta.get("frtools.schema_version", "-1"))
+    except ValueError:
+        version = -1
+    if version != C.SCHEMA_VERSION:
+        raise ModelError(f"{path}: model schema_version {version}, this frtools reads "
+                         f"{C.SCHEMA_VERSION}; retrain with this version")
+    extra = {k.removeprefix("frtools."): _json_or_str(v) for k, v in meta.items()
+             if k.startswith("frtools.") and k not in ("frtools.config", "frtools.format")}
+    return LoadedPerception(model=session, config=_json_or_str(meta.get("frtools.config", "{}")),
+                            schema_version=version, path=path, batch_size=batch_size,
+                            metadata=extra)
+
+
+def _json_or_str(text: str) -> Any:
+    try:
+        return json.loads(text)
+    except ValueError:
+        return text
+
+
+__all__ = ["DEFAULT_BATCH", "LoadedPerception", "load_perception"]
