@@ -141,6 +141,39 @@ def match(stream: Stream, targets_ns: NDArray[np.int64], *, tolerance_ns: int
     return index.reshape(targets.shape), reason.reshape(targets.shape)
 
 
+def interpolate(stream: Stream, targets_ns: NDArray[np.int64], *, tolerance_ns: int,
+                angle_columns: tuple[int, ...] = ()) -> tuple[NDArray[np.float64], NDArray[np.int8]]:
+    """Values of a (M, D) stream at target times (N,): linear between the two messages around a
+    target when both are within the tolerance, else the nearest one. Columns in
+    `angle_columns` are interpolated along the shorter arc. Returns ((N, D), reason (N,)) with
+    the reasons of `match`."""
+    targets = np.asarray(targets_ns, dtype=np.int64)
+    index, reason = match(stream, targets, tolerance_ns=tolerance_ns)
+    values = np.asarray(stream.values, dtype=np.float64)
+    if len(stream) == 0:
+        return np.zeros((len(targets), *values.shape[1:])), reason
+    out = values[index].copy()
+    t = stream.t_ns
+    right = np.searchsorted(t, targets, side="left")
+    left = right - 1
+    inside = (left >= 0) & (right < len(t))
+    r = np.minimum(right, len(t) - 1)
+    l_ = np.maximum(left, 0)
+    both = (inside & (t[r] != targets) & (targets - t[l_] <= tolerance_ns)
+            & (t[r] - targets <= tolerance_ns))
+    if both.any():
+        w = ((targets[both] - t[l_][both]) / (t[r][both] - t[l_][both]))[:, None]
+        lo, hi = values[l_[both]], values[r[both]]
+        step = hi - lo
+        for col in angle_columns:
+            step[:, col] = np.angle(np.exp(1j * step[:, col]))
+        mixed = lo + w * step
+        for col in angle_columns:
+            mixed[:, col] = np.angle(np.exp(1j * mixed[:, col]))
+        out[both] = mixed
+    return out, reason
+
+
 def first_reason(reasons: NDArray[np.int8]) -> NDArray[np.int8]:
     """(N, M) per-target reasons -> (N,) the highest-precedence (lowest non-zero) code, or OK."""
     r = np.where(reasons == OK, np.iinfo(np.int8).max, reasons)

@@ -1,8 +1,9 @@
 """One log's anchors: history, context, labels and pose, and the perception frames.
 
 Every /frtools/ranges message is a candidate anchor at its log time t. Its history is the five
-observed fields at t-0.20 .. t, its context a_t comes from that history and the /odom message
-nearest to t, and its labels are the 90-ray fields at t + k*DT, k = 1..10: from /frtools/ranges_gt
+observed fields at t-0.20 .. t, its context a_t comes from that history and /odom at t
+(interpolated between the two messages around t when both are within the tolerance: 50 Hz
+odometry puts every other 20 Hz frame 10 ms from either neighbour), and its labels are the 90-ray fields at t + k*DT, k = 1..10: from /frtools/ranges_gt
 when the log has it (geometry measured from the later pose, bearings relative to the later yaw,
 which is the paper's "later logged poses"; no re-projection), else from the later observed fields
 (robot logs). A candidate that fails any of these is skipped and counted as
@@ -118,7 +119,8 @@ def extract_samples(*, observed: A.Stream, labels: A.Stream, odom: A.Stream, lab
     n = len(anchor_t)
     hist_idx, hist_reason = A.match(observed, anchor_t[:, None] + A.offsets_ns(A.HISTORY_STEPS),
                                     tolerance_ns=tolerance_ns)
-    odom_idx, odom_reason = A.match(odom, anchor_t, tolerance_ns=tolerance_ns)
+    odom_state, odom_reason = A.interpolate(odom, anchor_t, tolerance_ns=tolerance_ns,
+                                            angle_columns=(2,))
     fut_idx, fut_reason = A.match(labels, anchor_t[:, None] + A.offsets_ns(A.FUTURE_STEPS),
                                   tolerance_ns=tolerance_ns)
     valid, skipped = _count([(observed.topic, A.first_reason(hist_reason)),
@@ -127,7 +129,7 @@ def extract_samples(*, observed: A.Stream, labels: A.Stream, odom: A.Stream, lab
     rows = np.flatnonzero(valid)
     history = observed.values[hist_idx[rows]].astype(np.float32, copy=False)
     future = labels.values[fut_idx[rows]].astype(np.float32, copy=False)
-    state = odom.values[odom_idx[rows]]
+    state = odom_state[rows]
     context = context_features(history, vx=state[:, 3], vy=state[:, 4], yaw=state[:, 2])
     return Samples(
         t_ns=anchor_t[rows], history=np.ascontiguousarray(history),

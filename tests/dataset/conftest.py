@@ -98,3 +98,32 @@ def logs_dir(tmp_path: Path) -> Path:
     folder = tmp_path / "runs"
     folder.mkdir()
     return folder
+
+
+def build(out: Path, train: Path, **options: Any) -> Any:
+    """build_dataset with BuildOptions(out=out, train=train, **options); returns the Manifest."""
+    from frtools.dataset.build import BuildOptions, build_dataset
+
+    return build_dataset(BuildOptions(out=out, train=train, **options))
+
+
+def uniform(n: int, value: float) -> NDArray[np.float32]:
+    """(n, 90) fields of one range everywhere."""
+    return np.full((n, C.J), value, dtype=np.float32)
+
+
+class Kit:
+    """The helpers above, handed to tests as the `kit` fixture (importlib mode cannot import
+    conftest modules by name)."""
+
+    write_log = staticmethod(write_log)
+    build = staticmethod(build)
+    uniform = staticmethod(uniform)
+    frame_times = staticmethod(frame_times)
+    odom_times = staticmethod(odom_times)
+
+
+@pytest.fixture
+def kit() -> type[Kit]:
+    """Log writing and dataset building helpers."""
+    return Kit
