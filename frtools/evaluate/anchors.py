@@ -24,8 +24,9 @@ from frtools.logs import read_log, topics
 from frtools.logs.reader import LogContents
 
 REPLAY_TOPICS = (topics.RANGES, topics.RANGES_GT, topics.ODOM)
-TOLERANCE_NS = C.DT_NS // 4
-"""A message within +-12.5 ms of a 20 Hz target time is that tick's message."""
+TOLERANCE_NS = 10_000_000
+"""A message within +-10 ms of a 20 Hz target time is that tick's message (build-dataset's
+default --tolerance-ms)."""
 
 
 def anchors_from_contents(contents: LogContents, *, log_name: str | None = None) -> Anchors:

@@ -68,12 +68,13 @@ def plot_heatmaps(path: Path, *, current: NDArray[np.floating],
         image = ax.imshow(field, aspect="auto", extent=extent, cmap="viridis", vmin=0.0,
                           vmax=C.R_MAX, interpolation="nearest")
         ax.set_title(name, fontsize=9)
+        ax.invert_xaxis()  # the robot's view: left bearings (positive) on the left
         ax.set_xlabel("bearing (deg, + left)")
         ax.axvline(C.BEARINGS_DEG[C.CENTER.start] - 0.5, color="w", lw=0.5, ls=":")
         ax.axvline(C.BEARINGS_DEG[C.CENTER.stop - 1] + 0.5, color="w", lw=0.5, ls=":")
     axes[0][0].set_ylabel("forecast time (s)")
     fig.colorbar(image, ax=axes[0].tolist(), label="range (m)", shrink=0.9)
-    fig.suptitle(title, fontsize=10)
+    fig.suptitle(title, fontsize=10, y=1.06)
     _save(fig, path)
     return {"panels": panels, "title": title,
             "center_min": {k: float(v[:, C.CENTER].min()) for k, v in panels.items()}}

@@ -1,0 +1,283 @@
+"""`frtools replay-eval`: every figure of the paper's section 6 from a set of logs.
+
+One pass over the logs: each is read once, its closed-loop outcome computed and its anchors
+replayed through every forecaster (open-loop forecast metrics) and through the planner (lead
+times). Then the methods are paired by scene, the bootstrap runs, and the report folder is
+written to a temporary name and renamed into place, so a failed run never leaves half a report.
+"""
+
+from __future__ import annotations
+
+import heapq
+import os
+import shutil
+import tempfile
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from frtools import constants as C
+from frtools.errors import EvalError, LogError, SceneError, UsageError
+from frtools.evaluate.anchors import REPLAY_TOPICS, anchors_from_contents
+from frtools.evaluate.bootstrap import DRAWS
+from frtools.evaluate.episodes import Skipped, episode_from_contents, find_logs
+from frtools.evaluate.forecast_replay import (
+    Anchors,
+    ForecastAccumulator,
+    ForecastReplay,
+    Forecaster,
+    run_forecaster,
+)
+from frtools.evaluate.outcomes import EpisodeMetrics, PairedSet, episode_metrics, pair_methods
+from frtools.evaluate.planner_replay import PlannerReplay
+from frtools.evaluate.tables import Difference, MethodSummary, differences, resolve_reference
+from frtools.evaluate.tables import summarise as summarise_methods
+from frtools.logs import read_log
+
+DEFAULT_FORECASTERS = ("persistence", "kalman", "futureray", "oracle")
+HEATMAP_TICKS = 3
+"""Ticks shown as Figure 3(a) heatmaps: those where the geometry closes in the most."""
+TRAJECTORY_SCENES = 8
+"""Scenes in the Figure 4 panel (the paper shows eight)."""
+TRAJ_STRIDE = 5
+"""Odometry samples kept for trajectory plots (every 5th, 10 Hz)."""
+
+
+@dataclass(frozen=True)
+class ReplayEvalConfig:
+    """Options of one replay-eval run."""
+
+    inputs: tuple[Path, ...]
+    """Folders (searched recursively) or files of logs."""
+    out: Path
+    """Report folder (replaced atomically)."""
+    model: Path | None = None
+    """FutureRay checkpoint (best.pt or best.onnx); needed for the futureray forecaster."""
+    forecasters: tuple[str, ...] = DEFAULT_FORECASTERS
+    """Forecasters for the open-loop and planner replays (futureray dropped without --model)."""
+    reference: str | None = "futureray"
+    """Method differences are taken against this method (key or forecaster name)."""
+    bootstrap: int = DRAWS
+    """Bootstrap draws."""
+    seed: int = 0
+    """Seed of the bootstrap."""
+    forecast_replay: bool = True
+    """Run the open-loop forecast and planner replays (the slow part)."""
+
+
+@dataclass(frozen=True)
+class HeatmapTick:
+    """One Figure 3(a) candidate: a tick and every forecaster's field there."""
+
+    score: float
+    log: str
+    t_s: float
+    current: np.ndarray
+    future: np.ndarray
+    forecasts: dict[str, np.ndarray]
+
+
+@dataclass
+class ReplayEvalResult:
+    """Everything replay-eval computed (what report.md and metrics.json hold)."""
+
+    config: ReplayEvalConfig
+    logs: list[Path]
+    skipped: list[Skipped]
+    episodes: list[EpisodeMetrics]
+    paired: PairedSet | None
+    summaries: list[MethodSummary]
+    reference: str | None
+    diffs: list[Difference]
+    forecasts: ForecastReplay | None
+    planner: PlannerReplay | None
+    heatmaps: list[HeatmapTick]
+    trajectories: dict[str, dict[str, Any]]
+    forecasters: tuple[str, ...]
+    notes: list[str] = field(default_factory=list)
+    timings_s: dict[str, float] = field(default_factory=dict)
+
+
+def make_forecasters(names: Sequence[str], model: Path | None) -> tuple[list[Forecaster],
+                                                                          list[str]]:
+    """The PLANNER's forecasters by name; futureray without a model is dropped with a note."""
+    from frtools.planner.forecasters import make_forecaster
+
+    notes: list[str] = []
+    out: list[Forecaster] = []
+    for name in names:
+        if name == "futureray" and model is None:
+            notes.append("futureray left out of the replays: no --model given")
+            continue
+        out.append(make_forecaster(name, model_path=model))  # type: ignore[arg-type]
+    return out, notes
+
+
+def _score_ticks(anchors: Anchors) -> np.ndarray:
+    """How much the center range closes over the horizon at each anchor (m)."""
+    now = anchors.current[:, C.CENTER].min(axis=1)
+    later = anchors.future[:, :, C.CENTER].min(axis=(1, 2))
+    return np.asarray(now - later, dtype=np.float64)
+
+
+class _Run:
+    """The state of one pass over the logs."""
+
+    def __init__(self, cfg: ReplayEvalConfig, forecasters: list[Forecaster]) -> None:
+        self.cfg = cfg
+        self.forecasters = forecasters
+        self.skipped: list[Skipped] = []
+        self.episodes: list[EpisodeMetrics] = []
+        self.acc = ForecastAccumulator()
+        self.planner = PlannerReplay()
+        self.heat: list[tuple[float, int, HeatmapTick]] = []
+        self._pushed = 0
+        self.traj: dict[str, dict[str, Any]] = {}
+        self.replay_s = 0.0
+        self.read_s = 0.0
+
+    def log(self, path: Path) -> None:
+        start = time.perf_counter()
+        try:
+            contents = read_log(path, topics_wanted=REPLAY_TOPICS, sort_messages=False)
+        except LogError as err:
+            self.skipped.append(Skipped(path=path, reason=str(err)))
+            return
+        self.read_s += time.perf_counter() - start
+        try:
+            episode = episode_from_contents(contents)
+            metrics = episode_metrics(episode)
+            self.episodes.append(metrics)
+            self._trajectory(episode.scene_id, episode, metrics)
+        except (EvalError, LogError, SceneError) as err:
+            self.skipped.append(Skipped(path=path, reason=str(err)))
+        if not (self.cfg.forecast_replay and self.forecasters):
+            return
+        start = time.perf_counter()
+        try:
+            anchors = anchors_from_contents(contents, log_name=str(path))
+        except (LogError, ValueError) as err:
+            self.skipped.append(Skipped(path=path, reason=f"forecast replay: {err}"))
+            return
+        if len(anchors):
+            self._replay(anchors)
+        self.replay_s += time.perf_counter() - start
+
+    def _trajectory(self, scene_id: str, episode: Any, m: EpisodeMetrics) -> None:
+        panel = self.traj.setdefault(scene_id, {
+            "scene_id": scene_id, "scene_json": episode.scene_json, "stratum": m.stratum,
+            "start": tuple(episode.odom[0, :2]) if len(episode.odom) else (0.0, 0.0),
+            "goal": _goal_of(episode),
+            "runs": {}})
+        outcome = ("collided" if m.collision else "fell" if m.fall else
+                   "completed" if m.completion else "timeout" if m.timeout else "stopped")
+        xy = episode.odom[::TRAJ_STRIDE, :2]
+        if len(episode.odom) and (len(xy) == 0 or not np.array_equal(xy[-1],
+                                                                      episode.odom[-1, :2])):
+            xy = np.concatenate([xy, episode.odom[-1:, :2]])
+        panel["runs"].setdefault(m.method, {"xy": xy, "t_end": m.duration_s,
+                                            "outcome": outcome, "clearance_m": m.clearance_m})
+
+    def _replay(self, anchors: Anchors) -> None:
+        scores = _score_ticks(anchors)
+        best = int(np.argmax(scores))
+        forecasts: dict[str, np.ndarray] = {}
+        for fc in self.forecasters:
+            if getattr(fc, "privileged", False) and anchors.scene_json is None:
+                continue
+            ranges, risk = run_forecaster(fc, anchors)
+            self.acc.add(fc, anchors, ranges, risk)
+            self.planner.add(fc, anchors, ranges, risk, goal=anchors.goal)
+            forecasts[fc.name] = ranges[best]
+        tick = HeatmapTick(score=float(scores[best]), log=anchors.log,
+                           t_s=float(anchors.t_s[best]), current=anchors.current[best],
+                           future=anchors.future[best], forecasts=forecasts)
+        # Keep the HEATMAP_TICKS best ticks over all logs (one per log at most).
+        self._pushed += 1
+        item = (tick.score, -self._pushed, tick)  # earlier logs win ties
+        if len(self.heat) < HEATMAP_TICKS:
+            heapq.heappush(self.heat, item)
+        else:
+            heapq.heappushpop(self.heat, item)
+
+
+def _goal_of(episode: Any) -> tuple[float, float]:
+    goal = episode.run_meta.get("goal")
+    if goal is None and episode.scene_json is not None:
+        from frtools.sim.scenes import Scene
+
+        goal = Scene.from_json(episode.scene_json).goal
+    if goal is None:
+        return (float("nan"), float("nan"))
+    return float(goal[0]), float(goal[1])
+
+
+def run_replay_eval(cfg: ReplayEvalConfig) -> ReplayEvalResult:
+    """Compute every table and figure from the logs and write the report folder `cfg.out`."""
+    t_start = time.perf_counter()
+    logs = find_logs(cfg.inputs)
+    forecasters, notes = (make_forecasters(cfg.forecasters, cfg.model)
+                          if cfg.forecast_replay else ([], []))
+    run = _Run(cfg, forecasters)
+    for path in logs:
+        run.log(path)
+    if not run.episodes and run.acc.ticks == 0:
+        reasons = "; ".join(s.reason for s in run.skipped[:3])
+        raise EvalError(f"none of the {len(logs)} logs could be evaluated ({reasons})")
+    paired: PairedSet | None = None
+    summaries: list[MethodSummary] = []
+    diffs: list[Difference] = []
+    reference = None
+    if run.episodes:
+        paired = pair_methods(run.episodes)
+        summaries = summarise_methods(paired)
+        try:
+            reference = resolve_reference(paired, cfg.reference)
+        except UsageError as err:
+            notes.append(f"{err}; differences left out")
+        if reference is not None:
+            diffs = differences(paired, reference=reference, draws=cfg.bootstrap, seed=cfg.seed)
+    else:
+        notes.append("no finished episode (no frtools.outcome): closed-loop tables left out")
+    names = [f.name for f in forecasters]
+    forecasts = run.acc.result(names) if run.acc.ticks else None
+    result = ReplayEvalResult(
+        config=cfg, logs=logs,
+        skipped=run.skipped + (paired.duplicates if paired else []), episodes=run.episodes,
+        paired=paired, summaries=summaries, reference=reference, diffs=diffs,
+        forecasts=forecasts, planner=run.planner if run.acc.ticks else None,
+        heatmaps=[h[2] for h in sorted(run.heat, key=lambda h: (-h[0], h[1]))],
+        trajectories=run.traj, forecasters=tuple(names), notes=notes)
+    result.timings_s = {"read_s": run.read_s, "replay_s": run.replay_s,
+                        "compute_s": time.perf_counter() - t_start}
+    from frtools.evaluate.report import write_report
+
+    write_atomically(cfg.out, lambda tmp: write_report(result, tmp))
+    result.timings_s["total_s"] = time.perf_counter() - t_start
+    return result
+
+
+def write_atomically(out: Path, fill: Any) -> None:
+    """Call fill(tmp_dir) on a temporary sibling folder, then rename it to `out`.
+
+    An existing `out` is moved aside first and removed only after the new one is in place.
+    """
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".tmp", dir=out.parent))
+    try:
+        fill(tmp)
+        old = None
+        if out.exists():
+            old = out.with_name(f".{out.name}.old-{os.getpid()}")
+            os.replace(out, old)
+        os.replace(tmp, out)
+        if old is not None:
+            shutil.rmtree(old, ignore_errors=True)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise

@@ -1,0 +1,305 @@
+"""Writing a replay-eval result: report.md, metrics.json, CSV files and the PNG figures.
+
+Every number in report.md is also in metrics.json and in a CSV file. Nothing here depends on the
+wall clock, so the same logs, options and seed give the same report.md, metrics.json and CSVs.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from frtools import __version__
+from frtools.constants import SCHEMA_VERSION
+from frtools.evaluate import plots
+from frtools.evaluate.episodes import DISPLAY_NAMES
+from frtools.evaluate.forecast_replay import METRIC_TITLES
+from frtools.evaluate.outcomes import ALL, METRICS, stratum_sort_key
+from frtools.evaluate.tables import (
+    COLUMN_TITLES,
+    counts_markdown,
+    difference_json,
+    differences_markdown,
+    markdown_table,
+    table1_markdown,
+)
+
+if TYPE_CHECKING:
+    from frtools.evaluate.replay_eval import ReplayEvalResult
+
+PRIVILEGED_NOTE = ("\u2020 privileged: the oracle reads the simulator's future obstacle "
+                   "positions. It is an upper bound for diagnostics, never an online method, "
+                   "and is left out of the bests.")
+
+
+def _clean(value: Any) -> Any:
+    """JSON-safe values: NaN/inf -> None, numpy scalars and arrays -> Python."""
+    if isinstance(value, dict):
+        return {str(k): _clean(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_clean(v) for v in value]
+    if isinstance(value, np.ndarray):
+        return _clean(value.tolist())
+    if isinstance(value, np.generic):
+        value = value.item()
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    if isinstance(value, Path):
+        return str(value)
+    return value
+
+
+def _write_csv(path: Path, header: list[str], rows: list[list[Any]]) -> None:
+    with open(path, "w", newline="") as fh:
+        writer = csv.writer(fh, lineterminator="\n")
+        writer.writerow(header)
+        for row in rows:
+            writer.writerow(["" if isinstance(v, float) and not math.isfinite(v) else
+                             (f"{v:.6g}" if isinstance(v, float) else v) for v in row])
+
+
+def _fmt(value: float, digits: int = 3) -> str:
+    return "n/a" if value is None or not math.isfinite(value) else f"{value:.{digits}f}"
+
+
+def _forecaster_label(name: str, privileged: bool) -> str:
+    label = DISPLAY_NAMES.get(name, name)
+    return label + (" \u2020" if privileged and "privileged" not in label else "")
+
+
+# --- the pieces -------------------------------------------------------------------------------------
+def _figures(result: ReplayEvalResult, out: Path) -> dict[str, Any]:
+    """Write every figure there is data for; returns {file: plotted data summary}."""
+    figs: dict[str, Any] = {}
+    if result.summaries and result.paired is not None:
+        strata = sorted({k for s in result.summaries for k in s.counts if k != ALL},
+                        key=stratum_sort_key)
+        labels = [s.label + (" \u2020" if s.privileged else "") for s in result.summaries]
+        data = plots.plot_stratum_completion(
+            out / "fig5b_stratum_completion.png", labels=labels, strata=strata,
+            counts=[[s.counts.get(k, (0, 0)) for k in strata] for s in result.summaries])
+        figs["fig5b_stratum_completion.png"] = {"completed": data["completed"].tolist(),
+                                                "scenes": data["scenes"].tolist()}
+        data = plots.plot_completion_speed(
+            out / "fig5a_completion_speed.png", methods=[s.method for s in result.summaries],
+            labels=labels, completion_pct=[s.means[ALL]["completion"] for s in result.summaries],
+            path_speed_mps=[s.means[ALL]["path_speed_mps"] for s in result.summaries],
+            privileged=[s.privileged for s in result.summaries])
+        figs["fig5a_completion_speed.png"] = {"frontier": data["frontier"]}
+        panels = _trajectory_panels(result)
+        if panels:
+            data = plots.plot_trajectories(out / "fig4_trajectories.png", scenes=panels,
+                                           methods=list(result.paired.methods),
+                                           labels=result.paired.labels)
+            figs["fig4_trajectories.png"] = {"scenes": sorted(data["scenes"])}
+    for i, tick in enumerate(result.heatmaps):
+        name = f"fig3a_heatmap_{i}.png"
+        data = plots.plot_heatmaps(
+            out / name, current=tick.current, forecasts=tick.forecasts, future=tick.future,
+            title=f"{Path(tick.log).name}  t = {tick.t_s:.2f} s")
+        figs[name] = {"log": tick.log, "t_s": tick.t_s, "center_min_m": data["center_min"]}
+    return figs
+
+
+def _trajectory_panels(result: ReplayEvalResult) -> list[dict[str, Any]]:
+    """Up to TRAJECTORY_SCENES paired scenes, preferring those where the outcomes differ."""
+    from frtools.evaluate.replay_eval import TRAJECTORY_SCENES
+
+    assert result.paired is not None
+    candidates = [result.trajectories[s] for s in result.paired.scene_ids
+                  if s in result.trajectories]
+
+    def key(panel: dict[str, Any]) -> tuple[int, int, str]:
+        outcomes = {r["outcome"] for r in panel["runs"].values()}
+        return (-len(outcomes), stratum_sort_key(panel["stratum"])[0] * -1, panel["scene_id"])
+
+    chosen = sorted(candidates, key=key)[:TRAJECTORY_SCENES]
+    return sorted(chosen, key=lambda p: (stratum_sort_key(p["stratum"]), p["scene_id"]))
+
+
+def _forecast_rows(result: ReplayEvalResult) -> list[list[Any]]:
+    rows: list[list[Any]] = []
+    if result.forecasts is None:
+        return rows
+    for name in result.forecasts.forecasters:
+        for group, m in sorted(result.forecasts.metrics.get(name, {}).items()):
+            rows.append([name, result.forecasts.privileged.get(name, False), group,
+                         *[m.get(k, float("nan")) for k in FORECAST_COLUMNS]])
+    return rows
+
+
+FORECAST_COLUMNS = ("n", "mae_all_m", "mae_first3_m", "mae_center_min_m",
+                    "overestimation_rate_1p2", "trigger_sensitivity", "trigger_specificity",
+                    "trigger_positive_rate", "risk_auroc", "risk_threshold", "risk_sensitivity",
+                    "risk_specificity", "encounter_rate")
+PLANNER_COLUMNS = ("events", "detected", "mean_lead_s", "median_lead_s", "false_alarms",
+                   "false_alarms_per_min", "replayed_s")
+
+
+def metrics_json(result: ReplayEvalResult, figures: dict[str, Any]) -> dict[str, Any]:
+    """Every number of the result as one JSON document."""
+    cfg = result.config
+    doc: dict[str, Any] = {
+        "schema_version": SCHEMA_VERSION, "frtools_version": __version__,
+        "config": {"inputs": [str(p) for p in cfg.inputs],
+                   "model": None if cfg.model is None else str(cfg.model),
+                   "forecasters": list(result.forecasters), "reference": cfg.reference,
+                   "bootstrap": cfg.bootstrap, "seed": cfg.seed},
+        "logs": len(result.logs), "episodes": len(result.episodes),
+        "skipped": [{"log": str(s.path), "reason": s.reason} for s in result.skipped],
+        "notes": result.notes, "figures": figures,
+    }
+    if result.paired is not None:
+        p = result.paired
+        doc["closed_loop"] = {
+            "paired_scenes": len(p.scene_ids), "scene_ids": list(p.scene_ids),
+            "unpaired": p.unpaired, "reference": result.reference,
+            "methods": {s.method: {"label": s.label, "privileged": s.privileged,
+                                   "means": s.means,
+                                   "counts": {k: list(v) for k, v in s.counts.items()}}
+                        for s in result.summaries},
+            "differences": [difference_json(d) for d in result.diffs],
+        }
+    if result.forecasts is not None:
+        doc["forecast_replay"] = {"anchors": result.forecasts.anchors,
+                                  "logs": result.forecasts.logs,
+                                  "forecaster_ticks": result.forecasts.ticks,
+                                  "privileged": result.forecasts.privileged,
+                                  "metrics": result.forecasts.metrics}
+    if result.planner is not None:
+        doc["planner_replay"] = {"rule": "forward-heading predicted proximity vs the proximity "
+                                 "rule on the logged geometry",
+                                 "privileged": result.planner.privileged,
+                                 "forecasters": result.planner.summary()}
+    return _clean(doc)  # type: ignore[no-any-return]
+
+
+def _csvs(result: ReplayEvalResult, out: Path) -> None:
+    ep_fields = list(result.episodes[0].row()) if result.episodes else ["method"]
+    _write_csv(out / "episodes.csv", ep_fields, [list(e.row().values()) for e in result.episodes])
+    rows = [[s.method, s.label, s.privileged, stratum, s.counts.get(stratum, (0, 0))[1],
+             *[s.means[stratum][m] for m in METRICS]]
+            for s in result.summaries for stratum in s.means]
+    _write_csv(out / "methods.csv", ["method", "label", "privileged", "stratum", "scenes",
+                                     *METRICS], rows)
+    rows = []
+    for d in result.diffs:
+        groups = {ALL: d.result.overall, **d.result.strata}
+        for group, iv in groups.items():
+            for i, m in enumerate(METRICS):
+                rows.append([d.method, d.reference, group, iv.n, m, float(iv.estimate[i]),
+                             float(iv.lo[i]), float(iv.hi[i])])
+    _write_csv(out / "differences.csv", ["method", "reference", "stratum", "scenes", "metric",
+                                         "estimate", "lo", "hi"], rows)
+    _write_csv(out / "forecast_replay.csv", ["forecaster", "privileged", "group",
+                                             *FORECAST_COLUMNS], _forecast_rows(result))
+    rows = []
+    if result.planner is not None:
+        for name, groups in result.planner.summary().items():
+            for group, row in sorted(groups.items()):
+                rows.append([name, result.planner.privileged.get(name, False), group,
+                             *[row.get(k, float("nan")) for k in PLANNER_COLUMNS]])
+    _write_csv(out / "planner_replay.csv", ["forecaster", "privileged", "group",
+                                            *PLANNER_COLUMNS], rows)
+
+
+def report_markdown(result: ReplayEvalResult, figures: dict[str, Any]) -> str:
+    """report.md: the tables and figures together."""
+    cfg = result.config
+    lines = ["# replay-eval report", "",
+             f"Inputs: {', '.join(str(p) for p in cfg.inputs)}; {len(result.logs)} logs, "
+             f"{len(result.episodes)} finished episodes. Bootstrap: {cfg.bootstrap} draws, "
+             f"seed {cfg.seed}, within-stratum paired over scenes, 95% marginal intervals.", ""]
+    lines += [f"- {n}" for n in result.notes]
+    if result.summaries and result.paired is not None:
+        p = result.paired
+        lines += ["", f"## Closed loop: shared-planner comparison (Table I layout, n = "
+                  f"{len(p.scene_ids)} paired scenes)", "",
+                  "S/C: completion/collision (%); d: mean minimum clearance (m, footprint "
+                  "subtracted); vx: body-forward speed after 2 s (whole episode if shorter). "
+                  "Bold: best among non-privileged methods, ties included.", "",
+                  table1_markdown(result.summaries), "", PRIVILEGED_NOTE, "",
+                  "### All outcome columns", "",
+                  table1_markdown(result.summaries, columns=METRICS), "",
+                  "T/F: timeout/fall (%); path speed: distance over duration, failures "
+                  "included. Flags may overlap.", "",
+                  "### Completion per stratum (Figure 5(b))", "", counts_markdown(result.summaries),
+                  ""]
+        if "fig5b_stratum_completion.png" in figures:
+            lines += ["![completion per stratum](fig5b_stratum_completion.png)", ""]
+        if result.reference is not None:
+            lines += [f"### Differences to {p.labels[result.reference]} (method - reference; "
+                      "rates in percentage points)", "",
+                      differences_markdown(result.diffs, p.labels), "",
+                      "Per-stratum intervals are in differences.csv and metrics.json.", ""]
+        if "fig5a_completion_speed.png" in figures:
+            lines += ["### Completion against mean path speed (Figure 5(a))", "",
+                      "Dashed: observed Pareto frontier (both axes maximised; privileged methods "
+                      f"excluded): {', '.join(figures['fig5a_completion_speed.png']['frontier'])}.",
+                      "", "![completion vs path speed](fig5a_completion_speed.png)", ""]
+        unpaired = {m: s for m, s in p.unpaired.items() if s}
+        if unpaired:
+            lines += ["### Unpaired scenes (left out of every paired number)", ""]
+            lines += [f"- {p.labels[m]}: {', '.join(s)}" for m, s in unpaired.items()]
+            lines.append("")
+        if "fig4_trajectories.png" in figures:
+            lines += ["### Trajectories (Figure 4)", "",
+                      "Executed root trajectories of every method over the obstacle paths "
+                      "(fading early to late); end markers: o completed, X collided, "
+                      "v fell, s timeout.", "", "![trajectories](fig4_trajectories.png)", ""]
+    if result.forecasts is not None:
+        fr = result.forecasts
+        keys = list(METRIC_TITLES)
+        rows = [[_forecaster_label(n, fr.privileged.get(n, False))]
+                + [_fmt(fr.metrics[n]["all"].get(k, float("nan"))) for k in keys]
+                for n in fr.forecasters if "all" in fr.metrics.get(n, {})]
+        lines += ["## Open-loop forecast replay", "",
+                  f"{fr.anchors} anchors from {fr.logs} logs; labels are the later logged "
+                  "geometry (simulation) or the later observed ranges (robot logs). Rates in "
+                  "[0, 1]; risk at each forecaster's own threshold.", "",
+                  markdown_table(["Forecaster"] + [METRIC_TITLES[k] for k in keys], rows), "",
+                  "Per stratum and label source: forecast_replay.csv.", ""]
+    if result.planner is not None:
+        summary = result.planner.summary()
+        rows = [[_forecaster_label(n, result.planner.privileged.get(n, False)),
+                 f"{int(g['all']['detected'])}/{int(g['all']['events'])}",
+                 _fmt(g["all"]["mean_lead_s"], 2), _fmt(g["all"]["median_lead_s"], 2),
+                 _fmt(g["all"]["false_alarms_per_min"], 2), _fmt(g["all"]["flag_rate"], 3),
+                 _fmt(g["all"]["braking_rate"], 3)] for n, g in summary.items()]
+        lines += ["## Planner replay", "",
+                  "The planner decides at every logged tick under each forecaster. Lead time: "
+                  "how early predicted proximity on the forward heading precedes the logged "
+                  "geometry meeting the proximity rule (look-back 1 s).", "",
+                  markdown_table(["Forecaster", "detected/events", "mean lead (s)",
+                                  "median lead (s)", "false alarms/min", "flag rate",
+                                  "braking rate"], rows), ""]
+    heat = [k for k in figures if k.startswith("fig3a_")]
+    if heat:
+        lines += ["## Forecast heatmaps (Figure 3(a))", "",
+                  "Current persistence, each forecast and the later logged geometry on shared "
+                  "bearing-time axes, at the ticks where the center range closes the most.", ""]
+        for k in heat:
+            cm = figures[k]["center_min_m"]
+            lines += [f"- {Path(figures[k]['log']).name} at t = {figures[k]['t_s']:.2f} s: "
+                      "center minimum " + ", ".join(f"{n} {v:.2f} m" for n, v in cm.items()),
+                      "", f"![heatmap]({k})", ""]
+    if result.skipped:
+        lines += ["## Logs left out", ""] + [f"- {s.reason}" for s in result.skipped] + [""]
+    lines += ["Every number above is in metrics.json and the CSV files next to this report "
+              f"({', '.join(COLUMN_TITLES)} per episode in episodes.csv).", ""]
+    return "\n".join(lines)
+
+
+def write_report(result: ReplayEvalResult, out: Path) -> None:
+    """Write figures, CSVs, metrics.json and report.md into the folder `out`."""
+    out.mkdir(parents=True, exist_ok=True)
+    figures = _figures(result, out)
+    _csvs(result, out)
+    doc = metrics_json(result, figures)
+    (out / "metrics.json").write_text(json.dumps(doc, indent=2, sort_keys=True) + "\n")
+    (out / "report.md").write_text(report_markdown(result, figures))
