@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import json
 import os
-import time
 from pathlib import Path
 from types import TracebackType
 from typing import Any
@@ -88,8 +87,8 @@ class LogWriter:
         self._writer.add_metadata(topics.META_RUN,
                                   {k: _meta_value(v) for k, v in self._run_meta.items()})
         if self._scene_json is not None:
-            now = time.time_ns()
-            self._writer.add_attachment(create_time=now, log_time=0,
+            # create_time 0 (not the wall clock), so that recording is byte-for-byte repeatable.
+            self._writer.add_attachment(create_time=0, log_time=0,
                                         name=topics.SCENE_ATTACHMENT, media_type="application/json",
                                         data=self._scene_json.encode())
         self._writer.flush()

@@ -1,0 +1,392 @@
+"""Recording simulation runs into contract logs (DESIGN.md section 4).
+
+`record_scene` runs one episode (episode.py) and writes every topic it produces into one MCAP
+file named `<scene_id>__<controller>[-<forecaster>].mcap`, with the `frtools.run` metadata at the
+start, the scene as the `scene.json` attachment, and `frtools.outcome` at the end.
+`record_cohort` records a range of a cohort's split, in a process pool if asked; each scene
+depends only on (cohort, split, index, robot, controller, seed), so the logs are the same
+whatever the number of workers.
+
+The hot topics (scans, depth, odometry, tf, obstacles, commands) are serialised once per episode
+with sentinel values and then patched in place with numpy at every message: the payloads are the
+rosbags CDR encoding, at a fraction of its cost.
+"""
+
+from __future__ import annotations
+
+import concurrent.futures as cf
+import multiprocessing
+import os
+import struct
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from frtools import constants as C
+from frtools.errors import FrtoolsError, LogError, SimError, UsageError
+from frtools.logs import messages as M
+from frtools.logs import topics as T
+from frtools.logs.typestore import typestore
+from frtools.logs.writer import LogWriter
+from frtools.sim.control import Controller
+from frtools.sim.controllers import make_controller
+from frtools.sim.episode import EpisodeOptions, Frame, run_episode
+from frtools.sim.locomotion import Locomotion
+from frtools.sim.robots import make_robot
+from frtools.sim.scenes import Scene, cohort_size, make_scene
+from frtools.sim.sensors import OPTICAL_QUAT_XYZW, RangeSource, camera_offset_body, \
+    make_range_source
+from frtools.sim.world import ContactEvent, World
+
+_STAMP = (1_234_567_891, 987_654_321)
+"""Sentinel header stamp (sec, nanosec) of a payload template."""
+_STAMP_NS = _STAMP[0] * 1_000_000_000 + _STAMP[1]
+
+
+def _sentinel(k: int) -> float:
+    """The k-th sentinel float64 of a template (exact in binary, never a real value)."""
+    return 7.0e8 + 0.125 * k
+
+
+class _Template:
+    """A CDR payload serialised once with sentinels, then patched per message.
+
+    Float64 slots are found by their sentinel values; every header stamp by the sentinel stamp.
+    An optional trailing array (scan ranges, image pixels) is patched in place.
+    """
+
+    def __init__(self, msg: Any, *, slots: int = 0, tail: tuple[str, int] | None = None) -> None:
+        data = bytes(typestore().serialize_cdr(msg, msg.__msgtype__))
+        self.typename = msg.__msgtype__
+        self.base = data
+        stamp = struct.pack("<iI", *_STAMP)
+        pos, stamps = data.find(stamp), []
+        while pos >= 0:
+            stamps.append(pos)
+            pos = data.find(stamp, pos + 1)
+        if not stamps or any(p % 4 for p in stamps):
+            raise LogError(f"template {self.typename}: header stamp not found")
+        self._stamp_idx = np.array(stamps) // 4
+        f8 = []
+        for k in range(slots):
+            p = data.find(struct.pack("<d", _sentinel(k)))
+            if p < 0 or (p - 4) % 8:
+                raise LogError(f"template {self.typename}: float slot {k} not found")
+            f8.append((p - 4) // 8)
+        self._f8_idx = np.array(f8, dtype=np.intp)
+        self._tail: tuple[int, str, int] | None = None
+        if tail is not None:
+            dtype, count = tail
+            nbytes = np.dtype(dtype).itemsize * count
+            trailing = 4 if self.typename == "sensor_msgs/msg/LaserScan" else 0  # intensities[]
+            self._tail = (len(data) - trailing - nbytes, dtype, count)
+
+    def render(self, t_ns: int, values: Sequence[float] | NDArray[np.float64] | None = None,
+               tail: NDArray[Any] | None = None) -> bytearray:
+        """The payload for time t_ns with the float slots and trailing array filled in."""
+        buf = bytearray(self.base)
+        u4 = np.frombuffer(buf, dtype="<u4", count=len(buf) // 4)
+        u4[self._stamp_idx] = t_ns // 1_000_000_000
+        u4[self._stamp_idx + 1] = t_ns % 1_000_000_000
+        if values is not None and len(self._f8_idx):
+            f8 = np.frombuffer(buf, dtype="<f8", offset=4, count=(len(buf) - 4) // 8)
+            f8[self._f8_idx] = values
+        if tail is not None and self._tail is not None:
+            off, dtype, count = self._tail
+            np.frombuffer(buf, dtype=dtype, count=count, offset=off)[:] = tail.reshape(-1)
+        return buf
+
+
+def _sentinels(n: int) -> list[float]:
+    return [_sentinel(k) for k in range(n)]
+
+
+class LogSink:
+    """Writes an episode into a LogWriter as it runs (an EpisodeSink)."""
+
+    def __init__(self, log: LogWriter, scene: Scene) -> None:
+        self.log = log
+        self.scene = scene
+        s = _sentinels(16)
+        self._scan90 = _Template(M.laser_scan(np.zeros(C.J), _STAMP_NS), tail=("<f4", C.J))
+        self._scan11 = _Template(M.laser_scan(np.zeros(C.J11), _STAMP_NS,
+                                              bearings_rad=C.BEARINGS11_RAD), tail=("<f4", C.J11))
+        self._depth = _Template(M.depth_image(np.zeros((C.CAM_HEIGHT, C.CAM_WIDTH)), _STAMP_NS),
+                                tail=("<u2", C.CAM_HEIGHT * C.CAM_WIDTH))
+        odom = M.odometry(_STAMP_NS, x=s[0], y=s[1], z=s[2], yaw=0.0, vx=s[5], vy=s[6], wz=s[7])
+        odom.pose.pose.orientation.z, odom.pose.pose.orientation.w = s[3], s[4]
+        self._odom = _Template(odom, slots=8)
+        tf = M.base_tf(_STAMP_NS, x=s[0], y=s[1], z=s[2], yaw=0.0)
+        tf.transforms[0].transform.rotation.z, tf.transforms[0].transform.rotation.w = s[3], s[4]
+        self._tf = _Template(tf, slots=5)
+        self._cmd = _Template(M.twist_stamped(_STAMP_NS, vx=s[0], vy=s[1], wz=s[2]), slots=3)
+        states = scene.obstacle_states(0.0)
+        for k, state in enumerate(states):
+            state["x"], state["y"] = _sentinel(2 * k), _sentinel(2 * k + 1)
+        self._markers = _Template(M.marker_array(_STAMP_NS, states), slots=2 * len(states))
+        self._write = log.write_raw
+
+    # --- EpisodeSink --------------------------------------------------------------------------
+    def begin(self, world: World) -> None:
+        """Static transforms and the goal, once at t = 0."""
+        off = camera_offset_body(world)
+        cam = M.transform(0, parent=T.FRAME_BASE, child=T.FRAME_CAMERA, x=off[0], y=off[1],
+                          z=off[2], quat_xyzw=OPTICAL_QUAT_XYZW)
+        self.log.write(T.TF_STATIC, M.tf_message([cam]), 0)
+
+    def frame(self, frame: Frame) -> None:
+        """The 20 Hz topics."""
+        t = frame.t_ns
+        w = self._write
+        if t % 1_000_000_000 == 0:
+            self.log.write(T.CAMERA_INFO, M.camera_info(t), t)
+            self.log.write(T.GOAL, M.pose_stamped(t, x=self.scene.goal[0], y=self.scene.goal[1]),
+                           t)
+        if frame.depth_m is not None:
+            depth = frame.depth_m
+            mm = np.where(depth > 0.0, np.rint(depth * 1000.0), 0.0).astype("<u2")
+            w(T.DEPTH, self._depth.typename, self._depth.render(t, tail=mm), t)
+        w(T.RANGES, self._scan90.typename, self._scan90.render(t, tail=frame.ranges), t)
+        w(T.RANGES_GT, self._scan90.typename,
+          self._scan90.render(t, tail=frame.ranges_gt.astype(np.float32)), t)
+        w(T.RANGES11_GT, self._scan11.typename,
+          self._scan11.render(t, tail=frame.ranges11_gt.astype(np.float32)), t)
+        cmd = frame.output.command
+        w(T.CMD_VEL, self._cmd.typename, self._cmd.render(t, cmd), t)
+        if self.scene.obstacles:
+            pos = self.scene.arrays.positions(t * 1e-9)[0]
+            w(T.OBSTACLES, self._markers.typename, self._markers.render(t, pos.reshape(-1)), t)
+        fc = frame.output.forecast
+        if fc is not None:
+            self.log.write(T.FORECAST, M.range_forecast(t, forecaster=fc.forecaster,
+                                                         ranges_m=fc.ranges, risk=fc.risk,
+                                                         used=fc.used), t)
+        dec = frame.output.decision
+        if dec is not None:
+            self.log.write(T.PLANNER, M.planner_decision(t, **dec.fields), t)
+
+    def odom(self, t_ns: int, pose: NDArray[np.float64], twist: NDArray[np.float64],
+             z: float) -> None:
+        """/odom and /tf at 50 Hz."""
+        half = pose[2] / 2
+        qz, qw = np.sin(half), np.cos(half)
+        self._write(T.ODOM, self._odom.typename,
+                    self._odom.render(t_ns, (pose[0], pose[1], z, qz, qw, *twist)), t_ns)
+        self._write(T.TF, self._tf.typename,
+                    self._tf.render(t_ns, (pose[0], pose[1], z, qz, qw)), t_ns)
+
+    def contact(self, event: ContactEvent) -> None:
+        """/frtools/contact when a contact begins."""
+        self.log.write(T.CONTACT, M.contact_event(event.t_ns, kind=event.kind,
+                                                  robot_body=event.robot_body,
+                                                  other_body=event.other_body,
+                                                  force_n=event.force_n), event.t_ns)
+
+
+# --- one scene --------------------------------------------------------------------------------------
+def record_scene(*, scene: Scene, robot: Locomotion | str, controller: Controller | str,
+                 out_dir: Path | str, seed: int, ranges_source: RangeSource | str = "geometry",
+                 options: EpisodeOptions = EpisodeOptions(),  # noqa: B008  (frozen)
+                 ) -> Path:
+    """Record one episode of `scene` into `out_dir`; returns the finished log's path."""
+    return _record(scene=scene, robot=robot, controller=controller, out_dir=Path(out_dir),
+                   seed=seed, ranges_source=ranges_source, options=options)[0]
+
+
+def _record(*, scene: Scene, robot: Locomotion | str, controller: Controller | str,
+            out_dir: Path, seed: int, ranges_source: RangeSource | str,
+            options: EpisodeOptions) -> tuple[Path, dict[str, Any]]:
+    loco = make_robot(robot) if isinstance(robot, str) else robot
+    ctrl = make_controller(controller) if isinstance(controller, str) else controller
+    source = make_range_source(ranges_source) if isinstance(ranges_source, str) \
+        else ranges_source
+    path = out_dir / T.log_name(scene.scene_id, ctrl.name, ctrl.forecaster)
+    run_meta = {
+        "cohort": scene.cohort, "split": scene.split, "index": scene.index,
+        "scene_id": scene.scene_id, "family": scene.family, "stratum": scene.stratum,
+        "seed": seed, "robot": loco.name, "controller": ctrl.name,
+        "forecaster": ctrl.forecaster, "privileged": bool(ctrl.privileged),
+        "model_checksum": getattr(ctrl, "model_checksum", None),
+        "ranges_source": source.name, "start": list(scene.start), "goal": list(scene.goal),
+        "cruise_speed_mps": scene.cruise_speed_mps,
+        "stop_on_collision": options.stop_on_collision, "depth": options.depth,
+    }
+    with LogWriter(path, run_meta=run_meta, scene_json=scene.to_json()) as log:
+        result = run_episode(scene=scene, robot=loco, controller=ctrl, seed=seed,
+                             ranges_source=source, sink=LogSink(log, scene), options=options)
+        outcome = dict(result.outcome)
+        outcome["physics_dt_s"] = float(result.world.model.opt.timestep)
+        log.set_outcome(outcome)
+    return path, outcome
+
+
+# --- a cohort -----------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class RecordConfig:
+    """What `frtools record` records."""
+
+    cohort: str
+    split: str
+    out_dir: Path
+    robot: str = "go2"
+    scenes: tuple[int, int] | None = None
+    """Half-open index range [start, stop) of the split; None records the whole split."""
+    workers: int = 1
+    """Worker processes (1 records in this process)."""
+    seed: int = 0
+    controller: str = "goal_seek"
+    forecaster: str | None = None
+    """Planner forecaster (PLANNER)."""
+    model_path: Path | None = None
+    """Model file for a learned forecaster (PLANNER)."""
+    ranges: str = "geometry"
+    """Online range source: 'geometry' or 'learned:PATH' (PERCEPTION)."""
+    stop_on_collision: bool = False
+    realtime: bool = False
+    depth: bool = True
+
+
+@dataclass
+class SceneRecord:
+    """One recorded scene."""
+
+    index: int
+    scene_id: str
+    stratum: str
+    path: Path
+    outcome: dict[str, Any]
+
+
+@dataclass
+class RecordSummary:
+    """What record_cohort wrote."""
+
+    config: RecordConfig
+    records: list[SceneRecord] = field(default_factory=list)
+    wall_s: float = 0.0
+
+    def count(self, flag: str) -> int:
+        """Scenes whose outcome has `flag` set (completed, collided, fell, timed_out)."""
+        return sum(bool(r.outcome.get(flag)) for r in self.records)
+
+    def lines(self) -> list[str]:
+        """A short human summary (the CLI prints it)."""
+        n = len(self.records)
+        return [f"recorded {n} log{'s' if n != 1 else ''} in {self.wall_s:.1f} s to "
+                f"{self.config.out_dir}",
+                f"  completed {self.count('completed')}, collided {self.count('collided')}, "
+                f"fell {self.count('fell')}, timed out {self.count('timed_out')}"]
+
+
+def scene_range(config: RecordConfig) -> range:
+    """The indices to record; SceneError/UsageError if the range is outside the split."""
+    n = cohort_size(config.cohort, config.split)
+    if config.scenes is None:
+        return range(n)
+    start, stop = config.scenes
+    if not 0 <= start < stop <= n:
+        raise UsageError(f"--scenes {start}:{stop} is outside {config.cohort}/{config.split} "
+                         f"(it has {n} scenes: 0:{n} at most)")
+    return range(start, stop)
+
+
+def _check_out_dir(out_dir: Path) -> None:
+    """UsageError naming the folder if logs cannot be written there."""
+    try:
+        out_dir.mkdir(parents=True, exist_ok=True)
+        probe = out_dir / f".frtools-write-test-{os.getpid()}"
+        probe.write_bytes(b"")
+        probe.unlink()
+    except OSError as err:
+        raise UsageError(f"--out {out_dir}: cannot write logs there "
+                         f"({err.strerror or type(err).__name__})") from err
+
+
+def _record_index(config: RecordConfig, index: int) -> SceneRecord:
+    """Record one index of the config's split (runs in a worker process)."""
+    scene = make_scene(config.cohort, config.split, index, robot=config.robot)
+    controller = make_controller(config.controller, forecaster=config.forecaster,
+                                 model_path=config.model_path)
+    options = EpisodeOptions(stop_on_collision=config.stop_on_collision, depth=config.depth,
+                             realtime=config.realtime)
+    try:
+        path, outcome = _record(scene=scene, robot=config.robot, controller=controller,
+                                out_dir=config.out_dir, seed=config.seed,
+                                ranges_source=config.ranges, options=options)
+    except FrtoolsError:
+        raise
+    except Exception as err:  # a simulator failure: name the scene
+        raise SimError(f"scene {scene.scene_id}: {type(err).__name__}: {err}") from err
+    return SceneRecord(index=index, scene_id=scene.scene_id, stratum=scene.stratum, path=path,
+                       outcome=outcome)
+
+
+def _describe(record: SceneRecord) -> str:
+    o = record.outcome
+    flags = [name for name in ("completed", "collided", "fell", "timed_out") if o.get(name)]
+    clear = o.get("min_clearance_m")
+    clear_text = "-" if clear is None else f"{clear:+.2f} m"
+    colour = "green" if o.get("completed") and not o.get("collided") else \
+        ("yellow" if o.get("completed") else "red")
+    return (f"[{colour}]{record.scene_id}[/] {record.stratum:<12} "
+            f"{' '.join(flags) or 'ended':<22} t={o['t_end']:5.2f} s  clearance {clear_text}")
+
+
+def record_cohort(config: RecordConfig, *, progress: bool = True) -> RecordSummary:
+    """Record a range of a cohort's split into config.out_dir, with a progress bar."""
+    from rich.console import Console
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, \
+        TimeElapsedColumn
+
+    indices = scene_range(config)
+    if config.workers < 1:
+        raise UsageError(f"--workers {config.workers}: must be at least 1")
+    make_robot(config.robot)  # fail fast on an unknown robot
+    make_controller(config.controller, forecaster=config.forecaster,
+                    model_path=config.model_path)
+    make_range_source(config.ranges)
+    _check_out_dir(config.out_dir)
+    summary = RecordSummary(config=config)
+    wall0 = time.perf_counter()
+    console = Console(stderr=True)
+    bar = Progress(TextColumn("[bold]record[/] {task.description}"), BarColumn(),
+                   MofNCompleteColumn(), TimeElapsedColumn(), console=console,
+                   disable=not progress, transient=False)
+    records: list[SceneRecord] = []
+    with bar:
+        task = bar.add_task(f"{config.cohort}/{config.split} ({config.robot})",
+                            total=len(indices))
+
+        def done(record: SceneRecord) -> None:
+            records.append(record)
+            if progress:
+                bar.console.print(_describe(record))
+            bar.advance(task)
+
+        if config.workers == 1 or len(indices) == 1:
+            for index in indices:
+                done(_record_index(config, index))
+        else:
+            workers = min(config.workers, len(indices))
+            ctx = multiprocessing.get_context("spawn")
+            with cf.ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
+                futures = [pool.submit(_record_index, config, i) for i in indices]
+                try:
+                    for future in cf.as_completed(futures):
+                        done(future.result())
+                except BaseException:
+                    for f in futures:
+                        f.cancel()
+                    raise
+    summary.records = sorted(records, key=lambda r: r.index)
+    summary.wall_s = time.perf_counter() - wall0
+    return summary
+
+
+__all__ = ["LogSink", "RecordConfig", "RecordSummary", "SceneRecord",
+           "record_cohort", "record_scene", "scene_range"]

@@ -1,0 +1,173 @@
+"""Robots behind the Locomotion interface: `make_robot('go2' | 'base')`.
+
+`base` (DESIGN.md section 7) is a rigid cylinder with the 0.35 m footprint on planar joints
+(slide x, slide y, hinge yaw; no vertical freedom, so it cannot fall). Velocity servos give the
+shaped reference velocity: the body-frame command through a first-order lag (BASE_LAG_S) with
+acceleration limits (planar norm and yaw), followed by stiff servos.
+Fast and deterministic: for tests and large sweeps. `go2` is frtools.sim.go2.Go2Robot, imported
+only when asked for (it loads onnxruntime and the Menagerie model).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+
+import mujoco
+import numpy as np
+from numpy.typing import NDArray
+
+from frtools import constants as C
+from frtools.errors import SimError, UsageError
+from frtools.sim.locomotion import CONTROL_DT, ROOT_BODY, Locomotion
+
+ROBOTS = ("go2", "base")
+
+BASE_MASS_KG = 20.0
+"""About a Go2's mass, so obstacle contacts load it similarly."""
+BASE_LAG_S = 0.12
+"""Velocity time constant: a quadruped's gait needs about a stride to change speed."""
+BASE_ACCEL_MPS2 = 3.0
+"""Planar acceleration limit (forward and lateral)."""
+BASE_YAW_ACCEL = 8.0
+"""Yaw acceleration limit, rad/s^2."""
+BASE_HEIGHT_M = 0.3
+"""Root height above the ground (the range plane of sensors.py is at this height)."""
+BASE_HALF_HEIGHT_M = 0.2
+"""Half height of the body cylinder: it spans 0.1-0.5 m above the ground."""
+BASE_SERVO_S = 0.02
+"""Time constant of the stiff servos that make the body follow the shaped reference velocity."""
+BASE_FORCE_LIMIT_N = 400.0
+"""Servo force limit: how hard the body can push against an obstacle."""
+BASE_GEOM_GROUP = 3
+"""Robot geoms sit outside the sensors' scene groups (world.py)."""
+BASE_TIMESTEP = 1.0 / C.PHYSICS_HZ
+
+
+class BaseRobot:
+    """The `base` robot: a 0.35 m cylinder tracking (vx, vy, wz) through a lag and limits."""
+
+    name = "base"
+    camera_height_m = 0.45
+    camera_forward_m = 0.30
+
+    def __init__(self) -> None:
+        self._bound = False
+        self._yaw_inertia = 0.5 * BASE_MASS_KG * C.R_ROBOT**2
+        self._command = np.zeros(3)
+        self._ref = np.zeros(3)
+        """Body-frame reference velocity the servos track (the lagged, rate-limited command)."""
+
+    def attach(self, spec: mujoco.MjSpec) -> None:
+        """Add the body `base_link` with planar joints and velocity servos; 200 Hz physics."""
+        spec.option.timestep = BASE_TIMESTEP
+        body = spec.worldbody.add_body(name=ROOT_BODY, pos=[0.0, 0.0, BASE_HEIGHT_M])
+        body.add_joint(name="base_x", type=mujoco.mjtJoint.mjJNT_SLIDE, axis=[1, 0, 0])
+        body.add_joint(name="base_y", type=mujoco.mjtJoint.mjJNT_SLIDE, axis=[0, 1, 0])
+        body.add_joint(name="base_yaw", type=mujoco.mjtJoint.mjJNT_HINGE, axis=[0, 0, 1])
+        body.add_geom(name="base_body", type=mujoco.mjtGeom.mjGEOM_CYLINDER,
+                      size=[C.R_ROBOT, BASE_HALF_HEIGHT_M, 0.0], mass=BASE_MASS_KG,
+                      group=BASE_GEOM_GROUP, contype=1, conaffinity=1, rgba=[0.1, 0.5, 0.9, 1])
+        gain_lin = BASE_MASS_KG / BASE_SERVO_S
+        gain_yaw = self._yaw_inertia / BASE_SERVO_S
+        torque = BASE_FORCE_LIMIT_N * C.R_ROBOT
+        for joint, gain, limit in (("base_x", gain_lin, BASE_FORCE_LIMIT_N),
+                                   ("base_y", gain_lin, BASE_FORCE_LIMIT_N),
+                                   ("base_yaw", gain_yaw, torque)):
+            act = spec.add_actuator(name=joint, target=joint,
+                                    trntype=mujoco.mjtTrn.mjTRN_JOINT)
+            act.set_to_velocity(kv=gain)
+            act.forcelimited = True
+            act.forcerange = [-limit, limit]
+
+    def bind(self, model: mujoco.MjModel, data: mujoco.MjData) -> None:
+        """Resolve the joint and actuator addresses."""
+        self._root = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, ROOT_BODY)
+        joints = [model.joint(n) for n in ("base_x", "base_y", "base_yaw")]
+        q = [int(model.jnt_qposadr[j.id]) for j in joints]
+        if q != list(range(q[0], q[0] + 3)):
+            raise SimError("robot base: planar joints are not contiguous")
+        self._q = slice(q[0], q[0] + 3)
+        self._d = slice(int(model.jnt_dofadr[joints[0].id]), int(model.jnt_dofadr[joints[0].id]) + 3)
+        self._act = [model.actuator(n).id for n in ("base_x", "base_y", "base_yaw")]
+        if self._act != list(range(self._act[0], self._act[0] + 3)):
+            raise SimError("robot base: actuators are not contiguous")
+        self._ctrl = data.ctrl[self._act[0]:self._act[0] + 3]
+        self._qpos = data.qpos[self._q]
+        self._qvel = data.qvel[self._d]
+        self._bodies = frozenset({self._root})
+        self._geoms = frozenset(int(g) for g in np.flatnonzero(model.geom_bodyid == self._root))
+        self._substeps = round(CONTROL_DT / model.opt.timestep)
+        dt = float(model.opt.timestep)
+        self._blend = dt / BASE_LAG_S
+        self._dv_lin = BASE_ACCEL_MPS2 * dt
+        self._dv_yaw = BASE_YAW_ACCEL * dt
+        self._bound = True
+
+    def reset(self, model: mujoco.MjModel, data: mujoco.MjData, *, x: float, y: float,
+              yaw: float) -> None:
+        """At rest at (x, y, yaw)."""
+        if not self._bound:
+            raise SimError("robot base: bind(model, data) must be called after compile")
+        self._qpos[:] = (x, y, yaw)
+        self._qvel[:] = 0.0
+        self._ctrl[:] = 0.0
+        self._command[:] = 0.0
+        self._ref[:] = 0.0
+        mujoco.mj_forward(model, data)
+
+    def step(self, model: mujoco.MjModel, data: mujoco.MjData, command: NDArray[np.float64],
+             on_substep: Callable[[], None] | None = None) -> None:
+        """Track body command (vx, vy, wz), clipped to the contract limits, for CONTROL_DT."""
+        cmd = self._command
+        cmd[:] = command
+        np.clip(cmd[:2], (-C.VX_MAX, -C.VY_MAX), (C.VX_MAX, C.VY_MAX), out=cmd[:2])
+        ctrl, qpos, ref = self._ctrl, self._qpos, self._ref
+        for _ in range(self._substeps):
+            # First-order lag toward the command, then the acceleration limits.
+            dx, dy, dw = (cmd - ref) * self._blend
+            norm = math.hypot(dx, dy)
+            if norm > self._dv_lin:
+                dx, dy = dx * self._dv_lin / norm, dy * self._dv_lin / norm
+            ref[0] += dx
+            ref[1] += dy
+            ref[2] += min(max(dw, -self._dv_yaw), self._dv_yaw)
+            # The servos act on world-frame slides; rotate the body reference by the current yaw.
+            c, s = math.cos(qpos[2]), math.sin(qpos[2])
+            ctrl[0] = c * ref[0] - s * ref[1]
+            ctrl[1] = s * ref[0] + c * ref[1]
+            ctrl[2] = ref[2]
+            mujoco.mj_step(model, data)
+            if on_substep is not None:
+                on_substep()
+
+    def pose(self, data: mujoco.MjData) -> NDArray[np.float64]:
+        """(x, y, yaw) of the root."""
+        x, y, yaw = self._qpos
+        return np.array([x, y, math.remainder(yaw, 2 * math.pi)])
+
+    def body_velocity(self, data: mujoco.MjData) -> NDArray[np.float64]:
+        """(vx, vy, wz) in the body frame."""
+        vxw, vyw, wz = self._qvel
+        c, s = math.cos(self._qpos[2]), math.sin(self._qpos[2])
+        return np.array([c * vxw + s * vyw, -s * vxw + c * vyw, wz])
+
+    def robot_body_ids(self) -> frozenset[int]:
+        return self._bodies
+
+    def base_geom_ids(self) -> frozenset[int]:
+        return self._geoms
+
+
+def make_robot(name: str) -> Locomotion:
+    """A fresh robot by name: 'go2' (legged, ONNX policy) or 'base'."""
+    if name == "base":
+        return BaseRobot()
+    if name == "go2":
+        from frtools.sim.go2 import Go2Robot
+
+        return Go2Robot()
+    raise UsageError(f"unknown robot {name!r} (known: {', '.join(ROBOTS)})")
+
+
+__all__ = ["ROBOTS", "BaseRobot", "make_robot"]

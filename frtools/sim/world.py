@@ -1,0 +1,237 @@
+"""A scene as a MuJoCo model: ground, obstacles as mocap bodies, and the robot.
+
+Geom groups: the ground is group GROUND_GROUP (0), obstacles OBSTACLE_GROUP (1); robots keep their
+geoms in groups 2-5, so sensors see the scene and never the robot (checked at build time).
+Obstacles collide with the robot only (contype 2, conaffinity 1: not with each other or the
+ground); they are moved along their open-loop trajectories after every physics substep.
+
+Contacts are checked after every substep (ContactMonitor): any positive normal force between a
+robot geom and an obstacle geom is a collision; the robot's base geoms touching the ground is a
+fall (DESIGN.md section 9).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import mujoco
+import numpy as np
+from numpy.typing import NDArray
+
+from frtools.errors import SimError
+from frtools.sim.locomotion import ROOT_BODY, Locomotion
+from frtools.sim.scenes import Scene
+
+GROUND_GROUP = 0
+OBSTACLE_GROUP = 1
+SCENE_CONTYPE = 2
+SCENE_CONAFFINITY = 1
+"""Scene geoms collide with robot geoms (contype 1) but not with each other."""
+GROUND_HALF_SIZE_M = 60.0
+
+
+@dataclass
+class ContactEvent:
+    """The start of a contact between the robot and the scene."""
+
+    t_ns: int
+    kind: str
+    """'obstacle' (collision) or 'base' (fall)."""
+    robot_body: str
+    other_body: str
+    force_n: float
+
+
+@dataclass
+class World:
+    """A compiled scene with its robot: model, data and the ids the episode needs."""
+
+    scene: Scene
+    robot: Locomotion
+    model: mujoco.MjModel
+    data: mujoco.MjData
+    mocap_ids: NDArray[np.intp]
+    """(M,) mocap index of each obstacle, in scene order."""
+    obstacle_body_ids: NDArray[np.intp]
+    root_body_id: int
+    ground_geom_id: int
+    timestep_ns: int
+    """Physics substep in integer nanoseconds (log time is counted in substeps)."""
+    substep: int = 0
+    """Substeps since the episode started."""
+    monitor: ContactMonitor = field(init=False)
+
+    def __post_init__(self) -> None:
+        self.monitor = ContactMonitor(self)
+
+    @property
+    def t_ns(self) -> int:
+        """Episode time of `data`, integer nanoseconds."""
+        return self.substep * self.timestep_ns
+
+    def move_obstacles(self, t_s: float) -> None:
+        """Put the obstacles where their trajectories are at t_s."""
+        if len(self.mocap_ids):
+            pos = self.scene.arrays.positions(t_s)[0]
+            self.data.mocap_pos[self.mocap_ids, 0] = pos[:, 0]
+            self.data.mocap_pos[self.mocap_ids, 1] = pos[:, 1]
+
+    def reset(self) -> None:
+        """Robot at the scene's start, obstacles at t = 0, time zero."""
+        mujoco.mj_resetData(self.model, self.data)
+        self.substep = 0
+        self.move_obstacles(0.0)
+        x, y, yaw = self.scene.start
+        self.robot.reset(self.model, self.data, x=x, y=y, yaw=yaw)
+        mujoco.mj_forward(self.model, self.data)
+        self.monitor.reset()
+
+    def after_substep(self) -> list[ContactEvent]:
+        """Advance the substep counter, move obstacles, check contacts (new contact events)."""
+        self.substep += 1
+        self.move_obstacles(self.t_ns * 1e-9)
+        return self.monitor.check(self.t_ns)
+
+    def root_xmat(self) -> NDArray[np.float64]:
+        """(3, 3) world orientation of the robot's root body."""
+        return self.data.xmat[self.root_body_id].reshape(3, 3)
+
+    def root_pos(self) -> NDArray[np.float64]:
+        """(3,) world position of the robot's root body."""
+        return self.data.xpos[self.root_body_id]
+
+
+def build_world(scene: Scene, robot: Locomotion) -> World:
+    """Compile `scene` with `robot` attached; the robot sets the physics options it needs.
+
+    Raises SimError if the model does not compile or a robot geom sits in a scene geom group.
+    """
+    spec = mujoco.MjSpec()
+    spec.modelname = scene.scene_id
+    spec.option.timestep = 0.005  # the default 200 Hz; a robot model may set its own in attach()
+    spec.worldbody.add_geom(name="ground", type=mujoco.mjtGeom.mjGEOM_PLANE,
+                            size=[GROUND_HALF_SIZE_M, GROUND_HALF_SIZE_M, 0.1],
+                            group=GROUND_GROUP, contype=SCENE_CONTYPE,
+                            conaffinity=SCENE_CONAFFINITY, rgba=[0.5, 0.5, 0.5, 1])
+    for ob in scene.obstacles:
+        body = spec.worldbody.add_body(name=f"obstacle_{ob.id}", mocap=True,
+                                       pos=[ob.x0, ob.y0, 0.0],
+                                       quat=[math.cos(ob.yaw / 2), 0, 0, math.sin(ob.yaw / 2)])
+        if ob.shape == "cylinder":
+            kind, size = mujoco.mjtGeom.mjGEOM_CYLINDER, [ob.size[0], ob.size[1] / 2, 0.0]
+        else:
+            kind, size = mujoco.mjtGeom.mjGEOM_BOX, [ob.size[0] / 2, ob.size[1] / 2,
+                                                     ob.size[2] / 2]
+        body.add_geom(name=f"obstacle_{ob.id}", type=kind, size=size,
+                      pos=[0.0, 0.0, ob.height_m / 2], group=OBSTACLE_GROUP,
+                      contype=SCENE_CONTYPE, conaffinity=SCENE_CONAFFINITY,
+                      rgba=[0.9, 0.4, 0.1, 1])
+    robot.attach(spec)
+    try:
+        model = spec.compile()
+    except ValueError as err:
+        raise SimError(f"scene {scene.scene_id}: model does not compile ({err})") from err
+    data = mujoco.MjData(model)
+    robot.bind(model, data)
+    root = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, ROOT_BODY)
+    if root < 0:
+        raise SimError(f"robot {robot.name}: no body named {ROOT_BODY!r}")
+    robot_bodies = np.array(sorted(robot.robot_body_ids()), dtype=np.intp)
+    robot_geoms = np.isin(model.geom_bodyid, robot_bodies)
+    if np.isin(model.geom_group[robot_geoms], (GROUND_GROUP, OBSTACLE_GROUP)).any():
+        raise SimError(f"robot {robot.name}: its geoms must not use geom groups "
+                       f"{GROUND_GROUP} or {OBSTACLE_GROUP} (the sensors' scene groups)")
+    bodies = np.array([mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, f"obstacle_{ob.id}")
+                       for ob in scene.obstacles], dtype=np.intp)
+    world = World(scene=scene, robot=robot, model=model, data=data,
+                  mocap_ids=model.body_mocapid[bodies].astype(np.intp) if len(bodies)
+                  else np.zeros(0, np.intp),
+                  obstacle_body_ids=bodies, root_body_id=root,
+                  ground_geom_id=mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, "ground"),
+                  timestep_ns=round(model.opt.timestep * 1e9))
+    world.reset()
+    return world
+
+
+class ContactMonitor:
+    """Collision and fall flags from the contacts of each physics substep."""
+
+    def __init__(self, world: World) -> None:
+        model = world.model
+        self._world = world
+        robot_bodies = np.array(sorted(world.robot.robot_body_ids()), dtype=np.intp)
+        self._is_robot = np.isin(model.geom_bodyid, robot_bodies)
+        self._is_obstacle = np.isin(model.geom_bodyid, world.obstacle_body_ids)
+        self._is_base = np.zeros(model.ngeom, dtype=bool)
+        self._is_base[sorted(world.robot.base_geom_ids())] = True
+        self._ground = world.ground_geom_id
+        self._force = np.zeros(6)
+        self._touching: set[tuple[int, int]] = set()
+        self.reset()
+
+    def reset(self) -> None:
+        """Clear the flags (new episode)."""
+        self.collided = False
+        self.fell = False
+        self.first_collision_ns: int | None = None
+        self.first_fall_ns: int | None = None
+        self.collision_substeps = 0
+        self.max_force_n = 0.0
+        self._touching = set()
+
+    def _normal_force(self, i: int) -> float:
+        mujoco.mj_contactForce(self._world.model, self._world.data, i, self._force)
+        return float(self._force[0])
+
+    def check(self, t_ns: int) -> list[ContactEvent]:
+        """Update the flags from the current contacts; events for contacts that just began."""
+        data = self._world.data
+        n = data.ncon
+        if n == 0:
+            self._touching.clear()
+            return []
+        geoms = data.contact.geom[:n]
+        g1, g2 = geoms[:, 0], geoms[:, 1]
+        r1, r2 = self._is_robot[g1], self._is_robot[g2]
+        hit = (r1 & self._is_obstacle[g2]) | (r2 & self._is_obstacle[g1])
+        fall = ((self._is_base[g1] & (g2 == self._ground))
+                | (self._is_base[g2] & (g1 == self._ground)))
+        candidates = np.flatnonzero(hit | fall)
+        if len(candidates) == 0:
+            self._touching.clear()
+            return []
+        model = self._world.model
+        events: list[ContactEvent] = []
+        now: set[tuple[int, int]] = set()
+        collided_now = False
+        for i in candidates:
+            force = self._normal_force(int(i))
+            if force <= 0.0:
+                continue
+            a, b = int(g1[i]), int(g2[i])
+            robot_geom, other = (a, b) if self._is_robot[a] else (b, a)
+            key = (robot_geom, other)
+            if key in now:  # several contact points of one geom pair: one event
+                continue
+            now.add(key)
+            kind = "obstacle" if hit[i] else "base"
+            if kind == "obstacle":
+                collided_now = True
+                self.max_force_n = max(self.max_force_n, force)
+                if not self.collided:
+                    self.collided, self.first_collision_ns = True, t_ns
+            elif not self.fell:
+                self.fell, self.first_fall_ns = True, t_ns
+            if key not in self._touching:
+                events.append(ContactEvent(
+                    t_ns=t_ns, kind=kind,
+                    robot_body=model.body(int(model.geom_bodyid[robot_geom])).name,
+                    other_body=model.body(int(model.geom_bodyid[other])).name or "world",
+                    force_n=force))
+        self.collision_substeps += int(collided_now)
+        self._touching = now
+        return events
+
+
+__all__ = ["ContactEvent", "ContactMonitor", "World", "build_world"]
