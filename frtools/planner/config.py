@@ -33,6 +33,8 @@ class SpeedConfig:
     """Translation speed cap while realigning toward a goal outside the field."""
     current_proximity_m: float
     """Current corridor clearance at or below which braking is requested, metres."""
+    brake_yield_mps: float
+    """Lateral speed toward the freer side while braking, m/s."""
 
 
 @dataclass(frozen=True)

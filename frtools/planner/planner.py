@@ -306,7 +306,12 @@ def decide(*, current: ArrayLike, forecast: ArrayLike, risk: float, risk_thresho
     braking = current_proximity and not realigning
     target = np.array([vx_m[chosen], vy_m[chosen], 0.0])
     if braking:
+        # stop forward motion; slide toward the freer side unless both sides are close too,
+        # so a wall across the route is followed instead of stopping in front of it forever
         target[:2] = 0.0
+        free_side = 1.0 if left < right else -1.0
+        if min(left, right) < np.exp(-cfg.speed.current_proximity_m / u.side_scale_m):
+            target[1] = free_side * cfg.speed.brake_yield_mps
     # yaw: toward the goal, blended with the chosen heading so the camera looks where the robot
     # goes (a sidestep at 45 deg would otherwise walk into the unseen half of its corridor)
     blend = 0.0 if realigning else cfg.yaw.heading_blend

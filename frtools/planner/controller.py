@@ -1,0 +1,110 @@
+"""`PlannerController`: the paper's planner driving a scene at 20 Hz with one forecaster.
+
+Per tick: a_t from the observed history and odometry (frtools.features.context_features), the
+forecaster's (ranges, risk), then `planner.decide`. The forecast and the decision are returned
+for /frtools/forecast and /frtools/planner. Runs of different forecasters on one scene are
+paired: the planner itself draws no random numbers (only the data-collection mode does, from the
+episode seed), so the same scene and seed give the same obstacle motion for every forecaster.
+
+Data collection (`perturb=True`, `frtools record --controller planner --forecaster persistence
+--perturb`): the training cohorts are driven by the planner with persistence plus seeded command
+perturbations (pipelines/planner.toml [perturb]): every `hold_s` a command offset is drawn and
+held, with probability `probability`, and while it is held the safe-speed bound is relaxed by
+`speed_relax`. The plain planner avoids too well for the data to hold enough near misses and
+encounters; the perturbations push it into them while keeping runs goal-directed.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+import numpy as np
+from numpy.typing import NDArray
+
+from frtools import constants as C
+from frtools.errors import UsageError
+from frtools.features import context_features
+from frtools.planner.config import PlannerConfig, default_config
+from frtools.planner.forecasters import Forecaster, make_forecaster
+from frtools.planner.planner import PlannerState, decide, goal_in_body
+from frtools.seeding import rng
+from frtools.sim.control import (ControlOutput, DecisionRecord, ForecastRecord, Observation,
+                                 Privileged)
+
+if TYPE_CHECKING:
+    from frtools.sim.scenes import Scene
+
+
+class PlannerController:
+    """The planner with one forecaster, as a frtools.sim.control.Controller."""
+
+    name = "planner"
+
+    def __init__(self, *, forecaster: str | Forecaster = "persistence",
+                 model_path: str | Path | None = None, perturb: bool = False,
+                 config: PlannerConfig | None = None) -> None:
+        self.config = config or default_config()
+        self.model = (make_forecaster(forecaster, model_path=model_path, config=self.config)
+                      if isinstance(forecaster, str) else forecaster)
+        if perturb and self.model.privileged:
+            raise UsageError("--perturb is for data collection; it cannot be used with the "
+                             "privileged oracle forecaster")
+        self.forecaster: str | None = self.model.name
+        self.privileged = bool(self.model.privileged)
+        self.perturb = perturb
+        self._state = PlannerState()
+        self._poses: NDArray[np.float64] = np.zeros((C.HISTORY, 3))
+        self._ticks = 0
+        self._rng = rng(0, "planner-perturb")
+        self._offset = np.zeros(3)
+        self._relax = 1.0
+
+    def reset(self, *, scene: Scene, seed: int) -> None:
+        """Start an episode: zero command, empty pose history, perturbations seeded by `seed`."""
+        self._state = PlannerState()
+        self._ticks = 0
+        self._rng = rng(seed, "planner-perturb")
+        self._offset = np.zeros(3)
+        self._relax = 1.0
+
+    def _perturbation(self) -> None:
+        p = self.config.perturb
+        hold = max(1, round(p.hold_s / C.DT))
+        if self._ticks % hold:
+            return
+        draw = self._rng.uniform(-1.0, 1.0, size=3) * (p.dvx_mps, p.dvy_mps, p.dwz_rps)
+        active = self._rng.random() < p.probability
+        self._offset = draw if active else np.zeros(3)
+        self._relax = p.speed_relax if active else 1.0
+
+    def act(self, obs: Observation, privileged: Privileged | None = None) -> ControlOutput:
+        """One 20 Hz decision."""
+        pose = np.asarray(obs.pose, dtype=np.float64)
+        if self._ticks == 0:
+            self._poses[:] = pose  # the history was padded with the first frame the same way
+        else:
+            self._poses = np.concatenate([self._poses[1:], pose[None]], axis=0)
+        history = np.asarray(obs.history, dtype=np.float32)
+        current = history[-1]
+        context = context_features(history, vx=obs.twist[0], vy=obs.twist[1], yaw=pose[2])
+        priv = [privileged] if (self.privileged and privileged is not None) else None
+        ranges, risk = self.model.forecast(history[None], context[None], current[None], priv,
+                                           poses=self._poses[None])
+        if self.perturb:
+            self._perturbation()
+        decision = decide(current=current, forecast=ranges[0], risk=float(risk[0]),
+                          risk_threshold=self.model.risk_threshold,
+                          goal_body=goal_in_body(pose, obs.goal), state=self._state,
+                          config=self.config,
+                          perturbation=self._offset if self.perturb else None,
+                          speed_relax=self._relax if self.perturb else 1.0)
+        self._state = decision.next_state()
+        self._ticks += 1
+        forecast = ForecastRecord(forecaster=self.model.name, ranges=ranges[0],
+                                  risk=float(risk[0]), used=decision.used_forecast)
+        return ControlOutput(command=decision.command.copy(), forecast=forecast,
+                             decision=DecisionRecord(fields=decision.record_fields()))
+
+
+__all__ = ["PlannerController"]

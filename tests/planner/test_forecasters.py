@@ -1,0 +1,157 @@
+"""The four forecasters behind one interface, on hand-built scenes with known geometry."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from frtools import constants as C
+from frtools.errors import UsageError
+from frtools.features import context_features
+from frtools.planner.config import default_config
+from frtools.planner.forecasters import FORECASTERS, make_forecaster
+from frtools.planner.planner import analytic_risk
+from frtools.sim.control import Privileged
+from frtools.sim.geometry import planar_ranges
+from frtools.sim.scenes import Obstacle, Scene, Segment
+
+CENTER_J = 45
+
+
+def scene_with(*obstacles: Obstacle) -> Scene:
+    return Scene(scene_id="test-0000", cohort="demo", split="train", index=0,
+                 family="crossing", stratum="dynamic", start=(0.0, 0.0, 0.0), goal=(10.0, 0.0),
+                 obstacles=tuple(obstacles), seed=1, cruise_speed_mps=1.8)
+
+
+WALL = Obstacle(id=0, shape="box", size=(0.2, 20.0, 1.0), x0=3.1, y0=0.0, role="wall")
+"""A flat wall whose face is 3.0 m ahead of the start."""
+
+
+def drive(scene: Scene, *, vx: float, wz: float = 0.0, t0: float = 0.0, n: int = 5 + C.K):
+    """Poses (n, 3) and ranges (n, J) of a robot driving at body (vx, 0, wz) from the start."""
+    poses = [np.array(scene.start, dtype=np.float64)]
+    for _ in range(n - 1):
+        x, y, yaw = poses[-1]
+        poses.append(np.array([x + vx * np.cos(yaw) * C.DT, y + vx * np.sin(yaw) * C.DT,
+                               yaw + wz * C.DT]))
+    p = np.stack(poses)
+    t = t0 + np.arange(n) * C.DT
+    return p, planar_ranges(scene, t, p, C.BEARINGS_RAD).astype(np.float32), t
+
+
+def inputs(ranges: np.ndarray, poses: np.ndarray, *, vx: float):
+    h = ranges[:C.HISTORY][None]
+    ctx = context_features(h, vx=vx, vy=0.0, yaw=poses[C.HISTORY - 1, 2])
+    return h, ctx, h[:, -1], poses[:C.HISTORY][None]
+
+
+def test_make_forecaster_names_and_errors() -> None:
+    assert FORECASTERS == ("persistence", "kalman", "futureray", "oracle")
+    with pytest.raises(UsageError, match="unknown forecaster 'lidar'"):
+        make_forecaster("lidar")
+    with pytest.raises(UsageError, match="needs --model"):
+        make_forecaster("futureray")
+    assert make_forecaster("oracle").privileged
+    assert not make_forecaster("kalman").privileged
+
+
+def test_persistence_repeats_the_current_field() -> None:
+    poses, ranges, _ = drive(scene_with(WALL), vx=1.0)
+    h, ctx, cur, _ = inputs(ranges, poses, vx=1.0)
+    out, risk = make_forecaster("persistence").forecast(h, ctx, cur)
+    assert out.shape == (1, C.K, C.J) and out.dtype == np.float32
+    np.testing.assert_array_equal(out[0], np.tile(cur[0], (C.K, 1)))
+    assert risk[0] == pytest.approx(analytic_risk(cur, config=default_config())[0])
+
+
+@pytest.mark.parametrize("with_poses", [True, False])
+def test_kalman_moves_a_static_wall_with_the_robot(with_poses: bool) -> None:
+    poses, ranges, _ = drive(scene_with(WALL), vx=1.0)
+    h, ctx, cur, p = inputs(ranges, poses, vx=1.0)
+    out, risk = make_forecaster("kalman").forecast(h, ctx, cur, poses=p if with_poses else None)
+    truth = ranges[C.HISTORY:]
+    # the wall gets 5 cm closer per step from 2.8 m at the last history frame
+    np.testing.assert_allclose(out[0, :, CENTER_J], truth[:, CENTER_J], atol=0.02)
+    assert np.abs(out[0] - truth).mean() < 0.03
+    persistence = np.abs(np.tile(cur[0], (C.K, 1)) - truth).mean()
+    assert persistence > 0.2  # what the rollout corrects
+    assert 0.0 <= risk[0] <= 1.0
+
+
+def test_kalman_uses_odometry_yaw_rate_when_turning() -> None:
+    poses, ranges, _ = drive(scene_with(WALL), vx=0.5, wz=0.8)
+    h, ctx, cur, p = inputs(ranges, poses, vx=0.5)
+    truth = ranges[C.HISTORY:]
+    with_odom, _ = make_forecaster("kalman").forecast(h, ctx, cur, poses=p)
+    without, _ = make_forecaster("kalman").forecast(h, ctx, cur)
+    err_odom = np.abs(with_odom[0] - truth)[:, 10:80].mean()
+    err_ctx = np.abs(without[0] - truth)[:, 10:80].mean()
+    assert err_odom < 0.05
+    assert err_odom < err_ctx
+
+
+def test_kalman_tracks_an_approaching_obstacle() -> None:
+    mover = Obstacle(id=0, shape="cylinder", size=(0.4, 1.0), x0=4.0, y0=0.0, role="crossing",
+                     segments=(Segment(t0_s=0.0, duration_s=10.0, vx_mps=-1.5, vy_mps=0.0),))
+    scene = scene_with(mover)
+    poses, ranges, _ = drive(scene, vx=0.0)
+    h, ctx, cur, p = inputs(ranges, poses, vx=0.0)
+    out, _ = make_forecaster("kalman").forecast(h, ctx, cur, poses=p)
+    truth = ranges[C.HISTORY:]
+    # the cylinder's nearest point closes at 1.5 m/s: 7.5 cm per step
+    np.testing.assert_allclose(out[0, :, CENTER_J], truth[:, CENTER_J], atol=0.05)
+    hit = truth < C.R_MAX
+    kalman_err = np.abs(out[0] - truth)[hit].mean()
+    persistence_err = np.abs(np.tile(cur[0], (C.K, 1)) - truth)[hit].mean()
+    assert kalman_err < 0.5 * persistence_err
+
+
+def test_oracle_is_future_geometry_from_the_current_pose() -> None:
+    mover = Obstacle(id=0, shape="cylinder", size=(0.3, 1.0), x0=2.0, y0=-2.0, role="crossing",
+                     segments=(Segment(t0_s=0.0, duration_s=10.0, vx_mps=0.0, vy_mps=2.0),))
+    scene = scene_with(mover)
+    poses, ranges, t = drive(scene, vx=1.0)
+    h, ctx, cur, p = inputs(ranges, poses, vx=1.0)
+    oracle = make_forecaster("oracle")
+    t_now = t[C.HISTORY - 1]
+    out, _ = oracle.forecast(h, ctx, cur, [Privileged(scene=scene, t_s=t_now)], poses=p)
+    pose_now = np.repeat(poses[C.HISTORY - 1][None], C.K, axis=0)
+    expect = planar_ranges(scene, t_now + np.arange(1, C.K + 1) * C.DT, pose_now,
+                           C.BEARINGS_RAD)
+    np.testing.assert_allclose(out[0], expect, rtol=1e-6)
+    with pytest.raises(UsageError, match="privileged"):
+        oracle.forecast(h, ctx, cur)
+
+
+def test_bad_shapes_name_the_expected_shapes() -> None:
+    with pytest.raises(UsageError, match=r"history \(B, 5, 90\)"):
+        make_forecaster("persistence").forecast(np.zeros((5, 90)), np.zeros(6), np.zeros(90))
+
+
+def test_futureray_runs_a_checkpoint_and_its_onnx_export(tmp_path: Path) -> None:
+    torch = pytest.importorskip("torch")
+    from frtools.models.predictor import FutureRayPredictor, PredictorConfig
+    from frtools.train.checkpoint import FORMAT, save_checkpoint
+
+    torch.manual_seed(0)
+    cfg = PredictorConfig(frame_hidden=16, frame_embed=8, gru_hidden=8, context_hidden=16,
+                          range_hidden=16, risk_hidden=8)
+    model = FutureRayPredictor(cfg).eval()
+    path = save_checkpoint(tmp_path / "best.pt", {
+        "format": FORMAT, "schema_version": C.SCHEMA_VERSION, "model": model.state_dict(),
+        "model_config": cfg.to_dict(), "config": {}, "risk_threshold": 0.37,
+    })
+    poses, ranges, _ = drive(scene_with(WALL), vx=1.0)
+    h, ctx, cur, p = inputs(ranges, poses, vx=1.0)
+    fr = make_forecaster("futureray", model_path=path)
+    assert fr.risk_threshold == pytest.approx(0.37) and not fr.privileged
+    out, risk = fr.forecast(h, ctx, cur, poses=p)
+    assert out.shape == (1, C.K, C.J) and risk.shape == (1,)
+    assert np.all((out > 0) & (out <= C.R_MAX)) and 0.0 <= risk[0] <= 1.0
+    with torch.no_grad():
+        ref, logit = model(torch.from_numpy(h), torch.from_numpy(ctx))
+    np.testing.assert_allclose(out, ref.numpy(), rtol=1e-5, atol=1e-5)
+    assert risk[0] == pytest.approx(float(torch.sigmoid(logit)[0]), abs=1e-6)
