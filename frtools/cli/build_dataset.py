@@ -44,9 +44,11 @@ def build_dataset_command(
     options = BuildOptions(out=out, train=train, val=val, val_fraction=val_fraction,
                            samples_per_log=samples_per_log, perception=perception, seed=seed,
                            tolerance_ms=tolerance_ms, skip_bad=skip_bad, workers=workers)
+    options.validate()
     console = Console(stderr=True)
     with Progress(TextColumn("logs"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
-                  TextColumn("{task.description}"), console=console, transient=True) as bar:
+                  TextColumn("{task.description}"), console=console, transient=True,
+                  disable=not console.is_terminal) as bar:
         task = bar.add_task("", total=None)
 
         def progress(done: int, total: int, log: str) -> None:
