@@ -130,7 +130,7 @@ class _Run:
     def __init__(self, cfg: ReplayEvalConfig, forecasters: list[Forecaster]) -> None:
         self.cfg = cfg
         self.forecasters = forecasters
-        self.skipped: list[Skipped] = []
+        self.reasons: dict[Path, list[str]] = {}
         self.episodes: list[EpisodeMetrics] = []
         self.acc = ForecastAccumulator()
         self.planner = PlannerReplay()
@@ -140,12 +140,17 @@ class _Run:
         self.replay_s = 0.0
         self.read_s = 0.0
 
+    @property
+    def skipped(self) -> list[Skipped]:
+        """One entry per log left out of some part, with every reason."""
+        return [Skipped(path=p, reason="; ".join(r)) for p, r in self.reasons.items()]
+
     def log(self, path: Path) -> None:
         start = time.perf_counter()
         try:
             contents = read_log(path, topics_wanted=REPLAY_TOPICS, sort_messages=False)
         except LogError as err:
-            self.skipped.append(Skipped(path=path, reason=str(err)))
+            self.reasons.setdefault(path, []).append(str(err))
             return
         self.read_s += time.perf_counter() - start
         try:
@@ -154,14 +159,14 @@ class _Run:
             self.episodes.append(metrics)
             self._trajectory(episode.scene_id, episode, metrics)
         except (EvalError, LogError, SceneError) as err:
-            self.skipped.append(Skipped(path=path, reason=str(err)))
+            self.reasons.setdefault(path, []).append(str(err))
         if not (self.cfg.forecast_replay and self.forecasters):
             return
         start = time.perf_counter()
         try:
             anchors = anchors_from_contents(contents, log_name=str(path))
         except (LogError, ValueError) as err:
-            self.skipped.append(Skipped(path=path, reason=f"forecast replay: {err}"))
+            self.reasons.setdefault(path, []).append(f"forecast replay: {err}")
             return
         if len(anchors):
             self._replay(anchors)

@@ -1,0 +1,137 @@
+"""`frtools replay-eval` end to end on a small hand-built bench."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+
+from frtools.cli import main
+from frtools.evaluate.replay_eval import ReplayEvalConfig, run_replay_eval
+
+DURATION_S = 3.0
+
+
+def _bench(root: Path, logs: Any) -> Path:
+    """Persistence and Kalman planner runs on three scenes, plus an unpaired Kalman scene and a
+    persistence log that never finished (no outcome)."""
+    bench = root / "bench"
+    plan = {  # scene: (stratum, {forecaster: (completed, collided, speed)})
+        "b-0": ("static", {"persistence": (True, False, 1.0), "kalman": (True, False, 0.8)}),
+        "b-1": ("static", {"persistence": (False, True, 1.2), "kalman": (True, False, 0.9)}),
+        "b-2": ("dynamic", {"persistence": (False, True, 1.4), "kalman": (False, False, 0.6)}),
+        "b-9": ("dynamic", {"kalman": (True, False, 1.0)}),
+    }
+    for scene_id, (stratum, runs) in plan.items():
+        scene = logs.crossing_scene(scene_id=scene_id)
+        for forecaster, (done, hit, vx) in runs.items():
+            pose = lambda t, vx=vx: np.stack(  # noqa: E731
+                [vx * t, np.zeros_like(t), np.zeros_like(t)], axis=1)
+            fields = logs.geometry_fields(scene, duration_s=DURATION_S, pose_at=pose)
+            logs.write(bench, scene_id=scene_id, stratum=stratum, forecaster=forecaster,
+                       odom=logs.odom(duration_s=DURATION_S, vx=vx), ranges=fields,
+                       ranges_gt=fields, scene_json=scene.to_json(),
+                       outcome=logs.outcome(completed=done, collided=hit,
+                                            timed_out=not (done or hit), t_end=DURATION_S))
+    logs.write(bench, scene_id="b-3", stratum="static", forecaster="persistence",
+               odom=logs.odom(duration_s=1.0, vx=1.0), outcome=None)
+    return bench
+
+
+
+
+def _config(bench: Path, out: Path, **kw: Any) -> ReplayEvalConfig:
+    return ReplayEvalConfig(inputs=(bench,), out=out, forecasters=("persistence", "oracle"),
+                            reference="kalman", bootstrap=2000, seed=5, **kw)
+
+
+def test_report_numbers_pairing_and_left_out_logs(tmp_path: Path, logs: Any) -> None:
+    bench = _bench(tmp_path, logs)
+    out = tmp_path / "report"
+    result = run_replay_eval(_config(bench, out))
+    by = {s.method: s for s in result.summaries}
+    p, k = by["planner-persistence"], by["planner-kalman"]
+    assert p.means["all"]["completion"] == pytest.approx(100 / 3)
+    assert p.means["all"]["collision"] == pytest.approx(200 / 3)
+    assert k.means["all"]["completion"] == pytest.approx(200 / 3)
+    assert k.means["all"]["timeout"] == pytest.approx(100 / 3)
+    assert p.means["all"]["path_speed_mps"] == pytest.approx((1.0 + 1.2 + 1.4) / 3)
+    assert k.counts == {"static": (2, 2), "dynamic": (0, 1), "all": (2, 3)}
+    doc = json.loads((out / "metrics.json").read_text())
+    cl = doc["closed_loop"]
+    assert cl["paired_scenes"] == 3
+    assert cl["unpaired"] == {"planner-persistence": [], "planner-kalman": ["b-9"]}
+    (diff,) = cl["differences"]
+    assert diff["method"] == "planner-persistence" and diff["reference"] == "planner-kalman"
+    assert diff["overall"]["completion"]["estimate"] == pytest.approx(-100 / 3)
+    assert diff["overall"]["vx_mps"]["estimate"] == pytest.approx(
+        (0.2 + 0.3 + 0.8) / 3)
+    lo, hi = diff["overall"]["vx_mps"]["lo"], diff["overall"]["vx_mps"]["hi"]
+    assert lo <= diff["overall"]["vx_mps"]["estimate"] <= hi
+    (skipped,) = doc["skipped"]
+    assert "b-3__planner-persistence.mcap" in skipped["log"]
+    assert "frtools.outcome" in skipped["reason"]
+    fr = doc["forecast_replay"]["metrics"]
+    assert fr["oracle"]["all"]["n"] > 0 and doc["forecast_replay"]["privileged"]["oracle"]
+    assert set(doc["planner_replay"]["forecasters"]) == {"persistence", "oracle"}
+    report = (out / "report.md").read_text()
+    assert "Unpaired scenes" in report and "b-9" in report
+    assert "Oracle (privileged)" in report and "\u2020 privileged" in report
+    assert "| Reactive persistence | 33.3 | 66.7 |" in report
+    for name in ("episodes.csv", "methods.csv", "differences.csv", "forecast_replay.csv",
+                 "planner_replay.csv", "fig4_trajectories.png", "fig5a_completion_speed.png",
+                 "fig5b_stratum_completion.png", "fig3a_heatmap_0.png"):
+        assert (out / name).stat().st_size > 0, name
+    episodes_csv = (out / "episodes.csv").read_text().splitlines()
+    assert len(episodes_csv) == 1 + 7  # header + every finished episode, paired or not
+
+
+def test_same_inputs_and_seed_give_identical_numbers(tmp_path: Path, logs: Any) -> None:
+    bench = _bench(tmp_path, logs)
+    a, b = tmp_path / "a", tmp_path / "b"
+    run_replay_eval(_config(bench, a, forecast_replay=False))
+    run_replay_eval(_config(bench, b, forecast_replay=False))
+    for name in ("differences.csv", "methods.csv", "episodes.csv", "report.md"):
+        assert (a / name).read_bytes() == (b / name).read_bytes(), name
+    # metrics.json differs only in the out-independent config: identical here.
+    assert json.loads((a / "metrics.json").read_text()) == \
+        json.loads((b / "metrics.json").read_text())
+    # Rerun into an existing folder: replaced whole, no temporary folder left behind.
+    (a / "stale.txt").write_text("old")
+    run_replay_eval(_config(bench, a, forecast_replay=False))
+    assert not (a / "stale.txt").exists()
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["a", "b", "bench"]
+
+
+def test_cli_prints_the_headline_table(tmp_path: Path, logs: Any,
+                                       capsys: pytest.CaptureFixture[str]) -> None:
+    bench = _bench(tmp_path, logs)
+    code = main(["replay-eval", str(bench), "--out", str(tmp_path / "r"), "--no-replay",
+                 "--reference", "persistence", "--bootstrap", "500"])
+    captured = capsys.readouterr()
+    assert code == 0
+    assert "Reactive persistence" in captured.out and "Kalman rollout" in captured.out
+    assert "1 logs left out" in captured.err
+    assert (tmp_path / "r" / "report.md").exists()
+
+
+def test_cli_bad_input_messages(tmp_path: Path, logs: Any,
+                                capsys: pytest.CaptureFixture[str]) -> None:
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    assert main(["replay-eval", str(empty), "--out", str(tmp_path / "r")]) == 1
+    assert "no logs (*.mcap) found" in capsys.readouterr().err
+    assert main(["replay-eval", str(empty), "--out", str(tmp_path / "r"),
+                 "--forecasters", "persistence,crystal-ball"]) == 2
+    assert "unknown crystal-ball" in capsys.readouterr().err
+    only_unfinished = tmp_path / "unfinished"
+    logs.write(only_unfinished, scene_id="u-0", odom=logs.odom(duration_s=0.5, vx=1.0),
+               outcome=None)
+    assert main(["replay-eval", str(only_unfinished), "--out", str(tmp_path / "r"),
+                 "--no-replay"]) == 1
+    err = capsys.readouterr().err
+    assert "none of the 1 logs could be evaluated" in err and "frtools.outcome" in err
+    assert not (tmp_path / "r").exists()
