@@ -59,6 +59,9 @@ class Bag:
 
     path: Path
     reader: AnyReader
+    store: Any = None
+    """The reader's typestore, kept: the reader drops it on close, lazy payloads still need it."""
+    ros2: bool = True
     topics: dict[str, list[str]] = field(default_factory=dict)
     """topic -> message types seen on its connections."""
     counts: dict[str, int] = field(default_factory=dict)
@@ -67,7 +70,7 @@ class Bag:
     @property
     def is_ros2(self) -> bool:
         """True for ROS 2 (CDR) storage."""
-        return bool(self.reader.is2)
+        return self.ros2
 
     @property
     def format(self) -> str:
@@ -83,7 +86,7 @@ class Bag:
 
     def decode(self, raw: bytes, msgtype: str) -> Any:
         """A payload of this bag as a ROS 2 form message of frtools' typestore."""
-        store = self.reader.typestore
+        store = self.store
         try:
             if self.is_ros2:
                 return store.deserialize_cdr(raw, msgtype)
@@ -111,7 +114,7 @@ def open_bag(path: Path) -> Iterator[Bag]:
     except Exception as err:  # noqa: BLE001  malformed files raise from deep inside readers
         raise BagError(f"{path}: cannot open bag ({type(err).__name__}: {err})") from err
     try:
-        bag = Bag(path=path, reader=reader)
+        bag = Bag(path=path, reader=reader, store=reader.typestore, ros2=bool(reader.is2))
         for conn in reader.connections:
             bag.topics.setdefault(conn.topic, []).append(conn.msgtype)
             bag.counts[conn.topic] = bag.counts.get(conn.topic, 0) + conn.msgcount

@@ -50,6 +50,16 @@ def matrix_rpy(rot: NDArray[np.float64]) -> tuple[float, float, float]:
     return roll, pitch, yaw
 
 
+def matrix_quat(rot: NDArray[np.float64]) -> tuple[float, float, float, float]:
+    """(x, y, z, w) unit quaternion of a rotation matrix, inverse of `quat_matrix`."""
+    m = rot
+    w = math.sqrt(max(0.0, 1.0 + m[0, 0] + m[1, 1] + m[2, 2])) / 2
+    x = math.copysign(math.sqrt(max(0.0, 1.0 + m[0, 0] - m[1, 1] - m[2, 2])) / 2, m[2, 1] - m[1, 2])
+    y = math.copysign(math.sqrt(max(0.0, 1.0 - m[0, 0] + m[1, 1] - m[2, 2])) / 2, m[0, 2] - m[2, 0])
+    z = math.copysign(math.sqrt(max(0.0, 1.0 - m[0, 0] - m[1, 1] + m[2, 2])) / 2, m[1, 0] - m[0, 1])
+    return float(x), float(y), float(z), float(w)
+
+
 @dataclass(frozen=True)
 class Rigid:
     """A rigid transform p_parent = rot @ p_child + trans."""

@@ -16,7 +16,7 @@ Per bag (one log, or one per episode when `episode_s` cuts it):
    the bag time of that frame. Robot logs have no /frtools/ranges_gt: labels come from the later
    observed ranges (label_source = observed).
 
-All logs of one call are written into a temporary folder inside the output folder and moved into
+All logs of one call are written into a temporary folder beside the output folder and moved into
 place only when every bag has imported: a bad bag leaves nothing behind.
 """
 
@@ -41,7 +41,7 @@ from frtools.logs.writer import LogWriter
 from frtools.robot import bag as B
 from frtools.robot import motion as M
 from frtools.robot.depth_to_range import depth_to_ranges
-from frtools.robot.frames import OPTICAL_FROM_LINK, Rigid
+from frtools.robot.frames import OPTICAL_FROM_LINK, Rigid, matrix_quat
 from frtools.robot.mapping import BagMap, load_map
 from frtools.robot.scan_to_range import scan_to_ranges
 
@@ -136,7 +136,10 @@ def import_bags(config: ImportConfig) -> ImportSummary:
     if dupes:
         raise UsageError(f"several bags would become scene {dupes[0]}; rename one")
     config.out_dir.mkdir(parents=True, exist_ok=True)
-    staging = Path(tempfile.mkdtemp(prefix=".frtools-import-", dir=config.out_dir))
+    # Staged beside the output folder (same file system, so the final moves are renames), not
+    # inside it: a killed import must not leave .partial logs where build-dataset looks.
+    staging = Path(tempfile.mkdtemp(prefix=f".{config.out_dir.name}.import-",
+                                    dir=config.out_dir.resolve().parent))
     summary = ImportSummary(out_dir=config.out_dir)
     try:
         for bag_path, scene_id in zip(config.bags, ids, strict=True):
@@ -513,7 +516,7 @@ def _write_log(path: Path, *, meta: dict[str, Any], grid: NDArray[np.int64],
     meta = {**meta, "start": [float(start[0]), float(start[1]), float(start[2])]}
     with LogWriter(path, run_meta=meta) as log:
         for child, rigid in source.static:
-            q = _quat(rigid.rot)
+            q = matrix_quat(rigid.rot)
             log.write(topics.TF_STATIC, messages.tf_message([messages.transform(
                 0, parent=topics.FRAME_BASE, child=child, x=rigid.trans[0], y=rigid.trans[1],
                 z=rigid.trans[2], quat_xyzw=q)]), 0)
@@ -521,8 +524,11 @@ def _write_log(path: Path, *, meta: dict[str, Any], grid: NDArray[np.int64],
             for t in range(0, int(grid[-1] - t0) + 1, 1_000_000_000):
                 log.write(topics.GOAL, messages.pose_stamped(t, x=goal[0], y=goal[1]), t)
         depth_frames = source.depth is not None
+        cam_intr = (0.0, 0.0, 0.0, 0.0)
         if depth_frames and source.intrinsics is not None:
-            log.write(topics.CAMERA_INFO, _camera_info(0, source), 0)
+            first = source.depth(pick[ok][:1])
+            _, cam_intr = fit_contract_camera(first, source.intrinsics)
+            log.write(topics.CAMERA_INFO, _camera_info(0, cam_intr), 0)
         events = _merge_times(grid[ok], odom_t)
         cmd_iter = None
         if command is not None:
@@ -556,8 +562,8 @@ def _write_log(path: Path, *, meta: dict[str, Any], grid: NDArray[np.int64],
                     imgs, _ = fit_contract_camera(source.depth(pick[block]), source.intrinsics)
                     depth_cache.update({int(b): img for b, img in zip(block, imgs, strict=True)})
                 log.write(topics.DEPTH, messages.depth_image(depth_cache[frame], t), t)
-                if frame % C.FRAME_HZ == 0:
-                    log.write(topics.CAMERA_INFO, _camera_info(t, source), t)
+                if frame % C.FRAME_HZ == 0 and frame > 0:
+                    log.write(topics.CAMERA_INFO, _camera_info(t, cam_intr), t)
         used = motion.state[f_idx[ok]]
         final = used[-1]
         duration_s = (int(grid[-1]) - t0) / 1e9
@@ -581,27 +587,9 @@ def _merge_times(a: NDArray[np.int64], b: NDArray[np.int64]) -> NDArray[np.int64
     return np.unique(np.concatenate([a, b]))
 
 
-def _quat(rot: NDArray[np.float64]) -> tuple[float, float, float, float]:
-    """(x, y, z, w) of a rotation matrix."""
-    m = rot
-    w = math.sqrt(max(0.0, 1.0 + m[0, 0] + m[1, 1] + m[2, 2])) / 2
-    x = math.sqrt(max(0.0, 1.0 + m[0, 0] - m[1, 1] - m[2, 2])) / 2
-    y = math.sqrt(max(0.0, 1.0 - m[0, 0] + m[1, 1] - m[2, 2])) / 2
-    z = math.sqrt(max(0.0, 1.0 - m[0, 0] - m[1, 1] + m[2, 2])) / 2
-    x = math.copysign(x, m[2, 1] - m[1, 2])
-    y = math.copysign(y, m[0, 2] - m[2, 0])
-    z = math.copysign(z, m[1, 0] - m[0, 1])
-    return x, y, z, w
-
-
-def _camera_info(t: int, source: _Source) -> Any:
+def _camera_info(t: int, intrinsics: tuple[float, float, float, float]) -> Any:
     """CameraInfo of the 160 x 90 frames written (intrinsics after `fit_contract_camera`)."""
-    assert source.intrinsics is not None
-    probe = np.zeros((1, 1, 1), np.float32)
-    fx, fy, cx, cy = source.intrinsics
-    if source.depth is not None:
-        probe = source.depth(np.array([0]))
-    _, (fx, fy, cx, cy) = fit_contract_camera(probe, source.intrinsics)
+    fx, fy, cx, cy = intrinsics
     msg = messages.camera_info(t)
     msg.k = np.array([fx, 0, cx, 0, fy, cy, 0, 0, 1], dtype=np.float64)
     msg.p = np.array([fx, 0, cx, 0, 0, fy, cy, 0, 0, 0, 1, 0], dtype=np.float64)
