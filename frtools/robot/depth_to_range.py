@@ -6,14 +6,17 @@ Method (used when `frtools record --from-bag` runs without `--perception`):
    through the pinhole intrinsics to the point d * ((u - cx) / fx, (v - cy) / fy, 1) of the optical
    frame, then moved into the base frame with the camera's pose on the base.
 2. Points whose base-frame height z lies inside the band (zmin, zmax) are obstacles; floor and
-   ceiling pixels fall outside the band and count as free space.
+   ceiling pixels fall outside the band and are ignored.
 3. Each point has a planar distance hypot(x, y) from the base origin and a bearing atan2(y, x)
    about the base's forward axis. Bearing j's value is the nearest planar distance among the
-   obstacle points inside its sector [phi_j - 0.5 deg, phi_j + 0.5 deg), clipped to R_MAX. A sector
-   that pixels cover but none of them is an obstacle reads R_MAX.
-4. A sector no pixel falls into (outside the field of view, or between two pixel columns) takes
-   the value of the nearest covered sector, so that a narrower camera never reports free space it
-   did not see as R_MAX from nothing.
+   obstacle points inside its sector [phi_j - 0.5 deg, phi_j + 0.5 deg), clipped to R_MAX.
+4. Free space is only what the band itself shows: a pixel with no return whose ray is inside
+   the band at the far clip marks its sector observed-free (R_MAX). A floor pixel says nothing
+   about its sector at band height (with the camera ahead of the base, a near floor point and a
+   far wall point of one pixel column have different bearings about the base).
+5. A sector with neither (outside the field of view, between two pixel columns, or only floor)
+   takes the value of the nearest observed sector, so a narrower camera never reports free space
+   it did not see; a frame with no observed sector at all reads R_MAX.
 
 The laser-scan path (`scan_to_range.py`) uses the same sector minimum (`sector_minimum`).
 """
@@ -33,13 +36,15 @@ CHUNK_PIXELS = 4_000_000
 
 
 def sector_minimum(bearing_rad: NDArray[np.floating], distance_m: NDArray[np.floating], *,
-                   hit: NDArray[np.bool_], bearings_rad: NDArray[np.floating] = C.BEARINGS_RAD,
+                   hit: NDArray[np.bool_], observed: NDArray[np.bool_] | None = None,
+                   bearings_rad: NDArray[np.floating] = C.BEARINGS_RAD,
                    r_max: float = C.R_MAX) -> NDArray[np.float32]:
     """Minimum planar distance per bearing sector, with the coverage fill of the module doc.
 
-    bearing_rad, distance_m, hit: (B, N) per point; `hit` marks obstacle returns, the other
-    points only show that their sector was observed. bearings_rad: (J,) ascending, evenly spaced
-    sector centres. Returns (B, J) float32 metres in (0, r_max].
+    bearing_rad, distance_m, hit: (B, N) per point; `hit` marks obstacle returns. observed:
+    (B, N) points that show their sector was looked at (default: every point; hits always do).
+    bearings_rad: (J,) ascending, evenly spaced sector centres. Returns (B, J) float32 metres in
+    (0, r_max].
     """
     bearings = np.asarray(bearings_rad, dtype=np.float64)
     n_b, n_pts = bearing_rad.shape
@@ -50,7 +55,8 @@ def sector_minimum(bearing_rad: NDArray[np.floating], distance_m: NDArray[np.flo
     inside = (idx >= 0) & (idx < j)
     flat = np.arange(n_b, dtype=np.int64)[:, None] * j + idx
     covered = np.zeros(n_b * j, dtype=bool)
-    covered[flat[inside]] = True
+    looked = inside if observed is None else inside & (observed | hit)
+    covered[flat[looked]] = True
     out = np.full(n_b * j, np.inf, dtype=np.float64)
     take = inside & hit
     np.minimum.at(out, flat[take], np.asarray(distance_m, dtype=np.float64)[take])
@@ -114,6 +120,7 @@ def depth_to_ranges(depth: ArrayLike, *, intrinsics: Sequence[float],
     far = dirs * C.DEPTH_MAX + origin
     far_bearing = np.arctan2(far[:, 1], far[:, 0])
     zmin, zmax = float(band[0]), float(band[1])
+    far_in_band = (far[:, 2] >= zmin) & (far[:, 2] <= zmax)
     per_chunk = max(1, CHUNK_PIXELS // (height * width))
     out = np.empty((n_frames, len(bearings_rad)), dtype=np.float32)
     for start in range(0, n_frames, per_chunk):
@@ -125,5 +132,6 @@ def depth_to_ranges(depth: ArrayLike, *, intrinsics: Sequence[float],
         bearing = np.where(valid, np.arctan2(pts[..., 1], pts[..., 0]), far_bearing)
         dist = np.hypot(pts[..., 0], pts[..., 1])
         out[start:start + per_chunk] = sector_minimum(bearing, dist, hit=hit,
+                                                      observed=~valid & far_in_band,
                                                       bearings_rad=bearings_rad)
     return out

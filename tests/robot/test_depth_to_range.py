@@ -169,5 +169,7 @@ def test_geometric_conversion_agrees_with_simulator_ranges() -> None:
     assert seen.sum() > 500
     assert np.median(err[seen]) < 0.01
     assert (err[seen] <= SIM_TOLERANCE_M).mean() >= 0.95
+    # Free rays read R_MAX, except where the camera cannot see them (beside a near obstacle,
+    # outside its field of view): those take the nearest seen sector's range (conservative).
     free = truth >= C.R_MAX
-    assert (err[free] == 0).mean() >= 0.98
+    assert (err[free] == 0).mean() >= 0.95
