@@ -1,7 +1,8 @@
 """Controllers the recorder can drive a scene with, and `make_controller` to pick one by name.
 
-`goal_seek` steers toward the goal at about the scene's cruise speed, with a small reactive push
-away from close ranges and seeded command perturbations (so that recorded data covers varied
+`goal_seek` faces the goal and translates at about the scene's cruise speed along the heading
+nearest the goal whose footprint-wide corridor in the observed range field is open, slowing as
+that corridor shortens, with seeded command perturbations (so that recorded data covers varied
 speeds and headings). It uses online inputs only: odometry, the goal and the observed ranges.
 The planner (frtools.planner.controller.PlannerController) is the other implementation.
 """
@@ -34,14 +35,20 @@ PERTURB_SIGMA = np.array([0.12, 0.12, 0.25])
 """... with these standard deviations (vx m/s, vy m/s, wz rad/s) ..."""
 PERTURB_SMOOTHING = 0.2
 """... approached by this fraction per 20 Hz tick (a smooth, not stepped, perturbation)."""
-AVOID_RANGE_M = 1.5
-"""Rays closer than this push the robot sideways and slow it."""
-AVOID_GAIN = np.array([0.9, 1.2])
-"""Lateral m/s and yaw rad/s per unit of summed closeness."""
+CORRIDOR_HALF_M = C.R_ROBOT + 0.1
+"""Half width of the corridor checked along a translation heading: footprint plus a margin."""
+NEED_RANGE_M = 2.0
+"""A heading is open if its corridor is free this far (or to the goal, if nearer)."""
+SLOW_RANGE_M = (0.5, 2.0)
+"""Speed ramps from 0 to full as the free corridor length grows over this interval."""
+BACK_OFF_MPS = 0.3
+"""Reverse speed when no heading has even SLOW_RANGE_M[0] of free corridor."""
+TURN_IN_PLACE_RAD = math.radians(60.0)
+"""A goal further off the heading than this is turned toward first (the field sees +-45 deg)."""
 
 
 class GoalSeek:
-    """Goal seeking with a reactive push and seeded command perturbations."""
+    """Goal seeking along open headings, with seeded command perturbations."""
 
     name = "goal_seek"
     forecaster: str | None = None
@@ -53,7 +60,6 @@ class GoalSeek:
         self._offset = np.zeros(3)
         self._target = np.zeros(3)
         self._next_draw_s = 0.0
-        self._sin_b = np.sin(C.BEARINGS_RAD)
 
     def reset(self, *, scene: Scene, seed: int) -> None:
         """Draw the episode's cruise speed and start the perturbation stream from `seed`."""
@@ -75,23 +81,44 @@ class GoalSeek:
         dx, dy = obs.goal[0] - x, obs.goal[1] - y
         dist = math.hypot(dx, dy)
         err = math.remainder(math.atan2(dy, dx) - yaw, 2 * math.pi)
-        vx = min(self._cruise, dist / GOAL_SLOWDOWN_M) * max(math.cos(err), 0.0)
+        speed = min(self._cruise, dist / GOAL_SLOWDOWN_M)
+        # Face the goal; translate along the open heading nearest to it (the robot can strafe),
+        # so that what it is avoiding stays in view.
         wz = HEADING_GAIN * err
-        vy = 0.0
-
-        ranges = obs.history[-1].astype(np.float64)
-        closeness = np.clip((AVOID_RANGE_M - ranges) / AVOID_RANGE_M, 0.0, 1.0)
-        if closeness.any():
-            # Obstacles on the left (positive bearing) push right, and vice versa.
-            side = float(closeness @ self._sin_b) / 10.0
-            vy -= AVOID_GAIN[0] * side
-            wz -= AVOID_GAIN[1] * side
-            front = float(ranges[C.CENTER].min())
-            vx *= min(max((front - 0.5) / (AVOID_RANGE_M - 0.5), 0.25), 1.0)
+        if abs(err) > TURN_IN_PLACE_RAD:
+            vx, vy = 0.2 * speed, 0.0
+        else:
+            free = corridor_free(obs.history[-1].astype(np.float64))
+            open_ = free >= min(NEED_RANGE_M, dist)
+            if open_.any():
+                cost = np.abs(C.BEARINGS_RAD - err) + np.where(open_, 0.0, np.inf)
+                j = int(np.argmin(cost))
+            else:
+                j = int(np.argmax(free))
+            lo, hi = SLOW_RANGE_M
+            if free[j] < lo:
+                vx, vy = -BACK_OFF_MPS, 0.0
+            else:
+                v = speed * min((free[j] - lo) / (hi - lo), 1.0)
+                heading = float(C.BEARINGS_RAD[j])
+                vx, vy = v * math.cos(heading), v * math.sin(heading)
 
         cmd = np.array([vx, vy, wz]) + self._offset
-        cmd = np.clip(cmd, (0.0, -C.VY_MAX, -WZ_MAX), (C.VX_MAX, C.VY_MAX, WZ_MAX))
+        cmd = np.clip(cmd, (-BACK_OFF_MPS, -C.VY_MAX, -WZ_MAX), (C.VX_MAX, C.VY_MAX, WZ_MAX))
         return ControlOutput(command=cmd)
+
+
+def corridor_free(ranges: np.ndarray) -> np.ndarray:
+    """(J,) free length (m) of a footprint-wide corridor along each bearing of the field.
+
+    ranges: (J,) observed field, metres. A return blocks a corridor if it lies ahead within
+    CORRIDOR_HALF_M of its axis; rays without a return (R_MAX) block nothing.
+    """
+    delta = C.BEARINGS_RAD[None, :] - C.BEARINGS_RAD[:, None]  # (heading, ray)
+    along = ranges[None, :] * np.cos(delta)
+    across = np.abs(ranges[None, :] * np.sin(delta))
+    blocks = (across < CORRIDOR_HALF_M) & (along > 0.0) & (ranges[None, :] < C.R_MAX)
+    return np.where(blocks, along, C.R_MAX).min(axis=1)
 
 
 def make_controller(name: str, *, forecaster: str | None = None,

@@ -455,10 +455,10 @@ def _slalom(gen: np.random.Generator, layout: _Layout, p: dict[str, Any]) -> Non
     for sign in (-1.0, 1.0):
         layout.add(x=length / 2, y=sign * (width / 2 + thick / 2), yaw=0.0, shape="box",
                    size=(side_len, thick, height), role="wall", extent=0.0, segments=())
-    gates = int(gen.integers(p["gates"][0], p["gates"][1] + 1))
+    spacing = float(gen.uniform(*p["gate_spacing_m"]))
     first = float(gen.choice([-1.0, 1.0]))
     usable_lo, usable_hi = layout.start_clear + 0.3, length - layout.goal_clear - 0.3
-    xs = np.linspace(usable_lo, usable_hi, gates)
+    xs = np.arange(usable_lo, usable_hi + 1e-9, spacing)
     for k, x in enumerate(xs):
         block = float(gen.uniform(*p["block_fraction"])) * width
         sign = first if k % 2 == 0 else -first

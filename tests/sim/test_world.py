@@ -1,0 +1,106 @@
+"""The base robot's velocity tracking, collision detection, and episode ends."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from frtools import constants as C
+from frtools.errors import UsageError
+from frtools.logs import read_log
+from frtools.logs import topics as T
+from frtools.logs.reader import decode
+from frtools.sim import robots
+from frtools.sim.episode import EpisodeOptions, run_episode
+from frtools.sim.record import record_scene
+from frtools.sim.robots import make_robot
+from frtools.sim.sensors import GeometryRanges
+from frtools.sim.world import build_world
+
+
+def test_base_tracks_commands_through_its_lag_and_limits(hand_scene) -> None:
+    world = build_world(hand_scene(start=(0.0, 0.0, 0.7)), make_robot("base"))
+    robot, model, data = world.robot, world.model, world.data
+    command = np.array([1.5, 0.3, 0.0])
+    speeds = []
+    for _ in range(100):  # 2 s
+        robot.step(model, data, command, world.after_substep)
+        speeds.append(robot.body_velocity(data))
+    speeds = np.array(speeds)
+    # Acceleration-limited start: after 0.1 s the speed is at most a_max * 0.1 s.
+    assert np.hypot(*speeds[4, :2]) <= robots.BASE_ACCEL_MPS2 * 0.1 + 1e-6
+    np.testing.assert_allclose(speeds[-1], command, atol=0.01)
+    # Body-frame tracking: the path heads along yaw 0.7 plus the lateral component.
+    x, y, yaw = robot.pose(data)
+    assert yaw == pytest.approx(0.7, abs=1e-6)
+    heading = np.arctan2(y, x)
+    assert heading == pytest.approx(0.7 + np.arctan2(0.3, 1.5), abs=0.02)
+
+
+def test_base_clips_to_the_contract_command_limits(hand_scene) -> None:
+    world = build_world(hand_scene(), make_robot("base"))
+    for _ in range(150):
+        world.robot.step(world.model, world.data, np.array([5.0, -3.0, 0.0]),
+                         world.after_substep)
+    np.testing.assert_allclose(world.robot.body_velocity(world.data)[:2],
+                               [C.VX_MAX, -C.VY_MAX], atol=0.01)
+
+
+def test_driving_base_into_a_wall_sets_the_collision_flag(tmp_path, wall_scene,
+                                                          constant_command) -> None:
+    path = record_scene(scene=wall_scene, robot="base", controller=constant_command(1.0),
+                        out_dir=tmp_path, seed=0)
+    log = read_log(path, topics_wanted=[T.CONTACT])
+    outcome = log.outcome()
+    assert outcome["collided"] is True
+    assert outcome["fell"] is False
+    assert outcome["completed"] is False
+    # A collision is a flag: the episode goes on to the time limit, pushing against the wall.
+    assert outcome["timed_out"] is True and outcome["t_end"] == C.EPISODE_S
+    # The footprint's edge reaches the face 2.0 m ahead after about 1.65 m of travel.
+    assert 1.5 < outcome["first_collision_s"] < 2.4
+    assert outcome["min_clearance_m"] < 0.0
+    events = [decode(data, "frtools_msgs/msg/ContactEvent") for _, data in
+              log.messages[T.CONTACT]]
+    assert events[0].kind == "obstacle"
+    assert (events[0].robot_body, events[0].other_body) == ("base_link", "obstacle_0")
+    assert events[0].force > 0.0
+
+
+def test_stop_on_collision_ends_the_episode_at_the_first_contact(wall_scene,
+                                                                 constant_command) -> None:
+    result = run_episode(scene=wall_scene, robot=make_robot("base"),
+                         controller=constant_command(1.0), seed=0,
+                         ranges_source=GeometryRanges(),
+                         options=EpisodeOptions(stop_on_collision=True, depth=False))
+    o = result.outcome
+    assert o["collided"] and not o["timed_out"]
+    assert o["t_end"] - o["first_collision_s"] <= 0.02 + 1e-9
+
+
+def test_episode_completes_within_the_goal_radius(hand_scene, constant_command) -> None:
+    scene = hand_scene(goal=(3.0, 0.0))
+    result = run_episode(scene=scene, robot=make_robot("base"), controller=constant_command(1.0),
+                         seed=0, ranges_source=GeometryRanges(),
+                         options=EpisodeOptions(depth=False))
+    o = result.outcome
+    assert o["completed"] and not o["collided"] and not o["timed_out"]
+    assert o["final_goal_distance_m"] <= C.GOAL_RADIUS
+    assert o["path_length_m"] == pytest.approx(3.0 - o["final_goal_distance_m"], abs=1e-6)
+
+
+def test_frames_are_exactly_20_hz_and_the_controller_sees_a_history(hand_scene,
+                                                                    constant_command) -> None:
+    controller = constant_command(0.5)
+    run_episode(scene=hand_scene(), robot=make_robot("base"), controller=controller, seed=0,
+                ranges_source=GeometryRanges(),
+                options=EpisodeOptions(depth=False, limit_s=1.0))
+    times = np.array([obs.t_s for obs in controller.observations])
+    np.testing.assert_allclose(np.diff(times), C.DT, atol=1e-9)
+    assert len(times) == 21
+    assert controller.observations[-1].history.shape == (C.HISTORY, C.J)
+
+
+def test_unknown_robot_is_a_usage_error() -> None:
+    with pytest.raises(UsageError, match="unknown robot 'tank' \\(known: go2, base\\)"):
+        make_robot("tank")
