@@ -11,13 +11,14 @@ from __future__ import annotations
 import json
 import struct
 from collections.abc import Iterable
+from io import BytesIO
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
-from mcap.records import Attachment, Channel, Footer, Message, Metadata, Schema
-from mcap.stream_reader import StreamReader
+from mcap.data_stream import ReadDataStream
+from mcap.records import Attachment, Channel, Metadata, Schema
 from numpy.typing import NDArray
 
 from frtools import constants as C
@@ -113,6 +114,90 @@ def _decoded(raw: dict[str, str]) -> dict[str, Any]:
     return out
 
 
+_OP_FOOTER, _OP_SCHEMA, _OP_CHANNEL, _OP_MESSAGE, _OP_CHUNK = 0x02, 0x03, 0x04, 0x05, 0x06
+_OP_ATTACHMENT, _OP_METADATA = 0x09, 0x0C
+_RECORD_HEAD = struct.Struct("<BQ")
+_MESSAGE_HEAD = struct.Struct("<HIQ")
+_MESSAGE_HEAD_SIZE = 22  # channel u16, sequence u32, log_time u64, publish_time u64
+_CHUNK_HEAD = struct.Struct("<QQQII")  # start, end, uncompressed size, crc, compression length
+
+
+def _decompress(compression: str, payload: bytes, size: int) -> bytes:
+    if compression == "zstd":
+        import zstandard
+
+        return zstandard.ZstdDecompressor().decompress(payload, max_output_size=size)
+    if compression == "lz4":
+        import lz4.frame
+
+        return lz4.frame.decompress(payload)  # type: ignore[no-any-return]
+    if compression == "":
+        return payload
+    raise ValueError(f"unsupported chunk compression {compression!r}")
+
+
+def _walk(data: bytes, on_record: Any, sink: dict[int, list[tuple[int, bytes]] | None],
+          counts: dict[int, list[int]]) -> tuple[bool, str]:
+    """Walk the records of an MCAP file held in memory; returns (truncated, reason).
+
+    Messages (inside chunks or not) are counted per channel and appended to their `sink` list;
+    other records go to on_record(opcode, buffer, body_start, body_end). Message indexes and the
+    summary's index records are skipped without parsing: the walk only needs the data section.
+    A record that runs past the end of the file ends the walk (the readable part ends there).
+    """
+
+    def messages(buf: bytes, pos: int, stop: int) -> None:
+        head, msg_head = _RECORD_HEAD.unpack_from, _MESSAGE_HEAD.unpack_from
+        while pos < stop:
+            op, length = head(buf, pos)
+            body, end = pos + 9, pos + 9 + length
+            if op == _OP_MESSAGE:
+                chan, _seq, log_time = msg_head(buf, body)
+                c = counts.get(chan)
+                if c is None:
+                    counts[chan] = [1, log_time, log_time]
+                else:
+                    c[0] += 1
+                    if log_time < c[1]:
+                        c[1] = log_time
+                    if log_time > c[2]:
+                        c[2] = log_time
+                target = sink.get(chan)
+                if target is not None:
+                    target.append((log_time, buf[body + _MESSAGE_HEAD_SIZE: end]))
+            elif op == _OP_CHUNK:
+                _start, _end, size, _crc, clen = _CHUNK_HEAD.unpack_from(buf, body)
+                at = body + _CHUNK_HEAD.size
+                compression = buf[at: at + clen].decode()
+                at += clen
+                rlen = struct.unpack_from("<Q", buf, at)[0]
+                inner = _decompress(compression, buf[at + 8: at + 8 + rlen], size)
+                messages(inner, 0, len(inner))
+            elif op == _OP_FOOTER:
+                raise _Footer
+            else:
+                on_record(op, buf, body, end)
+            pos = end
+
+    # Top level: check each record fits in the file before handing it on.
+    pos, n = len(MCAP_MAGIC), len(data)
+    try:
+        while pos + 9 <= n:
+            _op, length = _RECORD_HEAD.unpack_from(data, pos)
+            end = pos + 9 + length
+            if end > n:
+                return True, "the last record is cut off (file ends inside it)"
+            messages(data, pos, end)
+            pos = end
+    except _Footer:
+        return False, ""
+    return True, "no footer"
+
+
+class _Footer(Exception):
+    """The footer record: the file is complete."""
+
+
 def read_log(path: Path | str, *, topics_wanted: Iterable[str] | None = (),
              sort_messages: bool = True) -> LogContents:
     """Read a log. `topics_wanted`: topics whose payloads to keep (None keeps all, () none).
@@ -133,40 +218,34 @@ def read_log(path: Path | str, *, topics_wanted: Iterable[str] | None = (),
     messages: dict[str, list[tuple[int, bytes]]] = {t: [] for t in wanted}
     truncated, reason = True, "no footer"
     try:
-        stream = open(path, "rb")  # noqa: SIM115
+        data = path.read_bytes()
     except OSError as err:
         raise LogError(f"{path}: cannot open ({err.strerror})") from err
-    with stream:
-        if stream.read(len(MCAP_MAGIC)) != MCAP_MAGIC:
-            raise LogError(f"{path}: not an MCAP file")
-        stream.seek(0)
-        reader = StreamReader(stream, skip_magic=False)
-        try:
-            for record in reader.records:
-                if isinstance(record, Message):
-                    chan = record.channel_id
-                    c = counts.get(chan)
-                    if c is None:
-                        counts[chan] = [1, record.log_time, record.log_time]
-                    else:
-                        c[0] += 1
-                        c[1] = min(c[1], record.log_time)
-                        c[2] = max(c[2], record.log_time)
-                    ch = chan_by_id.get(chan)
-                    if ch is not None and (keep_all or ch.topic in wanted):
-                        messages.setdefault(ch.topic, []).append((record.log_time, record.data))
-                elif isinstance(record, Channel):
-                    chan_by_id[record.id] = record
-                elif isinstance(record, Schema):
-                    schemas[record.id] = record
-                elif isinstance(record, Metadata):
-                    metadata[record.name] = dict(record.metadata)
-                elif isinstance(record, Attachment):
-                    attachments[record.name] = bytes(record.data)
-                elif isinstance(record, Footer):
-                    truncated, reason = False, ""
-        except Exception as err:  # noqa: BLE001  a torn record ends the readable part
-            truncated, reason = True, f"{type(err).__name__} after the last complete record"
+    if not data.startswith(MCAP_MAGIC):
+        raise LogError(f"{path}: not an MCAP file")
+    sink: dict[int, list[tuple[int, bytes]] | None] = {}
+    """channel id -> the payload list its messages go to (None: not kept)."""
+
+    def on_record(op: int, buf: bytes, body: int, end: int) -> None:
+        if op == _OP_CHANNEL:
+            ch = Channel.read(ReadDataStream(BytesIO(buf[body:end])))
+            chan_by_id[ch.id] = ch
+            sink[ch.id] = (messages.setdefault(ch.topic, [])
+                           if keep_all or ch.topic in wanted else None)
+        elif op == _OP_SCHEMA:
+            schema = Schema.read(ReadDataStream(BytesIO(buf[body:end])))
+            schemas[schema.id] = schema
+        elif op == _OP_METADATA:
+            meta = Metadata.read(ReadDataStream(BytesIO(buf[body:end])))
+            metadata[meta.name] = dict(meta.metadata)
+        elif op == _OP_ATTACHMENT:
+            att = Attachment.read(ReadDataStream(BytesIO(buf[body:end])))
+            attachments[att.name] = bytes(att.data)
+
+    try:
+        truncated, reason = _walk(data, on_record, sink, counts)
+    except Exception as err:  # noqa: BLE001  a torn record ends the readable part
+        truncated, reason = True, f"{type(err).__name__} after the last complete record"
     channels: dict[str, ChannelInfo] = {}
     for chan_id, ch in chan_by_id.items():
         schema = schemas.get(ch.schema_id)
