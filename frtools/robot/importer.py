@@ -178,6 +178,11 @@ def _wanted(bag: B.Bag, bag_map: BagMap) -> dict[str, str]:
             state = "has no messages" if topic in bag.topics else "is not in the bag"
             raise BagError(f"{bag.path}: topic {topic} (map {bag_map.path.name}: topics.{role}) "
                            f"{state}; the bag has: {bag.topic_list()}")
+        wrong = sorted(set(bag.topics[topic]) - TYPES[role])
+        if wrong:
+            raise BagError(f"{bag.path}: topic {topic} has type {wrong[0]}, expected "
+                           f"{' or '.join(sorted(TYPES[role]))} (map {bag_map.path.name}: "
+                           f"topics.{role})")
         roles[role] = topic
     return roles
 
