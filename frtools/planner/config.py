@@ -97,6 +97,7 @@ class KalmanConfig:
     """Noise and association of the Cartesian Kalman rollout."""
 
     meas_sigma_m: float
+    meas_sigma_rel: float
     accel_sigma_mps2: float
     init_vel_sigma_mps: float
     gate_m: float

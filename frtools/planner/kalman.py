@@ -73,7 +73,9 @@ def track(history: NDArray[np.float64], rel_poses: NDArray[np.float64], *,
     """Run the filters over the window. Returns positions (B, J, 2) m, velocities (B, J, 2) m/s
     of the current frame's end points in the current body frame, and their validity (B, J)."""
     h = np.asarray(history, dtype=np.float64)
-    r2 = config.meas_sigma_m**2
+    # measurement variance per end point: a floor plus a range-proportional part (depth noise)
+    r2_all = (config.meas_sigma_m + config.meas_sigma_rel * np.minimum(h, C.R_MAX))**2
+    r2 = r2_all[:, 0]
     q = config.accel_sigma_mps2**2
     dt = C.DT
     valid = h[:, 0] < _NO_RETURN
@@ -91,6 +93,7 @@ def track(history: NDArray[np.float64], rel_poses: NDArray[np.float64], *,
         pvv = pvv + q * dt * dt
         # associate: nearest predicted track within the gate, per new end point
         z = _end_points(h[:, i], rel_poses[:, i])
+        r2 = r2_all[:, i]
         zvalid = h[:, i] < _NO_RETURN
         dist = np.linalg.norm(z[:, :, None, :] - pos[:, None, :, :], axis=-1)
         dist = np.where(valid[:, None, :], dist, np.inf)

@@ -101,8 +101,9 @@ def test_kalman_tracks_an_approaching_obstacle() -> None:
     h, ctx, cur, p = inputs(ranges, poses, vx=0.0)
     out, _ = make_forecaster("kalman").forecast(h, ctx, cur, poses=p)
     truth = ranges[C.HISTORY:]
-    # the cylinder's nearest point closes at 1.5 m/s: 7.5 cm per step
-    np.testing.assert_allclose(out[0, :, CENTER_J], truth[:, CENTER_J], atol=0.05)
+    # the cylinder's nearest point closes at 1.5 m/s, 7.5 cm per step (0.75 m over the horizon,
+    # which persistence misses); five frames pin the rate down to a few cm over the horizon
+    np.testing.assert_allclose(out[0, :, CENTER_J], truth[:, CENTER_J], atol=0.08)
     hit = truth < C.R_MAX
     kalman_err = np.abs(out[0] - truth)[hit].mean()
     persistence_err = np.abs(np.tile(cur[0], (C.K, 1)) - truth)[hit].mean()
