@@ -13,6 +13,7 @@ import json
 import math
 import time
 import tomllib
+import warnings
 from dataclasses import asdict, dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any
@@ -308,7 +309,10 @@ def train_perception(config: Any, *, toml_path: Path | None = None) -> dict[str,
     val = read_perception_frames(config.dataset, "val")
 
     def on_device(array: np.ndarray) -> Tensor:
-        return torch.from_numpy(array).to(device)
+        with warnings.catch_warnings():
+            # Arrow's buffers are read-only; nothing writes into these tensors.
+            warnings.simplefilter("ignore", UserWarning)
+            return torch.from_numpy(array).to(device)
 
     tr_depth, tr11, tr90 = on_device(train.depth), on_device(train.ranges11), on_device(
         train.ranges90)

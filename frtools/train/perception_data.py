@@ -18,111 +18,57 @@ import math
 from dataclasses import dataclass
 from pathlib import Path
 
-import numpy as np
-import pyarrow as pa
-import pyarrow.parquet as pq
 import torch
 import torch.nn.functional as F
-from numpy.typing import NDArray
 from torch import Tensor
 
 from frtools import constants as C
-from frtools.dataset import schema
+from frtools.dataset import io, schema
+from frtools.dataset.manifest import MANIFEST_NAME, new_manifest
+from frtools.dataset.samples import PerceptionFrames
 from frtools.errors import DatasetError
 from frtools.models.perception import fill_no_return
 
-COLUMNS = ("depth", "ranges11", "ranges90")
-
-
-@dataclass(frozen=True)
-class PerceptionFrames:
-    """Frames of one split. depth (N, 90, 160) float32 metres (0 = no return); ranges11 (N, 11)
-    and ranges90 (N, 90) float32 metres, index 0 the rightmost bearing."""
-
-    depth: NDArray[np.float32]
-    ranges11: NDArray[np.float32]
-    ranges90: NDArray[np.float32]
-
-    def __len__(self) -> int:
-        return int(self.depth.shape[0])
-
-
-def perception_files(dataset_dir: Path, split: str) -> list[Path]:
-    """The Parquet parts of `dataset_dir/perception/<split>/`, sorted; DatasetError if none."""
-    folder = Path(dataset_dir) / "perception" / split
-    files = sorted(folder.glob("part-*.parquet"))
-    if not files:
-        raise DatasetError(f"{folder}: no perception part-*.parquet files "
-                           "(build the dataset with `frtools build-dataset --perception`)")
-    return files
-
-
-def _check_schema(path: Path, found: pa.Schema) -> None:
-    meta = found.metadata or {}
-    table_kind = meta.get(b"frtools.table", b"").decode()
-    if table_kind != "perception":
-        raise DatasetError(f"{path}: not a perception table (frtools.table={table_kind!r})")
-    version = meta.get(b"frtools.schema_version", b"").decode()
-    if version != str(C.SCHEMA_VERSION):
-        raise DatasetError(f"{path}: schema_version {version!r}, this frtools reads "
-                           f"{C.SCHEMA_VERSION}")
-    for name in COLUMNS:
-        want = schema.PERCEPTION.field(name).type
-        if name not in found.names:
-            raise DatasetError(f"{path}: missing column {name!r}")
-        if found.field(name).type != want:
-            raise DatasetError(f"{path}: column {name!r} is {found.field(name).type}, "
-                               f"expected {want}")
+COLUMNS = ["t_ns", "depth", "ranges11", "ranges90"]
 
 
 def read_perception_frames(dataset_dir: Path, split: str) -> PerceptionFrames:
-    """All frames of one perception split (train or val) of a dataset folder."""
-    tables = []
-    for path in perception_files(dataset_dir, split):
-        try:
-            _check_schema(path, pq.read_schema(path))
-            tables.append(pq.read_table(path, columns=list(COLUMNS)))
-        except (OSError, pa.ArrowException) as err:
-            raise DatasetError(f"{path}: cannot read perception table: {err}") from err
-    table = pa.concat_tables(tables)
+    """All frames of one perception split ('train' or 'val') of a dataset folder, through the
+    dataset's reader (frtools/dataset/io.py): depth (N, 90, 160) float32 metres, 0 = no return;
+    ranges11 (N, 11), ranges90 (N, 90) metres. DatasetError naming the folder if it has none.
+
+    The arrays are read-only views of the Arrow buffers (no copy of a large split).
+    """
+    table = io.read_perception(dataset_dir, split, columns=COLUMNS)
     if table.num_rows == 0:
-        raise DatasetError(f"{Path(dataset_dir) / 'perception' / split}: no frames")
-    # Copies: Arrow's buffers are read-only, and torch wants writable arrays.
+        raise DatasetError(f"{dataset_dir}: no perception frames in split {split!r} "
+                           "(build the dataset with `frtools build-dataset --perception`)")
     return PerceptionFrames(
-        depth=np.array(schema.as_numpy(table, "depth")),
-        ranges11=np.array(schema.as_numpy(table, "ranges11")),
-        ranges90=np.array(schema.as_numpy(table, "ranges90")),
+        t_ns=table.column("t_ns").to_numpy(),
+        depth=schema.as_numpy(table, "depth"),
+        ranges11=schema.as_numpy(table, "ranges11"),
+        ranges90=schema.as_numpy(table, "ranges90"),
     )
 
 
-def write_perception_part(path: Path, *, depth: NDArray[np.float32],
-                          ranges11: NDArray[np.float32], ranges90: NDArray[np.float32],
-                          scene_id: str = "synthetic", stratum: str = "static",
-                          log: str = "") -> Path:
-    """One PERCEPTION-schema Parquet part from arrays (depth (N, 90, 160) m, ranges11 (N, 11) m,
-    ranges90 (N, 90) m), written to a temporary name and renamed. For tests and benchmarks; the
-    dataset builder writes the real tables."""
-    n = depth.shape[0]
-
-    def fixed(values: NDArray[np.float32], width: int) -> pa.FixedSizeListArray:
-        flat = pa.array(np.ascontiguousarray(values, dtype=np.float32).reshape(-1))
-        return pa.FixedSizeListArray.from_arrays(flat, width)
-
-    table = pa.table({
-        "log": pa.array([log] * n, pa.string()),
-        "scene_id": pa.array([scene_id] * n, pa.string()),
-        "stratum": pa.array([stratum] * n, pa.string()),
-        "t_ns": pa.array(np.arange(n, dtype=np.int64) * C.DT_NS),
-        "depth": fixed(depth, C.CAM_HEIGHT * C.CAM_WIDTH),
-        "ranges11": fixed(ranges11, C.J11),
-        "ranges90": fixed(ranges90, C.J),
-    }, schema=schema.PERCEPTION)
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    partial = path.with_name(path.name + ".partial")
-    pq.write_table(table, partial)
-    partial.replace(path)
-    return path
+def write_perception_dataset(root: Path, splits: dict[str, PerceptionFrames], *,
+                             scene_id: str = "synthetic", stratum: str = "static") -> Path:
+    """A dataset folder holding only perception tables (and its dataset.json), written with the
+    dataset's own writers; for tests and benchmarks, where frames come from elsewhere than
+    recorded logs. `splits` maps 'train' / 'val' to frames."""
+    root = Path(root)
+    manifest = new_manifest(options={"perception": True, "source": "write_perception_dataset"},
+                            runs_root="")
+    for split, frames in splits.items():
+        with io.PartWriter(root / "perception" / split, schema=schema.PERCEPTION,
+                           row_group_rows=io.PERCEPTION_ROW_GROUP,
+                           part_rows=io.PERCEPTION_PART_ROWS, relative_to=root) as writer:
+            writer.write(io.perception_table(frames, log="", scene_id=f"{scene_id}-{split}",
+                                             stratum=stratum))
+        manifest.splits[split].perception_parts = writer.parts
+        manifest.splits[split].perception_frames = writer.rows
+    (root / MANIFEST_NAME).write_text(manifest.to_json())
+    return root
 
 
 # --- Augmentation ---------------------------------------------------------------------------------
@@ -231,11 +177,9 @@ def augment(depth: Tensor, ranges11: Tensor, ranges90: Tensor, *, config: Augmen
 
 __all__ = [
     "AugmentConfig",
-    "PerceptionFrames",
     "augment",
     "flip_lr",
     "gaussian_blur",
-    "perception_files",
     "read_perception_frames",
-    "write_perception_part",
+    "write_perception_dataset",
 ]

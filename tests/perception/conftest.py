@@ -18,7 +18,8 @@ from numpy.typing import NDArray
 from frtools import constants as C
 from frtools.logs.messages import camera_intrinsics
 from frtools.seeding import rng
-from frtools.train.perception_data import write_perception_part
+from frtools.dataset.samples import PerceptionFrames
+from frtools.train.perception_data import write_perception_dataset
 
 CAMERA_HEIGHT_M = 0.30
 
@@ -89,13 +90,15 @@ def renderer() -> Callable[[Cylinders], tuple[NDArray[np.float32], ...]]:
 
 def write_dataset(root: Path, *, n_train: int, n_val: int, seed: int = 0,
                   val_is_train: bool = False) -> Path:
-    """A dataset folder with only the perception table (perception/{train,val}/part-0000)."""
-    train = synthetic_frames(n_train, seed)
-    val = train if val_is_train else synthetic_frames(n_val, seed + 1)
-    for split, (depth, r11, r90) in (("train", train), ("val", val)):
-        write_perception_part(root / "perception" / split / "part-0000.parquet", depth=depth,
-                              ranges11=r11, ranges90=r90, scene_id=f"synthetic-{split}")
-    return root
+    """A dataset folder with only perception tables (and dataset.json)."""
+    def as_frames(parts: tuple[NDArray[np.float32], ...]) -> PerceptionFrames:
+        depth, r11, r90 = parts
+        return PerceptionFrames(t_ns=np.arange(len(depth), dtype=np.int64) * C.DT_NS,
+                                depth=depth, ranges11=r11, ranges90=r90)
+
+    train = as_frames(synthetic_frames(n_train, seed))
+    val = train if val_is_train else as_frames(synthetic_frames(n_val, seed + 1))
+    return write_perception_dataset(root, {"train": train, "val": val})
 
 
 @pytest.fixture(scope="session")
@@ -108,8 +111,8 @@ def overfit_run(tmp_path_factory: pytest.TempPathFactory) -> dict[str, object]:
     root = tmp_path_factory.mktemp("perception")
     dataset = write_dataset(root / "dataset", n_train=16, n_val=16, val_is_train=True)
     config = PerceptionConfig(
-        dataset=dataset, out=root / "model", epochs=10, patience=10, batch_size=8,
-        steps_per_epoch=6, eval_batch_size=16, device="cpu", seed=3, progress=False,
+        dataset=dataset, out=root / "model", epochs=4, patience=4, batch_size=8,
+        steps_per_epoch=15, eval_batch_size=16, device="cpu", seed=3, progress=False,
         augment=AugmentConfig(flip=False, blur=False, noise=False, erase=False),
     )
     summary = train_perception(config)

@@ -1,0 +1,84 @@
+"""Training the perception net end to end on synthetic frames (one shared short run)."""
+
+from __future__ import annotations
+
+import json
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from frtools.dataset.samples import PerceptionFrames
+from frtools.errors import DatasetError, TrainError
+from frtools.train.perception import PerceptionConfig, train_perception, with_updates
+from frtools.train.perception_checkpoint import read_checkpoint
+from frtools.train.perception_data import read_perception_frames, write_perception_dataset
+
+
+def test_overfits_a_small_set_of_frames(overfit_run) -> None:  # type: ignore[no-untyped-def]
+    frames = read_perception_frames(overfit_run["dataset"], "train")
+    spread = float(np.abs(frames.ranges90 - frames.ranges90.mean()).mean())
+    assert spread > 1.5  # targets really vary (near cylinders and open 6 m rays)
+    best = overfit_run["summary"]["best"]
+    # Memorised: the 90-ray head's error in metres is a small fraction of the targets' spread.
+    assert best["val/mae90_m"] < 0.25 * spread, (best, spread)
+    assert best["val/mae11_m"] < 0.25 * spread, (best, spread)
+    assert best["val/mae90_near_m"] < 0.5
+    first = json.loads((overfit_run["out"] / "metrics.jsonl").read_text().splitlines()[0])
+    assert best["val/loss"] < 0.2 * first["val/loss"]
+
+
+def test_metrics_and_files_of_a_run(overfit_run) -> None:  # type: ignore[no-untyped-def]
+    out: Path = overfit_run["out"]
+    summary = overfit_run["summary"]
+    assert {"best.pt", "last.pt", "best.onnx", "config.json", "metrics.jsonl"} <= set(
+        summary["files"])
+    assert not list(out.glob("*.tmp"))
+    lines = [json.loads(x) for x in (out / "metrics.jsonl").read_text().splitlines()]
+    assert [m["epoch"] for m in lines] == list(range(4))
+    for key in ("train/loss", "train/images_per_s", "val/loss", "val/mae11_m", "val/mae90_m",
+                "val/mae11_near_m", "val/mae90_near_m", "best_epoch"):
+        assert all(key in m for m in lines), key
+    best_epoch = min(lines, key=lambda m: m["val/loss"])["epoch"]
+    assert summary["best_epoch"] == best_epoch == lines[-1]["best_epoch"]
+    config = PerceptionConfig.from_dict(json.loads((out / "config.json").read_text()))
+    assert config == overfit_run["config"]
+    best = read_checkpoint(out / "best.pt")
+    assert best["epoch"] == best_epoch and best["seed"] == 3
+    assert best["parameter_count"] == 11_222_053
+    last = read_checkpoint(out / "last.pt")
+    assert last["epoch"] == 3 and "optimizer_state" in last
+
+
+def test_resume_continues_where_last_pt_stopped(overfit_run, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
+    out = tmp_path / "model"
+    shutil.copytree(overfit_run["out"], out)
+    config = with_updates(overfit_run["config"], out=out, epochs=5, resume=True,
+                          steps_per_epoch=2)
+    summary = train_perception(config)
+    lines = [json.loads(x) for x in (out / "metrics.jsonl").read_text().splitlines()]
+    assert [m["epoch"] for m in lines] == list(range(5))
+    assert summary["epochs_run"] == 1
+    assert read_checkpoint(out / "last.pt")["epoch"] == 4
+
+
+def test_dataset_without_perception_frames_is_refused(tmp_path: Path) -> None:
+    empty = PerceptionFrames(t_ns=np.zeros(0, np.int64), depth=np.zeros((0, 90, 160), np.float32),
+                             ranges11=np.zeros((0, 11), np.float32),
+                             ranges90=np.zeros((0, 90), np.float32))
+    root = write_perception_dataset(tmp_path / "ds", {"train": empty, "val": empty})
+    with pytest.raises(DatasetError, match=r"no perception frames in split 'train'.*--perception"):
+        train_perception(PerceptionConfig(dataset=root, out=tmp_path / "m", progress=False))
+    with pytest.raises(DatasetError, match=r"dataset\.json: missing"):
+        train_perception(PerceptionConfig(dataset=tmp_path, out=tmp_path / "m", progress=False))
+
+
+def test_cuda_without_a_gpu_is_a_train_error(tmp_path: Path) -> None:
+    import torch
+
+    if torch.cuda.is_available():
+        pytest.skip("a CUDA device is present")
+    with pytest.raises(TrainError, match="--device cuda: no CUDA device"):
+        train_perception(PerceptionConfig(dataset=tmp_path, out=tmp_path / "m", device="cuda",
+                                          progress=False))
