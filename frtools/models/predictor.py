@@ -6,12 +6,14 @@ context MLP (134 -> 256, layer norm, GELU) combines the last GRU state with a_t.
 follow: a range head 256 -> 256 -> 900 and a risk head 256 -> 64 -> 1. This arrangement has
 exactly the 504,709 trainable parameters the paper states.
 
-Output parametrisation (the paper fixes only the range, (0, 6] m): the range head produces a
-logit per entry and the range is R_MAX * sigmoid(logit), floored at RANGE_FLOOR so that it is
-never 0. With `skip=True` (the default) the logit is added to the logit of the current range
-field, so an untrained head forecasts persistence and training learns the change; this adds no
-parameters. Input normalisation (ranges / R_MAX, rdot_max / RATE_CLIP) is inside the model, so
-an ONNX export takes the raw table columns.
+Output parametrisation (the paper fixes only the range, (0, 6] m): with `skip=True` (the
+default) the range head predicts the change in metres from the current field, y = R_t + delta,
+so an untrained head forecasts persistence and training learns the motion; this adds no
+parameters. y is then folded smoothly into (RANGE_FLOOR, R_MAX] by two softplus clips of
+sharpness SOFT_CLIP_BETA (a 6.0 m input comes out 1.4 cm short until the head learns the
+offset), which keeps a gradient everywhere, unlike a hard clamp. With `skip=False` the head's
+output is a logit and the range R_MAX * sigmoid(logit). Input normalisation (ranges / R_MAX,
+rdot_max / RATE_CLIP) is inside the model, so an ONNX export takes the raw table columns.
 """
 
 from __future__ import annotations
@@ -20,14 +22,15 @@ from dataclasses import asdict, dataclass
 from typing import Any
 
 import torch
+import torch.nn.functional as F
 from torch import nn
 
 from frtools import constants as C
 
 RANGE_FLOOR = 1e-3
 """Smallest range the model outputs, metres; keeps the output inside (0, R_MAX]."""
-_SKIP_EPS = 1e-4
-"""Current ranges are clamped to [eps, 1 - eps] * R_MAX before taking their logit."""
+SOFT_CLIP_BETA = 50.0
+"""Sharpness (1/m) of the softplus clips that keep skip outputs inside (RANGE_FLOOR, R_MAX]."""
 
 EXPECTED_PARAMETERS = 504_709
 """The paper's count of trainable parameters."""
@@ -50,7 +53,8 @@ class PredictorConfig:
     risk_hidden: int = 64
     """Hidden width of the risk head."""
     skip: bool = True
-    """Add the head's logits to the logit of the current field (persistence at initialisation)."""
+    """Head predicts the change from the current field in metres (persistence at init);
+    False: the head predicts a logit, range = R_MAX * sigmoid(logit)."""
 
     def to_dict(self) -> dict[str, Any]:
         """Plain dict for checkpoints and JSON."""
@@ -107,11 +111,13 @@ class FutureRayPredictor(nn.Module):
         frames = self.frame_encoder(x)                         # (B, 5, 128)
         _, h_last = self.gru(frames)                           # (1, B, 128)
         z = self.context_mlp(torch.cat([h_last[0], context * self.context_scale], dim=-1))
-        logits = self.range_head(z).view(-1, C.K, C.J)         # (B, 10, 90)
+        head = self.range_head(z).view(-1, C.K, C.J)           # (B, 10, 90)
         if self.config.skip:
-            cur = x[:, -1:, :].clamp(_SKIP_EPS, 1.0 - _SKIP_EPS)  # (B, 1, 90)
-            logits = logits + torch.log(cur) - torch.log1p(-cur)
-        ranges = (C.R_MAX * torch.sigmoid(logits)).clamp_min(RANGE_FLOOR)
+            y = history[:, -1:, :] + head
+            y = C.R_MAX - F.softplus(C.R_MAX - y, beta=SOFT_CLIP_BETA)
+            ranges = RANGE_FLOOR + F.softplus(y - RANGE_FLOOR, beta=SOFT_CLIP_BETA)
+        else:
+            ranges = (C.R_MAX * torch.sigmoid(head)).clamp_min(RANGE_FLOOR)
         risk_logit = self.risk_head(z).squeeze(-1)
         return ranges, risk_logit
 
@@ -121,5 +127,5 @@ def count_parameters(model: nn.Module) -> int:
     return sum(p.numel() for p in model.parameters() if p.requires_grad)
 
 
-__all__ = ["EXPECTED_PARAMETERS", "RANGE_FLOOR", "FutureRayPredictor", "PredictorConfig",
+__all__ = ["EXPECTED_PARAMETERS", "RANGE_FLOOR", "SOFT_CLIP_BETA", "FutureRayPredictor", "PredictorConfig",
            "count_parameters"]

@@ -1,0 +1,147 @@
+"""Predictor checkpoints: atomic writes, safe loads, and `load_predictor` for inference.
+
+A checkpoint is a plain dict (torch.save) that torch.load(weights_only=True) reads:
+  format "frtools.predictor", schema_version, model (state dict), model_config, config (the
+  TrainConfig as a dict), risk_threshold, dataset_sha256, seed, epoch, metrics;
+last.pt adds the resume state: optimizer, rng_state, best_val_loss, best_epoch, bad_epochs.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from numpy.typing import NDArray
+
+from frtools import constants as C
+from frtools.errors import ModelError
+from frtools.models.predictor import FutureRayPredictor, PredictorConfig
+
+FORMAT = "frtools.predictor"
+
+
+def save_checkpoint(path: Path, payload: dict[str, Any]) -> Path:
+    """torch.save `payload` to `path` through a temporary name, so a kill never leaves half a
+    file under the real name."""
+    path = Path(path)
+    tmp = path.with_name(path.name + ".tmp")
+    with open(tmp, "wb") as fh:
+        torch.save(payload, fh)
+        fh.flush()
+        os.fsync(fh.fileno())
+    os.replace(tmp, path)
+    return path
+
+
+def read_checkpoint(path: Path) -> dict[str, Any]:
+    """Load a checkpoint dict with weights_only=True; ModelError naming the file if it is not
+    an frtools predictor checkpoint of this schema version."""
+    path = Path(path)
+    if not path.is_file():
+        raise ModelError(f"{path}: checkpoint not found")
+    try:
+        data = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as err:  # unpickling errors come in many types
+        raise ModelError(f"{path}: not a readable checkpoint ({type(err).__name__}: {err})") \
+            from err
+    if not isinstance(data, dict) or data.get("format") != FORMAT:
+        raise ModelError(f"{path}: not an frtools predictor checkpoint")
+    version = data.get("schema_version")
+    if version != C.SCHEMA_VERSION:
+        raise ModelError(f"{path}: checkpoint schema_version {version!r}, this frtools reads "
+                         f"{C.SCHEMA_VERSION}; retrain with this version")
+    return data
+
+
+def model_from_checkpoint(data: dict[str, Any], *, where: str) -> FutureRayPredictor:
+    """Rebuild the model of a checkpoint dict (CPU, eval mode)."""
+    model = FutureRayPredictor(PredictorConfig.from_dict(data.get("model_config", {})))
+    try:
+        model.load_state_dict(data["model"])
+    except (KeyError, RuntimeError) as err:
+        raise ModelError(f"{where}: weights do not fit the predictor ({err})") from err
+    return model.eval()
+
+
+@dataclass
+class LoadedPredictor:
+    """A trained predictor ready for inference, from best.pt or best.onnx."""
+
+    model: Any
+    """FutureRayPredictor (from .pt) or onnxruntime.InferenceSession (from .onnx)."""
+    risk_threshold: float
+    """Risk probability at or above which the encounter score counts as positive."""
+    config: dict[str, Any]
+    """The training config the model came from."""
+    schema_version: int
+    path: Path
+
+    def predict(self, history: NDArray[np.floating],
+                context: NDArray[np.floating]) -> tuple[NDArray[np.float32], NDArray[np.float32]]:
+        """history (B, 5, 90) metres, context (B, 6) -> ranges (B, 10, 90) metres, risk (B,)
+        probability. Unbatched (5, 90) and (6,) inputs give (10, 90) and a 0-d risk."""
+        h = np.ascontiguousarray(history, dtype=np.float32)
+        c = np.ascontiguousarray(context, dtype=np.float32)
+        single = h.ndim == 2
+        if single:
+            h, c = h[None], c[None]
+        if h.shape[1:] != (C.HISTORY, C.J) or c.shape != (h.shape[0], C.CONTEXT_DIM):
+            raise ModelError(f"{self.path}: predict() wants history (B, {C.HISTORY}, {C.J}) "
+                             f"and context (B, {C.CONTEXT_DIM}); got {h.shape} and {c.shape}")
+        if isinstance(self.model, torch.nn.Module):
+            with torch.no_grad():
+                ranges_t, logit = self.model(torch.from_numpy(h), torch.from_numpy(c))
+            ranges = ranges_t.numpy()
+            risk = torch.sigmoid(logit).numpy()
+        else:
+            ranges, risk = self.model.run(None, {"history": h, "context": c})
+        ranges = np.asarray(ranges, dtype=np.float32)
+        risk = np.asarray(risk, dtype=np.float32)
+        return (ranges[0], risk[0]) if single else (ranges, risk)
+
+
+def load_predictor(path: Path | str) -> LoadedPredictor:
+    """Load best.pt / last.pt (torch) or best.onnx (onnxruntime) for inference."""
+    path = Path(path)
+    if path.suffix == ".onnx":
+        return _load_onnx(path)
+    data = read_checkpoint(path)
+    return LoadedPredictor(model=model_from_checkpoint(data, where=str(path)),
+                           risk_threshold=float(data.get("risk_threshold", 0.5)),
+                           config=dict(data.get("config", {})),
+                           schema_version=int(data["schema_version"]), path=path)
+
+
+def _load_onnx(path: Path) -> LoadedPredictor:
+    import onnxruntime as ort
+
+    if not path.is_file():
+        raise ModelError(f"{path}: ONNX model not found")
+    try:
+        session = ort.InferenceSession(str(path), providers=["CPUExecutionProvider"])
+    except Exception as err:
+        raise ModelError(f"{path}: not a loadable ONNX model ({err})") from err
+    meta = session.get_modelmeta().custom_metadata_map
+    names = [i.name for i in session.get_inputs()]
+    if names != ["history", "context"]:
+        raise ModelError(f"{path}: inputs {names}, expected ['history', 'context']")
+    try:
+        version = int(meta.get("frtools.schema_version", "-1"))
+    except ValueError:
+        version = -1
+    if version != C.SCHEMA_VERSION:
+        raise ModelError(f"{path}: model schema_version {version}, this frtools reads "
+                         f"{C.SCHEMA_VERSION}; retrain with this version")
+    return LoadedPredictor(model=session,
+                           risk_threshold=float(meta.get("frtools.risk_threshold", "0.5")),
+                           config=json.loads(meta.get("frtools.config", "{}")),
+                           schema_version=version, path=path)
+
+
+__all__ = ["FORMAT", "LoadedPredictor", "load_predictor", "model_from_checkpoint",
+           "read_checkpoint", "save_checkpoint"]

@@ -1,0 +1,176 @@
+"""The training run's config: one frozen dataclass, a docstring per field (CleanRL style).
+
+Precedence: the dataclass defaults (the paper's values) < a TOML file's `[train]` table
+(pipelines/train.toml) < options given on the command line.
+"""
+
+from __future__ import annotations
+
+import json
+import tomllib
+from dataclasses import asdict, dataclass, fields, replace
+from pathlib import Path
+from typing import Any
+
+from frtools.errors import ConfigError
+
+MODELS = ("predictor", "perception")
+DEVICES = ("auto", "cpu", "cuda")
+
+# Paper section 5: the perception net trains with Adam at 1e-3, batch 128.
+_MODEL_DEFAULTS: dict[str, dict[str, Any]] = {
+    "predictor": {},
+    "perception": {"lr": 1e-3, "batch_size": 128},
+}
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """Everything a training run depends on; written as config.json next to its results."""
+
+    dataset: Path = Path("datasets/demo")
+    """Dataset folder (dataset.json, train/, val/)."""
+    out: Path = Path("models/demo")
+    """Output folder: config.json, metrics.jsonl, best.pt, last.pt, best.onnx."""
+    model: str = "predictor"
+    """Which network to train: predictor (FutureRay) or perception (depth-to-range)."""
+    epochs: int = 40
+    """Maximum epochs (paper: up to 40)."""
+    patience: int = 8
+    """Early stopping: epochs without a lower validation loss before stopping (paper: 8)."""
+    batch_size: int = 256
+    """Minibatch size (paper: 256 for FutureRay)."""
+    lr: float = 2e-4
+    """Adam learning rate (paper: 2e-4 for FutureRay)."""
+    device: str = "auto"
+    """auto (cuda when available), cpu or cuda."""
+    seed: int = 0
+    """Seeds the initial weights and, with the epoch, each epoch's shuffle (exact resume)."""
+    resume: bool = False
+    """Continue from out/last.pt instead of starting over."""
+    eval_batch_size: int = 1024
+    """Minibatch size for validation passes (no gradients, so larger is cheaper)."""
+    softmin_temperature: float = 0.05
+    """Soft-min temperature, metres: sharp enough to track the nearest rays within a few cm,
+    soft enough that gradient reaches the rays tied near the minimum."""
+    overestimation_factor: float = 3.0
+    """Clearance-loss multiplier for predicted minima above the target: overestimating
+    clearance is the unsafe error; 3x matches eq. ray-weight's (1 + 2) for close rays."""
+    trigger_smoothing: float = 0.05
+    """Width (m) of the sigmoid proximity test: ~ the validation MAE of the center minimum,
+    so the test is soft where the forecast is uncertain and sharp outside it."""
+    clearance_weight: float = 0.5
+    """Weight of the clearance loss in eq. predictor-loss (paper: 0.5)."""
+    trigger_weight: float = 0.5
+    """Weight of the trigger loss in eq. predictor-loss (paper: 0.5)."""
+    risk_weight: float = 0.25
+    """Weight of the risk loss in eq. predictor-loss (paper: 0.25)."""
+    static_fp_rate: float = 0.01
+    """Largest share of static-stratum validation negatives the risk threshold may flag."""
+    onnx_opset: int = 17
+    """ONNX opset of best.onnx (onnxruntime 1.18+ runs it)."""
+    threads: int = 0
+    """torch CPU threads (0 = leave torch's default)."""
+    progress: bool = True
+    """Show the rich progress display."""
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready dict (paths as strings)."""
+        data = asdict(self)
+        data["dataset"] = str(self.dataset)
+        data["out"] = str(self.out)
+        return data
+
+    def to_json(self) -> str:
+        """The config as sorted, indented JSON."""
+        return json.dumps(self.to_dict(), indent=2, sort_keys=True) + "\n"
+
+    def validate(self) -> TrainConfig:
+        """Raise ConfigError naming the field on a value that cannot be used; returns self."""
+        checks = [
+            ("model", self.model in MODELS, f"one of {', '.join(MODELS)}"),
+            ("device", self.device in DEVICES, f"one of {', '.join(DEVICES)}"),
+            ("epochs", self.epochs >= 1, ">= 1"),
+            ("patience", self.patience >= 1, ">= 1"),
+            ("batch_size", self.batch_size >= 1, ">= 1"),
+            ("eval_batch_size", self.eval_batch_size >= 1, ">= 1"),
+            ("lr", self.lr > 0, "> 0"),
+            ("softmin_temperature", self.softmin_temperature > 0, "> 0"),
+            ("overestimation_factor", self.overestimation_factor >= 1, ">= 1"),
+            ("trigger_smoothing", self.trigger_smoothing > 0, "> 0"),
+            ("static_fp_rate", 0 <= self.static_fp_rate < 1, "in [0, 1)"),
+            ("threads", self.threads >= 0, ">= 0"),
+        ]
+        for name, ok, want in checks:
+            if not ok:
+                raise ConfigError(f"train config field '{name}' = {getattr(self, name)!r}: "
+                                  f"must be {want}")
+        return self
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any], *, source: str = "config") -> TrainConfig:
+        """Build from a plain dict; ConfigError naming `source` and the field on unknown keys."""
+        known = {f.name: f for f in fields(cls)}
+        unknown = sorted(set(data) - set(known))
+        if unknown:
+            raise ConfigError(f"{source}: unknown train config field(s) {', '.join(unknown)}")
+        values: dict[str, Any] = {}
+        for key, value in data.items():
+            default = getattr(cls, key)
+            try:
+                if isinstance(default, Path):
+                    values[key] = Path(value)
+                elif isinstance(default, bool):
+                    if not isinstance(value, bool):
+                        raise TypeError
+                    values[key] = value
+                elif isinstance(default, int):
+                    if isinstance(value, bool) or int(value) != value:
+                        raise TypeError
+                    values[key] = int(value)
+                elif isinstance(default, float):
+                    values[key] = float(value)
+                else:
+                    values[key] = str(value)
+            except (TypeError, ValueError) as err:
+                raise ConfigError(f"{source}: field '{key}' = {value!r} is not a "
+                                  f"{type(default).__name__}") from err
+        return cls(**values)
+
+
+def read_toml(path: Path) -> dict[str, Any]:
+    """The `[train]` table of a TOML file (or the whole file if it has no such table)."""
+    try:
+        data = tomllib.loads(Path(path).read_text())
+    except FileNotFoundError as err:
+        raise ConfigError(f"{path}: config file not found") from err
+    except tomllib.TOMLDecodeError as err:
+        raise ConfigError(f"{path}: not valid TOML ({err})") from err
+    table = data.get("train", data)
+    if not isinstance(table, dict):
+        raise ConfigError(f"{path}: [train] must be a table")
+    return dict(table)
+
+
+def build_config(*, dataset: Path, out: Path, model: str = "predictor",
+                 toml_path: Path | None = None,
+                 overrides: dict[str, Any] | None = None) -> TrainConfig:
+    """Defaults (per model) < TOML `[train]` < explicit overrides (None values are skipped)."""
+    if model not in MODELS:
+        raise ConfigError(f"--model {model!r}: must be one of {', '.join(MODELS)}")
+    merged: dict[str, Any] = dict(_MODEL_DEFAULTS[model])
+    source = "config"
+    if toml_path is not None:
+        merged.update(read_toml(toml_path))
+        source = str(toml_path)
+    merged.update({k: v for k, v in (overrides or {}).items() if v is not None})
+    merged.update(dataset=dataset, out=out, model=model)
+    return TrainConfig.from_dict(merged, source=source).validate()
+
+
+def with_updates(config: TrainConfig, **changes: Any) -> TrainConfig:
+    """A copy with some fields changed (validated)."""
+    return replace(config, **changes).validate()
+
+
+__all__ = ["DEVICES", "MODELS", "TrainConfig", "build_config", "read_toml", "with_updates"]

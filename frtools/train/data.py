@@ -1,0 +1,168 @@
+"""Sample tables into tensors, once per run (DESIGN.md section 5).
+
+The whole split is loaded into contiguous tensors (on the training device) and minibatches are
+gathered by index: there is no per-sample Python work in the training loop.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import warnings
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pyarrow as pa
+import pyarrow.parquet as pq
+import torch
+
+from frtools import constants as C
+from frtools.dataset import schema
+from frtools.errors import DatasetError
+
+MANIFEST = "dataset.json"
+SPLITS = ("train", "val")
+
+
+@dataclass(frozen=True)
+class SampleTensors:
+    """One split as tensors. N samples; all on the same device."""
+
+    history: torch.Tensor
+    """(N, 5, 90) float32 metres, oldest first."""
+    context: torch.Tensor
+    """(N, 6) float32 a_t."""
+    future: torch.Tensor
+    """(N, 10, 90) float32 metres, step 1 first."""
+    trigger: torch.Tensor
+    """(N,) float32 in {0, 1}."""
+    encounter: torch.Tensor
+    """(N,) float32 in {0, 1}."""
+    static: torch.Tensor
+    """(N,) bool: the sample is from the static stratum (risk-threshold selection)."""
+
+    def __len__(self) -> int:
+        return int(self.history.shape[0])
+
+    def to(self, device: torch.device) -> SampleTensors:
+        """The same tensors on `device`."""
+        return SampleTensors(*(getattr(self, f).to(device) for f in self.__dataclass_fields__))
+
+
+def manifest_sha256(dataset_dir: Path) -> str:
+    """sha256 (hex) of the dataset's manifest file, recorded in every checkpoint."""
+    path = Path(dataset_dir) / MANIFEST
+    try:
+        return hashlib.sha256(path.read_bytes()).hexdigest()
+    except FileNotFoundError as err:
+        raise DatasetError(f"{path}: dataset manifest not found") from err
+
+
+def read_manifest(dataset_dir: Path) -> dict[str, Any]:
+    """The dataset manifest (through frtools.dataset.io when it exists)."""
+    try:
+        from frtools.dataset import io as dataset_io
+    except ImportError:
+        return _read_manifest_direct(Path(dataset_dir))
+    return dataset_io.read_manifest(Path(dataset_dir))  # type: ignore[no-any-return]
+
+
+def read_split(dataset_dir: Path, split: str) -> pa.Table:
+    """One split's SAMPLES table (through frtools.dataset.io when it exists)."""
+    try:
+        from frtools.dataset import io as dataset_io
+    except ImportError:
+        return _read_split_direct(Path(dataset_dir), split)
+    table = dataset_io.read_split(Path(dataset_dir), split)
+    _check_schema(table.schema, f"{dataset_dir}/{split}")
+    return table
+
+
+def _read_manifest_direct(dataset_dir: Path) -> dict[str, Any]:
+    path = dataset_dir / MANIFEST
+    try:
+        data = json.loads(path.read_text())
+    except FileNotFoundError as err:
+        raise DatasetError(f"{path}: dataset manifest not found") from err
+    except json.JSONDecodeError as err:
+        raise DatasetError(f"{path}: not valid JSON ({err})") from err
+    version = data.get("schema_version") if isinstance(data, dict) else None
+    if version != C.SCHEMA_VERSION:
+        raise DatasetError(f"{path}: schema_version {version!r}, this frtools reads "
+                           f"{C.SCHEMA_VERSION}")
+    return data  # type: ignore[no-any-return]
+
+
+def _read_split_direct(dataset_dir: Path, split: str) -> pa.Table:
+    parts = sorted((dataset_dir / split).glob("part-*.parquet"))
+    if not parts:
+        raise DatasetError(f"{dataset_dir / split}: no part-*.parquet files")
+    tables = []
+    for part in parts:
+        try:
+            table = pq.read_table(part)
+        except (OSError, pa.ArrowInvalid) as err:
+            raise DatasetError(f"{part}: not a readable Parquet file ({err})") from err
+        _check_schema(table.schema, str(part))
+        tables.append(table.select(schema.SAMPLES.names))
+    return pa.concat_tables(tables)
+
+
+def _check_schema(found: pa.Schema, where: str) -> None:
+    """DatasetError naming `where` and the column when `found` is not the SAMPLES schema."""
+    meta = found.metadata or {}
+    version = meta.get(b"frtools.schema_version")
+    want = str(C.SCHEMA_VERSION).encode()
+    if version != want:
+        shown = version.decode() if version else "missing"
+        raise DatasetError(f"{where}: table schema_version {shown}, this frtools reads "
+                           f"{C.SCHEMA_VERSION} (a SAMPLES table from `frtools build-dataset`)")
+    for field in schema.SAMPLES:
+        if field.name not in found.names:
+            raise DatasetError(f"{where}: column '{field.name}' missing (not a SAMPLES table)")
+        got = found.field(field.name).type
+        if not got.equals(field.type):
+            raise DatasetError(f"{where}: column '{field.name}' has type {got}, "
+                               f"expected {field.type}")
+
+
+def table_to_tensors(table: pa.Table, *, where: str) -> SampleTensors:
+    """A SAMPLES table -> SampleTensors on the CPU (DatasetError on an empty table or NaNs)."""
+    if table.num_rows == 0:
+        raise DatasetError(f"{where}: no samples")
+    table = table.combine_chunks()
+    arrays = {name: schema.as_numpy(table, name) for name in ("history", "context", "future")}
+    for name, arr in arrays.items():
+        if not np.isfinite(arr).all():
+            raise DatasetError(f"{where}: column '{name}' holds NaN or infinite values")
+    flags = {name: table.column(name).to_numpy(zero_copy_only=False).astype(np.float32)
+             for name in ("trigger", "encounter")}
+    static = np.asarray(table.column("stratum").to_numpy(zero_copy_only=False)) == "static"
+    with warnings.catch_warnings():
+        # Arrow buffers are read-only; the tensors are never written to, so no copy is made.
+        warnings.simplefilter("ignore", UserWarning)
+        return _tensors(arrays, flags, static)
+
+
+def _tensors(arrays: dict[str, np.ndarray], flags: dict[str, np.ndarray],
+             static: np.ndarray) -> SampleTensors:
+    return SampleTensors(
+        history=torch.from_numpy(np.ascontiguousarray(arrays["history"])),
+        context=torch.from_numpy(np.ascontiguousarray(arrays["context"])),
+        future=torch.from_numpy(np.ascontiguousarray(arrays["future"])),
+        trigger=torch.from_numpy(flags["trigger"]),
+        encounter=torch.from_numpy(flags["encounter"]),
+        static=torch.from_numpy(static),
+    )
+
+
+def load_split(dataset_dir: Path, split: str, *, device: torch.device) -> SampleTensors:
+    """Read one split and put it on `device`."""
+    table = read_split(dataset_dir, split)
+    return table_to_tensors(table, where=f"{dataset_dir}/{split}").to(device)
+
+
+__all__ = ["MANIFEST", "SampleTensors", "load_split", "manifest_sha256", "read_manifest",
+           "read_split", "table_to_tensors"]

@@ -1,0 +1,314 @@
+"""`frtools train --model predictor`: the FutureRay predictor from Parquet tables.
+
+Read top to bottom: seeding and device, data, model and optimizer, resume, the epoch loop
+(train, validate, early stopping, checkpoints, metrics.jsonl), then the best model's ONNX export.
+
+Exact resume: the initial weights come from the seed, each epoch's shuffle from (seed, epoch),
+and last.pt holds the weights, the Adam state and the early-stopping state at the end of an
+epoch. So on the CPU a run that is killed and resumed ends with the same weights as one that
+was not.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import torch
+
+from frtools import constants as C
+from frtools.errors import TrainError
+from frtools.models.predictor import FutureRayPredictor, PredictorConfig, count_parameters
+from frtools.seeding import derive_seed, seed_torch
+from frtools.train.checkpoint import FORMAT, read_checkpoint, save_checkpoint
+from frtools.train.config import TrainConfig
+from frtools.train.data import SampleTensors, load_split, manifest_sha256, read_manifest
+from frtools.train.export import export_onnx
+from frtools.train.losses import LOSS_KEYS, LossSettings, predictor_loss
+from frtools.train.metrics import ForecastAccumulator
+
+EpochHook = Callable[[int, dict[str, Any]], None]
+
+# Fields that must match between a run and its resume, or the resumed run is another run.
+_RESUME_FIELDS = ("model", "batch_size", "lr", "seed", "softmin_temperature",
+                  "overestimation_factor", "trigger_smoothing", "clearance_weight",
+                  "trigger_weight", "risk_weight")
+
+
+@dataclass(frozen=True)
+class TrainResult:
+    """What a finished run reports."""
+
+    out: Path
+    best_epoch: int
+    """1-based epoch of best.pt."""
+    epochs_run: int
+    stopped_early: bool
+    metrics: dict[str, float]
+    """The best epoch's validation figures (val/*)."""
+    risk_threshold: float
+    files: dict[str, str] = field(default_factory=dict)
+
+
+def resolve_device(name: str) -> torch.device:
+    """auto -> cuda when available, else cpu; TrainError for cuda without a GPU."""
+    if name == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    if name == "cuda" and not torch.cuda.is_available():
+        raise TrainError("--device cuda: no CUDA device is available to torch")
+    return torch.device(name)
+
+
+def epoch_order(seed: int, epoch: int, n: int, device: torch.device) -> torch.Tensor:
+    """The shuffle of epoch `epoch` (0-based): a pure function of (seed, epoch)."""
+    gen = torch.Generator().manual_seed(derive_seed(seed, "shuffle", epoch))
+    return torch.randperm(n, generator=gen).to(device)
+
+
+def train_epoch(model: FutureRayPredictor, optimizer: torch.optim.Optimizer,
+                data: SampleTensors, *, order: torch.Tensor, batch_size: int,
+                settings: LossSettings, on_batch: Callable[[], None] | None = None
+                ) -> dict[str, float]:
+    """One pass over `data` in `order`; returns the sample-weighted mean of each loss term."""
+    model.train()
+    sums = torch.zeros(len(LOSS_KEYS), device=data.history.device)
+    for start in range(0, len(order), batch_size):
+        idx = order[start:start + batch_size]
+        ranges, risk_logit = model(data.history[idx], data.context[idx])
+        terms = predictor_loss(ranges, risk_logit, target=data.future[idx],
+                               trigger=data.trigger[idx], encounter=data.encounter[idx],
+                               settings=settings)
+        optimizer.zero_grad(set_to_none=True)
+        terms["losses/total"].backward()
+        optimizer.step()
+        sums += torch.stack([terms[k].detach() for k in LOSS_KEYS]) * len(idx)
+        if on_batch is not None:
+            on_batch()
+    means = (sums / len(order)).tolist()
+    return dict(zip(LOSS_KEYS, means, strict=True))
+
+
+@torch.no_grad()
+def evaluate(model: FutureRayPredictor, data: SampleTensors, *, batch_size: int,
+             settings: LossSettings, static_fp_rate: float) -> dict[str, float]:
+    """Validation loss (val/loss, sample-weighted over minibatches) and the val/* figures."""
+    model.eval()
+    acc = ForecastAccumulator()
+    loss_sum = 0.0
+    for start in range(0, len(data), batch_size):
+        sl = slice(start, start + batch_size)
+        ranges, risk_logit = model(data.history[sl], data.context[sl])
+        terms = predictor_loss(ranges, risk_logit, target=data.future[sl],
+                               trigger=data.trigger[sl], encounter=data.encounter[sl],
+                               settings=settings)
+        loss_sum += float(terms["losses/total"]) * len(ranges)
+        acc.update(pred=ranges.cpu().numpy(), target=data.future[sl].cpu().numpy(),
+                   trigger=data.trigger[sl].cpu().numpy() > 0.5,
+                   risk=torch.sigmoid(risk_logit).cpu().numpy(),
+                   encounter=data.encounter[sl].cpu().numpy() > 0.5,
+                   static=data.static[sl].cpu().numpy())
+    return {"val/loss": loss_sum / len(data), **acc.result(static_fp_rate=static_fp_rate)}
+
+
+def persistence_mae(data: SampleTensors) -> float:
+    """MAE over all entries of repeating the current field (the baseline to beat), metres."""
+    return float((data.future - data.history[:, -1:, :]).abs().mean())
+
+
+def _progress(enabled: bool) -> Any:
+    from rich.progress import (BarColumn, MofNCompleteColumn, Progress, TextColumn,
+                               TimeElapsedColumn, TimeRemainingColumn)
+
+    return Progress(TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(),
+                    TimeElapsedColumn(), TimeRemainingColumn(), disable=not enabled,
+                    transient=True)
+
+
+def _epoch_line(record: dict[str, Any]) -> str:
+    def cm(key: str) -> str:
+        return f"{record[key]:.3f}"
+
+    def pct(key: str) -> str:
+        v = record[key]
+        return "  n/a" if v is None or (isinstance(v, float) and math.isnan(v)) else f"{v:5.1%}"
+
+    return (f"epoch {record['epoch']:3d}  loss {record['losses/total']:.4f} "
+            f"(ray {cm('losses/ray')} clr {cm('losses/clr')} trig {cm('losses/trig')} "
+            f"risk {cm('losses/risk')})  val {record['val/loss']:.4f}  "
+            f"MAE {cm('val/mae_all')} first3 {cm('val/mae_first3')} "
+            f"ctr-min {cm('val/mae_center_min')}  trig sens {pct('val/trigger_sens')} "
+            f"spec {pct('val/trigger_spec')}  AUROC {cm('val/risk_auroc')}"
+            f"{'  *' if record['best'] else ''}")
+
+
+def _json_safe(record: dict[str, Any]) -> dict[str, Any]:
+    return {k: (None if isinstance(v, float) and not math.isfinite(v) else v)
+            for k, v in record.items()}
+
+
+def _keep_metrics_until(path: Path, epoch: int) -> None:
+    """Drop metrics.jsonl lines of epochs after `epoch` (written before a kill, then redone)."""
+    if not path.exists():
+        return
+    keep = [line for line in path.read_text().splitlines()
+            if line.strip() and json.loads(line)["epoch"] <= epoch]
+    path.write_text("".join(line + "\n" for line in keep))
+
+
+def train_predictor(config: TrainConfig, *, on_epoch_end: EpochHook | None = None,
+                    console: Any = None) -> TrainResult:
+    """Train the FutureRay predictor as `config` says; see the module docstring.
+
+    on_epoch_end(epoch, record) runs after each epoch's checkpoints are on disk (1-based epoch).
+    """
+    config = config.validate()
+    out = Path(config.out)
+    out.mkdir(parents=True, exist_ok=True)
+    if console is None:
+        from rich.console import Console
+
+        console = Console(quiet=not config.progress, highlight=False)
+
+    # --- Seeding and device ---------------------------------------------------------------------
+    if config.threads:
+        torch.set_num_threads(config.threads)
+    device = resolve_device(config.device)
+    seed_torch(config.seed)
+
+    # --- Data -----------------------------------------------------------------------------------
+    manifest = read_manifest(config.dataset)
+    dataset_sha = manifest_sha256(config.dataset)
+    train = load_split(config.dataset, "train", device=device)
+    val = load_split(config.dataset, "val", device=device)
+    console.print(f"dataset {config.dataset}: {len(train)} train / {len(val)} val samples "
+                  f"(manifest sha256 {dataset_sha[:12]}); persistence val MAE "
+                  f"{persistence_mae(val):.3f} m; device {device}")
+
+    # --- Model and optimizer --------------------------------------------------------------------
+    model_config = PredictorConfig()
+    model = FutureRayPredictor(model_config).to(device)
+    optimizer = torch.optim.Adam(model.parameters(), lr=config.lr)
+    settings = LossSettings.from_config(config)
+    console.print(f"FutureRayPredictor: {count_parameters(model):,} trainable parameters")
+
+    # --- Resume ---------------------------------------------------------------------------------
+    start_epoch, best_val, best_epoch, bad_epochs, stopped = 0, math.inf, 0, 0, False
+    last_path, best_path, metrics_path = out / "last.pt", out / "best.pt", out / "metrics.jsonl"
+    if config.resume and last_path.exists():
+        state = read_checkpoint(last_path)
+        _check_resumable(state, config=config, dataset_sha=dataset_sha, where=last_path)
+        model.load_state_dict(state["model"])
+        optimizer.load_state_dict(state["optimizer"])
+        torch.set_rng_state(state["rng_state"])
+        start_epoch, best_val = int(state["epoch"]), float(state["best_val_loss"])
+        best_epoch, bad_epochs = int(state["best_epoch"]), int(state["bad_epochs"])
+        stopped = bool(state["stopped_early"])
+        _keep_metrics_until(metrics_path, start_epoch)
+        console.print(f"resuming from {last_path} after epoch {start_epoch}")
+    else:
+        if config.resume:
+            console.print(f"no {last_path} to resume from; starting a new run")
+        metrics_path.write_text("")
+    (out / "config.json").write_text(config.to_json())
+
+    def payload(epoch: int, metrics: dict[str, Any], *, resume_state: bool) -> dict[str, Any]:
+        data: dict[str, Any] = {
+            "format": FORMAT, "schema_version": C.SCHEMA_VERSION,
+            "model": {k: v.detach().cpu() for k, v in model.state_dict().items()},
+            "model_config": model_config.to_dict(), "config": config.to_dict(),
+            "risk_threshold": float(metrics["val/risk_threshold"]),
+            "dataset_sha256": dataset_sha,
+            "dataset_schema_version": manifest.get("schema_version"),
+            "seed": config.seed, "epoch": epoch,
+            "metrics": _json_safe({k: v for k, v in metrics.items() if k.startswith("val/")}),
+        }
+        if resume_state:
+            data.update(optimizer=optimizer.state_dict(), rng_state=torch.get_rng_state(),
+                        best_val_loss=best_val, best_epoch=best_epoch, bad_epochs=bad_epochs,
+                        stopped_early=stopped)
+        return data
+
+    # --- Epoch loop -----------------------------------------------------------------------------
+    epoch = start_epoch
+    last_epoch = start_epoch if stopped else config.epochs
+    with _progress(config.progress) as progress:
+        for epoch in range(start_epoch + 1, last_epoch + 1):
+            task = progress.add_task(f"epoch {epoch}/{config.epochs}",
+                                     total=math.ceil(len(train) / config.batch_size))
+            t0 = time.perf_counter()
+            order = epoch_order(config.seed, epoch - 1, len(train), device)
+            losses = train_epoch(model, optimizer, train, order=order,
+                                 batch_size=config.batch_size, settings=settings,
+                                 on_batch=lambda task=task: progress.advance(task))
+            train_s = time.perf_counter() - t0
+            progress.remove_task(task)
+            val_metrics = evaluate(model, val, batch_size=config.eval_batch_size,
+                                   settings=settings, static_fp_rate=config.static_fp_rate)
+            improved = val_metrics["val/loss"] < best_val
+            if improved:
+                best_val, best_epoch, bad_epochs = val_metrics["val/loss"], epoch, 0
+            else:
+                bad_epochs += 1
+            stopped = bad_epochs >= config.patience
+            record = {"epoch": epoch, **losses, **val_metrics, "best": improved,
+                      "time/train_s": train_s, "time/samples_per_s": len(train) / train_s}
+            if improved:
+                save_checkpoint(best_path, payload(epoch, record, resume_state=False))
+            with metrics_path.open("a") as fh:
+                fh.write(json.dumps(_json_safe(record)) + "\n")
+            save_checkpoint(last_path, payload(epoch, record, resume_state=True))
+            console.print(_epoch_line(record))
+            if on_epoch_end is not None:
+                on_epoch_end(epoch, record)
+            if stopped:
+                console.print(f"early stop: no lower validation loss for {config.patience} "
+                              f"epochs")
+                break
+
+    # --- Best model: ONNX export ----------------------------------------------------------------
+    if not best_path.exists():
+        raise TrainError(f"{out}: no epoch finished, so there is no best.pt")
+    best = read_checkpoint(best_path)
+    model.load_state_dict(best["model"])
+    model.eval()
+    export_onnx(model.cpu(), out / "best.onnx", opset=config.onnx_opset, metadata={
+        "schema_version": C.SCHEMA_VERSION, "risk_threshold": best["risk_threshold"],
+        "config": config.to_dict(), "dataset_sha256": dataset_sha, "epoch": best["epoch"],
+        "seed": config.seed})
+    result = TrainResult(out=out, best_epoch=int(best["epoch"]), epochs_run=epoch,
+                         stopped_early=stopped, metrics=dict(best["metrics"]),
+                         risk_threshold=float(best["risk_threshold"]),
+                         files={name: str(out / name) for name in
+                                ("config.json", "metrics.jsonl", "best.pt", "last.pt",
+                                 "best.onnx")})
+    (out / "summary.json").write_text(json.dumps({
+        "best_epoch": result.best_epoch, "epochs_run": result.epochs_run,
+        "stopped_early": result.stopped_early, "risk_threshold": result.risk_threshold,
+        "metrics": result.metrics, "persistence_val_mae": persistence_mae(val)},
+        indent=2, sort_keys=True) + "\n")
+    return result
+
+
+def _check_resumable(state: dict[str, Any], *, config: TrainConfig, dataset_sha: str,
+                     where: Path) -> None:
+    if state.get("dataset_sha256") != dataset_sha:
+        raise TrainError(f"{where}: trained on another dataset (manifest sha256 "
+                         f"{str(state.get('dataset_sha256'))[:12]}, now {dataset_sha[:12]}); "
+                         "resume needs the same dataset")
+    saved = state.get("config", {})
+    for name in _RESUME_FIELDS:
+        if name in saved and saved[name] != getattr(config, name):
+            raise TrainError(f"{where}: was trained with {name} = {saved[name]!r}, this run has "
+                             f"{getattr(config, name)!r}; resume needs the same value")
+    for key in ("optimizer", "rng_state", "best_val_loss", "best_epoch", "bad_epochs"):
+        if key not in state:
+            raise TrainError(f"{where}: not a resumable checkpoint (no '{key}')")
+
+
+__all__ = ["TrainResult", "epoch_order", "evaluate", "persistence_mae", "resolve_device",
+           "train_epoch", "train_predictor"]
