@@ -52,6 +52,9 @@ def record_command(
     = None,
     model: Annotated[Path | None, typer.Option(
         "--model", help="Model file for a learned forecaster.")] = None,
+    perturb: Annotated[bool, typer.Option(
+        "--perturb", help="Planner data collection: seeded command perturbations, so "
+        "training logs hold near misses (pipelines/planner.toml [perturb]).")] = False,
     ranges: Annotated[str, typer.Option(
         "--ranges", help="Online ranges: geometry (with the noise model) or learned:PATH.")]
     = "geometry",
@@ -106,7 +109,8 @@ def record_command(
         scene_range = (scene_range[0], cohort_size(cohort, split))
     config = RecordConfig(cohort=cohort, split=split, out_dir=out, robot=robot,
                           scenes=scene_range, workers=workers, seed=seed, controller=controller,
-                          forecaster=forecaster, model_path=model, ranges=ranges,
+                          forecaster=forecaster, model_path=model, perturb=perturb,
+                          ranges=ranges,
                           stop_on_collision=stop_on_collision, realtime=realtime)
     summary = record_cohort(config)
     for line in summary.lines():

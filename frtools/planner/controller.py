@@ -16,6 +16,7 @@ encounters; the perturbations push it into them while keeping runs goal-directed
 
 from __future__ import annotations
 
+import hashlib
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -51,6 +52,10 @@ class PlannerController:
             raise UsageError("--perturb is for data collection; it cannot be used with the "
                              "privileged oracle forecaster")
         self.forecaster: str | None = self.model.name
+        self.model_checksum: str | None = (
+            hashlib.sha256(Path(model_path).read_bytes()).hexdigest()
+            if model_path is not None and self.model.name == "futureray" else None)
+        """sha256 of the futureray model file (the run metadata's model checksum)."""
         self.privileged = bool(self.model.privileged)
         self.perturb = perturb
         self._state = PlannerState()

@@ -122,15 +122,23 @@ def corridor_free(ranges: np.ndarray) -> np.ndarray:
 
 
 def make_controller(name: str, *, forecaster: str | None = None,
-                    model_path: Path | None = None) -> Controller:
-    """A controller by name: 'goal_seek', or 'planner' with a forecaster (and model)."""
+                    model_path: Path | None = None, perturb: bool = False) -> Controller:
+    """A controller by name: 'goal_seek', or 'planner' with a forecaster (and model);
+    `perturb` is the planner's data-collection mode (frtools.planner.controller)."""
     if name == "goal_seek":
-        if forecaster is not None or model_path is not None:
-            raise UsageError("--forecaster and --model need --controller planner")
+        if forecaster is not None or model_path is not None or perturb:
+            raise UsageError("--forecaster, --model and --perturb need --controller planner")
         return GoalSeek()
     if name == "planner":
-        # PLANNER: return frtools.planner.controller.PlannerController(forecaster=..., ...).
-        raise UsageError("--controller planner is not available yet in this version")
+        from frtools.planner.controller import PlannerController
+
+        if forecaster is None:
+            raise UsageError("--controller planner needs --forecaster "
+                             "(persistence, kalman, futureray or oracle)")
+        if model_path is not None and forecaster != "futureray":
+            raise UsageError(f"--model is for --forecaster futureray, not {forecaster!r}")
+        return PlannerController(forecaster=forecaster, model_path=model_path,
+                                 perturb=perturb)
     raise UsageError(f"unknown controller {name!r} (known: {', '.join(CONTROLLERS)})")
 
 

@@ -211,6 +211,7 @@ def _record(*, scene: Scene, robot: Locomotion | str, controller: Controller | s
         "scene_id": scene.scene_id, "family": scene.family, "stratum": scene.stratum,
         "seed": seed, "robot": loco.name, "controller": ctrl.name,
         "forecaster": ctrl.forecaster, "privileged": bool(ctrl.privileged),
+        "perturb": bool(getattr(ctrl, "perturb", False)),
         "model_checksum": getattr(ctrl, "model_checksum", None),
         "ranges_source": source.name, "start": list(scene.start), "goal": list(scene.goal),
         "cruise_speed_mps": scene.cruise_speed_mps,
@@ -244,6 +245,8 @@ class RecordConfig:
     """Planner forecaster (PLANNER)."""
     model_path: Path | None = None
     """Model file for a learned forecaster (PLANNER)."""
+    perturb: bool = False
+    """Planner data-collection mode: seeded command perturbations (PLANNER)."""
     ranges: str = "geometry"
     """Online range source: 'geometry' or 'learned:PATH' (PERCEPTION)."""
     stop_on_collision: bool = False
@@ -311,7 +314,7 @@ def _record_index(config: RecordConfig, index: int) -> SceneRecord:
     """Record one index of the config's split (runs in a worker process)."""
     scene = make_scene(config.cohort, config.split, index, robot=config.robot)
     controller = make_controller(config.controller, forecaster=config.forecaster,
-                                 model_path=config.model_path)
+                                 model_path=config.model_path, perturb=config.perturb)
     options = EpisodeOptions(stop_on_collision=config.stop_on_collision, depth=config.depth,
                              realtime=config.realtime)
     try:
@@ -348,7 +351,7 @@ def record_cohort(config: RecordConfig, *, progress: bool = True) -> RecordSumma
         raise UsageError(f"--workers {config.workers}: must be at least 1")
     make_robot(config.robot)  # fail fast on an unknown robot
     make_controller(config.controller, forecaster=config.forecaster,
-                    model_path=config.model_path)
+                    model_path=config.model_path, perturb=config.perturb)
     make_range_source(config.ranges)
     _check_out_dir(config.out_dir)
     summary = RecordSummary(config=config)
