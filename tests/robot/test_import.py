@@ -126,3 +126,29 @@ def test_long_bag_is_cut_into_episodes(tmp_path: Path, synth: Any) -> None:
     meta = second.run_meta()
     assert meta["episode"] == 1 and meta["episode_start_s"] == pytest.approx(2.0)
     assert meta["time_offset_ns"] == synth.T0_NS + 2_000_000_000
+
+
+def test_perception_net_writes_the_ranges(tmp_path: Path, synth: Any) -> None:
+    """--perception MODEL: /frtools/ranges is the net's output on the logged depth frames."""
+    import torch
+
+    from frtools.models.perception import PerceptionNet
+    from frtools.perception import load_perception
+    from frtools.train.perception_checkpoint import write_checkpoint
+
+    torch.manual_seed(0)
+    net = PerceptionNet()
+    ckpt = write_checkpoint(tmp_path / "best.pt", model=net, epoch=0, metrics={}, seed=0,
+                            config={}, parameter_count=sum(p.numel() for p in net.parameters()))
+    run = synth.WallRun(duration_s=1.0, size=(C.CAM_WIDTH, C.CAM_HEIGHT), encoding="16UC1")
+    bag = synth.wall_depth_bag(tmp_path / "learned", "sqlite3", run)
+    summary = _import(tmp_path, bag, synth.DEPTH_MAP.format(twist="child"), synth,
+                      perception=ckpt)
+    log = read_log(tmp_path / "runs" / summary.logs[0]["log"], topics_wanted=None)
+    meta = log.run_meta()
+    assert meta["ranges_source"] == "perception"
+    assert meta["model_checksum"] == hashlib.sha256(Path(ckpt).read_bytes()).hexdigest()
+    _, ranges = decode_scans(log.messages[topics.RANGES])
+    _, depth = decode_depth_images(log.messages[topics.DEPTH])
+    _, expected = load_perception(ckpt).predict(depth)
+    np.testing.assert_allclose(ranges, np.clip(expected, 1e-3, C.R_MAX), rtol=1e-5, atol=1e-5)
