@@ -20,6 +20,7 @@ import time
 from dataclasses import dataclass, field
 from typing import Any, Protocol
 
+import mujoco
 import numpy as np
 from numpy.typing import NDArray
 
@@ -135,6 +136,9 @@ def run_episode(*, scene: Scene, robot: Locomotion, controller: Controller, seed
     def take_frame() -> None:
         nonlocal n_frames
         t_ns = world.t_ns
+        # mj_step leaves body and geom poses at the start of the substep; bring them (and the
+        # obstacles just moved to t) up to date so that every sensor sees the scene at t.
+        mujoco.mj_kinematics(model, data)
         pose = robot.pose(data)
         twist = robot.body_velocity(data)
         depth = camera.render() if camera is not None else None

@@ -1,0 +1,68 @@
+"""`frtools record` from the command line: a run, its help, and bad input."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from frtools.cli import main
+
+
+def test_record_help_lists_the_options(capsys) -> None:
+    assert main(["record", "--help"]) == 0
+    out = capsys.readouterr().out
+    for option in ("--cohort", "--split", "--out", "--robot", "--scenes", "--workers",
+                   "--seed", "--controller", "--stop-on-collision"):
+        assert option in out
+
+
+def test_inspect_help(capsys) -> None:
+    assert main(["inspect", "--help"]) == 0
+    assert "breaks the contract" in capsys.readouterr().out
+
+
+def test_record_writes_logs_and_says_where(tmp_path, capsys) -> None:
+    out = tmp_path / "runs"
+    code = main(["record", "--cohort", "demo", "--split", "val", "--out", str(out),
+                 "--robot", "base", "--scenes", "3:4", "--seed", "2"])
+    assert code == 0
+    captured = capsys.readouterr()
+    assert "recorded 1 log in" in captured.out and str(out) in captured.out
+    assert "demo-val-0003" in captured.err  # the per-scene outcome line
+    assert [p.name for p in out.iterdir()] == ["demo-val-0003__goal_seek.mcap"]
+
+
+@pytest.mark.parametrize(("args", "message"), [
+    (["--cohort", "nope", "--split", "val"], "unknown cohort 'nope' (known: paper, demo)"),
+    (["--cohort", "demo", "--split", "test"], "unknown split 'test' (known: train, val, bench)"),
+    (["--cohort", "demo", "--split", "val", "--scenes", "2:9"],
+     "--scenes 2:9 is outside demo/val (it has 4 scenes: 0:4 at most)"),
+    (["--cohort", "demo", "--split", "val", "--scenes", "x"], "--scenes 'x': expected START:STOP, e.g. 0:20"),
+    (["--cohort", "demo", "--split", "val", "--robot", "tank"], "unknown robot 'tank' (known: go2, base)"),
+    (["--cohort", "demo", "--split", "val", "--controller", "planner"],
+     "--controller planner needs --forecaster (persistence, kalman, futureray or oracle)"),
+])
+def test_bad_input_is_one_line_and_a_nonzero_exit(tmp_path, capsys, args, message) -> None:
+    code = main(["record", *args, "--out", str(tmp_path / "o"), "--robot", "base"]
+                if "--robot" not in args else ["record", *args, "--out", str(tmp_path / "o")])
+    err = capsys.readouterr().err
+    assert code == 2
+    assert err.strip().splitlines() == [f"frtools: error: {message}"]
+
+
+def test_unwritable_output_folder(tmp_path) -> None:
+    blocker = tmp_path / "file"
+    blocker.write_text("not a folder")
+    env = {**os.environ, "FRTOOLS_DEBUG": ""}
+    proc = subprocess.run([sys.executable, "-m", "frtools", "record", "--cohort", "demo",
+                           "--split", "val", "--robot", "base", "--out", str(blocker / "runs")],
+                          capture_output=True, text=True, env=env, timeout=120)
+    assert proc.returncode == 2
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and "Traceback" not in proc.stderr
+    assert lines[0].startswith(f"frtools: error: --out {blocker / 'runs'}: cannot write logs")
+    assert not list(Path(tmp_path).glob("**/*.mcap*"))
