@@ -161,7 +161,12 @@ def build_config(*, dataset: Path, out: Path, model: str = "predictor",
     merged: dict[str, Any] = dict(_MODEL_DEFAULTS[model])
     source = "config"
     if toml_path is not None:
-        merged.update(read_toml(toml_path))
+        table = read_toml(toml_path)
+        if model != "predictor":
+            # The other trainer reads its own settings from the same file.
+            table = {k: v for k, v in table.items() if k in TrainConfig.__dataclass_fields__}
+        table.pop("model", None)
+        merged.update(table)
         source = str(toml_path)
     merged.update({k: v for k, v in (overrides or {}).items() if v is not None})
     merged.update(dataset=dataset, out=out, model=model)

@@ -137,13 +137,13 @@ def _epoch_line(record: dict[str, Any]) -> str:
         v = record[key]
         return "  n/a" if v is None or (isinstance(v, float) and math.isnan(v)) else f"{v:5.1%}"
 
-    return (f"epoch {record['epoch']:3d}  loss {record['losses/total']:.4f} "
+    return (f"epoch {record['epoch']:3d}  train {record['losses/total']:.4f} "
             f"(ray {cm('losses/ray')} clr {cm('losses/clr')} trig {cm('losses/trig')} "
-            f"risk {cm('losses/risk')})  val {record['val/loss']:.4f}  "
-            f"MAE {cm('val/mae_all')} first3 {cm('val/mae_first3')} "
-            f"ctr-min {cm('val/mae_center_min')}  trig sens {pct('val/trigger_sens')} "
-            f"spec {pct('val/trigger_spec')}  AUROC {cm('val/risk_auroc')}"
-            f"{'  *' if record['best'] else ''}")
+            f"risk {cm('losses/risk')})  val {record['val/loss']:.4f}"
+            f"{'  best' if record['best'] else ''}\n"
+            f"           MAE {cm('val/mae_all')} m  first3 {cm('val/mae_first3')} m  "
+            f"center-min {cm('val/mae_center_min')} m  trigger sens {pct('val/trigger_sens')} "
+            f"spec {pct('val/trigger_spec')}  risk AUROC {cm('val/risk_auroc')}")
 
 
 def _json_safe(record: dict[str, Any]) -> dict[str, Any]:
