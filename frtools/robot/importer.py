@@ -256,10 +256,10 @@ def import_bag(path: Path, *, scene_id: str, bag_map: BagMap, out_dir: Path,
 
 
 def _sha(path: Path | None) -> str | None:
-    if path is None:
+    """sha256 of a model file (None without one)."""
+    if path is None or not path.is_file():
         return None
-    target = path
-    return hashlib.sha256(target.read_bytes()).hexdigest() if target.is_file() else None
+    return hashlib.sha256(path.read_bytes()).hexdigest()
 
 
 def _warnings(motion: M.Motion, bag_map: BagMap) -> list[str]:

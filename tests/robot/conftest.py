@@ -13,7 +13,6 @@ The scenes are analytic, so each test knows the true ranges and velocities:
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -152,12 +151,6 @@ def laser_wall_ranges(*, angles: np.ndarray, laser_xy: tuple[float, float], lase
     y_hit = laser_xy[1] + t * dy
     hit = np.isfinite(t) & (np.abs(y_hit) <= half_width)
     return np.where(hit, t, no_return).astype(np.float32)
-
-
-@pytest.fixture
-def bag_writer() -> Callable[[Path, BagSpec, str], Path]:
-    """The `write_bag` function, for tests that build their own scenes."""
-    return write_bag
 
 
 # --- whole scenes ----------------------------------------------------------------------------------

@@ -10,7 +10,6 @@ import pytest
 
 from frtools.cli import main
 from frtools.errors import BagError, ConfigError
-from frtools.logs import messages as msgs
 from frtools.robot.importer import ImportConfig, import_bags
 from frtools.robot.mapping import load_map
 
@@ -204,4 +203,3 @@ def test_odometry_frame_offset_from_the_base(tmp_path: Path, synth: Any) -> None
     assert state[:, 3] == pytest.approx(vx) and state[:, 4] == pytest.approx(wz * 0.5)
     first = state[0]
     assert first[0] == pytest.approx(0.5) and first[1] == pytest.approx(0.0, abs=1e-9)
-    _ = msgs  # builders used through synth
