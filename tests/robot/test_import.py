@@ -152,3 +152,43 @@ def test_perception_net_writes_the_ranges(tmp_path: Path, synth: Any) -> None:
     _, depth = decode_depth_images(log.messages[topics.DEPTH])
     _, expected = load_perception(ckpt).predict(depth)
     np.testing.assert_allclose(ranges, np.clip(expected, 1e-3, C.R_MAX), rtol=1e-5, atol=1e-5)
+
+
+@pytest.mark.parametrize(("goal", "completed"), [((0.3, 0.0), True), ((5.0, 0.0), False)])
+def test_goal_from_the_map_decides_completion(tmp_path: Path, synth: Any,
+                                              goal: tuple[float, float], completed: bool) -> None:
+    bag = synth.wall_scan_bag(tmp_path / "goal", "mcap", synth.ScanRun(duration_s=1.0))
+    map_text = f"goal = [{goal[0]}, {goal[1]}]\n" + synth.SCAN_MAP
+    summary = _import(tmp_path, bag, map_text, synth)
+    log = read_log(tmp_path / "runs" / summary.logs[0]["log"], topics_wanted=[topics.GOAL])
+    assert log.outcome()["completed"] is completed
+    assert log.run_meta()["goal"] == list(goal)
+    pose = decode(log.messages[topics.GOAL][0][1], "geometry_msgs/msg/PoseStamped").pose
+    assert (pose.position.x, pose.position.y) == goal
+
+
+def test_odometry_from_the_tf_chain(tmp_path: Path, synth: Any) -> None:
+    """No Odometry topic: the pose comes from /tf odom -> base_footprint -> base_link and the
+    body velocity from its differences."""
+    spec = synth.BagSpec()
+    spec.add("/tf_static", synth.static_tf(synth.T0_NS, parent="base_footprint",
+                                           child="base_link", xyz=(0.0, 0.0, 0.1), yaw=0.0),
+             synth.T0_NS)
+    yaw = 0.4
+    for i in range(41):
+        t = synth.T0_NS + i * 50_000_000
+        d = 0.8 * i * 0.05  # 0.8 m/s along the heading
+        spec.add("/tf", synth.static_tf(t, parent="odom", child="base_footprint",
+                                        xyz=(d * math.cos(yaw), d * math.sin(yaw), 0.0),
+                                        yaw=yaw), t)
+        spec.add("/scan", synth.scan_msg([1.0] * 10, t, angle_min=0.0, angle_increment=0.1,
+                                         frame="base_link"), t)
+    bag = synth.write_bag(tmp_path / "tf_odom", spec, "sqlite3")
+    map_text = synth.SCAN_MAP.replace('odometry = "/odom"\n', "") + \
+        '[odometry]\nsource = "tf"\n'
+    summary = _import(tmp_path, bag, map_text, synth)
+    log = read_log(tmp_path / "runs" / summary.logs[0]["log"], topics_wanted=[topics.ODOM])
+    _, state = decode_odometry(log.messages[topics.ODOM])
+    np.testing.assert_allclose(state[:, 2], yaw, atol=1e-9)
+    np.testing.assert_allclose(state[:, 3], 0.8, atol=1e-6)
+    np.testing.assert_allclose(state[:, 4:], 0.0, atol=1e-6)
