@@ -20,6 +20,8 @@ from frtools.errors import ModelError
 
 DEFAULT_BATCH = 64
 """Frames per inference call inside predict(); bounds memory on long robot logs."""
+MIN_RANGE_M = 1e-3
+"""LearnedRanges keeps ranges above this, so a range field stays positive (contract: (0, R_MAX])."""
 
 
 @dataclass
@@ -118,6 +120,32 @@ def _load_onnx(path: Path, *, batch_size: int) -> LoadedPerception:
                             metadata=extra)
 
 
+class LearnedRanges:
+    """The online range source `learned:PATH` of `frtools record` (frtools.sim.sensors'
+    RangeSource): the 90-ray head of a trained net on each 20 Hz depth frame.
+
+    The recorder runs one episode per process and asks for one frame at a time, so inference
+    here is per frame (batch 1); `predict` on a LoadedPerception is the batched path.
+    """
+
+    def __init__(self, path: Path | str) -> None:
+        self.path = Path(path)
+        self.net = load_perception(self.path)
+        self.name = f"learned:{self.path}"
+
+    def reset(self, *, seed: int) -> None:
+        """Start an episode (the net is stateless and deterministic; the seed is unused)."""
+
+    def observe(self, *, depth_m: NDArray[np.float32] | None,
+                ranges_gt: NDArray[np.float64]) -> NDArray[np.float32]:
+        """(90,) float32 metres in (0, R_MAX] from this frame's depth (90, 160) metres; the
+        geometric field is not looked at."""
+        if depth_m is None:
+            raise ModelError(f"{self.name}: learned ranges need depth frames (depth is off)")
+        _, ranges90 = self.net.predict(depth_m)
+        return np.clip(ranges90, MIN_RANGE_M, C.R_MAX).astype(np.float32)
+
+
 def _json_or_str(text: str) -> Any:
     try:
         return json.loads(text)
@@ -125,4 +153,4 @@ def _json_or_str(text: str) -> Any:
         return text
 
 
-__all__ = ["DEFAULT_BATCH", "LoadedPerception", "load_perception"]
+__all__ = ["DEFAULT_BATCH", "LearnedRanges", "LoadedPerception", "load_perception"]

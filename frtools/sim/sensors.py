@@ -167,8 +167,12 @@ def make_range_source(spec: str) -> RangeSource:
     if spec == "geometry":
         return GeometryRanges()
     if spec.startswith("learned:"):
-        # PERCEPTION: load frtools.perception.load_perception(PATH) and map depth -> ranges90.
-        raise UsageError(f"--ranges {spec}: learned perception is not available yet")
+        from frtools.perception import LearnedRanges
+
+        path = spec.removeprefix("learned:")
+        if not path:
+            raise UsageError("--ranges learned:PATH: PATH (best.pt or best.onnx) is missing")
+        return LearnedRanges(path)
     raise UsageError(f"--ranges {spec!r}: expected 'geometry' or 'learned:PATH'")
 
 
