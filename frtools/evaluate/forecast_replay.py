@@ -212,18 +212,31 @@ def privileged_inputs(anchors: Anchors) -> list[Any]:
     return [Privileged(scene=scene, t_s=float(t)) for t in anchors.t_s]
 
 
-def run_forecaster(forecaster: Forecaster, anchors: Anchors
+FORECAST_BATCH = 16
+"""Anchors per forecaster call: large enough to vectorise, small enough that the Kalman
+rollout's (batch, K, J, segments) temporaries stay in cache instead of paging."""
+
+
+def run_forecaster(forecaster: Forecaster, anchors: Anchors, *, batch: int = FORECAST_BATCH
                    ) -> tuple[NDArray[np.float32], NDArray[np.float32]]:
-    """(ranges (B, K, J), risk (B,)) of one forecaster over one log's anchors, batched."""
+    """(ranges (B, K, J), risk (B,)) of one forecaster over one log's anchors, in batches."""
     priv = privileged_inputs(anchors) if getattr(forecaster, "privileged", False) else None
-    ranges, risk = forecaster.forecast(anchors.history, anchors.context, anchors.current,
-                                       privileged=priv, poses=anchors.history_poses)
-    ranges = np.asarray(ranges, dtype=np.float32)
-    risk = np.asarray(risk, dtype=np.float32).reshape(-1)
-    if ranges.shape != (len(anchors), C.K, C.J):
-        raise EvalError(f"forecaster {forecaster.name}: returned ranges of shape {ranges.shape} "
-                        f"for {len(anchors)} anchors of {anchors.log}, expected "
-                        f"({len(anchors)}, {C.K}, {C.J})")
+    n = len(anchors)
+    ranges = np.empty((n, C.K, C.J), dtype=np.float32)
+    risk = np.empty(n, dtype=np.float32)
+    for start in range(0, n, batch):
+        part = slice(start, min(start + batch, n))
+        r, k = forecaster.forecast(anchors.history[part], anchors.context[part],
+                                   anchors.current[part],
+                                   privileged=None if priv is None else priv[part],
+                                   poses=anchors.history_poses[part])
+        r = np.asarray(r, dtype=np.float32)
+        if r.shape != (part.stop - part.start, C.K, C.J):
+            raise EvalError(f"forecaster {forecaster.name}: returned ranges of shape {r.shape} "
+                            f"for {part.stop - part.start} anchors of {anchors.log}, expected "
+                            f"({part.stop - part.start}, {C.K}, {C.J})")
+        ranges[part] = r
+        risk[part] = np.asarray(k, dtype=np.float32).reshape(-1)
     return ranges, risk
 
 

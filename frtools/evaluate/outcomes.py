@@ -23,7 +23,7 @@ from frtools.errors import EvalError
 from frtools.evaluate.episodes import Episode, Skipped
 
 VX_WINDOW_S = 2.0
-"""Body-forward speed is averaged over odometry samples at or after this episode time."""
+"""Body-forward speed is averaged over odometry samples after this episode time (s)."""
 
 METRICS = ("completion", "collision", "timeout", "fall", "clearance_m", "vx_mps",
            "path_speed_mps")
@@ -74,12 +74,12 @@ def duration_s(episode: Episode) -> float:
 
 def body_forward_speed(t_s: NDArray[np.float64], vx: NDArray[np.float64], *,
                        duration: float) -> float:
-    """Mean body-frame forward speed over samples with VX_WINDOW_S <= t <= duration.
+    """Mean body-frame forward speed over samples with VX_WINDOW_S < t <= duration.
 
     The whole episode's samples are used if that window is empty. t_s, vx: (N,) s, m/s.
     """
     inside = t_s <= duration + 1e-9
-    window = inside & (t_s >= VX_WINDOW_S - 1e-9)
+    window = inside & (t_s > VX_WINDOW_S + 1e-9)
     use = window if window.any() else inside
     if not use.any():
         return float("nan")
