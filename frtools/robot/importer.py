@@ -10,8 +10,8 @@ Per bag (one log, or one per episode when `episode_s` cuts it):
    (`scan_to_range.py`), the geometric depth conversion (`depth_to_range.py`) or the learned
    perception net;
 4. write /frtools/ranges (20 Hz), /odom and /tf (50 Hz, nearest odometry within
-   `sync.odom_tolerance_s`), /tf_static, /cmd_vel (20 Hz, the last command held for at most
-   `sync.command_hold_s`), /camera/depth/* when the bag has depth, /goal_pose when a goal is
+   `sync.odom_tolerance_s`), /tf_static, /cmd_vel (20 Hz from the first command: the last
+   command, or zero once it is older than `sync.command_hold_s`), /camera/depth/* when the bag has depth, /goal_pose when a goal is
    known. Log times start at 0 at the first grid frame; `time_offset_ns` in the run metadata is
    the bag time of that frame. Robot logs have no /frtools/ranges_gt: labels come from the later
    observed ranges (label_source = observed).
@@ -539,7 +539,8 @@ def _write_log(path: Path, *, meta: dict[str, Any], grid: NDArray[np.int64],
         if command is not None:
             c_idx, c_ok = M.hold_last(command[0], grid,
                                       hold_ns=int(bag_map.sync.command_hold_s * 1e9))
-            cmd_iter = (c_idx, c_ok)
+            started = np.searchsorted(command[0], grid, side="right") > 0
+            cmd_iter = (c_idx, c_ok, started)
         ranges_rows = {int(t): i for i, t in enumerate(grid) if ok[i]}
         odom_rows = {int(t): i for i, t in enumerate(odom_t)}
         depth_cache: dict[int, NDArray[np.float32]] = {}
@@ -555,8 +556,11 @@ def _write_log(path: Path, *, meta: dict[str, Any], grid: NDArray[np.int64],
             if frame is None:
                 continue
             log.write(topics.RANGES, messages.laser_scan(ranges[frame], t), t)
-            if cmd_iter is not None and cmd_iter[1][frame]:
-                vx, vy, wz = (float(v) for v in command[1][cmd_iter[0][frame]])
+            if cmd_iter is not None and cmd_iter[2][frame]:
+                # A command older than command_hold_s has timed out: the base is told to stop,
+                # as a base driver's command timeout does; so /cmd_vel keeps its 20 Hz.
+                vx, vy, wz = ((float(v) for v in command[1][cmd_iter[0][frame]])
+                              if cmd_iter[1][frame] else (0.0, 0.0, 0.0))
                 log.write(topics.CMD_VEL, messages.twist_stamped(t, vx=vx, vy=vy, wz=wz), t)
             if depth_frames:
                 if frame not in depth_cache:

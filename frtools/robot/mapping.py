@@ -96,7 +96,8 @@ class SyncMap:
     """A grid frame takes the nearest message within this; a frame without one is skipped."""
     odom_tolerance_s: float = 0.1
     command_hold_s: float = 0.5
-    """A command holds until the next one, for at most this long."""
+    """A command holds until the next one, for at most this long; then it reads zero (the
+    base driver's command timeout)."""
     max_backward_jump_s: float = 0.05
     """Header stamps of one topic going back by more than this is a clock jump (BagError)."""
 
