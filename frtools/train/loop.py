@@ -137,13 +137,14 @@ def _epoch_line(record: dict[str, Any]) -> str:
         v = record[key]
         return "  n/a" if v is None or (isinstance(v, float) and math.isnan(v)) else f"{v:5.1%}"
 
-    return (f"epoch {record['epoch']:3d}  train {record['losses/total']:.4f} "
-            f"(ray {cm('losses/ray')} clr {cm('losses/clr')} trig {cm('losses/trig')} "
-            f"risk {cm('losses/risk')})  val {record['val/loss']:.4f}"
-            f"{'  best' if record['best'] else ''}\n"
-            f"           MAE {cm('val/mae_all')} m  first3 {cm('val/mae_first3')} m  "
-            f"center-min {cm('val/mae_center_min')} m  trigger sens {pct('val/trigger_sens')} "
-            f"spec {pct('val/trigger_spec')}  risk AUROC {cm('val/risk_auroc')}")
+    return (f"epoch {record['epoch']:3d}  loss {record['losses/total']:.4f}  "
+            f"ray {cm('losses/ray')}  clr {cm('losses/clr')}  trig {cm('losses/trig')}  "
+            f"risk {cm('losses/risk')}\n"
+            f"  val loss {record['val/loss']:.4f}  MAE {cm('val/mae_all')}  first3 "
+            f"{cm('val/mae_first3')}  center-min {cm('val/mae_center_min')} m"
+            f"{'  (best)' if record['best'] else ''}\n"
+            f"  trigger sens {pct('val/trigger_sens')}  spec {pct('val/trigger_spec')}  "
+            f"risk AUROC {cm('val/risk_auroc')}")
 
 
 def _json_safe(record: dict[str, Any]) -> dict[str, Any]:
@@ -185,9 +186,9 @@ def train_predictor(config: TrainConfig, *, on_epoch_end: EpochHook | None = Non
     dataset_sha = manifest_sha256(config.dataset)
     train = load_split(config.dataset, "train", device=device)
     val = load_split(config.dataset, "val", device=device)
-    console.print(f"dataset {config.dataset}: {len(train)} train / {len(val)} val samples "
-                  f"(manifest sha256 {dataset_sha[:12]}); persistence val MAE "
-                  f"{persistence_mae(val):.3f} m; device {device}")
+    console.print(f"dataset {config.dataset}: {len(train)} train / {len(val)} val samples, "
+                  f"manifest sha256 {dataset_sha[:12]}")
+    console.print(f"persistence val MAE {persistence_mae(val):.3f} m; device {device}")
 
     # --- Model and optimizer --------------------------------------------------------------------
     model_config = PredictorConfig()
