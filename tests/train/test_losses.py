@@ -92,10 +92,10 @@ def test_predictor_loss_terms_and_weights():
     enc = torch.tensor([1.0, 1.0, 0.0, 0.0])
     terms = predictor_loss(pred, logit, target=target, trigger=trig, encounter=enc,
                            settings=LossSettings())
-    total = (terms["losses/ray"] + 0.5 * terms["losses/clr"] + 0.5 * terms["losses/trig"]
-             + 0.25 * terms["losses/risk"])
-    assert float(terms["losses/total"].detach()) == pytest.approx(float(total.detach()), rel=1e-6)
-    assert float(terms["losses/risk"]) == pytest.approx(math.log(2.0), rel=1e-6)
+    v = {k: float(t.detach()) for k, t in terms.items()}
+    total = v["losses/ray"] + 0.5 * v["losses/clr"] + 0.5 * v["losses/trig"] + 0.25 * v["losses/risk"]
+    assert v["losses/total"] == pytest.approx(total, rel=1e-6)
+    assert v["losses/risk"] == pytest.approx(math.log(2.0), rel=1e-6)
     terms["losses/total"].backward()
     assert pred.grad is not None and torch.isfinite(pred.grad).all()
 
