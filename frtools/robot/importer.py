@@ -61,7 +61,8 @@ TYPES = {
     "tf_static": {"tf2_msgs/msg/TFMessage"},
 }
 OPTIONAL = {"command", "goal", "tf", "tf_static", "camera_info"}
-"""Roles whose topic may be absent from a bag even when mapped (camera_info: see below)."""
+"""Roles whose topic may be absent from a bag even when mapped (camera_info unless the map has
+no intrinsics; tf unless odometry comes from it)."""
 DEPTH_ENCODINGS = {"16UC1": ("<u2", 0.001), "mono16": ("<u2", 0.001), "32FC1": ("<f4", 1.0)}
 RANGE_METHODS = {
     "laser_scan": "LaserScan returns moved into the base frame via tf, minimum per 1-deg sector "
@@ -169,11 +170,10 @@ def _wanted(bag: B.Bag, bag_map: BagMap) -> dict[str, str]:
         if not topic:
             continue
         if topic not in bag.topics or bag.counts.get(topic, 0) == 0:
-            if role in OPTIONAL and role != "camera_info":
-                continue
-            if role == "camera_info" and bag_map.camera.intrinsics is not None:
-                continue
-            if role == "tf" and bag_map.odometry.source != "tf":
+            required = role not in OPTIONAL or (
+                role == "camera_info" and bag_map.camera.intrinsics is None) or (
+                role == "tf" and bag_map.odometry.source == "tf")
+            if not required:
                 continue
             state = "has no messages" if topic in bag.topics else "is not in the bag"
             raise BagError(f"{bag.path}: topic {topic} (map {bag_map.path.name}: topics.{role}) "

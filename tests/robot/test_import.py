@@ -192,3 +192,22 @@ def test_odometry_from_the_tf_chain(tmp_path: Path, synth: Any) -> None:
     np.testing.assert_allclose(state[:, 2], yaw, atol=1e-9)
     np.testing.assert_allclose(state[:, 3], 0.8, atol=1e-6)
     np.testing.assert_allclose(state[:, 4:], 0.0, atol=1e-6)
+
+
+@pytest.mark.parametrize("name", ["depth_camera", "laser_scan"])
+def test_shipped_generic_maps_import_a_matching_bag(tmp_path: Path, synth: Any,
+                                                    name: str) -> None:
+    shipped = Path(__file__).resolve().parents[2] / "pipelines" / "import" / f"{name}.toml"
+    if name == "depth_camera":
+        bag = synth.wall_depth_bag(tmp_path / "cam", "mcap", synth.WallRun(duration_s=1.0))
+    else:
+        bag = synth.wall_scan_bag(tmp_path / "laser", "ros1", synth.ScanRun(duration_s=1.0))
+    summary = import_bags(ImportConfig(bags=(bag,), map_path=shipped, out_dir=tmp_path / "r"))
+    [entry] = summary.logs
+    assert entry["frames"] == 21
+    assert entry["ranges_source"] == ("depth_geometry" if name == "depth_camera" else
+                                      "laser_scan")
+    log = read_log(tmp_path / "r" / entry["log"], topics_wanted=[topics.RANGES])
+    _, ranges = decode_scans(log.messages[topics.RANGES])
+    wall = 4.0 if name == "depth_camera" else 2.0
+    assert abs(float(ranges[0, 44]) - wall) < 0.03
