@@ -95,11 +95,12 @@ def track(history: NDArray[np.float64], rel_poses: NDArray[np.float64], *,
         z = _end_points(h[:, i], rel_poses[:, i])
         r2 = r2_all[:, i]
         zvalid = h[:, i] < _NO_RETURN
-        dist = np.linalg.norm(z[:, :, None, :] - pos[:, None, :, :], axis=-1)
-        dist = np.where(valid[:, None, :], dist, np.inf)
-        nearest = dist.argmin(axis=-1)
-        matched = (np.take_along_axis(dist, nearest[..., None], axis=-1)[..., 0]
-                   <= config.gate_m) & zvalid
+        dx = z[:, :, None, 0] - pos[:, None, :, 0]
+        dy = z[:, :, None, 1] - pos[:, None, :, 1]
+        dist2 = np.where(valid[:, None, :], dx * dx + dy * dy, np.inf)  # (B, new, track)
+        nearest = dist2.argmin(axis=-1)
+        matched = (np.take_along_axis(dist2, nearest[..., None], axis=-1)[..., 0]
+                   <= config.gate_m**2) & zvalid
         p_pos, p_vel = pos[batch, nearest], vel[batch, nearest]
         p_ppp, p_ppv, p_pvv = ppp[batch, nearest], ppv[batch, nearest], pvv[batch, nearest]
         # update matched points; start new tracks elsewhere
@@ -181,6 +182,7 @@ def kalman_forecast(history: NDArray[np.float32], *, rel_poses: NDArray[np.float
     tloc = np.stack([c * tx + s * ty, -s * tx + c * ty], axis=-1)
     seg_a = np.concatenate([local[:, :, :-1], local - tloc], axis=2)
     seg_b = np.concatenate([local[:, :, 1:], local + tloc], axis=2)
-    ok = np.concatenate([link, isolated], axis=1)[:, None, :]
-    ok = np.broadcast_to(ok, seg_a.shape[:-1])
-    return cast_segments(seg_a, seg_b, ok).astype(np.float32)
+    ok = np.concatenate([link, isolated], axis=1)
+    keep = np.flatnonzero(ok.any(axis=0))  # segments that exist in some batch element
+    ok = np.broadcast_to(ok[:, None, keep], (*seg_a.shape[:2], keep.size))
+    return cast_segments(seg_a[:, :, keep], seg_b[:, :, keep], ok).astype(np.float32)
