@@ -74,9 +74,7 @@ def differentiated(t_ns: NDArray[np.int64], pose: NDArray[np.float64]) -> NDArra
     """(N, 3) body-frame vx, vy, wz by central differences of the (N, 3) pose x, y, yaw."""
     if len(t_ns) < 2:
         return np.zeros((len(t_ns), 3))
-    t = (t_ns - t_ns[0]) / 1e9
-    # Duplicate stamps would divide by zero; nudge them by a nanosecond.
-    t = t + np.arange(len(t)) * 1e-9
+    t = (t_ns - t_ns[0]) / 1e9  # strictly increasing: callers drop duplicate stamps
     yaw = np.unwrap(pose[:, 2])
     vx_w, vy_w = np.gradient(pose[:, 0], t), np.gradient(pose[:, 1], t)
     vx, vy = body_from_world(pose[:, 2], vx_w, vy_w)
@@ -96,7 +94,12 @@ def _rms_check(state: NDArray[np.float64], fd: NDArray[np.float64],
 
 def from_odometry(t_ns: NDArray[np.int64], msgs: list[Any], *, cfg: OdometryMap, tree: TfTree,
                   where: str) -> Motion:
-    """Motion of the base frame from nav_msgs/Odometry messages (ROS 2 form)."""
+    """Motion of the base frame from nav_msgs/Odometry messages (ROS 2 form).
+
+    Messages sharing a stamp (two publishers, a re-sent message) are kept once: the first.
+    """
+    t_ns, first = np.unique(t_ns, return_index=True)
+    msgs = [msgs[i] for i in first]
     n = len(msgs)
     raw = np.empty((n, 6))
     children = set()
@@ -164,7 +167,7 @@ def from_tf(edges: dict[tuple[str, str], tuple[NDArray[np.int64], list[Rigid]]],
     moving = [e for e in chain if e in edges]
     if not moving:
         raise BagError(f"{where}: the tf chain {cfg.world_frame} -> {cfg.base_frame} never moves")
-    t_ns = edges[moving[0]][0]
+    t_ns = np.unique(edges[moving[0]][0])
     state = np.empty((len(t_ns), 6))
     picks = {e: nearest(edges[e][0], t_ns, tolerance_ns=1 << 62)[0] for e in moving}
     for i in range(len(t_ns)):

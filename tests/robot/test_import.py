@@ -211,3 +211,12 @@ def test_shipped_generic_maps_import_a_matching_bag(tmp_path: Path, synth: Any,
     _, ranges = decode_scans(log.messages[topics.RANGES])
     wall = 4.0 if name == "depth_camera" else 2.0
     assert abs(float(ranges[0, 44]) - wall) < 0.03
+
+
+def test_same_bag_and_map_give_a_byte_identical_log(tmp_path: Path, synth: Any) -> None:
+    bag = synth.wall_scan_bag(tmp_path / "again", "sqlite3", synth.ScanRun(duration_s=1.0))
+    m = synth.write_map(tmp_path / "map.toml", synth.SCAN_MAP)
+    for out in ("r1", "r2"):
+        import_bags(ImportConfig(bags=(bag,), map_path=m, out_dir=tmp_path / out))
+    first = (tmp_path / "r1" / "again__robot.mcap").read_bytes()
+    assert first == (tmp_path / "r2" / "again__robot.mcap").read_bytes()
