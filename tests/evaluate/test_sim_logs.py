@@ -1,0 +1,73 @@
+"""replay-eval on logs the simulator recorder wrote (the `base` robot, geometry ranges)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from frtools import constants as C
+from frtools.evaluate.anchors import load_anchors
+from frtools.evaluate.episodes import find_logs, load_episode
+from frtools.evaluate.outcomes import episode_metrics
+from frtools.evaluate.replay_eval import ReplayEvalConfig, run_replay_eval
+from frtools.sim.episode import EpisodeOptions
+from frtools.sim.geometry import planar_ranges
+from frtools.sim.record import record_scene
+from frtools.sim.scenes import Scene, make_scene
+
+CROSSING = 1
+"""demo bench index of an ordinary dynamic crossing."""
+
+
+@pytest.fixture(scope="module")
+def sim_bench(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    from frtools.planner.controller import PlannerController
+
+    out = tmp_path_factory.mktemp("sim-bench")
+    for index in (CROSSING, 4):
+        scene = make_scene("demo", "bench", index)
+        for controller in ("goal_seek", PlannerController(forecaster="persistence")):
+            record_scene(scene=scene, robot="base", controller=controller, out_dir=out, seed=0,
+                         options=EpisodeOptions(depth=False))
+    return out
+
+
+def test_outcomes_from_poses_match_the_recorders_numbers(sim_bench: Path) -> None:
+    for path in find_logs([sim_bench]):
+        episode = load_episode(path)
+        m = episode_metrics(episode)
+        o = episode.outcome
+        assert m.clearance_m == pytest.approx(o["min_clearance_m"], abs=1e-9), path.name
+        assert m.vx_mps == pytest.approx(o["mean_vx_after_2s"], abs=1e-9), path.name
+        assert m.path_speed_mps == pytest.approx(o["path_speed_mps"], abs=1e-9), path.name
+        assert (m.completion, m.collision) == (float(o["completed"]), float(o["collided"]))
+
+
+def test_labels_are_the_geometry_at_later_logged_poses(sim_bench: Path) -> None:
+    path = next(p for p in find_logs([sim_bench]) if "planner-persistence" in p.name
+                and f"{CROSSING:04d}" in p.name)
+    anchors = load_anchors(path)
+    assert anchors.label_source == "geometry" and len(anchors) > 100
+    assert anchors.scene_json is not None
+    scene = Scene.from_json(anchors.scene_json)
+    # Anchor i's step k is anchor (i + k)'s current geometry: recompute it from the later pose.
+    i, k = 20, 6
+    later = np.flatnonzero(anchors.t_ns == anchors.t_ns[i] + k * C.DT_NS)[0]
+    expected = planar_ranges(scene, anchors.t_s[later], anchors.pose[later][None])[0]
+    np.testing.assert_allclose(anchors.future[i, k - 1], expected, atol=2e-3)
+
+
+def test_full_report_on_recorded_logs(sim_bench: Path, tmp_path: Path) -> None:
+    result = run_replay_eval(ReplayEvalConfig(
+        inputs=(sim_bench,), out=tmp_path / "r", forecasters=("persistence", "oracle"),
+        reference="persistence", bootstrap=1000))
+    assert [s.method for s in result.summaries] == ["planner-persistence", "goal_seek"]
+    assert result.paired is not None and len(result.paired.scene_ids) == 2
+    assert result.forecasts is not None
+    persistence = result.forecasts.metrics["persistence"]["dynamic"]
+    assert persistence["mae_all_m"] > 0.1  # a crossing: the current field is not the future
+    assert result.skipped == []
+    report = (tmp_path / "r" / "report.md").read_text()
+    assert "## Planner replay" in report and "![trajectories](fig4_trajectories.png)" in report
