@@ -6,7 +6,7 @@ camera info). The bare minimum is what any tool needs to get the same inputs out
 logs: open each file with `mcap`, iterate the messages of the topics the builder uses, and decode
 their scans and odometry with numpy, nothing else. Both run in this process on warm files; the
 ratio is the figure to watch (goal: at most 1.5). Peak memory is measured in a fresh subprocess
-per log count (ru_maxrss), to show that it does not grow with the number of logs.
+per log count (VmHWM), to show that it does not grow with the number of logs.
 
     .venv/bin/python benchmarks/build_dataset.py [--logs 8] [--seconds 60] [--perception]
 """
@@ -149,17 +149,29 @@ def _best_of(n: int, fn: object) -> float:
     return best
 
 
+def _peak_rss_mb() -> float:
+    """This process's peak resident memory: VmHWM (Linux; unlike ru_maxrss it is not inherited
+    from the parent across fork + exec), else ru_maxrss."""
+    try:
+        for line in Path("/proc/self/status").read_text().splitlines():
+            if line.startswith("VmHWM:"):
+                return int(line.split()[1]) / 1024
+    except OSError:
+        pass
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+
+
 def _child(args: argparse.Namespace) -> None:
     """Subprocess mode: one build (or the bare minimum) over the first N logs; print maxrss."""
     folder = Path(args.child_folder)
     from frtools.dataset import build  # noqa: F401  (imports before the baseline reading)
 
-    before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    before = _peak_rss_mb()
     if args.child_bare:
         bare_minimum(sorted(folder.glob("*.mcap")), perception=args.perception)
     else:
         _build(folder, Path(args.child_out), perception=args.perception)
-    after = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    after = _peak_rss_mb()
     print(json.dumps({"maxrss_mb": after, "above_imports_mb": after - before}))
 
 

@@ -8,7 +8,6 @@ that fails or is killed leaves no folder under the output name.
 
 from __future__ import annotations
 
-import hashlib
 import json
 import os
 import shutil
@@ -195,12 +194,6 @@ class LogResult:
     error: LogError | None = None
 
 
-def _sha256(path: Path) -> tuple[str, int]:
-    with open(path, "rb") as stream:
-        digest = hashlib.file_digest(stream, "sha256")
-    return digest.hexdigest(), path.stat().st_size
-
-
 def process_log(task: LogTask) -> LogResult:
     """Read one log and build its rows; a LogError is returned, not raised (the parent decides
     whether it is fatal)."""
@@ -214,8 +207,7 @@ def _process(task: LogTask) -> LogResult:
     wanted = [topics.RANGES, topics.RANGES_GT, topics.ODOM]
     if task.perception:
         wanted += [topics.DEPTH, topics.RANGES11_GT]
-    sha, size = _sha256(task.path)
-    contents = read_log(task.path, topics_wanted=wanted, sort_messages=False)
+    contents = read_log(task.path, topics_wanted=wanted, sort_messages=False, digest=True)
     scene_id, stratum = check_run_meta(task.path, contents.run_meta())
     contents.require(topics.RANGES, LASER_SCAN)
     contents.require(topics.ODOM, ODOMETRY)
@@ -247,8 +239,9 @@ def _process(task: LogTask) -> LogResult:
             perception = TableCounts(candidates=frames.candidates, valid=frames.valid,
                                      written=len(frames), skipped=frames.skipped)
     record = LogRecord(
-        path=task.rel, split=task.split, scene_id=scene_id, stratum=stratum, sha256=sha,
-        size_bytes=size, label_source=source, truncated=contents.truncated,
+        path=task.rel, split=task.split, scene_id=scene_id, stratum=stratum,
+        sha256=contents.sha256,
+        size_bytes=task.path.stat().st_size, label_source=source, truncated=contents.truncated,
         truncation_reason=contents.truncation_reason,
         samples=TableCounts(candidates=samples.candidates, valid=samples.valid,
                             written=len(samples), skipped=samples.skipped),

@@ -123,6 +123,9 @@ class PartWriter:
             self.parts.append(path.relative_to(self.relative_to).as_posix())
             self._part_rows = 0
         self._writer.write_table(group, row_group_size=self.row_group_rows)
+        # The encoder's page buffers are freed, but the allocator keeps them for reuse; hand
+        # them back so that a long build's memory stays at one row group's worth.
+        pa.default_memory_pool().release_unused()
         self._part_rows += group.num_rows
         self.rows += group.num_rows
         if self._part_rows >= self.part_rows:

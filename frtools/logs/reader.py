@@ -8,9 +8,13 @@ else goes through rosbags' deserialiser.
 
 from __future__ import annotations
 
+import hashlib
 import json
+import mmap
+import os
 import struct
 from collections.abc import Iterable
+from concurrent.futures import ThreadPoolExecutor
 from io import BytesIO
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -61,6 +65,8 @@ class LogContents:
     truncation_reason: str
     messages: dict[str, list[tuple[int, bytes]]] = field(default_factory=dict)
     """topic -> [(log_time_ns, cdr payload)] in file order, for the topics requested."""
+    sha256: str = ""
+    """Hex digest of the file's bytes as read (only with read_log(..., digest=True))."""
 
     @property
     def last_ns(self) -> int:
@@ -122,7 +128,7 @@ _MESSAGE_HEAD_SIZE = 22  # channel u16, sequence u32, log_time u64, publish_time
 _CHUNK_HEAD = struct.Struct("<QQQII")  # start, end, uncompressed size, crc, compression length
 
 
-def _decompress(compression: str, payload: bytes, size: int) -> bytes:
+def _decompress(compression: str, payload: bytes | memoryview, size: int) -> bytes:
     if compression == "zstd":
         import zstandard
 
@@ -132,11 +138,11 @@ def _decompress(compression: str, payload: bytes, size: int) -> bytes:
 
         return lz4.frame.decompress(payload)  # type: ignore[no-any-return]
     if compression == "":
-        return payload
+        return bytes(payload)
     raise ValueError(f"unsupported chunk compression {compression!r}")
 
 
-def _walk(data: bytes, on_record: Any, sink: dict[int, list[tuple[int, bytes]] | None],
+def _walk(data: bytes | mmap.mmap, on_record: Any, sink: dict[int, list[tuple[int, bytes]] | None],
           counts: dict[int, list[int]]) -> tuple[bool, str]:
     """Walk the records of an MCAP file held in memory; returns (truncated, reason).
 
@@ -146,7 +152,7 @@ def _walk(data: bytes, on_record: Any, sink: dict[int, list[tuple[int, bytes]] |
     A record that runs past the end of the file ends the walk (the readable part ends there).
     """
 
-    def messages(buf: bytes, pos: int, stop: int) -> None:
+    def messages(buf: bytes | mmap.mmap, pos: int, stop: int) -> None:
         head, msg_head = _RECORD_HEAD.unpack_from, _MESSAGE_HEAD.unpack_from
         while pos < stop:
             op, length = head(buf, pos)
@@ -171,7 +177,7 @@ def _walk(data: bytes, on_record: Any, sink: dict[int, list[tuple[int, bytes]] |
                 compression = buf[at: at + clen].decode()
                 at += clen
                 rlen = struct.unpack_from("<Q", buf, at)[0]
-                inner = _decompress(compression, buf[at + 8: at + 8 + rlen], size)
+                inner = _decompress(compression, memoryview(buf)[at + 8: at + 8 + rlen], size)
                 messages(inner, 0, len(inner))
             elif op == _OP_FOOTER:
                 raise _Footer
@@ -199,11 +205,12 @@ class _Footer(Exception):
 
 
 def read_log(path: Path | str, *, topics_wanted: Iterable[str] | None = (),
-             sort_messages: bool = True) -> LogContents:
+             sort_messages: bool = True, digest: bool = False) -> LogContents:
     """Read a log. `topics_wanted`: topics whose payloads to keep (None keeps all, () none).
 
     `sort_messages=False` keeps each topic's payloads in file order (to detect timestamps that
-    go backwards); by default they are sorted by log time.
+    go backwards); by default they are sorted by log time. `digest=True` also hashes the bytes
+    read (sha256, in a thread alongside the parsing), so the file is read only once.
     Raises LogError naming the file if it is not an MCAP file at all; a torn end is not an error
     (see `LogContents.truncated`).
     """
@@ -218,10 +225,15 @@ def read_log(path: Path | str, *, topics_wanted: Iterable[str] | None = (),
     messages: dict[str, list[tuple[int, bytes]]] = {t: [] for t in wanted}
     truncated, reason = True, "no footer"
     try:
-        data = path.read_bytes()
+        with open(path, "rb") as stream:
+            size = os.fstat(stream.fileno()).st_size
+            # Mapped, not read: the file's pages are not heap memory, so reading log after log
+            # does not fragment the heap (a log can be tens of MB).
+            data: bytes | mmap.mmap = (mmap.mmap(stream.fileno(), 0, access=mmap.ACCESS_READ)
+                                       if size >= len(MCAP_MAGIC) else stream.read())
     except OSError as err:
         raise LogError(f"{path}: cannot open ({err.strerror})") from err
-    if not data.startswith(MCAP_MAGIC):
+    if data[: len(MCAP_MAGIC)] != MCAP_MAGIC:
         raise LogError(f"{path}: not an MCAP file")
     sink: dict[int, list[tuple[int, bytes]] | None] = {}
     """channel id -> the payload list its messages go to (None: not kept)."""
@@ -242,10 +254,20 @@ def read_log(path: Path | str, *, topics_wanted: Iterable[str] | None = (),
             att = Attachment.read(ReadDataStream(BytesIO(buf[body:end])))
             attachments[att.name] = bytes(att.data)
 
+    hasher = None
+    if digest:  # hashlib releases the GIL on large buffers: hash while the records are parsed
+        hasher = ThreadPoolExecutor(max_workers=1)
+        hashed = hasher.submit(lambda: hashlib.sha256(data).hexdigest())
     try:
         truncated, reason = _walk(data, on_record, sink, counts)
     except Exception as err:  # noqa: BLE001  a torn record ends the readable part
         truncated, reason = True, f"{type(err).__name__} after the last complete record"
+    finally:
+        if hasher is not None:
+            hasher.shutdown(wait=True)
+    sha256 = hashed.result() if hasher is not None else ""
+    if isinstance(data, mmap.mmap):
+        data.close()
     channels: dict[str, ChannelInfo] = {}
     for chan_id, ch in chan_by_id.items():
         schema = schemas.get(ch.schema_id)
@@ -266,7 +288,8 @@ def read_log(path: Path | str, *, topics_wanted: Iterable[str] | None = (),
         for msgs in messages.values():
             msgs.sort(key=lambda m: m[0])
     return LogContents(path=path, channels=channels, metadata=metadata, attachments=attachments,
-                       truncated=truncated, truncation_reason=reason, messages=messages)
+                       truncated=truncated, truncation_reason=reason, messages=messages,
+                       sha256=sha256)
 
 
 # --- CDR decoders --------------------------------------------------------------------------------
