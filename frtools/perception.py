@@ -67,15 +67,19 @@ class LoadedPerception:
         return np.asarray(r11, np.float32), np.asarray(r90, np.float32)
 
 
-def load_perception(path: Path | str, *, batch_size: int = DEFAULT_BATCH) -> LoadedPerception:
+def load_perception(path: Path | str, *, batch_size: int = DEFAULT_BATCH,
+                    threads: int = 0) -> LoadedPerception:
     """Load a perception best.pt / last.pt (torch) or best.onnx (onnxruntime) for inference.
+
+    `threads`: onnxruntime's intra-op threads (0 = its default, all cores); torch uses the
+    process's torch.get_num_threads().
 
     ModelError naming the file when it is missing, is not a perception model, or was written
     under another schema version.
     """
     path = Path(path)
     if path.suffix == ".onnx":
-        return _load_onnx(path, batch_size=batch_size)
+        return _load_onnx(path, batch_size=batch_size, threads=threads)
     from frtools.train.perception_checkpoint import (MetresOutput, model_from_checkpoint,
                                                      read_checkpoint)
 
@@ -88,7 +92,7 @@ def load_perception(path: Path | str, *, batch_size: int = DEFAULT_BATCH) -> Loa
                                       "metrics": data.get("metrics", {})})
 
 
-def _load_onnx(path: Path, *, batch_size: int) -> LoadedPerception:
+def _load_onnx(path: Path, *, batch_size: int, threads: int) -> LoadedPerception:
     import onnxruntime as ort
 
     from frtools.train.perception_checkpoint import FORMAT, INPUT_NAMES
@@ -96,7 +100,10 @@ def _load_onnx(path: Path, *, batch_size: int) -> LoadedPerception:
     if not path.is_file():
         raise ModelError(f"{path}: ONNX model not found")
     try:
-        session = ort.InferenceSession(str(path), providers=["CPUExecutionProvider"])
+        options = ort.SessionOptions()
+        options.intra_op_num_threads = threads
+        session = ort.InferenceSession(str(path), sess_options=options,
+                                       providers=["CPUExecutionProvider"])
     except Exception as err:  # onnxruntime raises its own untyped errors
         raise ModelError(f"{path}: not a loadable ONNX model ({err})") from err
     meta = session.get_modelmeta().custom_metadata_map
