@@ -137,7 +137,6 @@ def plot_completion_speed(path: Path, *, methods: Sequence[str], labels: Sequenc
         marker = "D" if m.endswith("futureray") else "^"
         ax.scatter(x[i], y[i], s=70, marker=marker, color=colour if not privileged[i] else "none",
                    edgecolors=colour, linewidths=1.5, zorder=3, label=lab)
-        ax.annotate(lab, (x[i], y[i]), textcoords="offset points", xytext=(6, 4), fontsize=8)
     if len(front) > 1:
         ax.plot(x[front], y[front], ls="--", color="0.3", lw=1, zorder=2, label="Pareto frontier")
     ax.set_xlabel("mean path speed (m/s)")
@@ -145,8 +144,8 @@ def plot_completion_speed(path: Path, *, methods: Sequence[str], labels: Sequenc
     lo, hi = np.nanmin(y) if len(y) else 0.0, np.nanmax(y) if len(y) else 100.0
     ax.set_ylim(max(-5.0, lo - 10.0), min(105.0, hi + 10.0))
     ax.grid(alpha=0.3)
-    ax.legend(fontsize=7, loc="lower left")
-    ax.set_title("Completion vs mean path speed", fontsize=10)
+    ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.02, 1.0), frameon=False)
+    ax.set_title("Completion vs mean path speed (hollow: privileged)", fontsize=10)
     _save(fig, path)
     return {"points": [(lab, float(x[i]), float(y[i])) for i, lab in enumerate(labels)],
             "frontier": [labels[i] for i in front]}
@@ -167,7 +166,8 @@ def plot_trajectories(path: Path, *, scenes: Sequence[Mapping[str, Any]],
     n = len(scenes)
     cols = min(4, max(n, 1))
     rows = max(1, math.ceil(n / cols))
-    fig, axes = plt.subplots(rows, cols, figsize=(3.6 * cols, 3.3 * rows), squeeze=False)
+    fig, axes = plt.subplots(rows, cols, figsize=(3.6 * cols, 4.0 * rows), squeeze=False)
+    fig.subplots_adjust(hspace=0.55, wspace=0.25)  # room for the outcome lines under panels
     data: dict[str, Any] = {"scenes": {}}
     for ax in axes.flat[n:]:
         ax.axis("off")
@@ -209,11 +209,11 @@ def plot_trajectories(path: Path, *, scenes: Sequence[Mapping[str, Any]],
         ax.set_aspect("equal", adjustable="datalim")
         ax.set_title(panel["scene_id"], fontsize=9)
         ax.tick_params(labelsize=7)
-        notes = [f"{labels.get(m, m)[:12]}: {runs[m]['outcome']} {float(runs[m]['t_end']):.1f}s"
-                 f" d={float(runs[m]['clearance_m']):.2f}" for m in methods if m in runs]
-        ax.text(0.01, 0.01, "\n".join(notes), transform=ax.transAxes, fontsize=5.5,
-                va="bottom", family="monospace",
-                bbox={"facecolor": "white", "alpha": 0.7, "lw": 0})
+        notes = [f"{labels.get(m, m)[:14]:<14} {runs[m]['outcome']:<9} "
+                 f"{float(runs[m]['t_end']):4.1f} s  d={float(runs[m]['clearance_m']):+.2f} m"
+                 for m in methods if m in runs]
+        ax.text(0.0, -0.08, "\n".join(notes), transform=ax.transAxes, fontsize=6,
+                va="top", family="monospace")
         data["scenes"][panel["scene_id"]] = {"runs": panel_runs, "obstacle_paths": paths}
     handles, names = axes.flat[0].get_legend_handles_labels()
     if handles:
