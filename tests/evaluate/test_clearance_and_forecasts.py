@@ -11,7 +11,12 @@ import pytest
 from frtools import constants as C
 from frtools.evaluate.anchors import load_anchors
 from frtools.evaluate.episodes import load_episode
-from frtools.evaluate.forecast_replay import auroc, forecast_metrics, replay_forecasts
+from frtools.evaluate.forecast_replay import (
+    auroc,
+    forecast_metrics,
+    replay_forecasts,
+    run_forecaster,
+)
 from frtools.evaluate.outcomes import episode_metrics
 from frtools.planner.forecasters import make_forecaster
 
@@ -94,3 +99,26 @@ def test_forecast_metric_definitions() -> None:
     assert (m["risk_sensitivity"], m["risk_specificity"], m["risk_auroc"]) == (1.0, 1.0, 1.0)
     assert auroc(np.array([0.1, 0.1, 0.2]), np.array([False, True, True])) == pytest.approx(0.75)
     assert np.isnan(auroc(np.array([0.1]), np.array([True])))
+
+
+def test_planner_replay_lead_times_on_a_crossing(tmp_path: Path, logs: Any) -> None:
+    from frtools.evaluate.planner_replay import PlannerReplay, actual_proximity
+
+    # Standing at (2.2, 0): the cylinder crosses x = 3 at 1 m/s, in the forward corridor
+    # (|y| <= 0.47 + 0.3 m) for about 1.5 s around t = 3 s.
+    anchors = load_anchors(_static_robot_log(tmp_path, logs, at=(2.2, 0.0)))
+    actual = actual_proximity(anchors.geometry_now)
+    assert actual.any() and not actual.all()
+    replay = PlannerReplay()
+    for name in ("persistence", "oracle"):
+        fc = make_forecaster(name)
+        ranges, risk = run_forecaster(fc, anchors)
+        dec = replay.add(fc, anchors, ranges, risk, goal=(8.0, 0.0))
+        np.testing.assert_array_equal(dec.actual, actual)
+    summary = replay.summary()
+    p, o = summary["persistence"]["all"], summary["oracle"]["all"]
+    assert p["events"] == o["events"] == 1
+    # Persistence sees proximity only once it is there; the oracle's forecast warns earlier.
+    assert p["mean_lead_s"] == pytest.approx(0.0)
+    assert o["mean_lead_s"] >= 0.1
+    assert summary["oracle"]["dynamic"]["events"] == 1
