@@ -31,9 +31,12 @@ GOAL_SLOWDOWN_M = 1.0
 """Forward speed is capped at (distance to goal) / this, so the robot does not overshoot."""
 PERTURB_EVERY_S = 0.5
 """A new random command offset every this many seconds ..."""
-PERTURB_SIGMA = np.array([0.12, 0.12, 0.25])
+PERTURB_SIGMA = np.array([0.08, 0.08, 0.2])
 """... with these standard deviations (vx m/s, vy m/s, wz rad/s) ..."""
 PERTURB_SMOOTHING = 0.2
+COMMAND_ACCEL = np.array([1.5, 1.5, 4.0])
+"""The command changes by at most this per second (vx, vy m/s^2, wz rad/s^2): legged
+locomotion falls on step commands near its speed limit."""
 """... approached by this fraction per 20 Hz tick (a smooth, not stepped, perturbation)."""
 CORRIDOR_HALF_M = C.R_ROBOT + 0.1
 """Half width of the corridor checked along a translation heading: footprint plus a margin."""
@@ -60,6 +63,7 @@ class GoalSeek:
         self._offset = np.zeros(3)
         self._target = np.zeros(3)
         self._next_draw_s = 0.0
+        self._last = np.zeros(3)
 
     def reset(self, *, scene: Scene, seed: int) -> None:
         """Draw the episode's cruise speed and start the perturbation stream from `seed`."""
@@ -69,6 +73,7 @@ class GoalSeek:
         self._offset[:] = 0.0
         self._target[:] = 0.0
         self._next_draw_s = 0.0
+        self._last = np.zeros(3)
 
     def act(self, obs: Observation, privileged: Privileged | None = None) -> ControlOutput:
         """The command for the next 0.05 s (body frame, within VX_MAX / VY_MAX / WZ_MAX)."""
@@ -105,7 +110,9 @@ class GoalSeek:
 
         cmd = np.array([vx, vy, wz]) + self._offset
         cmd = np.clip(cmd, (-BACK_OFF_MPS, -C.VY_MAX, -WZ_MAX), (C.VX_MAX, C.VY_MAX, WZ_MAX))
-        return ControlOutput(command=cmd)
+        step = COMMAND_ACCEL * C.DT
+        self._last = self._last + np.clip(cmd - self._last, -step, step)
+        return ControlOutput(command=self._last.copy())
 
 
 def corridor_free(ranges: np.ndarray) -> np.ndarray:

@@ -64,6 +64,13 @@ class World:
 
     def __post_init__(self) -> None:
         self.monitor = ContactMonitor(self)
+        arrays = self.scene.arrays
+        moving = (arrays.seg[:, :, 1] > 0).any(axis=1) if arrays.seg.shape[1] else \
+            np.zeros(len(self.mocap_ids), dtype=bool)
+        # Only obstacles with a trajectory are moved after each substep; the rest stay put.
+        self._movers = self.mocap_ids[moving]
+        self._seg = arrays.seg[moving]
+        self._p0 = arrays.p0[moving]
 
     @property
     def t_ns(self) -> int:
@@ -71,16 +78,20 @@ class World:
         return self.substep * self.timestep_ns
 
     def move_obstacles(self, t_s: float) -> None:
-        """Put the obstacles where their trajectories are at t_s."""
-        if len(self.mocap_ids):
-            pos = self.scene.arrays.positions(t_s)[0]
-            self.data.mocap_pos[self.mocap_ids, 0] = pos[:, 0]
-            self.data.mocap_pos[self.mocap_ids, 1] = pos[:, 1]
+        """Put the moving obstacles where their trajectories are at t_s."""
+        if len(self._movers):
+            seg = self._seg
+            dt = np.clip(t_s - seg[:, :, 0], 0.0, seg[:, :, 1])  # (Mm, S)
+            self.data.mocap_pos[self._movers, 0] = self._p0[:, 0] + (dt * seg[:, :, 2]).sum(1)
+            self.data.mocap_pos[self._movers, 1] = self._p0[:, 1] + (dt * seg[:, :, 3]).sum(1)
 
     def reset(self) -> None:
         """Robot at the scene's start, obstacles at t = 0, time zero."""
         mujoco.mj_resetData(self.model, self.data)
         self.substep = 0
+        arrays = self.scene.arrays
+        if len(self.mocap_ids):
+            self.data.mocap_pos[self.mocap_ids, :2] = arrays.positions(0.0)[0]
         self.move_obstacles(0.0)
         x, y, yaw = self.scene.start
         self.robot.reset(self.model, self.data, x=x, y=y, yaw=yaw)

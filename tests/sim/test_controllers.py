@@ -23,7 +23,9 @@ def test_open_field_drives_at_cruise_toward_the_goal() -> None:
     ctrl.reset(scene=make_scene("demo", "train", 0), seed=1)
     cmds = np.array([ctrl.act(_obs(k * C.DT, np.full(C.J, C.R_MAX))).command
                      for k in range(40)])
-    assert (cmds[:, 0] > 1.2).all() and (cmds[:, 0] <= C.VX_MAX).all()
+    # Ramped up at the controller's acceleration limit, then at about cruise speed.
+    assert np.diff(cmds[:, 0]).max() <= 1.5 * C.DT + 1e-12
+    assert (cmds[20:, 0] > 1.2).all() and (cmds[:, 0] <= C.VX_MAX).all()
     assert np.abs(cmds[:, 1]).max() <= C.VY_MAX
 
 
@@ -34,7 +36,7 @@ def test_a_close_obstacle_ahead_makes_it_sidestep_to_the_open_side() -> None:
     assert free[C.CENTER].max() < 1.1 and free[0] == C.R_MAX
     ctrl = GoalSeek()
     ctrl.reset(scene=make_scene("demo", "train", 0), seed=1)
-    cmd = ctrl.act(_obs(0.0, ranges)).command
+    cmd = [ctrl.act(_obs(k * C.DT, ranges)).command for k in range(10)][-1]
     assert cmd[1] < -0.2  # to the right (negative y), where the field is open
 
 
