@@ -131,7 +131,7 @@ def frtools_reader_floor(paths: list[Path], *, perception: bool) -> int:
     return count
 
 
-# --- Measurements ----------------------------------------------------------------------------------
+# --- Measurements --------------------------------------------------------------------------------
 def _build(folder: Path, out: Path, *, perception: bool, workers: int = 1) -> int:
     from frtools.dataset.build import BuildOptions, build_dataset
 
@@ -164,7 +164,7 @@ def _peak_rss_mb() -> float:
 def _child(args: argparse.Namespace) -> None:
     """Subprocess mode: one build (or the bare minimum) over the first N logs; print maxrss."""
     folder = Path(args.child_folder)
-    from frtools.dataset import build  # noqa: F401  (imports before the baseline reading)
+    import frtools.dataset.build  # noqa: F401  (count the imports before the baseline)
 
     before = _peak_rss_mb()
     if args.child_bare:

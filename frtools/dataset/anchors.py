@@ -61,7 +61,8 @@ def range_faults(ranges: NDArray[np.floating]) -> NDArray[np.int8]:
 def finite_faults(values: NDArray[np.floating]) -> NDArray[np.int8]:
     """Per-row fault code of (N, ...) values that only need to be finite (odometry)."""
     v = np.asarray(values).reshape(len(values), -1)
-    return np.where(np.isfinite(v).all(axis=1), OK, NONFINITE).astype(np.int8)  # type: ignore[no-any-return]
+    code = np.where(np.isfinite(v).all(axis=1), OK, NONFINITE)
+    return code.astype(np.int8)  # type: ignore[no-any-return]
 
 
 @dataclass(frozen=True)
@@ -142,7 +143,8 @@ def match(stream: Stream, targets_ns: NDArray[np.int64], *, tolerance_ns: int
 
 
 def interpolate(stream: Stream, targets_ns: NDArray[np.int64], *, tolerance_ns: int,
-                angle_columns: tuple[int, ...] = ()) -> tuple[NDArray[np.float64], NDArray[np.int8]]:
+                angle_columns: tuple[int, ...] = ()
+                ) -> tuple[NDArray[np.float64], NDArray[np.int8]]:
     """Values of a (M, D) stream at target times (N,): linear between the two messages around a
     target when both are within the tolerance, else the nearest one. Columns in
     `angle_columns` are interpolated along the shorter arc. Returns ((N, D), reason (N,)) with
@@ -178,7 +180,8 @@ def first_reason(reasons: NDArray[np.int8]) -> NDArray[np.int8]:
     """(N, M) per-target reasons -> (N,) the highest-precedence (lowest non-zero) code, or OK."""
     r = np.where(reasons == OK, np.iinfo(np.int8).max, reasons)
     worst = r.min(axis=-1) if r.shape[-1] else np.full(r.shape[:-1], np.iinfo(np.int8).max)
-    return np.where(worst == np.iinfo(np.int8).max, OK, worst).astype(np.int8)  # type: ignore[no-any-return]
+    code = np.where(worst == np.iinfo(np.int8).max, OK, worst)
+    return code.astype(np.int8)  # type: ignore[no-any-return]
 
 
 def offsets_ns(steps: NDArray[np.integer]) -> NDArray[np.int64]:

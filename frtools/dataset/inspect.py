@@ -118,7 +118,8 @@ def render_dataset_summary(summary: DatasetSummary) -> None:
     opts = m.options
     console.print(f"[bold]{summary.path}[/bold]  schema_version {m.schema_version}  "
                   f"frtools {m.frtools_version}  seed {opts.get('seed')}  samples/log "
-                  f"{opts.get('samples_per_log') or 'all'}  tolerance {opts.get('tolerance_ms')} ms")
+                  f"{opts.get('samples_per_log') or 'all'}  "
+                  f"tolerance {opts.get('tolerance_ms')} ms")
     counts = Table(title="samples")
     for col in ("split", "stratum", "logs", "scenes", "samples", "encounter", "trigger",
                 "perception frames"):

@@ -1,13 +1,14 @@
 """One log's anchors: history, context, labels and pose, and the perception frames.
 
 Every /frtools/ranges message is a candidate anchor at its log time t. Its history is the five
-observed fields at t-0.20 .. t, its context a_t comes from that history and /odom at t
+observed fields at t-0.20 .. t. Its context a_t comes from that history and /odom at t
 (interpolated between the two messages around t when both are within the tolerance: 50 Hz
-odometry puts every other 20 Hz frame 10 ms from either neighbour), and its labels are the 90-ray fields at t + k*DT, k = 1..10: from /frtools/ranges_gt
-when the log has it (geometry measured from the later pose, bearings relative to the later yaw,
-which is the paper's "later logged poses"; no re-projection), else from the later observed fields
-(robot logs). A candidate that fails any of these is skipped and counted as
-"<topic>:<reason>"; `candidates == len(rows) + sum(skipped)` always holds.
+odometry puts every other 20 Hz frame 10 ms from either neighbour). Its labels are the 90-ray
+fields at t + k*DT, k = 1..10: from /frtools/ranges_gt when the log has it (geometry measured from
+the later pose, bearings relative to the later yaw, which is the paper's "later logged poses";
+no re-projection), else from the later observed fields (robot logs). A candidate that fails any
+of these is skipped and counted as "<topic>:<reason>";
+`candidates == len(rows) + sum(skipped)` always holds.
 """
 
 from __future__ import annotations

@@ -464,7 +464,8 @@ def decode_odometry(payloads: list[tuple[int, bytes]]) -> tuple[NDArray[np.int64
         child_len = int(_U32.unpack_from(first, pos)[0])
         pose_at = _align(pos + 4 + child_len, 8)
         twist_at = pose_at + 8 * (7 + 36)
-        if twist_at + 48 <= rows.shape[1] and (rows[:, pos: pos + 4] == rows[0, pos: pos + 4]).all():
+        same_child = (rows[:, pos: pos + 4] == rows[0, pos: pos + 4]).all()
+        if twist_at + 48 <= rows.shape[1] and same_child:
             pose = _f_columns(rows, pose_at, 7, "<f8")  # x y z qx qy qz qw
             twist = _f_columns(rows, twist_at, 6, "<f8")  # vx vy vz wx wy wz
             qx, qy, qz, qw = pose[:, 3], pose[:, 4], pose[:, 5], pose[:, 6]

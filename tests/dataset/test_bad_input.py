@@ -162,7 +162,8 @@ def test_unknown_schema_version_is_refused(kit: Kit, logs_dir: Path, tmp_path: P
         kit.build(tmp_path / "ds", logs_dir, val_fraction=0.5)
     kit.write_log(logs_dir / "a__x.mcap", obs=kit.uniform(N, 3.0))
     manifest = kit.build(tmp_path / "ds", logs_dir, skip_bad=True)
-    assert len(manifest.skipped_logs) == 1 and "schema_version 99" in manifest.skipped_logs[0].reason
+    assert len(manifest.skipped_logs) == 1
+    assert "schema_version 99" in manifest.skipped_logs[0].reason
 
 
 def test_dataset_of_another_schema_version_is_refused(kit: Kit, logs_dir: Path,

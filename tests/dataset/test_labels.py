@@ -44,7 +44,8 @@ def test_wall_approaching_at_1_mps(kit: Kit, logs_dir: Path, tmp_path: Path) -> 
     np.testing.assert_allclose(rows["history"][:, 0, 0], r_now + 0.20, atol=2e-6)
 
 
-def test_flat_wall_time_to_contact_is_distance_over_speed(kit: Kit, logs_dir: Path, tmp_path: Path) -> None:
+def test_flat_wall_time_to_contact_is_distance_over_speed(kit: Kit, logs_dir: Path,
+                                                        tmp_path: Path) -> None:
     # A flat wall normal to the heading at d(t) = 3 m - 1 m/s * t reads d / cos(phi) on every
     # bearing; each ray's range over its closing rate is d / 1 m/s.
     n = 40
@@ -61,7 +62,8 @@ def test_flat_wall_time_to_contact_is_distance_over_speed(kit: Kit, logs_dir: Pa
                                atol=2e-6)
 
 
-def test_turning_in_place_shifts_future_by_the_yaw_change(kit: Kit, logs_dir: Path, tmp_path: Path) -> None:
+def test_turning_in_place_shifts_future_by_the_yaw_change(kit: Kit, logs_dir: Path,
+                                                        tmp_path: Path) -> None:
     # The robot turns at 1 deg per frame (20 deg/s) in a world whose range depends on direction:
     # the later fields are the current one shifted by k bearings (bearings follow the later yaw).
     n = 60

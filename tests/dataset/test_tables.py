@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import hashlib
 import json
 from pathlib import Path
 
@@ -127,7 +128,9 @@ def test_train_and_val_folders_must_not_share_a_scene(kit: Kit, tmp_path: Path) 
     manifest = kit.build(tmp_path / "ds", tmp_path / "runs/train", val=tmp_path / "runs/val")
     assert [(r.path, r.split) for r in manifest.logs] == [("train/s1__a.mcap", "train"),
                                                          ("val/s1__b.mcap", "val")]
-    assert len(manifest.logs[0].sha256) == 64
+    digest = hashlib.sha256((tmp_path / "runs/train/s1__a.mcap").read_bytes()).hexdigest()
+    assert manifest.logs[0].sha256 == digest
+    assert manifest.logs[0].size_bytes == (tmp_path / "runs/train/s1__a.mcap").stat().st_size
 
 
 def test_perception_table_pairs_depth_with_its_geometry(kit: Kit, logs_dir: Path,
@@ -150,6 +153,10 @@ def test_perception_table_pairs_depth_with_its_geometry(kit: Kit, logs_dir: Path
     assert robot.perception is not None and robot.perception.written == 0
     assert pl.read_parquet(tmp_path / "ds" / "perception/train/part-00000.parquet").schema[
         "depth"] == pl.Array(pl.Float32, C.CAM_HEIGHT * C.CAM_WIDTH)
+    drawn = kit.build(tmp_path / "drawn", logs_dir, perception=True, samples_per_log=5)
+    assert drawn.splits["train"].perception_frames == 5
+    t = read_perception(tmp_path / "drawn", "train").column("t_ns").to_numpy()
+    assert len(set(t.tolist())) == 5 and set(t.tolist()) <= set(table.column("t_ns").to_pylist())
 
 
 def test_failed_build_leaves_no_dataset(kit: Kit, logs_dir: Path, tmp_path: Path) -> None:
