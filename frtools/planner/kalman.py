@@ -149,7 +149,7 @@ def cast_segments(a: NDArray[np.float64], b: NDArray[np.float64],
     t = (ax * ey - ay * ex)[..., None, :] / safe
     u = (ax[..., None, :] * dy - ay[..., None, :] * dx) / safe
     hit = ok[..., None, :] & (t > 0.0) & (u >= 0.0) & (u <= 1.0)
-    rng = np.where(hit, t, C.R_MAX).min(axis=-1)
+    rng = np.where(hit, t, C.R_MAX).min(axis=-1, initial=C.R_MAX)
     return np.clip(rng, _MIN_RANGE, C.R_MAX)  # type: ignore[no-any-return]
 
 

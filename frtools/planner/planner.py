@@ -222,6 +222,8 @@ _NOMINAL = np.minimum(C.VX_MAX / _COS_H,
                                np.inf))
 """(M,) the largest speed along each heading within the 1.9 / 0.8 m/s component limits."""
 _SIDE = np.sign(C.BEARINGS_RAD)
+SIDE_TIE = 0.1
+"""Side pressures closer than this count as equal when choosing a braking slide."""
 
 
 def decide(*, current: ArrayLike, forecast: ArrayLike, risk: float, risk_threshold: float,
@@ -306,12 +308,18 @@ def decide(*, current: ArrayLike, forecast: ArrayLike, risk: float, risk_thresho
     braking = current_proximity and not realigning
     target = np.array([vx_m[chosen], vy_m[chosen], 0.0])
     if braking:
-        # stop forward motion; slide toward the freer side unless both sides are close too,
-        # so a wall across the route is followed instead of stopping in front of it forever
+        # stop forward motion and slide sideways, so a wall across the route is followed
+        # instead of blocking forever: away from the side under more pressure; when both are
+        # alike (a wall square ahead), on in the direction of the slide under way, else toward
+        # the more open half of the field
         target[:2] = 0.0
-        free_side = 1.0 if left < right else -1.0
-        if min(left, right) < np.exp(-cfg.speed.current_proximity_m / u.side_scale_m):
-            target[1] = free_side * cfg.speed.brake_yield_mps
+        if abs(left - right) > SIDE_TIE:
+            side_sign = 1.0 if left < right else -1.0
+        elif abs(st.command[1]) > 1e-6:
+            side_sign = float(np.sign(st.command[1]))
+        else:
+            side_sign = 1.0 if cur[_SIDE > 0].mean() >= cur[_SIDE < 0].mean() else -1.0
+        target[1] = side_sign * cfg.speed.brake_yield_mps
     # yaw: toward the goal, blended with the chosen heading so the camera looks where the robot
     # goes (a sidestep at 45 deg would otherwise walk into the unseen half of its corridor)
     blend = 0.0 if realigning else cfg.yaw.heading_blend

@@ -127,6 +127,14 @@ def test_oracle_is_future_geometry_from_the_current_pose() -> None:
         oracle.forecast(h, ctx, cur)
 
 
+def test_kalman_of_an_empty_field_is_empty() -> None:
+    h = np.full((1, C.HISTORY, C.J), C.R_MAX, dtype=np.float32)
+    ctx = context_features(h, vx=1.0, vy=0.0, yaw=0.0)
+    out, risk = make_forecaster("kalman").forecast(h, ctx, h[:, -1])
+    np.testing.assert_array_equal(out, np.full((1, C.K, C.J), C.R_MAX, dtype=np.float32))
+    assert risk[0] < 1e-6
+
+
 def test_bad_shapes_name_the_expected_shapes() -> None:
     with pytest.raises(UsageError, match=r"history \(B, 5, 90\)"):
         make_forecaster("persistence").forecast(np.zeros((5, 90)), np.zeros(6), np.zeros(90))
