@@ -127,5 +127,5 @@ def count_parameters(model: nn.Module) -> int:
     return sum(p.numel() for p in model.parameters() if p.requires_grad)
 
 
-__all__ = ["EXPECTED_PARAMETERS", "RANGE_FLOOR", "SOFT_CLIP_BETA", "FutureRayPredictor", "PredictorConfig",
-           "count_parameters"]
+__all__ = ["EXPECTED_PARAMETERS", "RANGE_FLOOR", "SOFT_CLIP_BETA", "FutureRayPredictor",
+           "PredictorConfig", "count_parameters"]

@@ -93,7 +93,8 @@ def test_predictor_loss_terms_and_weights():
     terms = predictor_loss(pred, logit, target=target, trigger=trig, encounter=enc,
                            settings=LossSettings())
     v = {k: float(t.detach()) for k, t in terms.items()}
-    total = v["losses/ray"] + 0.5 * v["losses/clr"] + 0.5 * v["losses/trig"] + 0.25 * v["losses/risk"]
+    total = (v["losses/ray"] + 0.5 * v["losses/clr"] + 0.5 * v["losses/trig"]
+             + 0.25 * v["losses/risk"])
     assert v["losses/total"] == pytest.approx(total, rel=1e-6)
     assert v["losses/risk"] == pytest.approx(math.log(2.0), rel=1e-6)
     terms["losses/total"].backward()

@@ -1,0 +1,43 @@
+"""`frtools train` on the command line: help, a short run, errors as one line."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from frtools.cli import main
+
+
+def test_help_lists_the_options(capsys) -> None:
+    assert main(["train", "--help"]) == 0
+    text = capsys.readouterr().out
+    for option in ("--out", "--epochs", "--patience", "--batch-size", "--lr", "--device",
+                   "--seed", "--resume", "--model", "--config"):
+        assert option in text, option
+
+
+def test_a_short_run_prints_figures_beside_the_papers(tiny_dataset: Path, tmp_path: Path,
+                                                      capsys) -> None:
+    out = tmp_path / "cli"
+    code = main(["train", str(tiny_dataset), "--out", str(out), "--epochs", "1",
+                 "--batch-size", "32", "--device", "cpu", "--seed", "1",
+                 "--config", "pipelines/train.toml"])
+    printed = capsys.readouterr().out
+    assert code == 0, printed
+    assert (out / "best.onnx").is_file() and (out / "last.pt").is_file()
+    assert "0.225 m" in printed and "92.9%" in printed and "98.8%" in printed
+    assert "MAE, center minimum" in printed
+
+
+def test_bad_dataset_is_one_line_on_stderr(tmp_path: Path, capsys) -> None:
+    code = main(["train", str(tmp_path / "nope"), "--out", str(tmp_path / "out")])
+    err = capsys.readouterr().err.strip()
+    assert code != 0
+    assert len(err.splitlines()) == 1 and "dataset.json" in err
+
+
+def test_unknown_model_and_bad_values_are_usage_errors(tiny_dataset: Path, tmp_path: Path,
+                                                       capsys) -> None:
+    assert main(["train", str(tiny_dataset), "--out", str(tmp_path), "--model", "x"]) == 2
+    assert "--model 'x'" in capsys.readouterr().err
+    assert main(["train", str(tiny_dataset), "--out", str(tmp_path), "--lr", "-1"]) == 2
+    assert "'lr'" in capsys.readouterr().err
