@@ -1,0 +1,41 @@
+"""`frtools train --model perception DATASET --out DIR` end to end (one short epoch)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+from frtools.cli import main
+from frtools.perception import load_perception
+from frtools.train.perception_data import read_perception_frames
+
+PIPELINE = Path(__file__).resolve().parents[2] / "pipelines" / "perception.toml"
+
+
+def test_train_command_with_model_perception(dataset_writer, tmp_path: Path, capsys) -> None:  # type: ignore[no-untyped-def]
+    dataset = dataset_writer(tmp_path / "ds", n_train=8, n_val=4, seed=5)
+    out = tmp_path / "perception-demo"
+    code = main(["train", "--model", "perception", str(dataset), "--out", str(out),
+                 "--epochs", "1", "--batch-size", "8", "--device", "cpu", "--seed", "2",
+                 "--config", str(PIPELINE)])
+    assert code == 0
+    printed = capsys.readouterr().out
+    summary = json.loads(printed[printed.index("{\n"):])  # the summary follows the progress
+    assert summary["best_epoch"] == 0 and summary["train_frames"] == 8
+    config = json.loads((out / "config.json").read_text())
+    assert (config["lr"], config["batch_size"], config["epochs"], config["seed"]) == (
+        1e-3, 8, 1, 2)
+    assert config["augment"]["flip"] is True
+    lines = (out / "metrics.jsonl").read_text().splitlines()
+    assert len(lines) == 1 and "val/mae90_m" in json.loads(lines[0])
+    depth = read_perception_frames(dataset, "val").depth
+    r11, r90 = load_perception(out / "best.onnx").predict(depth)
+    assert r11.shape == (4, 11) and r90.shape == (4, 90)
+
+
+def test_train_command_names_a_dataset_without_perception_frames(tmp_path: Path, capsys) -> None:  # type: ignore[no-untyped-def]
+    code = main(["train", "--model", "perception", str(tmp_path / "none"), "--out",
+                 str(tmp_path / "m"), "--device", "cpu"])
+    assert code != 0
+    err = capsys.readouterr().err
+    assert "frtools: error:" in err and "none" in err and "dataset.json" in err
