@@ -159,7 +159,7 @@ def main() -> None:
                                   for k, v in latency.items()}
     out["targets"] = TARGETS
     out["meets"] = {
-        "decisions_per_s": out["decisions_per_s"] >= TARGETS["decisions_per_s"],  # type: ignore[operator]
+        "decisions_per_s": 1.0 / per_decision >= TARGETS["decisions_per_s"],
         "futureray_ms": min(latency["futureray_torch"], latency["futureray_onnx"]) * 1e3
         < TARGETS["futureray_ms"],
     }

@@ -98,7 +98,8 @@ def window_minimum(fields_m: ArrayLike, *, window_half_deg: float) -> NDArray[np
 def predicted_proximity(clearance_m: ArrayLike) -> NDArray[np.bool_]:
     """Clearance <= 0.58 m in at least 2 of the first 3 steps. (..., K) -> (...) bool."""
     early = np.asarray(clearance_m)[..., :EARLY_STEPS]
-    return (early <= C.PROXIMITY_CLEARANCE).sum(axis=-1) >= EARLY_HITS  # type: ignore[no-any-return]
+    hits = (early <= C.PROXIMITY_CLEARANCE).sum(axis=-1)
+    return hits >= EARLY_HITS  # type: ignore[no-any-return]
 
 
 def lower_quartile(values: ArrayLike) -> NDArray[np.float64]:
@@ -112,7 +113,8 @@ def lower_quartile(values: ArrayLike) -> NDArray[np.float64]:
 
 def discounted_proximity(c_m: ArrayLike) -> NDArray[np.float64]:
     """O_m = sum_k alpha_k exp(-c_mk / 0.75). c_m: (..., K) -> (...)."""
-    return np.exp(-np.asarray(c_m, dtype=np.float64) / O_RANGE_SCALE_M) @ ALPHA  # type: ignore[no-any-return]
+    near = np.exp(-np.asarray(c_m, dtype=np.float64) / O_RANGE_SCALE_M)
+    return near @ ALPHA  # type: ignore[no-any-return]
 
 
 def clearance_trend(c_m: ArrayLike) -> NDArray[np.float64]:
@@ -137,7 +139,8 @@ def rate_limit(target: ArrayLike, previous: ArrayLike, *,
     hi = prev + np.array([rl.ax_accel, rl.ay, rl.ayaw]) * C.DT
     out = np.clip(tgt, lo, hi)
     wz = config.yaw.wz_max_rps
-    return np.clip(out, [0.0, -C.VY_MAX, -wz], [C.VX_MAX, C.VY_MAX, wz])  # type: ignore[no-any-return]
+    lo_lim, hi_lim = [0.0, -C.VY_MAX, -wz], [C.VX_MAX, C.VY_MAX, wz]
+    return np.clip(out, lo_lim, hi_lim)  # type: ignore[no-any-return]
 
 
 def goal_in_body(pose: ArrayLike, goal: ArrayLike) -> NDArray[np.float64]:
