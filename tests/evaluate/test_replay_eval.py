@@ -135,3 +135,33 @@ def test_cli_bad_input_messages(tmp_path: Path, logs: Any,
     err = capsys.readouterr().err
     assert "none of the 1 logs could be evaluated" in err and "frtools.outcome" in err
     assert not (tmp_path / "r").exists()
+
+
+def test_futureray_from_a_checkpoint_uses_the_models_threshold(tmp_path: Path,
+                                                               logs: Any) -> None:
+    import torch
+
+    from frtools import constants as C
+    from frtools.models.predictor import FutureRayPredictor, PredictorConfig
+    from frtools.train.checkpoint import FORMAT, save_checkpoint
+
+    torch.manual_seed(0)
+    config = PredictorConfig()
+    model = FutureRayPredictor(config)
+    ckpt = save_checkpoint(tmp_path / "best.pt", {
+        "format": FORMAT, "schema_version": C.SCHEMA_VERSION, "model": model.state_dict(),
+        "model_config": config.to_dict(), "config": {}, "risk_threshold": 0.37})
+    bench = _bench(tmp_path, logs)
+    result = run_replay_eval(ReplayEvalConfig(
+        inputs=(bench,), out=tmp_path / "r", model=ckpt,
+        forecasters=("persistence", "futureray"), reference="kalman", bootstrap=500))
+    assert result.forecasts is not None
+    fr = result.forecasts.metrics["futureray"]["all"]
+    assert fr["risk_threshold"] == pytest.approx(0.37)
+    assert fr["n"] == result.forecasts.metrics["persistence"]["all"]["n"] > 0
+    # Without --model, futureray is left out of the replays with a note, not an error.
+    result = run_replay_eval(ReplayEvalConfig(
+        inputs=(bench,), out=tmp_path / "r2", forecasters=("futureray",),
+        reference="kalman", bootstrap=500))
+    assert result.forecasters == () and result.forecasts is None
+    assert any("no --model" in n for n in result.notes)
