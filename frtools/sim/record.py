@@ -60,7 +60,8 @@ class _Template:
     An optional trailing array (scan ranges, image pixels) is patched in place.
     """
 
-    def __init__(self, msg: Any, *, slots: int = 0, tail: tuple[str, int] | None = None) -> None:
+    def __init__(self, msg: Any, *, slots: int = 0, tail: tuple[str, int] | None = None,
+                 stamped: bool = True) -> None:
         data = bytes(typestore().serialize_cdr(msg, msg.__msgtype__))
         self.typename = msg.__msgtype__
         self.base = data
@@ -69,9 +70,9 @@ class _Template:
         while pos >= 0:
             stamps.append(pos)
             pos = data.find(stamp, pos + 1)
-        if not stamps or any(p % 4 for p in stamps):
+        if (stamped and not stamps) or any(p % 4 for p in stamps):
             raise LogError(f"template {self.typename}: header stamp not found")
-        self._stamp_idx = np.array(stamps) // 4
+        self._stamp_idx = np.array(stamps, dtype=np.intp) // 4
         f8 = []
         for k in range(slots):
             p = data.find(struct.pack("<d", _sentinel(k)))
@@ -128,7 +129,9 @@ class LogSink:
         states = scene.obstacle_states(0.0)
         for k, state in enumerate(states):
             state["x"], state["y"] = _sentinel(2 * k), _sentinel(2 * k + 1)
-        self._markers = _Template(M.marker_array(_STAMP_NS, states), slots=2 * len(states))
+        # A MarkerArray has no header of its own: an empty one (no obstacles) has no stamp.
+        self._markers = _Template(M.marker_array(_STAMP_NS, states), slots=2 * len(states),
+                                  stamped=bool(states))
         self._write = log.write_raw
 
     # --- EpisodeSink --------------------------------------------------------------------------
@@ -158,9 +161,8 @@ class LogSink:
           self._scan11.render(t, tail=frame.ranges11_gt.astype(np.float32)), t)
         cmd = frame.output.command
         w(T.CMD_VEL, self._cmd.typename, self._cmd.render(t, cmd), t)
-        if self.scene.obstacles:
-            pos = self.scene.arrays.positions(t * 1e-9)[0]
-            w(T.OBSTACLES, self._markers.typename, self._markers.render(t, pos.reshape(-1)), t)
+        pos = self.scene.arrays.positions(t * 1e-9)[0]
+        w(T.OBSTACLES, self._markers.typename, self._markers.render(t, pos.reshape(-1)), t)
         fc = frame.output.forecast
         if fc is not None:
             self.log.write(T.FORECAST, M.range_forecast(t, forecaster=fc.forecaster,

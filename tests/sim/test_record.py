@@ -122,3 +122,50 @@ def test_logs_are_identical_whatever_the_worker_count(tmp_path) -> None:
     assert len(_digest(tmp_path / "one")) == 2
     assert [r.outcome for r in one.records] == [r.outcome for r in two.records]
     assert not list((tmp_path / "one").glob("*.partial"))
+
+
+class _ForecastingController:
+    """Emits a forecast and a planner decision at every tick, as the planner does."""
+
+    name = "planner"
+    forecaster = "persistence"
+    privileged = False
+    model_checksum = "sha256:abc"
+
+    def reset(self, *, scene, seed) -> None:
+        pass
+
+    def act(self, obs, privileged=None):
+        from frtools.sim.control import ControlOutput, DecisionRecord, ForecastRecord
+
+        current = obs.history[-1]
+        forecast = ForecastRecord(forecaster="persistence",
+                                  ranges=np.tile(current, (C.K, 1)), risk=0.25, used=True)
+        m = 11
+        decision = DecisionRecord(fields=dict(
+            headings_rad=np.linspace(-0.5, 0.5, m), clearance_m=np.ones((m, C.K)),
+            speed_bound_mps=np.ones(m), utility=np.zeros(m), proximity=np.zeros(m, bool),
+            current_proximity=False, chosen=5, braking=False, realigning=False, vx=0.5, vy=0.0,
+            wz=0.0))
+        return ControlOutput(command=np.array([0.5, 0.0, 0.0]), forecast=forecast,
+                             decision=decision)
+
+
+def test_forecast_and_planner_topics_are_logged_when_the_controller_has_them(tmp_path) -> None:
+    from frtools.logs.inspect import inspect_log
+    from frtools.logs.reader import decode
+
+    scene = make_scene("demo", "val", 0)
+    path = record_scene(scene=scene, robot="base", controller=_ForecastingController(),
+                        out_dir=tmp_path, seed=0)
+    assert path.name == "demo-val-0000__planner-persistence.mcap"
+    log = read_log(path, topics_wanted=[T.FORECAST, T.PLANNER, T.RANGES])
+    assert log.run_meta()["model_checksum"] == "sha256:abc"
+    forecasts = log.require(T.FORECAST, "frtools_msgs/msg/RangeForecast")
+    assert len(forecasts) == len(log.messages[T.RANGES])
+    first = decode(forecasts[0][1], "frtools_msgs/msg/RangeForecast")
+    _, observed = decode_scans(log.messages[T.RANGES][:1])
+    np.testing.assert_array_equal(np.asarray(first.ranges).reshape(C.K, C.J)[3], observed[0])
+    decision = decode(log.require(T.PLANNER)[0][1], "frtools_msgs/msg/PlannerDecision")
+    assert decision.chosen == 5 and len(decision.clearance) == 11 * C.K
+    assert inspect_log(path).problems == []

@@ -104,3 +104,62 @@ def test_frames_are_exactly_20_hz_and_the_controller_sees_a_history(hand_scene,
 def test_unknown_robot_is_a_usage_error() -> None:
     with pytest.raises(UsageError, match="unknown robot 'tank' \\(known: go2, base\\)"):
         make_robot("tank")
+
+
+class _TumblingRobot:
+    """A free box that drops onto the ground: its base touching the ground is a fall."""
+
+    name = "tumbler"
+    camera_height_m = 0.5
+    camera_forward_m = 0.1
+
+    def attach(self, spec) -> None:
+        import mujoco
+
+        body = spec.worldbody.add_body(name="base_link", pos=[0, 0, 0.6])
+        body.add_freejoint()
+        body.add_geom(type=mujoco.mjtGeom.mjGEOM_BOX, size=[0.3, 0.2, 0.1], group=3, mass=10)
+
+    def bind(self, model, data) -> None:
+        self._root = model.body("base_link").id
+        self._geoms = frozenset(int(g) for g in np.flatnonzero(model.geom_bodyid == self._root))
+
+    def reset(self, model, data, *, x, y, yaw) -> None:
+        import mujoco
+
+        data.qpos[:3] = (x, y, 0.6)
+        mujoco.mj_forward(model, data)
+
+    def step(self, model, data, command, on_substep=None) -> None:
+        import mujoco
+
+        for _ in range(4):
+            mujoco.mj_step(model, data)
+            if on_substep is not None:
+                on_substep()
+
+    def pose(self, data):
+        return np.array([data.qpos[0], data.qpos[1], 0.0])
+
+    def body_velocity(self, data):
+        return np.zeros(3)
+
+    def robot_body_ids(self):
+        return frozenset({self._root})
+
+    def base_geom_ids(self):
+        return self._geoms
+
+
+def test_base_contact_with_the_ground_is_a_fall_and_ends_the_episode(tmp_path, hand_scene,
+                                                                     constant_command) -> None:
+    path = record_scene(scene=hand_scene(), robot=_TumblingRobot(),
+                        controller=constant_command(0.0), out_dir=tmp_path, seed=0)
+    log = read_log(path, topics_wanted=[T.CONTACT])
+    o = log.outcome()
+    assert o["fell"] is True and o["collided"] is False and o["timed_out"] is False
+    # Free fall of the box's underside from 0.5 m takes about 0.32 s.
+    assert 0.25 < o["first_fall_s"] < 0.4
+    assert o["t_end"] - o["first_fall_s"] <= 0.02 + 1e-9
+    event = decode(log.messages[T.CONTACT][0][1], "frtools_msgs/msg/ContactEvent")
+    assert (event.kind, event.robot_body, event.other_body) == ("base", "base_link", "world")
