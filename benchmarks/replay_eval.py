@@ -10,7 +10,8 @@ camera: the demo bench scenes under the planner with two forecasters). Then, on 
   planner replay's decisions per second.
 Ratios are to the bare floor measured in the same run.
 
-    .venv/bin/python benchmarks/replay_eval.py [--scenes 6] [--forecasters persistence,kalman,oracle]
+    .venv/bin/python benchmarks/replay_eval.py [--scenes 6] [--methods persistence,oracle]
+        [--forecasters persistence,kalman,oracle]
 """
 
 from __future__ import annotations

@@ -57,7 +57,8 @@ def anchors_from_contents(contents: LogContents, *, log_name: str | None = None)
     geometry_now = np.asarray(labels.values, dtype=np.float32)[now_idx] if len(labels) else \
         np.zeros((0, C.J), np.float32)
     t0 = episode_t0_ns(contents, outcome, run)
-    scene = contents.attachments.get(topics.SCENE_ATTACHMENT)
+    data = contents.attachments.get(topics.SCENE_ATTACHMENT)
+    scene = None if data is None else data.decode()
     return Anchors(
         log=log_name or contents.path.name, scene_id=str(run.get("scene_id", "")),
         stratum=str(run.get("stratum") or ("robot" if scene is None else "unknown")),
@@ -65,7 +66,7 @@ def anchors_from_contents(contents: LogContents, *, log_name: str | None = None)
         history=samples.history, context=samples.context, future=samples.future,
         history_poses=history_poses.reshape(len(samples), C.HISTORY, 3),
         geometry_now=geometry_now.reshape(len(samples), C.J),
-        goal=_goal(run, None if scene is None else scene.decode()), scene_json=None if scene is None else scene.decode(),
+        goal=_goal(run, scene), scene_json=scene,
     )
 
 

@@ -80,7 +80,7 @@ class Forecaster(Protocol):
         """(ranges (B, K, J) float32 metres, risk (B,) float32 in [0, 1])."""
 
 
-# --- metrics ---------------------------------------------------------------------------------------
+# --- metrics --------------------------------------------------------------------------------------
 def auroc(score: NDArray[np.floating], label: NDArray[np.bool_]) -> float:
     """Area under the ROC curve (Mann-Whitney, ties averaged); NaN with one class only."""
     score = np.asarray(score, dtype=np.float64)
@@ -179,7 +179,7 @@ METRIC_TITLES = {
 }
 
 
-# --- replay ----------------------------------------------------------------------------------------
+# --- replay ---------------------------------------------------------------------------------------
 @dataclass(frozen=True)
 class ForecastReplay:
     """Forecast metrics per forecaster, over all anchors and per stratum and label source."""

@@ -131,7 +131,7 @@ def episode_metrics(episode: Episode) -> EpisodeMetrics:
     )
 
 
-# --- pairing ---------------------------------------------------------------------------------------
+# --- pairing --------------------------------------------------------------------------------------
 @dataclass(frozen=True)
 class PairedSet:
     """Episodes of every method on the scenes all of them ran, aligned by scene."""

@@ -53,7 +53,8 @@ def actual_proximity(geometry: NDArray[np.floating]) -> NDArray[np.bool_]:
     """(B, J) logged fields -> (B,) forward-heading corridor clearance <= PROXIMITY_CLEARANCE."""
     from frtools.planner.planner import FORWARD, corridor_clearance
 
-    return corridor_clearance(geometry)[:, FORWARD] <= C.PROXIMITY_CLEARANCE  # type: ignore[no-any-return]
+    clearance = corridor_clearance(geometry)[:, FORWARD]
+    return np.asarray(clearance <= C.PROXIMITY_CLEARANCE, dtype=bool)
 
 
 def _goals_body(anchors: Anchors, goal: tuple[float, float] | None) -> NDArray[np.float64]:

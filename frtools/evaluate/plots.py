@@ -46,7 +46,7 @@ def _save(fig: Any, path: Path) -> None:
     plt.close(fig)
 
 
-# --- Figure 3(a) ------------------------------------------------------------------------------------
+# --- Figure 3(a) ----------------------------------------------------------------------------------
 def plot_heatmaps(path: Path, *, current: NDArray[np.floating],
                   forecasts: Mapping[str, NDArray[np.floating]], future: NDArray[np.floating],
                   title: str) -> dict[str, Any]:
@@ -80,7 +80,7 @@ def plot_heatmaps(path: Path, *, current: NDArray[np.floating],
             "center_min": {k: float(v[:, C.CENTER].min()) for k, v in panels.items()}}
 
 
-# --- Figure 5(b) ------------------------------------------------------------------------------------
+# --- Figure 5(b) ----------------------------------------------------------------------------------
 def plot_stratum_completion(path: Path, *, labels: Sequence[str], strata: Sequence[str],
                             counts: Sequence[Sequence[tuple[int, int]]]) -> dict[str, Any]:
     """Completed / scenes per method (rows) and stratum (columns), coloured by percent.
@@ -107,7 +107,7 @@ def plot_stratum_completion(path: Path, *, labels: Sequence[str], strata: Sequen
             "scenes": total.astype(int), "percent": pct}
 
 
-# --- Figure 5(a) ------------------------------------------------------------------------------------
+# --- Figure 5(a) ----------------------------------------------------------------------------------
 def pareto_frontier(x: NDArray[np.floating], y: NDArray[np.floating]) -> NDArray[np.int64]:
     """Indices of the points no other point beats on both axes (maximising both), by x."""
     x = np.asarray(x, dtype=np.float64)
@@ -151,7 +151,7 @@ def plot_completion_speed(path: Path, *, methods: Sequence[str], labels: Sequenc
             "frontier": [labels[i] for i in front]}
 
 
-# --- Figure 4 -------------------------------------------------------------------------------------------
+# --- Figure 4 -------------------------------------------------------------------------------------
 def plot_trajectories(path: Path, *, scenes: Sequence[Mapping[str, Any]],
                       methods: Sequence[str], labels: Mapping[str, str]) -> dict[str, Any]:
     """Top-down trajectories of every method per scene over the obstacle paths.

@@ -72,7 +72,7 @@ def _forecaster_label(name: str, privileged: bool) -> str:
     return label + (" \u2020" if privileged and "privileged" not in label else "")
 
 
-# --- the pieces -------------------------------------------------------------------------------------
+# --- the pieces -----------------------------------------------------------------------------------
 def _figures(result: ReplayEvalResult, out: Path) -> dict[str, Any]:
     """Write every figure there is data for; returns {file: plotted data summary}."""
     figs: dict[str, Any] = {}

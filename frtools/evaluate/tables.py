@@ -109,7 +109,7 @@ def differences(paired: PairedSet, *, reference: str, draws: int = DRAWS,
     return out
 
 
-# --- rendering -----------------------------------------------------------------------------------
+# --- rendering ------------------------------------------------------------------------------------
 def _fmt(value: float, metric: str) -> str:
     if not math.isfinite(value):
         return "n/a"
