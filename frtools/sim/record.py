@@ -190,7 +190,7 @@ class LogSink:
                                                   force_n=event.force_n), event.t_ns)
 
 
-# --- one scene --------------------------------------------------------------------------------------
+# --- one scene -------------------------------------------------------------------------------
 def record_scene(*, scene: Scene, robot: Locomotion | str, controller: Controller | str,
                  out_dir: Path | str, seed: int, ranges_source: RangeSource | str = "geometry",
                  options: EpisodeOptions = EpisodeOptions(),  # noqa: B008  (frozen)
@@ -228,7 +228,7 @@ def _record(*, scene: Scene, robot: Locomotion | str, controller: Controller | s
     return path, outcome
 
 
-# --- a cohort -----------------------------------------------------------------------------------------
+# --- a cohort --------------------------------------------------------------------------------
 @dataclass(frozen=True)
 class RecordConfig:
     """What `frtools record` records."""

@@ -88,7 +88,8 @@ class BaseRobot:
         if q != list(range(q[0], q[0] + 3)):
             raise SimError("robot base: planar joints are not contiguous")
         self._q = slice(q[0], q[0] + 3)
-        self._d = slice(int(model.jnt_dofadr[joints[0].id]), int(model.jnt_dofadr[joints[0].id]) + 3)
+        d0 = int(model.jnt_dofadr[joints[0].id])
+        self._d = slice(d0, d0 + 3)
         self._act = [model.actuator(n).id for n in ("base_x", "base_y", "base_yaw")]
         if self._act != list(range(self._act[0], self._act[0] + 3)):
             raise SimError("robot base: actuators are not contiguous")

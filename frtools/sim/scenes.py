@@ -25,7 +25,6 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from frtools import constants as C
 from frtools.errors import ConfigError, SceneError
 from frtools.seeding import derive_seed, rng
 

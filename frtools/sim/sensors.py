@@ -115,7 +115,7 @@ class PlanarRays:
         return np.where((d < 0.0) | (d > C.R_MAX), C.R_MAX, d)
 
 
-# --- the online range source ------------------------------------------------------------------------
+# --- the online range source -----------------------------------------------------------------
 class RangeSource(Protocol):
     """What produces /frtools/ranges, the field the robot uses online."""
 
@@ -176,5 +176,5 @@ def make_range_source(spec: str) -> RangeSource:
     raise UsageError(f"--ranges {spec!r}: expected 'geometry' or 'learned:PATH'")
 
 
-__all__ = ["OPTICAL_QUAT_XYZW", "RANGE_PLANE_Z_M", "DepthCamera", "camera_offset_body", "GeometryRanges", "PlanarRays",
-           "RangeSource", "make_range_source"]
+__all__ = ["OPTICAL_QUAT_XYZW", "RANGE_PLANE_Z_M", "DepthCamera", "GeometryRanges", "PlanarRays",
+           "RangeSource", "camera_offset_body", "make_range_source"]

@@ -41,8 +41,10 @@ def test_record_writes_logs_and_says_where(tmp_path, capsys) -> None:
     (["--cohort", "demo", "--split", "test"], "unknown split 'test' (known: train, val, bench)"),
     (["--cohort", "demo", "--split", "val", "--scenes", "2:9"],
      "--scenes 2:9 is outside demo/val (it has 4 scenes: 0:4 at most)"),
-    (["--cohort", "demo", "--split", "val", "--scenes", "x"], "--scenes 'x': expected START:STOP, e.g. 0:20"),
-    (["--cohort", "demo", "--split", "val", "--robot", "tank"], "unknown robot 'tank' (known: go2, base)"),
+    (["--cohort", "demo", "--split", "val", "--scenes", "x"],
+     "--scenes 'x': expected START:STOP, e.g. 0:20"),
+    (["--cohort", "demo", "--split", "val", "--robot", "tank"],
+     "unknown robot 'tank' (known: go2, base)"),
     (["--cohort", "demo", "--split", "val", "--controller", "planner"],
      "--controller planner needs --forecaster (persistence, kalman, futureray or oracle)"),
 ])
