@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import resource
 import shutil
 import struct
@@ -189,6 +190,7 @@ def main() -> None:
     parser.add_argument("--logs", type=int, default=8)
     parser.add_argument("--seconds", type=float, default=60.0)
     parser.add_argument("--perception", action="store_true")
+    parser.add_argument("--rounds", type=int, default=3)
     parser.add_argument("--child-folder")
     parser.add_argument("--child-out")
     parser.add_argument("--child-bare", action="store_true")
@@ -208,17 +210,26 @@ def main() -> None:
         size_mb = sum(p.stat().st_size for p in paths) / 2**20
         bare_minimum(paths, perception=args.perception)  # warm the page cache
         samples = _build(logs, work / "ds", perception=args.perception)
-        bare_s = _best_of(3, lambda: bare_minimum(paths, perception=args.perception))
-        floor_s = _best_of(3, lambda: frtools_reader_floor(paths, perception=args.perception))
-        build_s = _best_of(3, lambda: _build(logs, work / "ds", perception=args.perception))
-        # Peak memory with 2 and with all logs, each in a fresh interpreter.
-        two = work / "two"
-        two.mkdir()
-        for p in paths[:2]:
-            shutil.copy(p, two / p.name)
+        # Alternate the two, best of each: on a shared machine load comes and goes.
+        bare_s = build_s = floor_s = float("inf")
+        for _ in range(args.rounds):
+            bare_s = min(bare_s, _best_of(1, lambda: bare_minimum(paths,
+                                                                  perception=args.perception)))
+            floor_s = min(floor_s, _best_of(1, lambda: frtools_reader_floor(
+                paths, perception=args.perception)))
+            build_s = min(build_s, _best_of(1, lambda: _build(logs, work / "ds",
+                                                              perception=args.perception)))
+        # Peak memory with 2 logs, all logs and twice as many (hard links), each in a fresh
+        # interpreter: it must not grow with the count.
+        folders = {2: work / "two", 2 * len(paths): work / "double"}
+        for n, folder in folders.items():
+            folder.mkdir()
+            for i in range(n):
+                src = paths[i % len(paths)]
+                os.link(src, folder / f"{i:04d}-{src.name}")
+        folders[len(paths)] = logs
         peaks = {str(n): _peak_mb(folder, work / f"peak{n}", perception=args.perception,
-                                  bare=False)
-                 for n, folder in ((2, two), (len(paths), logs))}
+                                  bare=False) for n, folder in sorted(folders.items())}
         bare_peak = _peak_mb(logs, work / "unused", perception=args.perception, bare=True)
         print(json.dumps({
             "benchmark": "build_dataset",
@@ -233,7 +244,7 @@ def main() -> None:
             "log_mb_per_s": round(size_mb / build_s, 1),
             "peak_rss_mb_by_logs": peaks,
             "peak_rss_mb_bare_minimum_all_logs": bare_peak,
-            "peak_growth_mb_2_to_all": round(peaks[str(len(paths))]["maxrss_mb"]
+            "peak_growth_mb_2_to_max": round(peaks[str(2 * len(paths))]["maxrss_mb"]
                                              - peaks["2"]["maxrss_mb"], 1),
         }, indent=2))
     finally:

@@ -282,7 +282,7 @@ class _Split:
 def _plan(options: BuildOptions) -> tuple[Path, list[LogTask], list[SkippedLog]]:
     """The runs root, the tasks in output order, and the logs left out before reading."""
     folders = [options.train] + ([options.val] if options.val is not None else [])
-    root = Path(os.path.commonpath([f.resolve() for f in folders]))
+    root = Path(os.path.commonpath([os.path.abspath(f) for f in folders]))
     sources: list[tuple[str, Path]] = [("train", options.train)]
     if options.val is not None:
         sources.append(("val", options.val))
@@ -293,7 +293,7 @@ def _plan(options: BuildOptions) -> tuple[Path, list[LogTask], list[SkippedLog]]
         if not logs:
             raise DatasetError(f"{folder}: no logs (*.mcap) found")
         found += [(split, p) for p in logs]
-        skipped += [SkippedLog(path=p.resolve().relative_to(root).as_posix(), split=split,
+        skipped += [SkippedLog(path=Path(os.path.abspath(p)).relative_to(root).as_posix(), split=split,
                                reason="superseded by the complete log of the same name")
                     for p in superseded]
     if options.val_fraction is not None:
@@ -306,7 +306,7 @@ def _plan(options: BuildOptions) -> tuple[Path, list[LogTask], list[SkippedLog]]
             except LogError as err:
                 if not options.skip_bad:
                     raise
-                skipped.append(SkippedLog(path=path.resolve().relative_to(root).as_posix(),
+                skipped.append(SkippedLog(path=Path(os.path.abspath(path)).relative_to(root).as_posix(),
                                           split=split, reason=str(err)))
                 continue
             scenes.setdefault(scene_id, stratum)
@@ -315,7 +315,7 @@ def _plan(options: BuildOptions) -> tuple[Path, list[LogTask], list[SkippedLog]]
         val = assign_val_scenes(scenes, options.val_fraction)
         found = [("val" if scene_of[p] in val else "train", p) for _, p in kept]
     found.sort(key=lambda sp: (sp[0] != "train", sp[1]))
-    tasks = [LogTask(path=p, rel=p.resolve().relative_to(root).as_posix(), split=s,
+    tasks = [LogTask(path=p, rel=Path(os.path.abspath(p)).relative_to(root).as_posix(), split=s,
                      samples_per_log=options.samples_per_log, perception=options.perception,
                      seed=options.seed, tolerance_ns=options.tolerance_ns) for s, p in found]
     return root, tasks, skipped

@@ -13,7 +13,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 from types import TracebackType
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import pyarrow as pa
@@ -21,9 +21,11 @@ import pyarrow.parquet as pq
 
 from frtools import constants as C
 from frtools.dataset.manifest import MANIFEST_NAME, SPLITS, Manifest
-from frtools.dataset.samples import PerceptionFrames, Samples
 from frtools.dataset.schema import PERCEPTION, SAMPLES
 from frtools.errors import DatasetError
+
+if TYPE_CHECKING:  # the readers below must not pull in the log reading stack
+    from frtools.dataset.samples import PerceptionFrames, Samples
 
 COMPRESSION = "zstd"
 COMPRESSION_LEVEL = 1

@@ -52,7 +52,9 @@ class Samples:
         return len(self.t_ns)
 
     def take(self, rows: NDArray[np.int64]) -> Samples:
-        """These samples restricted to `rows` (counts unchanged)."""
+        """These samples restricted to `rows` (counts unchanged; no copy when rows are all)."""
+        if len(rows) == len(self) and (rows == np.arange(len(self))).all():
+            return self
         return Samples(t_ns=self.t_ns[rows], history=self.history[rows],
                        context=self.context[rows], future=self.future[rows],
                        encounter=self.encounter[rows], trigger=self.trigger[rows],
@@ -79,7 +81,9 @@ class PerceptionFrames:
         return len(self.t_ns)
 
     def take(self, rows: NDArray[np.int64]) -> PerceptionFrames:
-        """These frames restricted to `rows` (counts unchanged)."""
+        """These frames restricted to `rows` (counts unchanged; no copy when rows are all)."""
+        if len(rows) == len(self) and (rows == np.arange(len(self))).all():
+            return self
         return PerceptionFrames(t_ns=self.t_ns[rows], depth=self.depth[rows],
                                 ranges11=self.ranges11[rows], ranges90=self.ranges90[rows],
                                 candidates=self.candidates, valid=self.valid,
