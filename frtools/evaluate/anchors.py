@@ -13,17 +13,18 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from numpy.typing import NDArray
 
 from frtools import constants as C
 from frtools.dataset import anchors as A
 from frtools.dataset import samples as S
 from frtools.errors import EvalError, LogError
 from frtools.evaluate.episodes import episode_t0_ns
-from frtools.evaluate.forecast_replay import Anchors
+from frtools.evaluate.forecast_replay import Anchors, LoggedDecisions
 from frtools.logs import read_log, topics
-from frtools.logs.reader import LogContents
+from frtools.logs.reader import LogContents, decode
 
-REPLAY_TOPICS = (topics.RANGES, topics.RANGES_GT, topics.ODOM)
+REPLAY_TOPICS = (topics.RANGES, topics.RANGES_GT, topics.ODOM, topics.PLANNER)
 TOLERANCE_NS = 10_000_000
 """A message within +-10 ms of a 20 Hz target time is that tick's message (build-dataset's
 default --tolerance-ms)."""
@@ -48,11 +49,10 @@ def anchors_from_contents(contents: LogContents, *, log_name: str | None = None)
     odom = S.odom_stream(contents)
     samples = S.extract_samples(observed=observed, labels=labels, odom=odom,
                                 label_source=source, tolerance_ns=TOLERANCE_NS)
-    # Poses of the history frames (the Kalman rollout's ego motion, the oracle's origin): the
-    # nearest odometry sample to each frame (50 Hz odometry is always within 10 ms).
-    pose_idx, _ = A.match(odom, samples.t_ns[:, None] + A.offsets_ns(A.HISTORY_STEPS),
-                          tolerance_ns=TOLERANCE_NS)
-    history_poses = np.asarray(odom.values, dtype=np.float64)[pose_idx][..., :3]
+    # Poses of the history frames (the Kalman rollout's ego motion, the oracle's origin),
+    # interpolated in odometry time like the context's velocities.
+    history_poses = interpolate_poses(odom, samples.t_ns[:, None]
+                                      + A.offsets_ns(A.HISTORY_STEPS)[None, :])
     now_idx, _ = A.match(labels, samples.t_ns, tolerance_ns=TOLERANCE_NS)
     geometry_now = np.asarray(labels.values, dtype=np.float32)[now_idx] if len(labels) else \
         np.zeros((0, C.J), np.float32)
@@ -64,10 +64,55 @@ def anchors_from_contents(contents: LogContents, *, log_name: str | None = None)
         stratum=str(run.get("stratum") or ("robot" if scene is None else "unknown")),
         label_source=source, t_ns=samples.t_ns, t_s=(samples.t_ns - t0) / 1e9,
         history=samples.history, context=samples.context, future=samples.future,
-        history_poses=history_poses.reshape(len(samples), C.HISTORY, 3),
+        history_poses=history_poses,
         geometry_now=geometry_now.reshape(len(samples), C.J),
         goal=_goal(run, scene), scene_json=scene,
+        log_forecaster=str(run.get("forecaster") or "") or None,
+        logged=logged_decisions(contents, samples.t_ns),
     )
+
+
+def interpolate_poses(odom: A.Stream, t_ns: NDArray[np.int64]) -> NDArray[np.float64]:
+    """(..., 3) x, y, yaw of the odometry stream linearly interpolated at times t_ns (...);
+    yaw is unwrapped first, so a turn through +-pi interpolates the short way."""
+    flat = np.asarray(t_ns, dtype=np.int64).reshape(-1)
+    state = np.asarray(odom.values, dtype=np.float64)
+    if len(state) == 0:
+        return np.zeros((*np.shape(t_ns), 3))
+    t = (odom.t_ns - odom.t_ns[0]).astype(np.float64)
+    q = (flat - odom.t_ns[0]).astype(np.float64)
+    yaw = np.unwrap(state[:, 2])
+    out = np.stack([np.interp(q, t, state[:, 0]), np.interp(q, t, state[:, 1]),
+                    np.interp(q, t, yaw)], axis=-1)
+    out[:, 2] = (out[:, 2] + np.pi) % (2 * np.pi) - np.pi
+    return out.reshape(*np.shape(t_ns), 3)
+
+
+def logged_decisions(contents: LogContents, anchor_t_ns: NDArray[np.int64]
+                     ) -> LoggedDecisions | None:
+    """The /frtools/planner decisions at each anchor tick and the tick before (None if the log
+    has none, e.g. goal_seek or robot logs)."""
+    payloads = contents.messages.get(topics.PLANNER, [])
+    if not payloads:
+        return None
+    t = np.empty(len(payloads), dtype=np.int64)
+    chosen = np.empty(len(payloads), dtype=np.int64)
+    command = np.empty((len(payloads), 3))
+    for i, (t_ns, data) in enumerate(payloads):
+        msg = decode(data, "frtools_msgs/msg/PlannerDecision")
+        t[i], chosen[i], command[i] = t_ns, msg.chosen, (msg.vx, msg.vy, msg.wz)
+    order = np.argsort(t, kind="stable")
+    stream = A.make_stream(topics.PLANNER, t[order], np.arange(len(t))[order],
+                           np.zeros(len(t), dtype=np.int8))
+    now, now_reason = A.match(stream, anchor_t_ns, tolerance_ns=TOLERANCE_NS)
+    prev, prev_reason = A.match(stream, anchor_t_ns - C.DT_NS, tolerance_ns=TOLERANCE_NS)
+    rows_now = stream.values[now]
+    rows_prev = stream.values[prev]
+    ok_prev = (prev_reason == A.OK)[:, None]
+    return LoggedDecisions(
+        chosen=np.where(now_reason == A.OK, chosen[rows_now], -1),
+        prev_chosen=np.where(prev_reason == A.OK, chosen[rows_prev], -1),
+        prev_command=np.where(ok_prev, command[rows_prev], np.nan))
 
 
 def _goal(run: dict[str, Any], scene_json: str | None) -> tuple[float, float] | None:

@@ -27,6 +27,18 @@ DEFAULT_RISK_THRESHOLD = 0.5
 
 
 @dataclass(frozen=True)
+class LoggedDecisions:
+    """The recorded planner decision at each anchor tick and at the tick before it."""
+
+    chosen: NDArray[np.int64]
+    """(B,) heading index chosen at the anchor tick; -1 where none was logged."""
+    prev_chosen: NDArray[np.int64]
+    """(B,) heading chosen at the previous tick; -1 where none."""
+    prev_command: NDArray[np.float64]
+    """(B, 3) vx, vy, wz issued at the previous tick (NaN where none)."""
+
+
+@dataclass(frozen=True)
 class Anchors:
     """The replayable ticks of one log."""
 
@@ -52,6 +64,10 @@ class Anchors:
     goal: tuple[float, float] | None
     """Planar goal (run metadata or scene), None if the log has none."""
     scene_json: str | None
+    log_forecaster: str | None = None
+    """The forecaster the log was recorded with (frtools.run), None for other controllers."""
+    logged: LoggedDecisions | None = None
+    """The planner decisions the log recorded on /frtools/planner, matched to the anchors."""
 
     @property
     def pose(self) -> NDArray[np.float64]:

@@ -38,6 +38,9 @@ class TickDecisions:
     command: NDArray[np.float64]
     """(B, 3) vx, vy, wz issued."""
     used_forecast: NDArray[np.bool_]
+    agreement: float | None = None
+    """Fraction of ticks whose replayed heading equals the logged one (the log's own
+    forecaster only; None otherwise)."""
 
 
 def segments(t_ns: NDArray[np.int64]) -> list[slice]:
@@ -67,9 +70,14 @@ def _goals_body(anchors: Anchors, goal: tuple[float, float] | None) -> NDArray[n
 
 
 def replay_decisions(anchors: Anchors, ranges: NDArray[np.float32], risk: NDArray[np.float32],
-                     *, risk_threshold: float, goal: tuple[float, float] | None
-                     ) -> TickDecisions:
-    """Run the planner at every anchor of one log with one forecaster's (ranges, risk)."""
+                     *, risk_threshold: float, goal: tuple[float, float] | None,
+                     forecaster_name: str | None = None) -> TickDecisions:
+    """Run the planner at every anchor of one log with one forecaster's (ranges, risk).
+
+    Where the log recorded planner decisions, each tick starts from the logged previous command
+    and heading; `forecaster_name` equal to the log's own forecaster also measures how often the
+    replayed heading reproduces the logged one.
+    """
     from frtools.planner.planner import FORWARD, PlannerState, decide
 
     n = len(anchors)
@@ -79,17 +87,29 @@ def replay_decisions(anchors: Anchors, ranges: NDArray[np.float32], risk: NDArra
     used = np.zeros(n, dtype=bool)
     command = np.zeros((n, 3))
     goals = _goals_body(anchors, goal)
+    logged = anchors.logged
     for run in segments(anchors.t_ns):
         state = PlannerState()
         for i in range(run.start, run.stop):
+            if logged is not None and logged.prev_chosen[i] >= 0:
+                # Open loop: the robot's state is what it logged (its previous command and
+                # heading); only the side-pressure memory chains through the replay.
+                state = PlannerState(command=logged.prev_command[i],
+                                     heading=int(logged.prev_chosen[i]),
+                                     side_pressure=state.side_pressure)
             d = decide(current=anchors.current[i], forecast=ranges[i], risk=float(risk[i]),
                        risk_threshold=risk_threshold, goal_body=goals[i], state=state)
             flag[i] = d.proximity[FORWARD]
             chosen[i], braking[i], used[i] = d.chosen, d.braking, d.used_forecast
             command[i] = d.command
             state = d.next_state()
+    agreement = None
+    if logged is not None and anchors.log_forecaster == forecaster_name:
+        has = logged.chosen >= 0
+        agreement = float((logged.chosen[has] == chosen[has]).mean()) if has.any() else None
     return TickDecisions(flag=flag, actual=actual_proximity(anchors.geometry_now),
-                         chosen=chosen, braking=braking, command=command, used_forecast=used)
+                         chosen=chosen, braking=braking, command=command, used_forecast=used,
+                         agreement=agreement)
 
 
 def log_lead_times(anchors: Anchors, decisions: TickDecisions, *,
@@ -113,13 +133,15 @@ class PlannerReplay:
     braking: dict[str, int] = field(default_factory=dict)
     vx_sum: dict[str, float] = field(default_factory=dict)
     privileged: dict[str, bool] = field(default_factory=dict)
+    agree: dict[str, float] = field(default_factory=dict)
+    agree_ticks: dict[str, int] = field(default_factory=dict)
 
     def add(self, forecaster: Forecaster, anchors: Anchors, ranges: NDArray[np.float32],
             risk: NDArray[np.float32], *, goal: tuple[float, float] | None) -> TickDecisions:
         """Replay one log under one forecaster and pool its statistics."""
         name = forecaster.name
         dec = replay_decisions(anchors, ranges, risk, risk_threshold=risk_threshold_of(forecaster),
-                               goal=goal)
+                               goal=goal, forecaster_name=name)
         lt = log_lead_times(anchors, dec)
         groups = self.lead.setdefault(name, {})
         for group in ("all", anchors.stratum):
@@ -129,6 +151,10 @@ class PlannerReplay:
         self.braking[name] = self.braking.get(name, 0) + int(dec.braking.sum())
         self.vx_sum[name] = self.vx_sum.get(name, 0.0) + float(dec.command[:, 0].sum())
         self.privileged[name] = bool(getattr(forecaster, "privileged", False))
+        if dec.agreement is not None:
+            n_agree = dec.agreement * len(anchors)
+            self.agree[name] = self.agree.get(name, 0.0) + n_agree
+            self.agree_ticks[name] = self.agree_ticks.get(name, 0) + len(anchors)
         return dec
 
     def summary(self) -> dict[str, dict[str, dict[str, float]]]:
@@ -147,6 +173,9 @@ class PlannerReplay:
                     row |= {"ticks": float(self.ticks[name]),
                             "flag_rate": self.flagged[name] / ticks,
                             "braking_rate": self.braking[name] / ticks,
-                            "mean_command_vx_mps": self.vx_sum[name] / ticks}
+                            "mean_command_vx_mps": self.vx_sum[name] / ticks,
+                            "logged_heading_agreement": (
+                                self.agree[name] / self.agree_ticks[name]
+                                if self.agree_ticks.get(name) else float("nan"))}
                 out[name][group] = row
         return out

@@ -71,3 +71,22 @@ def test_full_report_on_recorded_logs(sim_bench: Path, tmp_path: Path) -> None:
     assert result.skipped == []
     report = (tmp_path / "r" / "report.md").read_text()
     assert "## Planner replay" in report and "![trajectories](fig4_trajectories.png)" in report
+
+
+def test_planner_replay_reproduces_the_logged_decisions(sim_bench: Path) -> None:
+    from frtools.evaluate.forecast_replay import run_forecaster
+    from frtools.evaluate.planner_replay import replay_decisions
+    from frtools.planner.forecasters import make_forecaster
+
+    for path in find_logs([sim_bench]):
+        anchors = load_anchors(path)
+        if anchors.log_forecaster is None:
+            assert anchors.logged is None  # goal_seek logs no planner decisions
+            continue
+        fc = make_forecaster(anchors.log_forecaster)
+        ranges, risk = run_forecaster(fc, anchors)
+        dec = replay_decisions(anchors, ranges, risk, risk_threshold=fc.risk_threshold,
+                               goal=anchors.goal, forecaster_name=fc.name)
+        assert anchors.logged is not None and (anchors.logged.chosen >= 0).all()
+        np.testing.assert_array_equal(dec.chosen, anchors.logged.chosen, err_msg=path.name)
+        assert dec.agreement == 1.0
