@@ -9,7 +9,7 @@ from __future__ import annotations
 import hashlib
 import json
 import warnings
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -42,13 +42,26 @@ class SampleTensors:
     """(N,) float32 in {0, 1}."""
     static: torch.Tensor
     """(N,) bool: the sample is from the static stratum (risk-threshold selection)."""
+    target_min: torch.Tensor | None = None
+    """(N, 4) soft minima of `future` per clearance region (losses.regional_soft_minima);
+    they never change, so the trainer computes them once (with_target_minima)."""
 
     def __len__(self) -> int:
         return int(self.history.shape[0])
 
     def to(self, device: torch.device) -> SampleTensors:
         """The same tensors on `device`."""
-        return SampleTensors(*(getattr(self, f).to(device) for f in self.__dataclass_fields__))
+        moved = {f: getattr(self, f) for f in self.__dataclass_fields__}
+        return SampleTensors(**{f: None if t is None else t.to(device) for f, t in moved.items()})
+
+    def with_target_minima(self, temperature: float, *, chunk: int = 8192) -> SampleTensors:
+        """A copy with target_min filled in (computed in chunks, no gradient)."""
+        from frtools.train.losses import regional_soft_minima
+
+        with torch.no_grad():
+            mins = torch.cat([regional_soft_minima(self.future[i:i + chunk], temperature)
+                              for i in range(0, len(self), chunk)])
+        return replace(self, target_min=mins)
 
 
 def manifest_sha256(dataset_dir: Path) -> str:

@@ -70,6 +70,10 @@ def epoch_order(seed: int, epoch: int, n: int, device: torch.device) -> torch.Te
     return torch.randperm(n, generator=gen).to(device)
 
 
+def _rows(t: torch.Tensor | None, idx: torch.Tensor | slice) -> torch.Tensor | None:
+    return None if t is None else t[idx]
+
+
 def train_epoch(model: FutureRayPredictor, optimizer: torch.optim.Optimizer,
                 data: SampleTensors, *, order: torch.Tensor, batch_size: int,
                 settings: LossSettings, on_batch: Callable[[], None] | None = None
@@ -82,7 +86,7 @@ def train_epoch(model: FutureRayPredictor, optimizer: torch.optim.Optimizer,
         ranges, risk_logit = model(data.history[idx], data.context[idx])
         terms = predictor_loss(ranges, risk_logit, target=data.future[idx],
                                trigger=data.trigger[idx], encounter=data.encounter[idx],
-                               settings=settings)
+                               settings=settings, target_min=_rows(data.target_min, idx))
         optimizer.zero_grad(set_to_none=True)
         terms["losses/total"].backward()
         optimizer.step()
@@ -105,7 +109,7 @@ def evaluate(model: FutureRayPredictor, data: SampleTensors, *, batch_size: int,
         ranges, risk_logit = model(data.history[sl], data.context[sl])
         terms = predictor_loss(ranges, risk_logit, target=data.future[sl],
                                trigger=data.trigger[sl], encounter=data.encounter[sl],
-                               settings=settings)
+                               settings=settings, target_min=_rows(data.target_min, sl))
         loss_sum += float(terms["losses/total"]) * len(ranges)
         acc.update(pred=ranges.cpu().numpy(), target=data.future[sl].cpu().numpy(),
                    trigger=data.trigger[sl].cpu().numpy() > 0.5,
@@ -184,8 +188,9 @@ def train_predictor(config: TrainConfig, *, on_epoch_end: EpochHook | None = Non
     # --- Data -----------------------------------------------------------------------------------
     manifest = read_manifest(config.dataset)
     dataset_sha = manifest_sha256(config.dataset)
-    train = load_split(config.dataset, "train", device=device)
-    val = load_split(config.dataset, "val", device=device)
+    temperature = config.softmin_temperature
+    train = load_split(config.dataset, "train", device=device).with_target_minima(temperature)
+    val = load_split(config.dataset, "val", device=device).with_target_minima(temperature)
     console.print(f"dataset {config.dataset}: {len(train)} train / {len(val)} val samples, "
                   f"manifest sha256 {dataset_sha[:12]}")
     console.print(f"persistence val MAE {persistence_mae(val):.3f} m; device {device}")

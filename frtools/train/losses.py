@@ -124,14 +124,19 @@ def trigger_loss(pred_min: torch.Tensor, trigger: torch.Tensor, *,
 
 
 def predictor_loss(ranges: torch.Tensor, risk_logit: torch.Tensor, *, target: torch.Tensor,
-                   trigger: torch.Tensor, encounter: torch.Tensor,
-                   settings: LossSettings) -> dict[str, torch.Tensor]:
-    """Eq. predictor-loss. Returns the LOSS_KEYS terms (scalars; 'losses/total' has the graph)."""
+                   trigger: torch.Tensor, encounter: torch.Tensor, settings: LossSettings,
+                   target_min: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
+    """Eq. predictor-loss. Returns the LOSS_KEYS terms (scalars; 'losses/total' has the graph).
+
+    target_min: (B, 4) regional_soft_minima of `target`, if already known (the trainer
+    computes them once per table); computed here otherwise.
+    """
     w = ray_weights(ranges, target)
     ray = (w * F.smooth_l1_loss(ranges, target, beta=RAY_BETA, reduction="none")).mean()
     pred_min = regional_soft_minima(ranges, settings.softmin_temperature)
-    with torch.no_grad():
-        target_min = regional_soft_minima(target, settings.softmin_temperature)
+    if target_min is None:
+        with torch.no_grad():
+            target_min = regional_soft_minima(target, settings.softmin_temperature)
     clr = clearance_loss(pred_min, target_min,
                          overestimation_factor=settings.overestimation_factor)
     trig = trigger_loss(pred_min, trigger, smoothing=settings.trigger_smoothing)

@@ -97,6 +97,10 @@ def test_predictor_loss_terms_and_weights():
              + 0.25 * v["losses/risk"])
     assert v["losses/total"] == pytest.approx(total, rel=1e-6)
     assert v["losses/risk"] == pytest.approx(math.log(2.0), rel=1e-6)
+    given = predictor_loss(pred, logit, target=target, trigger=trig, encounter=enc,
+                           settings=LossSettings(),
+                           target_min=regional_soft_minima(target, 0.05))
+    assert float(given["losses/total"].detach()) == pytest.approx(v["losses/total"], rel=1e-6)
     terms["losses/total"].backward()
     assert pred.grad is not None and torch.isfinite(pred.grad).all()
 
