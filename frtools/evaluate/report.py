@@ -27,6 +27,7 @@ from frtools.evaluate.tables import (
     differences_markdown,
     markdown_table,
     table1_markdown,
+    table2_markdown,
 )
 
 if TYPE_CHECKING:
@@ -229,6 +230,8 @@ def report_markdown(result: ReplayEvalResult, figures: dict[str, Any]) -> str:
                   table1_markdown(result.summaries, columns=METRICS), "",
                   "T/F: timeout/fall (%); path speed: distance over duration, failures "
                   "included. Flags may overlap.", "",
+                  "### Table II layout", "", table2_markdown(result.summaries), "",
+                  "S_HD: completion in the high-dynamic stratum.", "",
                   "### Completion per stratum (Figure 5(b))", "", counts_markdown(result.summaries),
                   ""]
         if "fig5b_stratum_completion.png" in figures:
@@ -262,7 +265,10 @@ def report_markdown(result: ReplayEvalResult, figures: dict[str, Any]) -> str:
         lines += ["## Open-loop forecast replay", "",
                   f"{fr.anchors} anchors from {fr.logs} logs; labels are the later logged "
                   "geometry (simulation) or the later observed ranges (robot logs). Rates in "
-                  "[0, 1]; risk at each forecaster's own threshold.", "",
+                  "[0, 1]; risk at each forecaster's own threshold. The oracle casts the "
+                  "future obstacle positions from the current pose (it does not know the "
+                  "robot's own later motion), so against later-pose labels its error is zero "
+                  "only for a robot standing still.", "",
                   markdown_table(["Forecaster"] + [METRIC_TITLES[k] for k in keys], rows), "",
                   "Per stratum and label source: forecast_replay.csv.", ""]
     if result.planner is not None:

@@ -147,6 +147,30 @@ def table1_markdown(summaries: list[MethodSummary], *,
     return markdown_table([f"Method (n={n})"] + [COLUMN_TITLES[c] for c in columns], rows)
 
 
+def table2_markdown(summaries: list[MethodSummary], *, stratum: str = "high_dynamic") -> str:
+    """Table II layout: method, S, C, T, vx, and completion in the high-dynamic stratum."""
+    cols = ("completion", "collision", "timeout", "vx_mps")
+    bests = {c: _bests(summaries, c) for c in cols}
+    hd = {s.method: s.means.get(stratum, {}).get("completion", float("nan"))
+          for s in summaries}
+    fair = [v for m, v in hd.items() if math.isfinite(v)
+            and not next(s for s in summaries if s.method == m).privileged]
+    best_hd = round(max(fair), 3) if fair else None
+    rows = []
+    for s in summaries:
+        cells = [f"**{_fmt(s.means[ALL][c], c)}**" if s.method in bests[c]
+                 else _fmt(s.means[ALL][c], c) for c in cols]
+        v = hd[s.method]
+        cell = _fmt(v, "completion")
+        if best_hd is not None and not s.privileged and math.isfinite(v) \
+                and round(v, 3) == best_hd:
+            cell = f"**{cell}**"
+        rows.append([s.label + (" \u2020" if s.privileged else "")] + cells + [cell])
+    n_hd = summaries[0].counts.get(stratum, (0, 0))[1] if summaries else 0
+    return markdown_table(["Method", "S (%)", "C (%)", "T (%)", "vx (m/s)",
+                           f"S_HD (%, n={n_hd})"], rows)
+
+
 def table1_text(summaries: list[MethodSummary]) -> str:
     """Table I as fixed-width text for the terminal."""
     headers = ["Method", "S (%)", "C (%)", "d (m)", "vx (m/s)", "n"]

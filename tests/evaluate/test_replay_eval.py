@@ -81,6 +81,7 @@ def test_report_numbers_pairing_and_left_out_logs(tmp_path: Path, logs: Any) -> 
     assert "Unpaired scenes" in report and "b-9" in report
     assert "Oracle (privileged)" in report and "\u2020 privileged" in report
     assert "| Reactive persistence | 33.3 | 66.7 |" in report
+    assert "### Table II layout" in report and "S_HD" in report
     for name in ("episodes.csv", "methods.csv", "differences.csv", "forecast_replay.csv",
                  "planner_replay.csv", "fig4_trajectories.png", "fig5a_completion_speed.png",
                  "fig5b_stratum_completion.png", "fig3a_heatmap_0.png"):
@@ -165,3 +166,10 @@ def test_futureray_from_a_checkpoint_uses_the_models_threshold(tmp_path: Path,
         reference="kalman", bootstrap=500))
     assert result.forecasters == () and result.forecasts is None
     assert any("no --model" in n for n in result.notes)
+
+
+def test_cli_help(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["replay-eval", "--help"]) == 0
+    out = capsys.readouterr().out
+    for option in ("--out", "--model", "--forecasters", "--reference", "--bootstrap", "--seed"):
+        assert option in out
