@@ -340,8 +340,7 @@ def train_perception(config: Any, *, toml_path: Path | None = None) -> dict[str,
     steps = config.steps_per_epoch or math.ceil(n_train / config.batch_size)
     meta = {"seed": config.seed, "config": config.to_dict(),
             "parameter_count": count_parameters(model)}
-    stopped_early = False
-    epoch = start_epoch - 1
+    stopped_early, epochs_run = False, 0
 
     # --- Loop ---------------------------------------------------------------------------------
     with _progress(config.progress) as progress:
@@ -371,7 +370,10 @@ def train_perception(config: Any, *, toml_path: Path | None = None) -> dict[str,
                 loss.backward()
                 optimizer.step()
                 loss_sum += loss.detach()
+            if device.type == "cuda":
+                torch.cuda.synchronize()  # CUDA runs ahead of the host; time the real work
             train_s = time.perf_counter() - t0
+            epochs_run += 1
             metrics: dict[str, Any] = {
                 "epoch": epoch,
                 "train/loss": float(loss_sum) / steps,
@@ -414,7 +416,7 @@ def train_perception(config: Any, *, toml_path: Path | None = None) -> dict[str,
         "out": str(out),
         "device": str(device),
         "best_epoch": best_epoch,
-        "epochs_run": epoch + 1 - start_epoch if not stopped_early else epoch - start_epoch,
+        "epochs_run": epochs_run,
         "stopped_early": stopped_early,
         "best": best_metrics,
         "train_frames": n_train,
