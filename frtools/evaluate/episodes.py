@@ -101,15 +101,21 @@ def find_logs(inputs: Sequence[Path | str]) -> list[Path]:
 
 def episode_t0_ns(contents: LogContents, outcome: dict[str, Any],
                   run_meta: dict[str, Any]) -> int:
-    """Log time of episode time 0: an explicit `t0_ns` if the recorder wrote one, else 0.
+    """Log time of episode time 0.
 
-    Simulation logs are stamped in episode time from 0, which is what the scene's obstacle
-    trajectories are parameterised by.
+    An explicit `t0_ns` (outcome or run metadata) wins, then an imported robot log's
+    `time_offset_ns`; a simulation log (it has the scene attachment) is stamped in episode time
+    from 0, which the scene's obstacle trajectories are parameterised by; any other log starts
+    at its first message.
     """
     for source in (outcome, run_meta):
-        if "t0_ns" in source:
+        if source.get("t0_ns") is not None:
             return int(source["t0_ns"])
-    return 0
+    if run_meta.get("time_offset_ns") is not None:
+        return int(run_meta["time_offset_ns"])
+    if topics.SCENE_ATTACHMENT in contents.attachments:
+        return 0
+    return contents.first_ns
 
 
 def _odometry(contents: LogContents) -> tuple[NDArray[np.int64], NDArray[np.float64]]:

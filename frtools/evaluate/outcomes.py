@@ -60,8 +60,13 @@ class EpisodeMetrics:
         return asdict(self)
 
 
-def _flag(outcome: dict[str, Any], *names: str) -> float:
-    return float(any(bool(outcome.get(n, False)) for n in names))
+def _flag(outcome: dict[str, Any], name: str) -> float:
+    """1.0 / 0.0 for a recorded flag; NaN where the log says it is unknown (a robot log does not
+    observe contacts or falls), so rates are taken over the episodes that know."""
+    value = outcome.get(name)
+    if value is None or name in (outcome.get("unknown") or ()):
+        return float("nan")
+    return float(bool(value))
 
 
 def duration_s(episode: Episode) -> float:
@@ -222,9 +227,14 @@ def _nanmean(block: NDArray[np.float64]) -> NDArray[np.float64]:
 
 def stratum_counts(values: NDArray[np.float64], strata: NDArray[np.str_]
                    ) -> dict[str, tuple[int, int]]:
-    """(completed, scenes) per stratum, as in the paper's Figure 5(b)."""
+    """(completed, scenes whose completion is known) per stratum, as in Figure 5(b)."""
     done = values[:, METRICS.index("completion")]
-    out = {name: (int(done[strata == name].sum()), int((strata == name).sum()))
+    known = np.isfinite(done)
+
+    def count(mask: NDArray[np.bool_]) -> tuple[int, int]:
+        return int((done[mask & known] > 0.5).sum()), int((mask & known).sum())
+
+    out = {name: count(strata == name)
            for name in sorted(set(strata.tolist()), key=stratum_sort_key)}
-    out[ALL] = (int(done.sum()), len(done))
+    out[ALL] = count(np.ones(len(done), dtype=bool))
     return out

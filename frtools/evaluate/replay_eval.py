@@ -178,8 +178,9 @@ class _Run:
             "start": tuple(episode.odom[0, :2]) if len(episode.odom) else (0.0, 0.0),
             "goal": _goal_of(episode),
             "runs": {}})
-        outcome = ("collided" if m.collision else "fell" if m.fall else
-                   "completed" if m.completion else "timeout" if m.timeout else "stopped")
+        outcome = ("collided" if m.collision == 1.0 else "fell" if m.fall == 1.0 else
+                   "completed" if m.completion == 1.0 else "timeout" if m.timeout == 1.0
+                   else "stopped")
         xy = episode.odom[::TRAJ_STRIDE, :2]
         if len(episode.odom) and (len(xy) == 0 or not np.array_equal(xy[-1],
                                                                       episode.odom[-1, :2])):

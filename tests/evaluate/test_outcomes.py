@@ -129,3 +129,32 @@ def test_empty_folder_and_no_shared_scene(tmp_path: Path, logs: Any) -> None:
     episodes, _ = load_episodes(find_logs([tmp_path]))
     with pytest.raises(EvalError, match="share no scene id"):
         pair_methods([episode_metrics(e) for e in episodes])
+
+
+def test_robot_log_unknown_flags_and_bag_time(tmp_path: Path, logs: Any) -> None:
+    """An imported robot log: bag timestamps, no scene, collisions and falls unknown."""
+    from frtools.logs import LogWriter, messages, topics
+
+    t0_ns = 1_700_000_000_000_000_000
+    t, state = logs.odom(duration_s=4.0, vx=_step_speed)
+    path = tmp_path / "bag-0__teleop.mcap"
+    meta = {"scene_id": "bag-0", "stratum": "robot", "controller": "teleop", "forecaster": None,
+            "time_offset_ns": t0_ns}
+    with LogWriter(path, run_meta=meta) as log:
+        for ti, s in zip(t, state, strict=True):
+            t_ns = t0_ns + int(round(ti * 1e9))
+            log.write(topics.ODOM, messages.odometry(t_ns, x=s[0], y=s[1], yaw=s[2], vx=s[3],
+                                                     vy=s[4], wz=s[5]), t_ns)
+        log.set_outcome({"completed": True, "collided": None, "fell": None, "timed_out": None,
+                         "t_end": 4.0, "unknown": ["collided", "fell", "timed_out"]})
+    m = episode_metrics(load_episode(path))
+    assert m.method == "teleop" and m.stratum == "robot"
+    assert m.completion == 1.0
+    assert np.isnan(m.collision) and np.isnan(m.fall) and np.isnan(m.timeout)
+    assert m.vx_mps == pytest.approx(1.0)
+    assert m.path_speed_mps == pytest.approx((2 * 0.5 + 2 * 1.0) / 4.0)
+    paired = pair_methods([m])
+    (summary,) = summarise(paired)
+    assert summary.means[ALL]["completion"] == 100.0
+    assert np.isnan(summary.means[ALL]["collision"])
+    assert "n/a" in table1_text([summary])
