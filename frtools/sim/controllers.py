@@ -115,15 +115,20 @@ class GoalSeek:
         return ControlOutput(command=self._last.copy())
 
 
+_DELTA = C.BEARINGS_RAD[None, :] - C.BEARINGS_RAD[:, None]
+_COS_DELTA = np.cos(_DELTA)
+_ABS_SIN_DELTA = np.abs(np.sin(_DELTA))
+"""(heading, ray) angle between each candidate heading and each ray of the field."""
+
+
 def corridor_free(ranges: np.ndarray) -> np.ndarray:
     """(J,) free length (m) of a footprint-wide corridor along each bearing of the field.
 
     ranges: (J,) observed field, metres. A return blocks a corridor if it lies ahead within
     CORRIDOR_HALF_M of its axis; rays without a return (R_MAX) block nothing.
     """
-    delta = C.BEARINGS_RAD[None, :] - C.BEARINGS_RAD[:, None]  # (heading, ray)
-    along = ranges[None, :] * np.cos(delta)
-    across = np.abs(ranges[None, :] * np.sin(delta))
+    along = ranges[None, :] * _COS_DELTA
+    across = ranges[None, :] * _ABS_SIN_DELTA
     blocks = (across < CORRIDOR_HALF_M) & (along > 0.0) & (ranges[None, :] < C.R_MAX)
     return np.where(blocks, along, C.R_MAX).min(axis=1)
 

@@ -85,9 +85,9 @@ class DepthCamera:
         mujoco.mj_multiRay(world.model, world.data, self.position(), self._vec, SCENE_GROUPS, 1,
                            -1, self._geomid, self._dist, None, self.height * self.width,
                            self._cutoff)
-        d = self._dist
-        depth = np.where((d >= C.DEPTH_MIN) & (d <= C.DEPTH_MAX), d, 0.0)
-        return depth.astype(np.float32).reshape(self.height, self.width)
+        depth = self._dist.astype(np.float32)
+        depth[(depth < C.DEPTH_MIN) | (depth > C.DEPTH_MAX)] = 0.0
+        return depth.reshape(self.height, self.width)
 
 
 class PlanarRays:
