@@ -22,8 +22,8 @@ def build_dataset_command(
         "--val-fraction", help="Split the --train pool: this fraction of each stratum's scenes "
         "(by a stable hash of the scene id) goes to val.")] = None,
     samples_per_log: Annotated[int | None, typer.Option(
-        "--samples-per-log", help="Anchors drawn per log without replacement (the paper: "
-        "100); default all.")] = None,
+        "--samples-per-log", help="Anchors (and perception frames) drawn per log without "
+        "replacement, seeded (the paper: 100); default all.")] = None,
     perception: Annotated[bool, typer.Option(
         "--perception", help="Also write perception/{train,val}: depth frames with their 11- "
         "and 90-ray geometric targets.")] = False,
