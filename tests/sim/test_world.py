@@ -163,3 +163,11 @@ def test_base_contact_with_the_ground_is_a_fall_and_ends_the_episode(tmp_path, h
     assert o["t_end"] - o["first_fall_s"] <= 0.02 + 1e-9
     event = decode(log.messages[T.CONTACT][0][1], "frtools_msgs/msg/ContactEvent")
     assert (event.kind, event.robot_body, event.other_body) == ("base", "base_link", "world")
+
+
+def test_make_robot_builds_both_robots_behind_one_interface() -> None:
+    base, go2 = make_robot("base"), make_robot("go2")
+    assert (base.name, go2.name) == ("base", "go2")
+    assert make_robot("base") is not base  # a fresh robot each time
+    for robot in (base, go2):
+        assert robot.camera_height_m > 0.3 and robot.camera_forward_m > 0.0
