@@ -40,6 +40,9 @@ def replay_eval_command(
         "planner-futureray, or a forecaster name); '' for none.")] = "futureray",
     bootstrap: Annotated[int, typer.Option("--bootstrap", min=100,
                                            help="Paired bootstrap draws.")] = 50_000,
+    tick: Annotated[list[str] | None, typer.Option(
+        "--tick", help="A Figure 3(a) heatmap tick, LOG@SECONDS (log name or scene id); "
+        "repeatable. Default: the ticks where the center range closes the most.")] = None,
     no_replay: Annotated[bool, typer.Option(
         "--no-replay", help="Closed-loop tables only (skip forecast and planner replay).")]
     = False,
@@ -47,7 +50,7 @@ def replay_eval_command(
 ) -> None:
     """Closed-loop outcomes (Table I), bootstrap differences, forecast and planner replay, and
     the figures, written to OUT/report.md with metrics.json and CSV files."""
-    from frtools.evaluate.replay_eval import ReplayEvalConfig, run_replay_eval
+    from frtools.evaluate.replay_eval import ReplayEvalConfig, parse_tick, run_replay_eval
     from frtools.evaluate.tables import table1_text
 
     if model is not None and not model.exists():
@@ -55,7 +58,8 @@ def replay_eval_command(
     config = ReplayEvalConfig(inputs=tuple(inputs), out=out, model=model,
                               forecasters=_forecaster_list(forecasters),
                               reference=reference or None, bootstrap=bootstrap, seed=seed,
-                              forecast_replay=not no_replay)
+                              forecast_replay=not no_replay,
+                              ticks=tuple(parse_tick(t) for t in tick or ()))
     result = run_replay_eval(config)
     if result.summaries:
         typer.echo(table1_text(result.summaries))

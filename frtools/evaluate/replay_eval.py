@@ -67,6 +67,21 @@ class ReplayEvalConfig:
     """Seed of the bootstrap."""
     forecast_replay: bool = True
     """Run the open-loop forecast and planner replays (the slow part)."""
+    ticks: tuple[tuple[str, float], ...] = ()
+    """Figure 3(a) ticks chosen by hand: (log name or scene id, episode time s). Empty: the
+    HEATMAP_TICKS ticks where the center range closes the most."""
+
+
+def parse_tick(text: str) -> tuple[str, float]:
+    """`LOG@T` (log file name, with or without .mcap, or scene id; T in seconds) -> (LOG, T)."""
+    name, sep, t = text.rpartition("@")
+    try:
+        if not sep or not name:
+            raise ValueError
+        return name, float(t)
+    except ValueError:
+        raise UsageError(f"--tick {text!r}: expected LOG@SECONDS, e.g. "
+                         "demo-bench-0001__planner-futureray@2.0") from None
 
 
 @dataclass(frozen=True)
@@ -188,9 +203,21 @@ class _Run:
         panel["runs"].setdefault(m.method, {"xy": xy, "t_end": m.duration_s,
                                             "outcome": outcome, "clearance_m": m.clearance_m})
 
+    def _chosen_ticks(self, anchors: Anchors) -> list[int]:
+        """Anchor indices of the hand-chosen ticks that fall in this log."""
+        name = Path(anchors.log).name
+        out = []
+        for want, t in self.cfg.ticks:
+            if want in (name, name.removesuffix(".mcap"), anchors.scene_id):
+                out.append(int(np.argmin(np.abs(anchors.t_s - t))))
+        return out
+
     def _replay(self, anchors: Anchors) -> None:
         scores = _score_ticks(anchors)
+        chosen = self._chosen_ticks(anchors)
         best = int(np.argmax(scores))
+        picks = chosen if self.cfg.ticks else [best]
+        per_pick: list[dict[str, np.ndarray]] = [{} for _ in picks]
         forecasts: dict[str, np.ndarray] = {}
         for fc in self.forecasters:
             if getattr(fc, "privileged", False) and anchors.scene_json is None:
@@ -198,17 +225,21 @@ class _Run:
             ranges, risk = run_forecaster(fc, anchors)
             self.acc.add(fc, anchors, ranges, risk)
             self.planner.add(fc, anchors, ranges, risk, goal=anchors.goal)
-            forecasts[fc.name] = ranges[best]
-        tick = HeatmapTick(score=float(scores[best]), log=anchors.log,
-                           t_s=float(anchors.t_s[best]), current=anchors.current[best],
-                           future=anchors.future[best], forecasts=forecasts)
-        # Keep the HEATMAP_TICKS best ticks over all logs (one per log at most).
-        self._pushed += 1
-        item = (tick.score, -self._pushed, tick)  # earlier logs win ties
-        if len(self.heat) < HEATMAP_TICKS:
-            heapq.heappush(self.heat, item)
-        else:
-            heapq.heappushpop(self.heat, item)
+            for fields, i in zip(per_pick, picks, strict=True):
+                fields[fc.name] = ranges[i]
+        for fields, i in zip(per_pick, picks, strict=True):
+            tick = HeatmapTick(score=float(scores[i]), log=anchors.log,
+                               t_s=float(anchors.t_s[i]), current=anchors.current[i],
+                               future=anchors.future[i], forecasts=fields)
+            self._pushed += 1
+            item = (tick.score if not self.cfg.ticks else -float(self._pushed), -self._pushed,
+                    tick)  # earlier logs win ties; chosen ticks keep their order
+            if self.cfg.ticks:
+                self.heat.append(item)
+            elif len(self.heat) < HEATMAP_TICKS:  # the best ticks over all logs, one per log
+                heapq.heappush(self.heat, item)
+            else:
+                heapq.heappushpop(self.heat, item)
 
 
 def _goal_of(episode: Any) -> tuple[float, float]:
@@ -249,6 +280,9 @@ def run_replay_eval(cfg: ReplayEvalConfig) -> ReplayEvalResult:
             diffs = differences(paired, reference=reference, draws=cfg.bootstrap, seed=cfg.seed)
     else:
         notes.append("no finished episode (no frtools.outcome): closed-loop tables left out")
+    if cfg.ticks and not run.heat and run.acc.ticks:
+        notes.append("no --tick matched a replayed log: "
+                     + ", ".join(f"{n}@{t:g}" for n, t in cfg.ticks))
     names = [f.name for f in forecasters]
     forecasts = run.acc.result(names) if run.acc.ticks else None
     result = ReplayEvalResult(

@@ -51,7 +51,7 @@ def _config(bench: Path, out: Path, **kw: Any) -> ReplayEvalConfig:
 def test_report_numbers_pairing_and_left_out_logs(tmp_path: Path, logs: Any) -> None:
     bench = _bench(tmp_path, logs)
     out = tmp_path / "report"
-    result = run_replay_eval(_config(bench, out))
+    result = run_replay_eval(_config(bench, out, ticks=(("b-1", 1.0),)))
     by = {s.method: s for s in result.summaries}
     p, k = by["planner-persistence"], by["planner-kalman"]
     assert p.means["all"]["completion"] == pytest.approx(100 / 3)
@@ -86,6 +86,10 @@ def test_report_numbers_pairing_and_left_out_logs(tmp_path: Path, logs: Any) -> 
                  "planner_replay.csv", "fig4_trajectories.png", "fig5a_completion_speed.png",
                  "fig5b_stratum_completion.png", "fig3a_heatmap_0.png"):
         assert (out / name).stat().st_size > 0, name
+    heat = {k: v for k, v in doc["figures"].items() if k.startswith("fig3a_")}
+    assert sorted(Path(v["log"]).name for v in heat.values()) == [
+        "b-1__planner-kalman.mcap", "b-1__planner-persistence.mcap"]
+    assert {v["t_s"] for v in heat.values()} == {1.0}
     episodes_csv = (out / "episodes.csv").read_text().splitlines()
     assert len(episodes_csv) == 1 + 7  # header + every finished episode, paired or not
 
