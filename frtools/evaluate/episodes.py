@@ -122,7 +122,9 @@ def _odometry(contents: LogContents) -> tuple[NDArray[np.int64], NDArray[np.floa
     payloads = contents.require(topics.ODOM, "nav_msgs/msg/Odometry")
     if not payloads:
         raise LogError(f"{contents.path}: topic {topics.ODOM} has no messages")
-    return decode_odometry(payloads)
+    t_ns, state = decode_odometry(payloads)
+    order = np.argsort(t_ns, kind="stable")  # payloads may come in file order
+    return t_ns[order], state[order]
 
 
 def episode_from_contents(contents: LogContents) -> Episode:
