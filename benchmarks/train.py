@@ -4,7 +4,8 @@ Both sides run the same FutureRayPredictor, the same loss (frtools.train.losses)
 batch 256 on 2 threads. The bare loop iterates over minibatches already cut into contiguous
 in-memory tensors; frtools' loop (frtools.train.loop.train_epoch) gathers each minibatch from
 the whole 81,400-sample table by a seeded permutation, as training does. The two are measured
-in interleaved blocks of batches, so that load from other processes hits both alike; seconds per
+in interleaved blocks of batches, so that load from other processes hits both alike (wall-time
+ratio of the sums, median of the per-block ratios, and the process CPU-time ratio); seconds per
 epoch are extrapolated from the measured batches (DESIGN.md section 10: ~21 ms per batch,
 ~7 s per epoch here). Goal: ratio at most 1.15.
 
@@ -70,8 +71,8 @@ def main() -> None:
     bare_model = FutureRayPredictor()
     bare_opt = torch.optim.Adam(bare_model.parameters(), lr=2e-4)
 
-    def bare_block() -> float:
-        t0 = time.perf_counter()
+    def bare_block() -> tuple[float, float]:
+        t0, c0 = time.perf_counter(), time.process_time()
         for h, c, f, trig, enc, fmin in bare_batches:
             ranges, logit = bare_model(h, c)
             loss = predictor_loss(ranges, logit, target=f, trigger=trig, encounter=enc,
@@ -79,16 +80,16 @@ def main() -> None:
             bare_opt.zero_grad(set_to_none=True)
             loss.backward()
             bare_opt.step()
-        return time.perf_counter() - t0
+        return time.perf_counter() - t0, time.process_time() - c0
 
     model = FutureRayPredictor()
     opt = torch.optim.Adam(model.parameters(), lr=2e-4)
 
-    def frtools_block(block: int) -> float:
+    def frtools_block(block: int) -> tuple[float, float]:
         sl = order[block * args.block_batches * BATCH:(block + 1) * args.block_batches * BATCH]
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         train_epoch(model, opt, train, order=sl, batch_size=BATCH, settings=settings)
-        return time.perf_counter() - t0
+        return time.perf_counter() - t0, time.process_time() - c0
 
     bare_block()                       # warm-up of both
     frtools_block(args.blocks)
@@ -96,8 +97,9 @@ def main() -> None:
     for block in range(args.blocks):
         bare_times.append(bare_block())
         frtools_times.append(frtools_block(block))
-    bare_s, frtools_s = sum(bare_times), sum(frtools_times)
-    block_ratios = sorted(f / b for f, b in zip(frtools_times, bare_times, strict=True))
+    bare_s, bare_cpu = (sum(t[i] for t in bare_times) for i in (0, 1))
+    frtools_s, frtools_cpu = (sum(t[i] for t in frtools_times) for i in (0, 1))
+    block_ratios = sorted(f[0] / b[0] for f, b in zip(frtools_times, bare_times, strict=True))
     t0 = time.perf_counter()
     evaluate(model, val, batch_size=1024, settings=settings, static_fp_rate=0.01)
     val_s = time.perf_counter() - t0
@@ -113,6 +115,7 @@ def main() -> None:
         "bare_ms_per_batch": round(bare_ms, 2),
         "ratio": round(ms / bare_ms, 3),
         "median_block_ratio": round(block_ratios[len(block_ratios) // 2], 3),
+        "cpu_time_ratio": round(frtools_cpu / bare_cpu, 3),
         "seconds_per_epoch": round(ms * per_epoch / 1000.0, 2),
         "bare_seconds_per_epoch": round(bare_ms * per_epoch / 1000.0, 2),
         "samples_per_s": round(BATCH * 1000.0 / ms, 1),

@@ -219,6 +219,9 @@ def train_predictor(config: TrainConfig, *, on_epoch_end: EpochHook | None = Non
     else:
         if config.resume:
             console.print(f"no {last_path} to resume from; starting a new run")
+        # A new run must not leave an older run's files to be mistaken for its own.
+        for stale in (best_path, last_path, out / "best.onnx", out / "summary.json"):
+            stale.unlink(missing_ok=True)
         metrics_path.write_text("")
     (out / "config.json").write_text(config.to_json())
 
@@ -252,6 +255,9 @@ def train_predictor(config: TrainConfig, *, on_epoch_end: EpochHook | None = Non
                                  batch_size=config.batch_size, settings=settings,
                                  on_batch=lambda task=task: progress.advance(task))
             train_s = time.perf_counter() - t0
+            if not math.isfinite(losses["losses/total"]):
+                raise TrainError(f"{out}: epoch {epoch}: the training loss is not finite "
+                                 f"(lr {config.lr} too high, or bad values in the dataset)")
             progress.remove_task(task)
             val_metrics = evaluate(model, val, batch_size=config.eval_batch_size,
                                    settings=settings, static_fp_rate=config.static_fp_rate)
