@@ -50,7 +50,8 @@ def _recorded(scene, robot: str, out: Path) -> tuple[float, float]:
 
 
 def _depth_frame_ms() -> float:
-    """Best time of one 160 x 90 depth frame in a 30-obstacle scene (DESIGN.md 10: 1.7 ms)."""
+    """Best time of one 160 x 90 depth frame with 30 cylinders in view, 1.5-6 m ahead: a
+    load indicator for this run (DESIGN.md 10 quotes 1.7 ms for a 30-obstacle scene)."""
     import numpy as np
 
     from frtools.sim.scenes import Obstacle, Scene
