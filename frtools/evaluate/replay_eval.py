@@ -67,6 +67,8 @@ class ReplayEvalConfig:
     """Seed of the bootstrap."""
     forecast_replay: bool = True
     """Run the open-loop forecast and planner replays (the slow part)."""
+    figures: bool = True
+    """Write the PNG figures (tests and quick looks may skip them)."""
     ticks: tuple[tuple[str, float], ...] = ()
     """Figure 3(a) ticks chosen by hand: (log name or scene id, episode time s). Empty: the
     HEATMAP_TICKS ticks where the center range closes the most."""

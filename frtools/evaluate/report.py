@@ -308,7 +308,7 @@ def report_markdown(result: ReplayEvalResult, figures: dict[str, Any]) -> str:
 def write_report(result: ReplayEvalResult, out: Path) -> None:
     """Write figures, CSVs, metrics.json and report.md into the folder `out`."""
     out.mkdir(parents=True, exist_ok=True)
-    figures = _figures(result, out)
+    figures = _figures(result, out) if result.config.figures else {}
     _csvs(result, out)
     doc = metrics_json(result, figures)
     (out / "metrics.json").write_text(json.dumps(doc, indent=2, sort_keys=True) + "\n")

@@ -97,16 +97,14 @@ def test_report_numbers_pairing_and_left_out_logs(tmp_path: Path, logs: Any) -> 
 def test_same_inputs_and_seed_give_identical_numbers(tmp_path: Path, logs: Any) -> None:
     bench = _bench(tmp_path, logs)
     a, b = tmp_path / "a", tmp_path / "b"
-    run_replay_eval(_config(bench, a, forecast_replay=False))
-    run_replay_eval(_config(bench, b, forecast_replay=False))
-    for name in ("differences.csv", "methods.csv", "episodes.csv", "report.md"):
+    run_replay_eval(_config(bench, a, forecast_replay=False, figures=False))
+    run_replay_eval(_config(bench, b, forecast_replay=False, figures=False))
+    for name in ("differences.csv", "methods.csv", "episodes.csv", "report.md",
+                 "metrics.json"):
         assert (a / name).read_bytes() == (b / name).read_bytes(), name
-    # metrics.json differs only in the out-independent config: identical here.
-    assert json.loads((a / "metrics.json").read_text()) == \
-        json.loads((b / "metrics.json").read_text())
     # Rerun into an existing folder: replaced whole, no temporary folder left behind.
     (a / "stale.txt").write_text("old")
-    run_replay_eval(_config(bench, a, forecast_replay=False))
+    run_replay_eval(_config(bench, a, forecast_replay=False, figures=False))
     assert not (a / "stale.txt").exists()
     assert sorted(p.name for p in tmp_path.iterdir()) == ["a", "b", "bench"]
 
@@ -159,7 +157,8 @@ def test_futureray_from_a_checkpoint_uses_the_models_threshold(tmp_path: Path,
     bench = _bench(tmp_path, logs)
     result = run_replay_eval(ReplayEvalConfig(
         inputs=(bench,), out=tmp_path / "r", model=ckpt,
-        forecasters=("persistence", "futureray"), reference="kalman", bootstrap=500))
+        forecasters=("persistence", "futureray"), reference="kalman", bootstrap=500,
+        figures=False))
     assert result.forecasts is not None
     fr = result.forecasts.metrics["futureray"]["all"]
     assert fr["risk_threshold"] == pytest.approx(0.37)
@@ -167,7 +166,7 @@ def test_futureray_from_a_checkpoint_uses_the_models_threshold(tmp_path: Path,
     # Without --model, futureray is left out of the replays with a note, not an error.
     result = run_replay_eval(ReplayEvalConfig(
         inputs=(bench,), out=tmp_path / "r2", forecasters=("futureray",),
-        reference="kalman", bootstrap=500))
+        reference="kalman", bootstrap=500, figures=False))
     assert result.forecasters == () and result.forecasts is None
     assert any("no --model" in n for n in result.notes)
 
