@@ -26,6 +26,7 @@ from frtools.evaluate.tables import (
     difference_json,
     differences_markdown,
     markdown_table,
+    stratum_differences_markdown,
     table1_markdown,
     table2_markdown,
 )
@@ -240,7 +241,8 @@ def report_markdown(result: ReplayEvalResult, figures: dict[str, Any]) -> str:
             lines += [f"### Differences to {p.labels[result.reference]} (method - reference; "
                       "rates in percentage points)", "",
                       differences_markdown(result.diffs, p.labels), "",
-                      "Per-stratum intervals are in differences.csv and metrics.json.", ""]
+                      "Per stratum:", "", stratum_differences_markdown(result.diffs, p.labels),
+                      "", "Every interval is also in differences.csv and metrics.json.", ""]
         if "fig5a_completion_speed.png" in figures:
             lines += ["### Completion against mean path speed (Figure 5(a))", "",
                       "Dashed: observed Pareto frontier (both axes maximised; privileged methods "

@@ -207,6 +207,20 @@ def differences_markdown(diffs: list[Difference], labels: dict[str, str]) -> str
                           + [COLUMN_TITLES[m] for m in METRICS], rows)
 
 
+def stratum_differences_markdown(diffs: list[Difference], labels: dict[str, str], *,
+                                 metrics: tuple[str, ...] = TABLE1) -> str:
+    """Per-stratum method - reference differences with their within-stratum intervals."""
+    rows = []
+    for d in diffs:
+        for name in sorted(d.result.strata, key=stratum_sort_key):
+            iv = d.result.strata[name]
+            rows.append([labels[d.method], f"{name} (n={iv.n})"]
+                        + [_ci(iv, METRICS.index(m), m) for m in metrics])
+    if not rows:
+        return "(no other method to compare)"
+    return markdown_table(["Method", "stratum"] + [COLUMN_TITLES[m] for m in metrics], rows)
+
+
 def difference_json(diff: Difference) -> dict[str, Any]:
     """Every number of one Difference, as plain JSON values."""
     def one(iv: Interval) -> dict[str, Any]:
