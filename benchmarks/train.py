@@ -63,17 +63,18 @@ def main() -> None:
     n_batches = args.blocks * args.block_batches
     order = epoch_order(0, 0, SAMPLES, torch.device("cpu"))[:(n_batches + 2) * BATCH]
 
-    # Bare loop: contiguous minibatches prepared in advance, nothing but the step itself.
-    bare_batches = [tuple(getattr(train, f)[i * BATCH:(i + 1) * BATCH].clone()
-                          for f in ("history", "context", "future", "trigger", "encounter",
-                                    "target_min"))
-                    for i in range(args.block_batches)]
+    # Bare loop: contiguous minibatches cut in advance (distinct ones, as the frtools side sees),
+    # nothing but the step itself.
+    fields = ("history", "context", "future", "trigger", "encounter", "target_min")
+    bare_batches = [tuple(getattr(train, f)[i * BATCH:(i + 1) * BATCH].clone() for f in fields)
+                    for i in range(n_batches + args.block_batches)]
     bare_model = FutureRayPredictor()
     bare_opt = torch.optim.Adam(bare_model.parameters(), lr=2e-4)
 
-    def bare_block() -> tuple[float, float]:
+    def bare_block(block: int) -> tuple[float, float]:
+        batches = bare_batches[block * args.block_batches:(block + 1) * args.block_batches]
         t0, c0 = time.perf_counter(), time.process_time()
-        for h, c, f, trig, enc, fmin in bare_batches:
+        for h, c, f, trig, enc, fmin in batches:
             ranges, logit = bare_model(h, c)
             loss = predictor_loss(ranges, logit, target=f, trigger=trig, encounter=enc,
                                   settings=settings, target_min=fmin)["losses/total"]
@@ -91,11 +92,11 @@ def main() -> None:
         train_epoch(model, opt, train, order=sl, batch_size=BATCH, settings=settings)
         return time.perf_counter() - t0, time.process_time() - c0
 
-    bare_block()                       # warm-up of both
+    bare_block(args.blocks)            # warm-up of both, on batches not measured
     frtools_block(args.blocks)
     bare_times, frtools_times = [], []
     for block in range(args.blocks):
-        bare_times.append(bare_block())
+        bare_times.append(bare_block(block))
         frtools_times.append(frtools_block(block))
     bare_s, bare_cpu = (sum(t[i] for t in bare_times) for i in (0, 1))
     frtools_s, frtools_cpu = (sum(t[i] for t in frtools_times) for i in (0, 1))

@@ -71,7 +71,10 @@ def epoch_order(seed: int, epoch: int, n: int, device: torch.device) -> torch.Te
 
 
 def _rows(t: torch.Tensor | None, idx: torch.Tensor | slice) -> torch.Tensor | None:
-    return None if t is None else t[idx]
+    if t is None:
+        return None
+    # index_select is about twice as fast as t[idx] for a gather of rows.
+    return t[idx] if isinstance(idx, slice) else t.index_select(0, idx)
 
 
 def train_epoch(model: FutureRayPredictor, optimizer: torch.optim.Optimizer,
@@ -83,10 +86,11 @@ def train_epoch(model: FutureRayPredictor, optimizer: torch.optim.Optimizer,
     sums = torch.zeros(len(LOSS_KEYS), device=data.history.device)
     for start in range(0, len(order), batch_size):
         idx = order[start:start + batch_size]
-        ranges, risk_logit = model(data.history[idx], data.context[idx])
-        terms = predictor_loss(ranges, risk_logit, target=data.future[idx],
-                               trigger=data.trigger[idx], encounter=data.encounter[idx],
-                               settings=settings, target_min=_rows(data.target_min, idx))
+        ranges, risk_logit = model(_rows(data.history, idx), _rows(data.context, idx))
+        terms = predictor_loss(ranges, risk_logit, target=_rows(data.future, idx),
+                               trigger=_rows(data.trigger, idx),
+                               encounter=_rows(data.encounter, idx), settings=settings,
+                               target_min=_rows(data.target_min, idx))
         optimizer.zero_grad(set_to_none=True)
         terms["losses/total"].backward()
         optimizer.step()
