@@ -61,7 +61,8 @@ def main() -> None:
     train = synthetic_table(SAMPLES, seed=0)
     val = synthetic_table(VAL_SAMPLES, seed=1)
     n_batches = args.blocks * args.block_batches
-    order = epoch_order(0, 0, SAMPLES, torch.device("cpu"))[:(n_batches + 2) * BATCH]
+    measured = (n_batches + args.block_batches) * BATCH
+    order = epoch_order(0, 0, SAMPLES, torch.device("cpu"))[:measured]
 
     # Bare loop: contiguous minibatches cut in advance (distinct ones, as the frtools side sees),
     # nothing but the step itself.
