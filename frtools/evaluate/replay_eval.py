@@ -272,7 +272,13 @@ def run_replay_eval(cfg: ReplayEvalConfig) -> ReplayEvalResult:
     diffs: list[Difference] = []
     reference = None
     if run.episodes:
-        paired = pair_methods(run.episodes)
+        try:
+            paired = pair_methods(run.episodes)
+        except EvalError as err:
+            if not run.acc.ticks:
+                raise
+            notes.append(f"{err}: closed-loop tables left out")
+    if paired is not None:
         summaries = summarise_methods(paired)
         try:
             reference = resolve_reference(paired, cfg.reference)
@@ -280,7 +286,7 @@ def run_replay_eval(cfg: ReplayEvalConfig) -> ReplayEvalResult:
             notes.append(f"{err}; differences left out")
         if reference is not None:
             diffs = differences(paired, reference=reference, draws=cfg.bootstrap, seed=cfg.seed)
-    else:
+    elif not run.episodes:
         notes.append("no finished episode (no frtools.outcome): closed-loop tables left out")
     if cfg.ticks and not run.heat and run.acc.ticks:
         notes.append("no --tick matched a replayed log: "
