@@ -32,6 +32,8 @@ from frtools.logs import LogWriter, topics
 from frtools.logs import messages as M
 
 ODOM_DT_NS = 20_000_000
+RAYS11 = np.linspace(0, C.J - 1, C.J11).round().astype(int)
+"""Stand-in 11-ray field: the 90-ray field at 11 evenly spread bearings."""
 
 
 def write_synthetic_log(path: Path, *, seconds: float, seed: int) -> None:
@@ -59,7 +61,7 @@ def write_synthetic_log(path: Path, *, seconds: float, seed: int) -> None:
             field = np.clip(base - 0.8 * np.sin(s + np.arange(C.J) / 15.0) ** 2, 0.3, C.R_MAX)
             log.write(topics.RANGES, M.laser_scan(field + rng.normal(0, 0.01, C.J), t), t)
             log.write(topics.RANGES_GT, M.laser_scan(field, t), t)
-            log.write(topics.RANGES11_GT, M.laser_scan(field[::9][:C.J11], t,
+            log.write(topics.RANGES11_GT, M.laser_scan(field[RAYS11], t,
                                                        bearings_rad=C.BEARINGS11_RAD), t)
             depth = (1.0 + 4.0 * (ys / C.CAM_HEIGHT) + 0.5 * np.sin(xs / 20.0 + s)
                      + rng.normal(0.0, 0.003, ys.shape))  # ~3 mm sensor noise

@@ -95,9 +95,9 @@ def make_stream(topic: str, t_file_ns: NDArray[np.int64], values: NDArray[np.gen
         late = np.zeros(len(t), dtype=bool)
         late[1:] = t[1:] < running_max[:-1]
         fault = np.where((fault == OK) & late, NONMONOTONIC, fault).astype(np.int8)
-    order = np.argsort(t, kind="stable")
-    t, fault = t[order], fault[order]
-    values = values[order]
+    if len(t) > 1 and (np.diff(t) < 0).any():
+        order = np.argsort(t, kind="stable")
+        t, fault, values = t[order], fault[order], values[order]
     if len(t) > 1:
         same = t[1:] == t[:-1]
         dup = np.zeros(len(t), dtype=bool)

@@ -269,6 +269,7 @@ def _results(tasks: list[LogTask], workers: int) -> Iterator[LogResult]:
             if nxt is not None:
                 window.append(pool.submit(process_log, nxt))
             yield result
+            del result
 
 
 # --- The build ------------------------------------------------------------------------------------
@@ -326,6 +327,47 @@ def _add(total: dict[str, int], more: dict[str, int]) -> None:
         total[key] = total.get(key, 0) + n
 
 
+def _absorb(result: LogResult, *, options: BuildOptions, splits: dict[str, _Split],
+            manifest: Manifest, scene_split: dict[str, tuple[str, str]]) -> None:
+    """Write one log's rows and count them into the manifest (or record why it was left out)."""
+    task = result.task
+    if result.error is not None:
+        if not options.skip_bad:
+            raise result.error
+        manifest.skipped_logs.append(SkippedLog(path=task.rel, split=task.split,
+                                                reason=str(result.error)))
+        return
+    assert result.record is not None and result.samples is not None
+    record, samples = result.record, result.samples
+    other = scene_split.setdefault(record.scene_id, (task.split, task.rel))
+    if other[0] != task.split:
+        raise DatasetError(f"{task.path}: scene {record.scene_id} is also in "
+                           f"{other[0]} ({other[1]}); splits must be scene-disjoint")
+    split = splits[task.split]
+    summary = manifest.splits[task.split]
+    split.samples.write(io.samples_table(samples, log=record.path, scene_id=record.scene_id,
+                                         stratum=record.stratum))
+    if result.frames is not None and split.perception is not None:
+        split.perception.write(io.perception_table(result.frames, log=record.path,
+                                                   scene_id=record.scene_id,
+                                                   stratum=record.stratum))
+        summary.perception_frames += len(result.frames)
+    counts = {"samples": len(samples), "encounter": int(samples.encounter.sum()),
+              "trigger": int(samples.trigger.sum())}
+    summary.labels.add(**counts)
+    summary.strata.setdefault(record.stratum, LabelCounts()).add(**counts)
+    summary.label_sources[record.label_source] = (
+        summary.label_sources.get(record.label_source, 0) + len(samples))
+    summary.logs += 1
+    split.scenes.add(record.scene_id)
+    manifest.logs.append(record)
+    if record.truncated:
+        manifest.truncated_logs.append(record.path)
+    _add(manifest.skipped_anchors, record.samples.skipped)
+    if record.perception is not None:
+        _add(manifest.skipped_perception, record.perception.skipped)
+
+
 def _write_all(options: BuildOptions, tmp: Path, root: Path, tasks: list[LogTask],
                manifest: Manifest, progress: ProgressFn | None) -> None:
     splits: dict[str, _Split] = {}
@@ -346,46 +388,15 @@ def _write_all(options: BuildOptions, tmp: Path, root: Path, tasks: list[LogTask
             split.perception.__enter__()
     scene_split: dict[str, tuple[str, str]] = {}
     try:
-        for done, result in enumerate(_results(tasks, options.workers), start=1):
-            task = result.task
-            if result.error is not None:
-                if not options.skip_bad:
-                    raise result.error
-                manifest.skipped_logs.append(SkippedLog(path=task.rel, split=task.split,
-                                                        reason=str(result.error)))
-            else:
-                assert result.record is not None and result.samples is not None
-                record, samples = result.record, result.samples
-                other = scene_split.setdefault(record.scene_id, (task.split, task.rel))
-                if other[0] != task.split:
-                    raise DatasetError(f"{task.path}: scene {record.scene_id} is also in "
-                                       f"{other[0]} ({other[1]}); splits must be scene-disjoint")
-                split = splits[task.split]
-                summary = manifest.splits[task.split]
-                split.samples.write(io.samples_table(samples, log=record.path,
-                                                     scene_id=record.scene_id,
-                                                     stratum=record.stratum))
-                if result.frames is not None and split.perception is not None:
-                    split.perception.write(io.perception_table(
-                        result.frames, log=record.path, scene_id=record.scene_id,
-                        stratum=record.stratum))
-                    summary.perception_frames += len(result.frames)
-                counts = {"samples": len(samples), "encounter": int(samples.encounter.sum()),
-                          "trigger": int(samples.trigger.sum())}
-                summary.labels.add(**counts)
-                summary.strata.setdefault(record.stratum, LabelCounts()).add(**counts)
-                summary.label_sources[record.label_source] = (
-                    summary.label_sources.get(record.label_source, 0) + len(samples))
-                summary.logs += 1
-                split.scenes.add(record.scene_id)
-                manifest.logs.append(record)
-                if record.truncated:
-                    manifest.truncated_logs.append(record.path)
-                _add(manifest.skipped_anchors, record.samples.skipped)
-                if record.perception is not None:
-                    _add(manifest.skipped_perception, record.perception.skipped)
+        done = 0
+        for result in _results(tasks, options.workers):
+            rel = result.task.rel
+            _absorb(result, options=options, splits=splits, manifest=manifest,
+                    scene_split=scene_split)
+            del result  # before the next log is read: one log in memory, not two
+            done += 1
             if progress is not None:
-                progress(done, len(tasks), task.rel)
+                progress(done, len(tasks), rel)
     finally:
         for split in splits.values():
             split.samples.close()

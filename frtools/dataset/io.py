@@ -111,7 +111,9 @@ class PartWriter:
             full = (merged.num_rows // self.row_group_rows) * self.row_group_rows
             for start in range(0, full, self.row_group_rows):
                 self._write_group(merged.slice(start, self.row_group_rows))
-            rest = merged.slice(full)
+            # A copy of the remainder, so that it does not keep the whole piece's buffers alive
+            # (a log's depth images are ~70 MB).
+            rest = merged.slice(full).take(np.arange(merged.num_rows - full))
             self._pending = [rest] if rest.num_rows else []
             self._pending_rows = rest.num_rows
 

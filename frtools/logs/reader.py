@@ -151,41 +151,6 @@ def _walk(data: bytes | mmap.mmap, on_record: Any, sink: dict[int, list[tuple[in
     summary's index records are skipped without parsing: the walk only needs the data section.
     A record that runs past the end of the file ends the walk (the readable part ends there).
     """
-
-    def messages(buf: bytes | mmap.mmap, pos: int, stop: int) -> None:
-        head, msg_head = _RECORD_HEAD.unpack_from, _MESSAGE_HEAD.unpack_from
-        while pos < stop:
-            op, length = head(buf, pos)
-            body, end = pos + 9, pos + 9 + length
-            if op == _OP_MESSAGE:
-                chan, _seq, log_time = msg_head(buf, body)
-                c = counts.get(chan)
-                if c is None:
-                    counts[chan] = [1, log_time, log_time]
-                else:
-                    c[0] += 1
-                    if log_time < c[1]:
-                        c[1] = log_time
-                    if log_time > c[2]:
-                        c[2] = log_time
-                target = sink.get(chan)
-                if target is not None:
-                    target.append((log_time, buf[body + _MESSAGE_HEAD_SIZE: end]))
-            elif op == _OP_CHUNK:
-                _start, _end, size, _crc, clen = _CHUNK_HEAD.unpack_from(buf, body)
-                at = body + _CHUNK_HEAD.size
-                compression = buf[at: at + clen].decode()
-                at += clen
-                rlen = struct.unpack_from("<Q", buf, at)[0]
-                inner = _decompress(compression, memoryview(buf)[at + 8: at + 8 + rlen], size)
-                messages(inner, 0, len(inner))
-            elif op == _OP_FOOTER:
-                raise _Footer
-            else:
-                on_record(op, buf, body, end)
-            pos = end
-
-    # Top level: check each record fits in the file before handing it on.
     pos, n = len(MCAP_MAGIC), len(data)
     try:
         while pos + 9 <= n:
@@ -193,11 +158,51 @@ def _walk(data: bytes | mmap.mmap, on_record: Any, sink: dict[int, list[tuple[in
             end = pos + 9 + length
             if end > n:
                 return True, "the last record is cut off (file ends inside it)"
-            messages(data, pos, end)
+            _walk_block(data, pos, end, on_record, sink, counts)
             pos = end
     except _Footer:
         return False, ""
     return True, "no footer"
+
+
+def _walk_block(buf: bytes | mmap.mmap, pos: int, stop: int, on_record: Any,
+                sink: dict[int, list[tuple[int, bytes]] | None],
+                counts: dict[int, list[int]]) -> None:
+    """The records in buf[pos:stop], descending into chunks. A plain function, not a closure:
+    a recursive closure is a reference cycle that would keep the payloads alive until the
+    cyclic garbage collector happens to run."""
+    head, msg_head = _RECORD_HEAD.unpack_from, _MESSAGE_HEAD.unpack_from
+    while pos < stop:
+        op, length = head(buf, pos)
+        body, end = pos + 9, pos + 9 + length
+        if op == _OP_MESSAGE:
+            chan, _seq, log_time = msg_head(buf, body)
+            c = counts.get(chan)
+            if c is None:
+                counts[chan] = [1, log_time, log_time]
+            else:
+                c[0] += 1
+                if log_time < c[1]:
+                    c[1] = log_time
+                if log_time > c[2]:
+                    c[2] = log_time
+            target = sink.get(chan)
+            if target is not None:
+                target.append((log_time, buf[body + _MESSAGE_HEAD_SIZE: end]))
+        elif op == _OP_CHUNK:
+            _start, _end, size, _crc, clen = _CHUNK_HEAD.unpack_from(buf, body)
+            at = body + _CHUNK_HEAD.size
+            compression = bytes(buf[at: at + clen]).decode()
+            at += clen
+            rlen = struct.unpack_from("<Q", buf, at)[0]
+            with memoryview(buf) as view:
+                inner = _decompress(compression, view[at + 8: at + 8 + rlen], size)
+            _walk_block(inner, 0, len(inner), on_record, sink, counts)
+        elif op == _OP_FOOTER:
+            raise _Footer
+        else:
+            on_record(op, buf, body, end)
+        pos = end
 
 
 class _Footer(Exception):
@@ -434,14 +439,21 @@ def decode_depth_images(payloads: list[tuple[int, bytes]], *, where: str = ""
     if not payloads:
         return np.zeros(0, np.int64), np.zeros((0, C.CAM_HEIGHT, C.CAM_WIDTH), np.float32)
     t = np.empty(len(payloads), dtype=np.int64)
-    frames = []
+    out: NDArray[np.float32] | None = None
     for i, (t_ns, data) in enumerate(payloads):
         try:
-            frames.append(depth_metres(decode_image_raw(data)))
+            frame = depth_metres(decode_image_raw(data))
         except ValueError as err:
             raise LogError(f"{where}: image at t={t_ns} ns: {err}") from err
+        if out is None:  # one preallocated array, not a list of frames and a stacked copy
+            out = np.empty((len(payloads), *frame.shape), dtype=np.float32)
+        elif frame.shape != out.shape[1:]:
+            raise LogError(f"{where}: image at t={t_ns} ns is {frame.shape[1]} x "
+                           f"{frame.shape[0]}, the first was {out.shape[2]} x {out.shape[1]}")
+        out[i] = frame
         t[i] = t_ns
-    return t, np.stack(frames)
+    assert out is not None
+    return t, out
 
 
 def decode(data: bytes, typename: str) -> Any:
