@@ -9,7 +9,7 @@ from typing import Annotated
 import typer
 
 from frtools.cli import app
-from frtools.cli.options import OutDir, Seed
+from frtools.cli.options import OutDir, Seed, Workers
 from frtools.errors import UsageError
 
 
@@ -47,6 +47,7 @@ def replay_eval_command(
         "--no-replay", help="Closed-loop tables only (skip forecast and planner replay).")]
     = False,
     seed: Seed = 0,
+    workers: Workers = 1,
 ) -> None:
     """Closed-loop outcomes (Table I), bootstrap differences, forecast and planner replay, and
     the figures, written to OUT/report.md with metrics.json and CSV files."""
@@ -58,7 +59,7 @@ def replay_eval_command(
     config = ReplayEvalConfig(inputs=tuple(inputs), out=out, model=model,
                               forecasters=_forecaster_list(forecasters),
                               reference=reference or None, bootstrap=bootstrap, seed=seed,
-                              forecast_replay=not no_replay,
+                              forecast_replay=not no_replay, workers=workers,
                               ticks=tuple(parse_tick(t) for t in tick or ()))
     result = run_replay_eval(config)
     if result.summaries:

@@ -281,6 +281,20 @@ class ForecastAccumulator:
             self.logs.add(anchors.log)
             self.anchors += len(anchors)
 
+    def merge(self, other: ForecastAccumulator) -> None:
+        """Append another accumulator's logs after this one's (logs in the same order give the
+        same pooled numbers however the work was split)."""
+        for name, groups in other._stats.items():
+            mine = self._stats.setdefault(name, {})
+            for group, parts in groups.items():
+                mine.setdefault(group, []).extend(parts)
+        self._thresholds.update(other._thresholds)
+        self._privileged.update(other._privileged)
+        self.ticks += other.ticks
+        if not other.logs & self.logs:  # workers see disjoint logs
+            self.anchors += other.anchors
+        self.logs |= other.logs
+
     def result(self, names: Sequence[str]) -> ForecastReplay:
         """The pooled metrics, forecasters in `names` order."""
         metrics = {

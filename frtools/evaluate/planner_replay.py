@@ -157,6 +157,18 @@ class PlannerReplay:
             self.agree_ticks[name] = self.agree_ticks.get(name, 0) + len(anchors)
         return dec
 
+    def merge(self, other: PlannerReplay) -> None:
+        """Pool another replay's statistics into this one."""
+        for name, groups in other.lead.items():
+            mine = self.lead.setdefault(name, {})
+            for group, lt in groups.items():
+                mine[group] = mine.get(group, EMPTY).merged(lt)
+        for table in ("ticks", "flagged", "braking", "vx_sum", "agree", "agree_ticks"):
+            mine_t, theirs = getattr(self, table), getattr(other, table)
+            for name, value in theirs.items():
+                mine_t[name] = mine_t.get(name, 0) + value
+        self.privileged.update(other.privileged)
+
     def summary(self) -> dict[str, dict[str, dict[str, float]]]:
         """forecaster -> group -> numbers (lead time mean/median s, events, false alarms/min)."""
         out: dict[str, dict[str, dict[str, float]]] = {}

@@ -8,14 +8,15 @@ written to a temporary name and renamed into place, so a failed run never leaves
 
 from __future__ import annotations
 
-import heapq
 import os
 import shutil
 import tempfile
 import time
 from collections.abc import Sequence
+from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
+from multiprocessing import get_context
 from typing import Any
 
 import numpy as np
@@ -67,6 +68,8 @@ class ReplayEvalConfig:
     """Seed of the bootstrap."""
     forecast_replay: bool = True
     """Run the open-loop forecast and planner replays (the slow part)."""
+    workers: int = 1
+    """Worker processes over logs (1 = in this process); the result does not depend on it."""
     figures: bool = True
     """Write the PNG figures (tests and quick looks may skip them)."""
     ticks: tuple[tuple[str, float], ...] = ()
@@ -151,8 +154,8 @@ class _Run:
         self.episodes: list[EpisodeMetrics] = []
         self.acc = ForecastAccumulator()
         self.planner = PlannerReplay()
-        self.heat: list[tuple[float, int, HeatmapTick]] = []
-        self._pushed = 0
+        self.candidates: list[HeatmapTick] = []
+        """Figure 3(a) candidates in log order: each log's best tick, or its chosen ticks."""
         self.traj: dict[str, dict[str, Any]] = {}
         self.replay_s = 0.0
         self.read_s = 0.0
@@ -220,7 +223,6 @@ class _Run:
         best = int(np.argmax(scores))
         picks = chosen if self.cfg.ticks else [best]
         per_pick: list[dict[str, np.ndarray]] = [{} for _ in picks]
-        forecasts: dict[str, np.ndarray] = {}
         for fc in self.forecasters:
             if getattr(fc, "privileged", False) and anchors.scene_json is None:
                 continue
@@ -230,18 +232,66 @@ class _Run:
             for fields, i in zip(per_pick, picks, strict=True):
                 fields[fc.name] = ranges[i]
         for fields, i in zip(per_pick, picks, strict=True):
-            tick = HeatmapTick(score=float(scores[i]), log=anchors.log,
-                               t_s=float(anchors.t_s[i]), current=anchors.current[i],
-                               future=anchors.future[i], forecasts=fields)
-            self._pushed += 1
-            item = (tick.score if not self.cfg.ticks else -float(self._pushed), -self._pushed,
-                    tick)  # earlier logs win ties; chosen ticks keep their order
-            if self.cfg.ticks:
-                self.heat.append(item)
-            elif len(self.heat) < HEATMAP_TICKS:  # the best ticks over all logs, one per log
-                heapq.heappush(self.heat, item)
-            else:
-                heapq.heappushpop(self.heat, item)
+            self.candidates.append(HeatmapTick(
+                score=float(scores[i]), log=anchors.log, t_s=float(anchors.t_s[i]),
+                current=anchors.current[i], future=anchors.future[i], forecasts=fields))
+
+    def merge(self, other: _Run) -> None:
+        """Append the results of another run over later logs (results stay in log order)."""
+        for path, reasons in other.reasons.items():
+            self.reasons.setdefault(path, []).extend(reasons)
+        self.episodes.extend(other.episodes)
+        self.acc.merge(other.acc)
+        self.planner.merge(other.planner)
+        self.candidates.extend(other.candidates)
+        for scene_id, panel in other.traj.items():
+            mine = self.traj.setdefault(scene_id, {**panel, "runs": {}})
+            for method, run in panel["runs"].items():
+                mine["runs"].setdefault(method, run)
+        self.read_s += other.read_s
+        self.replay_s += other.replay_s
+
+    def heatmaps(self) -> list[HeatmapTick]:
+        """The chosen ticks in log order, else the HEATMAP_TICKS best (earlier logs win ties)."""
+        if self.cfg.ticks:
+            return list(self.candidates)
+        order = sorted(range(len(self.candidates)),
+                       key=lambda i: (-self.candidates[i].score, i))
+        return [self.candidates[i] for i in order[:HEATMAP_TICKS]]
+
+
+# --- worker processes ----------------------------------------------------------------------------
+_WORKER: dict[str, Any] = {}
+
+
+def _init_worker(cfg: ReplayEvalConfig) -> None:
+    """Build the forecasters once per worker process."""
+    forecasters, _ = (make_forecasters(cfg.forecasters, cfg.model) if cfg.forecast_replay
+                      else ([], []))
+    _WORKER["cfg"], _WORKER["forecasters"] = cfg, forecasters
+
+
+def _one_log(path: Path) -> _Run:
+    """Everything replay-eval computes from one log, in a worker (forecasters not sent back)."""
+    run = _Run(_WORKER["cfg"], _WORKER["forecasters"])
+    run.log(path)
+    run.forecasters = []
+    return run
+
+
+def _run_logs(cfg: ReplayEvalConfig, forecasters: list[Forecaster], logs: list[Path]) -> _Run:
+    """One pass over the logs, in this process or in `cfg.workers` processes (same result)."""
+    run = _Run(cfg, forecasters)
+    workers = min(cfg.workers, len(logs))
+    if workers <= 1:
+        for path in logs:
+            run.log(path)
+        return run
+    with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn"),
+                             initializer=_init_worker, initargs=(cfg,)) as pool:
+        for part in pool.map(_one_log, logs):
+            run.merge(part)
+    return run
 
 
 def _goal_of(episode: Any) -> tuple[float, float]:
@@ -261,9 +311,7 @@ def run_replay_eval(cfg: ReplayEvalConfig) -> ReplayEvalResult:
     logs = find_logs(cfg.inputs)
     forecasters, notes = (make_forecasters(cfg.forecasters, cfg.model)
                           if cfg.forecast_replay else ([], []))
-    run = _Run(cfg, forecasters)
-    for path in logs:
-        run.log(path)
+    run = _run_logs(cfg, forecasters, logs)
     if not run.episodes and run.acc.ticks == 0:
         reasons = "; ".join(s.reason for s in run.skipped[:3])
         raise EvalError(f"none of the {len(logs)} logs could be evaluated ({reasons})")
@@ -288,7 +336,8 @@ def run_replay_eval(cfg: ReplayEvalConfig) -> ReplayEvalResult:
             diffs = differences(paired, reference=reference, draws=cfg.bootstrap, seed=cfg.seed)
     elif not run.episodes:
         notes.append("no finished episode (no frtools.outcome): closed-loop tables left out")
-    if cfg.ticks and not run.heat and run.acc.ticks:
+    heatmaps = run.heatmaps()
+    if cfg.ticks and not heatmaps and run.acc.ticks:
         notes.append("no --tick matched a replayed log: "
                      + ", ".join(f"{n}@{t:g}" for n, t in cfg.ticks))
     names = [f.name for f in forecasters]
@@ -298,7 +347,7 @@ def run_replay_eval(cfg: ReplayEvalConfig) -> ReplayEvalResult:
         skipped=run.skipped + (paired.duplicates if paired else []), episodes=run.episodes,
         paired=paired, summaries=summaries, reference=reference, diffs=diffs,
         forecasts=forecasts, planner=run.planner if run.acc.ticks else None,
-        heatmaps=[h[2] for h in sorted(run.heat, key=lambda h: (-h[0], h[1]))],
+        heatmaps=heatmaps,
         trajectories=run.traj, forecasters=tuple(names), notes=notes)
     result.timings_s = {"read_s": run.read_s, "replay_s": run.replay_s,
                         "compute_s": time.perf_counter() - t_start}

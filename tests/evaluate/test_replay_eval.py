@@ -94,13 +94,13 @@ def test_report_numbers_pairing_and_left_out_logs(tmp_path: Path, logs: Any) -> 
     assert len(episodes_csv) == 1 + 7  # header + every finished episode, paired or not
 
 
-def test_same_inputs_and_seed_give_identical_numbers(tmp_path: Path, logs: Any) -> None:
+def test_same_inputs_and_seed_give_identical_files_with_any_workers(tmp_path: Path, logs: Any) -> None:
     bench = _bench(tmp_path, logs)
     a, b = tmp_path / "a", tmp_path / "b"
-    run_replay_eval(_config(bench, a, forecast_replay=False, figures=False))
-    run_replay_eval(_config(bench, b, forecast_replay=False, figures=False))
+    run_replay_eval(_config(bench, a, figures=False))
+    run_replay_eval(_config(bench, b, figures=False, workers=2))  # split over processes
     for name in ("differences.csv", "methods.csv", "episodes.csv", "report.md",
-                 "metrics.json"):
+                 "metrics.json", "forecast_replay.csv", "planner_replay.csv"):
         assert (a / name).read_bytes() == (b / name).read_bytes(), name
     # Rerun into an existing folder: replaced whole, no temporary folder left behind.
     (a / "stale.txt").write_text("old")
