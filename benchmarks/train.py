@@ -9,7 +9,7 @@ ratio of the sums, median of the per-block ratios, and the process CPU-time rati
 epoch are extrapolated from the measured batches (DESIGN.md section 10: ~21 ms per batch,
 ~7 s per epoch here). Goal: ratio at most 1.15.
 
-    .venv/bin/python benchmarks/train.py [--blocks 12] [--block-batches 4]
+    .venv/bin/python benchmarks/train.py [--blocks 12] [--block-batches 4] [--threads 2]
 """
 
 from __future__ import annotations
@@ -17,6 +17,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 import time
 
 import torch
@@ -54,8 +55,10 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--blocks", type=int, default=12)
     parser.add_argument("--block-batches", type=int, default=4)
+    parser.add_argument("--threads", type=int, default=THREADS,
+                        help="torch threads for both sides (the DESIGN floor is for 2)")
     args = parser.parse_args()
-    torch.set_num_threads(THREADS)
+    torch.set_num_threads(args.threads)
     torch.manual_seed(0)
     settings = LossSettings()
     train = synthetic_table(SAMPLES, seed=0)
@@ -111,7 +114,8 @@ def main() -> None:
     bare_ms = 1000.0 * bare_s / n_batches
     print(json.dumps({
         "benchmark": "train",
-        "samples": SAMPLES, "batch_size": BATCH, "threads": THREADS,
+        "samples": SAMPLES, "batch_size": BATCH, "threads": args.threads,
+        "load_average_1min": round(os.getloadavg()[0], 2), "cpus": os.cpu_count(),
         "batches_measured": n_batches,
         "ms_per_batch": round(ms, 2),
         "bare_ms_per_batch": round(bare_ms, 2),
