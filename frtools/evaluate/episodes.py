@@ -80,7 +80,8 @@ class Skipped:
 
 
 def find_logs(inputs: Sequence[Path | str]) -> list[Path]:
-    """Every `*.mcap` under the given folders (or the files themselves), sorted.
+    """Every `*.mcap` and `*.mcap.partial` (an unfinished run: reported, replayed open-loop
+    only) under the given folders, or the files themselves, sorted.
 
     Raises EvalError naming the input for a path that does not exist, or if none holds a log.
     """
@@ -90,7 +91,7 @@ def find_logs(inputs: Sequence[Path | str]) -> list[Path]:
         if path.is_file():
             found.append(path)
         elif path.is_dir():
-            found.extend(sorted(path.rglob("*.mcap")))
+            found.extend(sorted([*path.rglob("*.mcap"), *path.rglob("*.mcap.partial")]))
         else:
             raise EvalError(f"{path}: no such file or folder")
     if not found:

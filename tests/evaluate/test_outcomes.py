@@ -100,11 +100,16 @@ def test_log_without_outcome_is_left_out_with_its_reason(tmp_path: Path, logs: A
                outcome=None)
     good = logs.write(tmp_path, scene_id="s-1", odom=logs.odom(duration_s=1.0, vx=1.0),
                       outcome=logs.outcome(completed=True, t_end=1.0))
+    partial = tmp_path / "s-2__planner-persistence.mcap.partial"
+    (tmp_path / "s-0__planner-persistence.mcap").rename(partial)
+    logs.write(tmp_path, scene_id="s-0", odom=logs.odom(duration_s=1.0, vx=1.0),
+               outcome=None)
     episodes, skipped = load_episodes(find_logs([tmp_path]))
     assert [e.path for e in episodes] == [good]
-    (skip,) = skipped
+    skip, unfinished = skipped
     assert "s-0__planner-persistence.mcap" in skip.reason
     assert "frtools.outcome" in skip.reason
+    assert unfinished.path == partial and "unfinished log (.partial)" in unfinished.reason
 
 
 def test_duplicate_runs_are_reported_not_mixed(tmp_path: Path, logs: Any) -> None:

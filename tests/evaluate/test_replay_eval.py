@@ -174,5 +174,6 @@ def test_futureray_from_a_checkpoint_uses_the_models_threshold(tmp_path: Path,
 def test_cli_help(capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["replay-eval", "--help"]) == 0
     out = capsys.readouterr().out
-    for option in ("--out", "--model", "--forecasters", "--reference", "--bootstrap", "--seed"):
+    for option in ("--out", "--model", "--forecasters", "--reference", "--bootstrap", "--seed",
+                   "--workers", "--tick"):
         assert option in out
