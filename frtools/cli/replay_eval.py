@@ -66,6 +66,12 @@ def replay_eval_command(
         typer.echo(table1_text(result.summaries))
         if any(s.privileged for s in result.summaries):
             typer.echo("[privileged]: reads simulator state; an upper bound, not a method.")
+    if result.paired is not None:
+        for method, scenes in result.paired.unpaired.items():
+            if scenes:
+                typer.echo(f"unpaired: {method} ran {len(scenes)} scenes another method did not "
+                           f"({', '.join(scenes[:5])}{', ...' if len(scenes) > 5 else ''}); "
+                           "left out of every paired number", err=True)
     for note in result.notes:
         typer.echo(f"note: {note}")
     if result.skipped:

@@ -118,6 +118,7 @@ def test_cli_prints_the_headline_table(tmp_path: Path, logs: Any,
     assert code == 0
     assert "Reactive persistence" in captured.out and "Kalman rollout" in captured.out
     assert "1 logs left out" in captured.err
+    assert "unpaired: planner-kalman ran 1 scenes another method did not (b-9)" in captured.err
     assert (tmp_path / "r" / "report.md").exists()
 
 
