@@ -8,7 +8,7 @@ from typing import Annotated
 import typer
 
 from frtools.cli import app
-from frtools.cli.options import OutDir, Seed, Workers
+from frtools.cli.options import Executor, OutDir, RayAddress, Seed, Workers
 from frtools.errors import UsageError
 
 
@@ -44,6 +44,8 @@ def record_command(
         "--scenes", help="Index range START:STOP of the split (half-open); default all.")]
     = None,
     workers: Workers = 1,
+    executor: Executor = "local",
+    ray_address: RayAddress = None,
     seed: Seed = 0,
     controller: Annotated[str, typer.Option(
         "--controller", help="goal_seek, or planner (with --forecaster).")] = "goal_seek",
@@ -108,7 +110,8 @@ def record_command(
     if scene_range is not None and scene_range[1] == -1:
         scene_range = (scene_range[0], cohort_size(cohort, split))
     config = RecordConfig(cohort=cohort, split=split, out_dir=out, robot=robot,
-                          scenes=scene_range, workers=workers, seed=seed, controller=controller,
+                          scenes=scene_range, workers=workers, executor=executor,
+                          ray_address=ray_address, seed=seed, controller=controller,
                           forecaster=forecaster, model_path=model, perturb=perturb,
                           ranges=ranges,
                           stop_on_collision=stop_on_collision, realtime=realtime)

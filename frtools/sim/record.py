@@ -3,9 +3,9 @@
 `record_scene` runs one episode (episode.py) and writes every topic it produces into one MCAP
 file named `<scene_id>__<controller>[-<forecaster>].mcap`, with the `frtools.run` metadata at the
 start, the scene as the `scene.json` attachment, and `frtools.outcome` at the end.
-`record_cohort` records a range of a cohort's split, in a process pool if asked; each scene
-depends only on (cohort, split, index, robot, controller, seed), so the logs are the same
-whatever the number of workers.
+`record_cohort` records a range of a cohort's split, in a process pool or on Ray if asked
+(frtools.executor); each scene depends only on (cohort, split, index, robot, controller, seed),
+so the logs are the same whatever the executor or the number of workers.
 
 The hot topics (scans, depth, odometry, tf, obstacles, commands) are serialised once per episode
 with sentinel values and then patched in place with numpy at every message: the payloads are the
@@ -14,8 +14,7 @@ rosbags CDR encoding, at a fraction of its cost.
 
 from __future__ import annotations
 
-import concurrent.futures as cf
-import multiprocessing
+import functools
 import os
 import struct
 import time
@@ -29,6 +28,7 @@ from numpy.typing import NDArray
 
 from frtools import constants as C
 from frtools.errors import FrtoolsError, LogError, SimError, UsageError
+from frtools.executor import ExecutorSpec, check_outputs, run_tasks
 from frtools.logs import messages as M
 from frtools.logs import topics as T
 from frtools.logs.typestore import typestore
@@ -240,7 +240,11 @@ class RecordConfig:
     scenes: tuple[int, int] | None = None
     """Half-open index range [start, stop) of the split; None records the whole split."""
     workers: int = 1
-    """Worker processes (1 records in this process)."""
+    """Worker processes (1 records in this process), or Ray's CPUs on this machine."""
+    executor: str = "local"
+    """'local' (this process or a process pool) or 'ray' (frtools.executor)."""
+    ray_address: str | None = None
+    """With executor 'ray': the cluster to connect to; None starts Ray on this machine."""
     seed: int = 0
     controller: str = "goal_seek"
     forecaster: str | None = None
@@ -349,46 +353,39 @@ def record_cohort(config: RecordConfig, *, progress: bool = True) -> RecordSumma
         TimeElapsedColumn
 
     indices = scene_range(config)
-    if config.workers < 1:
-        raise UsageError(f"--workers {config.workers}: must be at least 1")
+    spec = ExecutorSpec(kind=config.executor, workers=min(config.workers, len(indices)),
+                        ray_address=config.ray_address)
+    spec.validate()
     make_robot(config.robot)  # fail fast on an unknown robot
-    make_controller(config.controller, forecaster=config.forecaster,
-                    model_path=config.model_path, perturb=config.perturb)
+    ctrl = make_controller(config.controller, forecaster=config.forecaster,
+                           model_path=config.model_path, perturb=config.perturb)
     make_range_source(config.ranges)
     _check_out_dir(config.out_dir)
+    # Tasks are keyed by scene id; each writes only its own log, under a temporary name.
+    keys = [make_scene(config.cohort, config.split, i, robot=config.robot).scene_id
+            for i in indices]
+    expected = {key: config.out_dir / T.log_name(key, ctrl.name, ctrl.forecaster)
+                for key in keys}
     summary = RecordSummary(config=config)
     wall0 = time.perf_counter()
     console = Console(stderr=True)
     bar = Progress(TextColumn("[bold]record[/] {task.description}"), BarColumn(),
                    MofNCompleteColumn(), TimeElapsedColumn(), console=console,
                    disable=not progress, transient=False)
-    records: list[SceneRecord] = []
     with bar:
         task = bar.add_task(f"{config.cohort}/{config.split} ({config.robot})",
                             total=len(indices))
 
-        def done(record: SceneRecord) -> None:
-            records.append(record)
+        def done(_key: str, record: SceneRecord) -> None:
             if progress:
                 bar.console.print(_describe(record))
             bar.advance(task)
 
-        if config.workers == 1 or len(indices) == 1:
-            for index in indices:
-                done(_record_index(config, index))
-        else:
-            workers = min(config.workers, len(indices))
-            ctx = multiprocessing.get_context("spawn")
-            with cf.ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
-                futures = [pool.submit(_record_index, config, i) for i in indices]
-                try:
-                    for future in cf.as_completed(futures):
-                        done(future.result())
-                except BaseException:
-                    for f in futures:
-                        f.cancel()
-                    raise
-    summary.records = sorted(records, key=lambda r: r.index)
+        records = list(run_tasks(functools.partial(_record_index, config),
+                                 list(zip(keys, indices, strict=True)), spec=spec,
+                                 on_done=done))
+    check_outputs(expected, {r.scene_id: r.path for r in records})
+    summary.records = records
     summary.wall_s = time.perf_counter() - wall0
     return summary
 
