@@ -37,6 +37,10 @@ PERCEPTION_ROW_GROUP = 128
 """Rows per row group of a perception table (~7.5 MB uncompressed: a depth image is 57.6 kB)."""
 PERCEPTION_PART_ROWS = 32 * PERCEPTION_ROW_GROUP
 STRING_COLUMNS = ["log", "scene_id", "stratum", "label_source"]
+BYTE_STREAM_SPLIT = {"perception": ["depth.list.element", "ranges11.list.element",
+                                    "ranges90.list.element"]}
+"""Float columns stored byte-stream-split: for depth images it halves the zstd time and saves
+~30%; the sample table's overlapping fields compress better without it."""
 
 
 def _fixed(values: np.ndarray[Any, Any], size: int) -> pa.FixedSizeListArray:
@@ -122,7 +126,10 @@ class PartWriter:
             path = self.folder / f"part-{len(self.parts):05d}.parquet"
             self._writer = pq.ParquetWriter(
                 path, self.schema, compression=COMPRESSION, compression_level=COMPRESSION_LEVEL,
-                use_dictionary=STRING_COLUMNS, write_statistics=["t_ns", *STRING_COLUMNS],
+                use_dictionary=[c for c in STRING_COLUMNS if c in self.schema.names],
+                write_statistics=["t_ns", *STRING_COLUMNS],
+                use_byte_stream_split=BYTE_STREAM_SPLIT.get(
+                    (self.schema.metadata or {}).get(b"frtools.table", b"").decode(), False),
             )
             self.parts.append(path.relative_to(self.relative_to).as_posix())
             self._part_rows = 0

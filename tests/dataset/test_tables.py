@@ -153,6 +153,11 @@ def test_perception_table_pairs_depth_with_its_geometry(kit: Kit, logs_dir: Path
     assert robot.perception is not None and robot.perception.written == 0
     assert pl.read_parquet(tmp_path / "ds" / "perception/train/part-00000.parquet").schema[
         "depth"] == pl.Array(pl.Float32, C.CAM_HEIGHT * C.CAM_WIDTH)
+    part = tmp_path / "ds" / "perception/train/part-00000.parquet"
+    assert "BYTE_STREAM_SPLIT" in pq.read_metadata(part).row_group(0).column(4).encodings
+    first = duckdb.sql(f"select depth[1], ranges11[11] from read_parquet('{part}') "
+                       "order by t_ns limit 1").fetchall()[0]
+    assert first == pytest.approx((float(as_numpy(table, "depth")[0, 0, 0]), float(gt11[0, -1])))
     drawn = kit.build(tmp_path / "drawn", logs_dir, perception=True, samples_per_log=5)
     assert drawn.splits["train"].perception_frames == 5
     t = read_perception(tmp_path / "drawn", "train").column("t_ns").to_numpy()
