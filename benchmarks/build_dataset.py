@@ -167,7 +167,11 @@ def _peak_rss_mb() -> float:
 def _child(args: argparse.Namespace) -> None:
     """Subprocess mode: one build (or the bare minimum) over the first N logs; print maxrss."""
     folder = Path(args.child_folder)
+    import pyarrow as pa
+
     import frtools.dataset.build  # noqa: F401  (count the imports before the baseline)
+
+    pa.table({"warm": [0]})  # pyarrow imports pandas lazily, on first use: count it as imports
 
     before = _peak_rss_mb()
     if args.child_bare:
