@@ -280,6 +280,11 @@ class _Split:
     scenes: set[str] = field(default_factory=set)
 
 
+def _relative(path: Path, root: Path) -> str:
+    """A log's name in the tables and the manifest: relative to the runs root, POSIX."""
+    return Path(os.path.abspath(path)).relative_to(root).as_posix()
+
+
 def _plan(options: BuildOptions) -> tuple[Path, list[LogTask], list[SkippedLog]]:
     """The runs root, the tasks in output order, and the logs left out before reading."""
     folders = [options.train] + ([options.val] if options.val is not None else [])
@@ -294,7 +299,7 @@ def _plan(options: BuildOptions) -> tuple[Path, list[LogTask], list[SkippedLog]]
         if not logs:
             raise DatasetError(f"{folder}: no logs (*.mcap) found")
         found += [(split, p) for p in logs]
-        skipped += [SkippedLog(path=Path(os.path.abspath(p)).relative_to(root).as_posix(), split=split,
+        skipped += [SkippedLog(path=_relative(p, root), split=split,
                                reason="superseded by the complete log of the same name")
                     for p in superseded]
     if options.val_fraction is not None:
@@ -307,8 +312,8 @@ def _plan(options: BuildOptions) -> tuple[Path, list[LogTask], list[SkippedLog]]
             except LogError as err:
                 if not options.skip_bad:
                     raise
-                skipped.append(SkippedLog(path=Path(os.path.abspath(path)).relative_to(root).as_posix(),
-                                          split=split, reason=str(err)))
+                skipped.append(SkippedLog(path=_relative(path, root), split=split,
+                                          reason=str(err)))
                 continue
             scenes.setdefault(scene_id, stratum)
             scene_of[path] = scene_id
@@ -316,7 +321,7 @@ def _plan(options: BuildOptions) -> tuple[Path, list[LogTask], list[SkippedLog]]
         val = assign_val_scenes(scenes, options.val_fraction)
         found = [("val" if scene_of[p] in val else "train", p) for _, p in kept]
     found.sort(key=lambda sp: (sp[0] != "train", sp[1]))
-    tasks = [LogTask(path=p, rel=Path(os.path.abspath(p)).relative_to(root).as_posix(), split=s,
+    tasks = [LogTask(path=p, rel=_relative(p, root), split=s,
                      samples_per_log=options.samples_per_log, perception=options.perception,
                      seed=options.seed, tolerance_ns=options.tolerance_ns) for s, p in found]
     return root, tasks, skipped

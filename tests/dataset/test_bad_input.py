@@ -177,3 +177,14 @@ def test_dataset_of_another_schema_version_is_refused(kit: Kit, logs_dir: Path,
         read_split(tmp_path / "ds", "train")
     with pytest.raises(DatasetError, match="dataset.json: missing; not a finished dataset"):
         read_manifest(logs_dir)
+
+
+def test_partial_file_next_to_its_complete_log_is_left_out(kit: Kit, logs_dir: Path,
+                                                           tmp_path: Path) -> None:
+    path = kit.write_log(logs_dir / "s__x.mcap", obs=kit.uniform(N, 3.0))
+    (logs_dir / "s__x.mcap.partial").write_bytes(path.read_bytes()[:4000])
+    manifest = kit.build(tmp_path / "ds", logs_dir)
+    assert [r.path for r in manifest.logs] == ["s__x.mcap"]
+    assert [(s.path, s.reason) for s in manifest.skipped_logs] == [
+        ("s__x.mcap.partial", "superseded by the complete log of the same name")]
+    assert manifest.truncated_logs == []
