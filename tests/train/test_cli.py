@@ -41,3 +41,15 @@ def test_unknown_model_and_bad_values_are_usage_errors(tiny_dataset: Path, tmp_p
     assert "--model 'x'" in capsys.readouterr().err
     assert main(["train", str(tiny_dataset), "--out", str(tmp_path), "--lr", "-1"]) == 2
     assert "'lr'" in capsys.readouterr().err
+
+
+def test_model_perception_without_its_trainer_is_a_usage_error(tiny_dataset: Path,
+                                                               tmp_path: Path, monkeypatch,
+                                                               capsys) -> None:
+    import sys
+
+    monkeypatch.setitem(sys.modules, "frtools.train.perception", None)  # import fails
+    code = main(["train", str(tiny_dataset), "--out", str(tmp_path), "--model", "perception"])
+    assert code == 2
+    assert "perception trainer" in capsys.readouterr().err
+
