@@ -23,6 +23,7 @@ import logging
 import multiprocessing
 import os
 import signal
+import threading
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass
@@ -37,7 +38,7 @@ R = TypeVar("R")
 KINDS = ("local", "ray")
 RAY_INSTALL = "pip install -e '.[ray]'"
 FAULT_ENV = "FRTOOLS_FAULT_KILL"
-"""Fault injection, `MARKER_DIR:KEY[,KEY...]`: see FaultPlan."""
+"""Fault injection, `MARKER_DIR:KEY[,KEY...][@DELAY_S]`: see FaultPlan."""
 PARTIAL_SUFFIX = ".partial"
 """The temporary suffix of a file being written (frtools.logs.writer uses the same)."""
 
@@ -82,15 +83,18 @@ class ExecutorSpec:
 @dataclass(frozen=True)
 class FaultPlan:
     """Fault injection for tests and drills: the worker running a task whose key is in `keys`
-    kills itself with SIGKILL on that task's first attempt (a marker file in `marker_dir`
-    records the attempt), so the executor's retry path runs for real.
+    kills itself with SIGKILL on that task's first attempt, `delay_s` after the task started
+    (mid-task, while it writes), so the executor's retry path runs for real. Marker files in
+    `marker_dir` record the first attempt (`<key>.armed`) and the kill (`<key>.killed`, written
+    just before it; absent if the task finished first).
 
     `run_tasks` reads it from the FRTOOLS_FAULT_KILL environment variable
-    (`MARKER_DIR:KEY[,KEY...]`) unless one is passed.
+    (`MARKER_DIR:KEY[,KEY...][@DELAY_S]`) unless one is passed.
     """
 
     marker_dir: Path
     keys: frozenset[str]
+    delay_s: float = 0.0
 
     @classmethod
     def from_env(cls) -> FaultPlan | None:
@@ -98,28 +102,47 @@ class FaultPlan:
         text = os.environ.get(FAULT_ENV, "")
         if not text:
             return None
-        folder, sep, keys = text.rpartition(":")
-        if not sep or not folder or not keys:
-            raise UsageError(f"{FAULT_ENV}={text!r}: expected MARKER_DIR:KEY[,KEY...]")
-        return cls(marker_dir=Path(folder), keys=frozenset(keys.split(",")))
+        body, _, delay = text.partition("@")
+        folder, sep, keys = body.rpartition(":")
+        try:
+            delay_s = float(delay) if delay else 0.0
+        except ValueError:
+            delay_s = -1.0
+        if not sep or not folder or not keys or delay_s < 0:
+            raise UsageError(f"{FAULT_ENV}={text!r}: expected MARKER_DIR:KEY[,KEY...][@DELAY_S]")
+        return cls(marker_dir=Path(folder), keys=frozenset(keys.split(",")), delay_s=delay_s)
 
-    def strike(self, key: str) -> None:
-        """Kill this process if `key` is planned and this is its first attempt."""
+    def arm(self, key: str) -> threading.Timer | None:
+        """Start the kill if `key` is planned and this is its first attempt."""
         if key not in self.keys:
-            return
-        marker = self.marker_dir / f"{key}.killed"
-        if marker.exists():
-            return
-        marker.parent.mkdir(parents=True, exist_ok=True)
-        marker.write_text(f"{os.getpid()}\n")
-        os.kill(os.getpid(), signal.SIGKILL)
+            return None
+        armed = self.marker_dir / f"{key}.armed"
+        if armed.exists():
+            return None
+        armed.parent.mkdir(parents=True, exist_ok=True)
+        armed.write_text(f"{os.getpid()}\n")
+        killed = self.marker_dir / f"{key}.killed"
+        if self.delay_s <= 0:
+            _kill_self(killed)
+        timer = threading.Timer(self.delay_s, _kill_self, args=(killed,))
+        timer.daemon = True
+        timer.start()
+        return timer
+
+
+def _kill_self(marker: Path) -> None:
+    marker.write_text(f"{os.getpid()}\n")
+    os.kill(os.getpid(), signal.SIGKILL)
 
 
 def _attempt(fn: Callable[[T], R], key: str, task: T, fault: FaultPlan | None) -> R:
     """One attempt at one task (runs in a worker)."""
-    if fault is not None:
-        fault.strike(key)
-    return fn(task)
+    timer = fault.arm(key) if fault is not None else None
+    try:
+        return fn(task)
+    finally:
+        if timer is not None:  # the task beat the planned kill: leave the next task alone
+            timer.cancel()
 
 
 def _init_worker() -> None:
