@@ -56,8 +56,10 @@ def build_dataset_command(
 
         manifest = build_dataset(options, progress=progress)
     train_s, val_s = manifest.splits["train"], manifest.splits["val"]
-    skipped = sum(manifest.skipped_anchors.values())
+    edge = sum(n for reason, n in manifest.skipped_anchors.items()
+               if reason.endswith((":before_log_start", ":after_log_end")))
+    bad = sum(manifest.skipped_anchors.values()) - edge
     typer.echo(f"{out}: train {train_s.labels.samples} samples from {train_s.logs} logs, "
-               f"val {val_s.labels.samples} from {val_s.logs}; {skipped} anchors skipped, "
-               f"{len(manifest.skipped_logs)} logs skipped, "
-               f"{len(manifest.truncated_logs)} truncated")
+               f"val {val_s.labels.samples} from {val_s.logs}; anchors skipped: {edge} at log "
+               f"edges, {bad} for bad or missing data; {len(manifest.skipped_logs)} logs "
+               f"skipped, {len(manifest.truncated_logs)} truncated")
