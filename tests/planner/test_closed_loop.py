@@ -147,3 +147,17 @@ def test_record_cli_drives_the_planner(tmp_path: Path) -> None:
     assert path.name == "demo-val-0000__planner-kalman.mcap"
     log = read_log(path, topics_wanted=[topics.FORECAST, topics.PLANNER])
     assert len(log.require(topics.FORECAST)) == len(log.require(topics.PLANNER)) > 0
+
+
+def test_make_controller_builds_the_planner() -> None:
+    from frtools.sim.controllers import make_controller
+
+    ctl = make_controller("planner", forecaster="kalman")
+    assert (ctl.name, ctl.forecaster, ctl.privileged) == ("planner", "kalman", False)
+    assert make_controller("planner", forecaster="oracle").privileged
+    with pytest.raises(UsageError, match="needs --forecaster"):
+        make_controller("planner")
+    with pytest.raises(UsageError, match="--model is for --forecaster futureray"):
+        make_controller("planner", forecaster="kalman", model_path=Path("best.pt"))
+    with pytest.raises(UsageError, match="need --controller planner"):
+        make_controller("goal_seek", perturb=True)
