@@ -11,6 +11,7 @@ Reading returns one-chunk Arrow tables, so that `frtools.dataset.schema.as_numpy
 from __future__ import annotations
 
 import json
+from concurrent.futures import Future, ThreadPoolExecutor
 from pathlib import Path
 from types import TracebackType
 from typing import TYPE_CHECKING, Any
@@ -95,6 +96,8 @@ class PartWriter:
         self._pending_rows = 0
         self._writer: pq.ParquetWriter | None = None
         self._part_rows = 0
+        self._encoder: ThreadPoolExecutor | None = None
+        self._inflight: Future[None] | None = None
 
     def __enter__(self) -> PartWriter:
         self.folder.mkdir(parents=True, exist_ok=True)
@@ -133,24 +136,49 @@ class PartWriter:
             )
             self.parts.append(path.relative_to(self.relative_to).as_posix())
             self._part_rows = 0
-        self._writer.write_table(group, row_group_size=self.row_group_rows)
-        # The encoder's page buffers are freed, but the allocator keeps them for reuse; hand
-        # them back so that a long build's memory stays at one row group's worth.
-        pa.default_memory_pool().release_unused()
         self._part_rows += group.num_rows
         self.rows += group.num_rows
-        if self._part_rows >= self.part_rows:
-            self._writer.close()
+        finish = self._part_rows >= self.part_rows
+        # Encoding and compressing a row group releases the GIL: do it on one background thread
+        # while the next log is read. One group in flight at most (memory), and one thread, so
+        # the groups reach the file in order.
+        self._wait()
+        if self._encoder is None:
+            self._encoder = ThreadPoolExecutor(max_workers=1, thread_name_prefix="parquet")
+        self._inflight = self._encoder.submit(_encode, self._writer, group, self.row_group_rows,
+                                              finish)
+        if finish:
             self._writer = None
+
+    def _wait(self) -> None:
+        if self._inflight is not None:
+            inflight, self._inflight = self._inflight, None
+            inflight.result()  # re-raises an encoding error here
 
     def close(self, *, flush: bool = True) -> None:
         """Write the last, shorter row group and finish the open part."""
-        if flush and self._pending_rows:
-            self._write_group(pa.concat_tables(self._pending))
-        self._pending, self._pending_rows = [], 0
-        if self._writer is not None:
-            self._writer.close()
-            self._writer = None
+        try:
+            if flush and self._pending_rows:
+                self._write_group(pa.concat_tables(self._pending))
+            self._pending, self._pending_rows = [], 0
+            self._wait()
+        finally:
+            if self._encoder is not None:
+                self._encoder.shutdown(wait=True)
+                self._encoder = None
+            if self._writer is not None:
+                self._writer.close()
+                self._writer = None
+
+
+def _encode(writer: pq.ParquetWriter, group: pa.Table, row_group_rows: int, finish: bool) -> None:
+    """Write one row group (and close the part after its last)."""
+    writer.write_table(group, row_group_size=row_group_rows)
+    if finish:
+        writer.close()
+    # The encoder's page buffers are freed, but the allocator keeps them for reuse; hand them
+    # back so that a long build's memory stays at one row group's worth.
+    pa.default_memory_pool().release_unused()
 
 
 # --- Reading -------------------------------------------------------------------------------------
