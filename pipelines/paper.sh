@@ -1,0 +1,147 @@
+#!/usr/bin/env bash
+# The paper's experiment at the paper's scale, with the four verbs: record the paper cohort's
+# train (814), val (102) and bench (60) splits, build the 81,400 / 10,200-sample dataset, train
+# FutureRay with the paper's settings, run the closed-loop bench under each forecaster, and
+# replay-eval. Every setting comes from pipelines/paper.toml (or --config); see
+# docs/paper_scale.md. Outputs: ROOT/{runs,datasets,models,reports}/NAME; wall times per step
+# in ROOT/reports/NAME/wall_times.tsv.
+#
+#   bash pipelines/paper.sh [--config TOML] [--executor local|ray] [--ray-address ADDR]
+#        [--workers N] [--root DIR] [--scenes A:B] [--robot go2|base] [--epochs N] [--dry-run]
+#
+# --scenes A:B records only that index range of every split (a smoke check; the sample counts
+# are then not the paper's); --dry-run prints the commands without running them.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+
+FRTOOLS=${FRTOOLS:-.venv/bin/frtools}
+PYTHON=${PYTHON:-.venv/bin/python}
+CONFIG=pipelines/paper.toml
+DRY=0
+SCENES="" EXECUTOR="" RAY_ADDRESS="" WORKERS="" ROOT="" ROBOT="" EPOCHS=""
+
+while [ $# -gt 0 ]; do
+  case "$1" in
+    --config) CONFIG=$2; shift 2 ;;
+    --executor) EXECUTOR=$2; shift 2 ;;
+    --ray-address) RAY_ADDRESS=$2; shift 2 ;;
+    --workers) WORKERS=$2; shift 2 ;;
+    --root) ROOT=$2; shift 2 ;;
+    --scenes) SCENES=$2; shift 2 ;;
+    --robot) ROBOT=$2; shift 2 ;;
+    --epochs) EPOCHS=$2; shift 2 ;;
+    --dry-run) DRY=1; shift ;;
+    -h|--help) sed -n '2,14p' "$0" | sed 's/^# \{0,1\}//'; exit 0 ;;
+    *) echo "paper.sh: unknown option $1 (see --help)" >&2; exit 2 ;;
+  esac
+done
+
+# cfg KEY.PATH: one value of the config (lists space-separated, booleans as true/false).
+cfg() {
+  "$PYTHON" - "$CONFIG" "$1" <<'PY'
+import sys, tomllib
+value = tomllib.load(open(sys.argv[1], "rb"))
+for part in sys.argv[2].split("."):
+    value = value[part]
+if isinstance(value, bool):
+    value = str(value).lower()
+elif isinstance(value, list):
+    value = " ".join(map(str, value))
+print(value)
+PY
+}
+
+COHORT=$(cfg run.cohort)
+NAME=$(cfg run.name)
+SEED=$(cfg run.seed)
+ROBOT=${ROBOT:-$(cfg run.robot)}
+ROOT=${ROOT:-$(cfg run.root)}
+EXECUTOR=${EXECUTOR:-$(cfg executor.kind)}
+WORKERS=${WORKERS:-$(cfg executor.workers)}
+RAY_ADDRESS=${RAY_ADDRESS:-$(cfg executor.ray_address)}
+EPOCHS=${EPOCHS:-$(cfg train.epochs)}
+RUNS=$ROOT/runs/$NAME DATA=$ROOT/datasets/$NAME MODELS=$ROOT/models/$NAME
+REPORTS=$ROOT/reports/$NAME
+
+EXEC_OPTS=(--executor "$EXECUTOR" --workers "$WORKERS")
+[ -n "$RAY_ADDRESS" ] && EXEC_OPTS+=(--ray-address "$RAY_ADDRESS")
+SCENE_OPTS=()
+[ -n "$SCENES" ] && SCENE_OPTS=(--scenes "$SCENES")
+PERTURB=()
+[ "$(cfg record.perturb)" = true ] && PERTURB=(--perturb)
+PERCEPTION=()
+[ "$(cfg build_dataset.perception)" = true ] && PERCEPTION=(--perception)
+
+step() { printf '\n\033[1m== %s\033[0m\n' "$*"; }
+# run STEP CMD...: print the command, run it (unless --dry-run), append its wall time.
+run() {
+  local name=$1; shift
+  printf '+ %s\n' "$*"
+  [ "$DRY" = 1 ] && return 0
+  local t0 ms
+  t0=$(date +%s%N)
+  "$@"
+  ms=$(( ($(date +%s%N) - t0) / 1000000 ))
+  printf '%s\t%d.%03d\t%s\n' "$name" $((ms / 1000)) $((ms % 1000)) "$*" >> "$REPORTS/wall_times.tsv"
+}
+
+if [ "$DRY" = 0 ]; then
+  mkdir -p "$REPORTS"
+  printf 'step\twall_s\tcommand\n' > "$REPORTS/wall_times.tsv"
+fi
+
+step "1/5 record the $COHORT cohort's training and validation scenes ($ROBOT, $EXECUTOR x $WORKERS)"
+for split in $(cfg record.splits); do
+  run "record-$split" "$FRTOOLS" record --cohort "$COHORT" --split "$split" \
+    --out "$RUNS/$split" --robot "$ROBOT" --controller "$(cfg record.controller)" \
+    --forecaster "$(cfg record.forecaster)" "${PERTURB[@]}" "${SCENE_OPTS[@]}" \
+    "${EXEC_OPTS[@]}" --seed "$SEED"
+done
+
+step "2/5 build the Parquet sample tables ($(cfg build_dataset.samples_per_log) anchors per log)"
+run build-dataset "$FRTOOLS" build-dataset --train "$RUNS/train" --val "$RUNS/val" \
+  --out "$DATA" --samples-per-log "$(cfg build_dataset.samples_per_log)" "${PERCEPTION[@]}" \
+  "${EXEC_OPTS[@]}" --seed "$SEED"
+if [ "$DRY" = 0 ] && [ -z "$SCENES" ]; then
+  "$PYTHON" - "$DATA/dataset.json" "$(cfg build_dataset.expected_samples.train)" \
+    "$(cfg build_dataset.expected_samples.val)" <<'PY'
+import json, sys
+splits = json.load(open(sys.argv[1]))["splits"]
+for name, want in zip(("train", "val"), map(int, sys.argv[2:4])):
+    got = splits[name]["labels"]["samples"]
+    note = "as in the paper" if got == want else f"the paper has {want}"
+    print(f"{name}: {got} samples ({note})")
+PY
+fi
+
+step "3/5 train FutureRay (Adam $(cfg train.lr), batch $(cfg train.batch_size), $EPOCHS epochs at most, patience $(cfg train.patience))"
+run train "$FRTOOLS" train "$DATA" --out "$MODELS" --config "$(cfg train.config)" \
+  --epochs "$EPOCHS" --patience "$(cfg train.patience)" --batch-size "$(cfg train.batch_size)" \
+  --lr "$(cfg train.lr)" --device "$(cfg train.device)" --seed "$SEED"
+
+step "4/5 closed-loop bench runs: the same $(cfg bench.split) scenes under each forecaster"
+for forecaster in $(cfg bench.forecasters); do
+  model_opt=()
+  [ "$forecaster" = futureray ] && model_opt=(--model "$MODELS/best.pt")
+  run "bench-$forecaster" "$FRTOOLS" record --cohort "$COHORT" --split "$(cfg bench.split)" \
+    --out "$RUNS/bench" --robot "$ROBOT" --controller "$(cfg bench.controller)" \
+    --forecaster "$forecaster" "${model_opt[@]}" "${SCENE_OPTS[@]}" "${EXEC_OPTS[@]}" \
+    --seed "$SEED"
+done
+
+step "5/5 replay-eval: Tables I and II, the forecast figures, the paired bootstrap"
+FORECASTERS=$(cfg replay_eval.forecasters)
+run replay-eval "$FRTOOLS" replay-eval "$RUNS/bench" --out "$REPORTS" \
+  --model "$MODELS/best.pt" --forecasters "${FORECASTERS// /,}" \
+  --reference "$(cfg replay_eval.reference)" --bootstrap "$(cfg replay_eval.bootstrap)" \
+  --workers "$WORKERS" --seed "$SEED"
+
+[ "$DRY" = 1 ] && exit 0
+cat <<MSG
+
+Paper-scale run finished. Outputs:
+  logs      $RUNS/{train,val,bench}/*.mcap
+  dataset   $DATA/
+  model     $MODELS/best.pt, best.onnx
+  report    $REPORTS/report.md   (wall times per step: $REPORTS/wall_times.tsv)
+MSG
