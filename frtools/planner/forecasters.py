@@ -127,6 +127,12 @@ class FutureRayForecaster:
 
         self.loaded = load_predictor(model_path)
         self.model_path = Path(model_path)
+        # One forecast per 20 Hz tick is a few small matmuls: with more than one intra-op thread,
+        # torch's worker threads spin-wait against the simulator for the same cores, which made
+        # closed-loop recording ~20x slower on 2 cores. One thread costs nothing at batch 1.
+        import torch
+
+        torch.set_num_threads(1)
         self.risk_threshold = float(self.loaded.risk_threshold)
 
     def forecast(self, history: ArrayLike, context: ArrayLike, current: ArrayLike,
