@@ -7,7 +7,6 @@ gathered by index: there is no per-sample Python work in the training loop.
 from __future__ import annotations
 
 import hashlib
-import json
 import warnings
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -15,15 +14,14 @@ from typing import Any
 
 import numpy as np
 import pyarrow as pa
-import pyarrow.parquet as pq
 import torch
 
 from frtools import constants as C
+from frtools.dataset import io as dataset_io
 from frtools.dataset import schema
 from frtools.errors import DatasetError
 
-MANIFEST = "dataset.json"
-SPLITS = ("train", "val")
+MANIFEST = dataset_io.MANIFEST_NAME
 
 
 @dataclass(frozen=True)
@@ -74,53 +72,15 @@ def manifest_sha256(dataset_dir: Path) -> str:
 
 
 def read_manifest(dataset_dir: Path) -> dict[str, Any]:
-    """The dataset manifest (through frtools.dataset.io when it exists)."""
-    try:
-        from frtools.dataset import io as dataset_io
-    except ImportError:
-        return _read_manifest_direct(Path(dataset_dir))
-    return dataset_io.read_manifest(Path(dataset_dir))  # type: ignore[no-any-return]
+    """The dataset manifest (frtools.dataset.io; DatasetError naming the file)."""
+    return dataset_io.read_manifest(Path(dataset_dir))
 
 
 def read_split(dataset_dir: Path, split: str) -> pa.Table:
-    """One split's SAMPLES table (through frtools.dataset.io when it exists)."""
-    try:
-        from frtools.dataset import io as dataset_io
-    except ImportError:
-        return _read_split_direct(Path(dataset_dir), split)
+    """One split's SAMPLES table, its columns checked against the SAMPLES schema."""
     table = dataset_io.read_split(Path(dataset_dir), split)
     _check_schema(table.schema, f"{dataset_dir}/{split}")
     return table
-
-
-def _read_manifest_direct(dataset_dir: Path) -> dict[str, Any]:
-    path = dataset_dir / MANIFEST
-    try:
-        data = json.loads(path.read_text())
-    except FileNotFoundError as err:
-        raise DatasetError(f"{path}: dataset manifest not found") from err
-    except json.JSONDecodeError as err:
-        raise DatasetError(f"{path}: not valid JSON ({err})") from err
-    version = data.get("schema_version") if isinstance(data, dict) else None
-    if version != C.SCHEMA_VERSION:
-        raise DatasetError(f"{path}: schema_version {version!r}, this frtools reads "
-                           f"{C.SCHEMA_VERSION}")
-    return data  # type: ignore[no-any-return]
-
-
-def _read_split_direct(dataset_dir: Path, split: str) -> pa.Table:
-    parts = sorted((dataset_dir / split).glob("part-*.parquet"))
-    if not parts:
-        raise DatasetError(f"{dataset_dir / split}: no part-*.parquet files")
-    tables = []
-    for part in parts:
-        try:
-            table = pq.read_table(part)
-        except (OSError, pa.ArrowInvalid) as err:
-            raise DatasetError(f"{part}: not a readable Parquet file ({err})") from err
-        _check_schema(table.schema, str(part))
-        tables.append(table.select(schema.SAMPLES.names))
-    return pa.concat_tables(tables)
 
 
 def _check_schema(found: pa.Schema, where: str) -> None:
