@@ -78,7 +78,11 @@ def read_manifest(dataset_dir: Path) -> dict[str, Any]:
 
 def read_split(dataset_dir: Path, split: str) -> pa.Table:
     """One split's SAMPLES table, its columns checked against the SAMPLES schema."""
-    table = dataset_io.read_split(Path(dataset_dir), split)
+    try:
+        table = dataset_io.read_split(Path(dataset_dir), split)
+    except KeyError as err:  # a manifest without the split's entry
+        raise DatasetError(f"{Path(dataset_dir) / MANIFEST}: no entry {err} for split "
+                           f"'{split}'") from err
     _check_schema(table.schema, f"{dataset_dir}/{split}")
     return table
 
