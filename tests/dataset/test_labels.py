@@ -163,3 +163,30 @@ def test_samples_per_log_draws_without_replacement_seeded(kit: Kit, logs_dir: Pa
         draws.append(t)
     np.testing.assert_array_equal(draws[0], draws[1])
     assert not np.array_equal(draws[0], draws[2])
+
+
+def test_pose_and_velocity_come_from_odometry_at_the_anchor_time(kit: Kit, logs_dir: Path,
+                                                                 tmp_path: Path) -> None:
+    # 50 Hz odometry of a robot driving at 1.5 m/s while turning: every other 20 Hz frame falls
+    # 10 ms between two odometry messages and is interpolated (yaw across the +-pi seam).
+    n = 40
+    wz = 2.0
+
+    def odom(t: np.ndarray) -> np.ndarray:
+        yaw = np.angle(np.exp(1j * (np.pi - 0.5 + wz * t)))
+        return np.stack([1.5 * t, 0.2 + 0 * t, yaw, 1.5 + 0 * t, 0.1 * t, wz + 0 * t], axis=1)
+
+    kit.write_log(logs_dir / "drive__scripted.mcap", obs=kit.uniform(n, 5.0),
+                  gt=kit.uniform(n, 5.0), odom=odom)
+    kit.build(tmp_path / "ds", logs_dir)
+    rows = _rows(tmp_path / "ds")
+    t = rows["t_ns"] / 1e9
+    expected = odom(t)
+    np.testing.assert_allclose(rows["pose"][:, 0], expected[:, 0], atol=1e-5)
+    np.testing.assert_allclose(rows["pose"][:, 1], 0.2, atol=1e-6)
+    np.testing.assert_allclose(np.angle(np.exp(1j * (rows["pose"][:, 2] - expected[:, 2]))), 0,
+                               atol=1e-5)
+    np.testing.assert_allclose(rows["context"][:, 0], 1.5, atol=1e-6)
+    np.testing.assert_allclose(rows["context"][:, 1], 0.1 * t, atol=1e-6)
+    np.testing.assert_allclose(rows["context"][:, 2], np.sin(expected[:, 2]), atol=1e-5)
+    assert (np.abs(expected[:, 2]) > 2.9).any()  # the seam is crossed
