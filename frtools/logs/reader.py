@@ -1,9 +1,12 @@
 """Reading contract logs: a tolerant sequential reader and numpy-view decoders.
 
-`read_log` walks the file record by record, so a log whose recorder was killed (no summary, a
-torn last chunk) is read up to its last complete chunk and reported as truncated instead of
-failing. Scans and images are decoded straight from the CDR bytes into numpy views; everything
-else goes through rosbags' deserialiser.
+`read_log` maps the file and walks it record by record, so a log whose recorder was killed (no
+summary, a torn last chunk) is read up to its last complete chunk and reported as truncated
+instead of failing. The walk parses only what it needs (chunks, messages, channels, schemas,
+metadata, attachments) and skips message indexes, which makes it several times faster than
+mcap's StreamReader. Scans, odometry and images are decoded straight from the CDR bytes with
+numpy (one pass over all messages of a fixed layout); everything else goes through rosbags'
+deserialiser.
 """
 
 from __future__ import annotations
