@@ -53,6 +53,9 @@ def anchors_from_contents(contents: LogContents, *, log_name: str | None = None)
     # interpolated in odometry time like the context's velocities.
     history_poses = interpolate_poses(odom, samples.t_ns[:, None]
                                       + A.offsets_ns(A.HISTORY_STEPS)[None, :])
+    # The later poses the labels were measured from (the oracle's replay origins).
+    future_poses = interpolate_poses(odom, samples.t_ns[:, None]
+                                     + C.DT_NS * np.arange(1, C.K + 1)[None, :])
     now_idx, _ = A.match(labels, samples.t_ns, tolerance_ns=TOLERANCE_NS)
     geometry_now = np.asarray(labels.values, dtype=np.float32)[now_idx] if len(labels) else \
         np.zeros((0, C.J), np.float32)
@@ -64,7 +67,7 @@ def anchors_from_contents(contents: LogContents, *, log_name: str | None = None)
         stratum=str(run.get("stratum") or ("robot" if scene is None else "unknown")),
         label_source=source, t_ns=samples.t_ns, t_s=(samples.t_ns - t0) / 1e9,
         history=samples.history, context=samples.context, future=samples.future,
-        history_poses=history_poses,
+        history_poses=history_poses, future_poses=future_poses,
         geometry_now=geometry_now.reshape(len(samples), C.J),
         goal=_goal(run, scene), scene_json=scene,
         log_forecaster=str(run.get("forecaster") or "") or None,

@@ -59,6 +59,9 @@ class Anchors:
     """(B, K, J) labels, step 1 first, metres."""
     history_poses: NDArray[np.float64]
     """(B, HISTORY, 3) odometry x, y, yaw at the history frames, oldest first (last = anchor)."""
+    future_poses: NDArray[np.float64] | None
+    """(B, K, 3) odometry x, y, yaw at t + k DT, the poses the labels are measured from (for the
+    privileged oracle's replay); None where the log ends too early to know them."""
     geometry_now: NDArray[np.float32]
     """(B, J) the label source's field at the anchor tick itself (what 'actually' is there)."""
     goal: tuple[float, float] | None
@@ -225,7 +228,9 @@ def privileged_inputs(anchors: Anchors) -> list[Any]:
     from frtools.sim.scenes import Scene
 
     scene = Scene.from_json(anchors.scene_json)
-    return [Privileged(scene=scene, t_s=float(t)) for t in anchors.t_s]
+    future = anchors.future_poses
+    return [Privileged(scene=scene, t_s=float(t), future_poses=None if future is None else future[i])
+            for i, t in enumerate(anchors.t_s)]
 
 
 FORECAST_BATCH = 16

@@ -147,7 +147,12 @@ class FutureRayForecaster:
 
 
 class OracleForecaster:
-    """PRIVILEGED upper bound: future obstacle positions cast from the current pose."""
+    """PRIVILEGED upper bound: future obstacle positions cast from the current pose.
+
+    In closed loop the oracle casts from the current pose, the frame the planner queries. In
+    offline replay, where the later logged poses are known (`Privileged.future_poses`), it casts
+    from those instead, so its fields are the labels' own definition (later-pose geometry) and
+    its replay error checks the whole labelling chain."""
 
     name = "oracle"
     privileged = True
@@ -170,9 +175,11 @@ class OracleForecaster:
                              "every batch element (it is a privileged diagnostic)")
         p = np.asarray(poses, dtype=np.float64).reshape(b, -1, 3)[:, -1]
         steps = np.arange(1, C.K + 1) * C.DT
+        origins = [np.repeat(p[i:i + 1], C.K, axis=0) if priv.future_poses is None
+                   else np.asarray(priv.future_poses, dtype=np.float64).reshape(C.K, 3)
+                   for i, priv in enumerate(privileged)]
         ranges = np.stack([
-            planar_ranges(priv.scene, priv.t_s + steps, np.repeat(p[i:i + 1], C.K, axis=0),
-                          C.BEARINGS_RAD)
+            planar_ranges(priv.scene, priv.t_s + steps, origins[i], C.BEARINGS_RAD)
             for i, priv in enumerate(privileged)
         ]).astype(np.float32)
         return ranges, analytic_risk(ranges, config=self.config)

@@ -39,6 +39,10 @@ class Privileged:
 
     scene: Scene
     t_s: float
+    future_poses: NDArray[np.float64] | None = None
+    """(K, 3) the robot's later logged poses (x, y, yaw at t + k DT). Only offline replay knows
+    them; the oracle then casts from them (the labels' own definition), else from the current
+    pose (closed loop)."""
 
 
 @dataclass(frozen=True)

@@ -48,6 +48,28 @@ def _static_robot_log(tmp_path: Path, logs: Any, *, at: tuple[float, float]) -> 
                       outcome=logs.outcome(timed_out=True, t_end=6.0))
 
 
+def test_the_oracle_replays_the_later_pose_labels_of_a_moving_robot(tmp_path: Path,
+                                                                  logs: Any) -> None:
+    # The robot drives at 0.8 m/s while the cylinder crosses: the labels are measured from the
+    # later poses, and the oracle's replay casts from exactly those (Privileged.future_poses).
+    scene = logs.crossing_scene()
+    vx, start = 0.8, (0.0, 0.0)
+    pose = lambda t: np.stack([start[0] + vx * t, np.full_like(t, start[1]),  # noqa: E731
+                               np.zeros_like(t)], axis=1)
+    fields = logs.geometry_fields(scene, duration_s=4.0, pose_at=pose)
+    path = logs.write(tmp_path, scene_id=scene.scene_id, stratum="dynamic",
+                      odom=logs.odom(duration_s=4.0, vx=vx, start=start), ranges=fields,
+                      ranges_gt=fields, scene_json=scene.to_json(),
+                      outcome=logs.outcome(timed_out=True, t_end=4.0))
+    anchors = load_anchors(path)
+    np.testing.assert_allclose(anchors.future_poses[:, :, 0],
+                               anchors.pose[:, :1] + vx * C.DT * np.arange(1, C.K + 1), atol=1e-6)
+    replay = replay_forecasts([anchors], [make_forecaster("persistence"),
+                                          make_forecaster("oracle")])
+    assert replay.metrics["oracle"]["all"]["mae_all_m"] < 1e-4
+    assert replay.metrics["persistence"]["all"]["mae_all_m"] > 0.05
+
+
 def test_oracle_is_near_zero_and_persistence_is_not_on_a_crossing(tmp_path: Path,
                                                                    logs: Any) -> None:
     anchors = load_anchors(_static_robot_log(tmp_path, logs, at=(1.0, 0.0)))
