@@ -8,7 +8,7 @@ from typing import Annotated
 import typer
 
 from frtools.cli import app
-from frtools.cli.options import OutDir, Seed, Workers
+from frtools.cli.options import Executor, OutDir, RayAddress, Seed, Workers
 
 
 @app.command("build-dataset")
@@ -34,6 +34,8 @@ def build_dataset_command(
         "bad metadata instead of failing.")] = False,
     seed: Seed = 0,
     workers: Workers = 1,
+    executor: Executor = "local",
+    ray_address: RayAddress = None,
 ) -> None:
     """Turn MCAP logs into the Parquet sample tables and dataset.json of DESIGN.md section 5."""
     from rich.console import Console
@@ -43,7 +45,8 @@ def build_dataset_command(
 
     options = BuildOptions(out=out, train=train, val=val, val_fraction=val_fraction,
                            samples_per_log=samples_per_log, perception=perception, seed=seed,
-                           tolerance_ms=tolerance_ms, skip_bad=skip_bad, workers=workers)
+                           tolerance_ms=tolerance_ms, skip_bad=skip_bad, workers=workers,
+                           executor=executor, ray_address=ray_address)
     options.validate()
     console = Console(stderr=True)
     with Progress(TextColumn("logs"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),

@@ -12,9 +12,7 @@ import json
 import os
 import shutil
 from collections.abc import Callable, Iterator
-from concurrent.futures import Future, ProcessPoolExecutor
-from dataclasses import asdict, dataclass, field
-from multiprocessing import get_context
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -29,6 +27,7 @@ from frtools.dataset.samples import (PerceptionFrames, Samples, draw, extract_pe
                                      extract_samples, odom_stream, scan_stream)
 from frtools.dataset.schema import PERCEPTION, SAMPLES
 from frtools.errors import DatasetError, LogError, UsageError
+from frtools.executor import ExecutorSpec, run_tasks
 from frtools.logs import topics
 from frtools.logs.reader import MCAP_MAGIC, read_log
 from frtools.logs.writer import PARTIAL_SUFFIX
@@ -43,7 +42,7 @@ VAL_SPLIT_SALT = "frtools.val-split"
 # --- Config ---------------------------------------------------------------------------------------
 @dataclass(frozen=True)
 class BuildOptions:
-    """Everything a build depends on (all but `workers` are recorded in the manifest)."""
+    """Everything a build depends on (all but where it runs are recorded in the manifest)."""
 
     out: Path
     """The dataset folder to create (replaced if it already holds a dataset)."""
@@ -64,7 +63,11 @@ class BuildOptions:
     skip_bad: bool = False
     """Skip (and count) logs with a missing topic, wrong type or bad metadata instead of failing."""
     workers: int = 1
-    """Worker processes; the output does not depend on it."""
+    """Worker processes (or Ray CPUs); the output does not depend on it."""
+    executor: str = "local"
+    """'local' or 'ray' (frtools.executor); the output does not depend on it."""
+    ray_address: str | None = None
+    """With executor 'ray': the cluster to connect to; None starts Ray on this machine."""
 
     def validate(self) -> None:
         """UsageError for options that cannot be combined or are out of range."""
@@ -77,20 +80,26 @@ class BuildOptions:
         if not 0.0 < self.tolerance_ms < C.DT * 1000 / 2:
             raise UsageError(f"--tolerance-ms {self.tolerance_ms}: must be in (0, "
                              f"{C.DT * 1000 / 2:g}) so that frames 50 ms apart stay distinct")
-        if self.workers < 1:
-            raise UsageError(f"--workers {self.workers}: must be at least 1")
+        self.executor_spec.validate()
         for name, folder in (("--train", self.train), ("--val", self.val)):
             if folder is not None and not folder.is_dir():
                 raise UsageError(f"{name} {folder}: not a folder")
+
+    @property
+    def executor_spec(self) -> ExecutorSpec:
+        """Where the logs are read."""
+        return ExecutorSpec(kind=self.executor, workers=self.workers,
+                            ray_address=self.ray_address)
 
     @property
     def tolerance_ns(self) -> int:
         return round(self.tolerance_ms * 1e6)
 
     def recorded(self) -> dict[str, Any]:
-        """The options as written into dataset.json (paths as given; no worker count)."""
+        """The options as written into dataset.json (paths as given; not where it ran)."""
         out = {k: (str(v) if isinstance(v, Path) else v) for k, v in asdict(self).items()}
-        out.pop("workers")
+        for key in ("workers", "executor", "ray_address"):
+            out.pop(key)
         return out
 
 
@@ -250,26 +259,13 @@ def _process(task: LogTask) -> LogResult:
     return LogResult(task=task, record=record, samples=samples, frames=frames)
 
 
-def _results(tasks: list[LogTask], workers: int) -> Iterator[LogResult]:
-    """Results in task order; at most 2 x workers logs in flight, so memory stays bounded."""
-    if workers == 1 or len(tasks) <= 1:
-        for task in tasks:
-            yield process_log(task)
-        return
-    with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn")) as pool:
-        window: list[Future[LogResult]] = []
-        pending = iter(tasks)
-        for task in pending:
-            window.append(pool.submit(process_log, task))
-            if len(window) >= 2 * workers:
-                break
-        while window:
-            result = window.pop(0).result()
-            nxt = next(pending, None)
-            if nxt is not None:
-                window.append(pool.submit(process_log, nxt))
-            yield result
-            del result
+def _results(tasks: list[LogTask], spec: ExecutorSpec,
+             on_done: Callable[[str, LogResult], None] | None) -> Iterator[LogResult]:
+    """Results in task order; at most 2 x workers logs in flight, so memory stays bounded.
+    A worker that dies is replaced and its log read again (frtools.executor)."""
+    spec = replace(spec, workers=max(1, min(spec.workers, len(tasks))))  # one log: in-process
+    return run_tasks(process_log, [(task.rel, task) for task in tasks], spec=spec,
+                     on_done=on_done, window=2 * spec.workers)
 
 
 # --- The build ------------------------------------------------------------------------------------
@@ -392,16 +388,24 @@ def _write_all(options: BuildOptions, tmp: Path, root: Path, tasks: list[LogTask
         if split.perception is not None:
             split.perception.__enter__()
     scene_split: dict[str, tuple[str, str]] = {}
+    finished = 0
+
+    def on_done(rel: str, _result: LogResult) -> None:
+        # The bar follows finished logs; the rows are written in task order below.
+        nonlocal finished
+        finished += 1
+        if progress is not None:
+            progress(finished, len(tasks), rel)
+
     try:
-        done = 0
-        for result in _results(tasks, options.workers):
-            rel = result.task.rel
+        absorbed = 0
+        for result in _results(tasks, options.executor_spec, on_done):
             _absorb(result, options=options, splits=splits, manifest=manifest,
                     scene_split=scene_split)
             del result  # before the next log is read: one log in memory, not two
-            done += 1
-            if progress is not None:
-                progress(done, len(tasks), rel)
+            absorbed += 1
+        if absorbed != len(tasks):  # run_tasks yields each task once; never write a short set
+            raise DatasetError(f"{absorbed} of {len(tasks)} logs came back from the workers")
     finally:
         for split in splits.values():
             split.samples.close()

@@ -85,7 +85,8 @@ def test_record_without_ray_installed_names_the_install_command(monkeypatch, tmp
     assert not list(tmp_path.glob("*.mcap"))
 
 
-def test_record_help_lists_the_executor_options(capsys) -> None:
-    assert main(["record", "--help"]) == 0
+@pytest.mark.parametrize("command", ["record", "build-dataset"])
+def test_help_lists_the_executor_options(command, capsys) -> None:
+    assert main([command, "--help"]) == 0
     out = capsys.readouterr().out
     assert "--executor" in out and "--ray-address" in out

@@ -1,5 +1,6 @@
-"""`--executor ray` against the local executor on a small cohort: the same logs byte for byte,
-and a worker killed mid-task still gives every log exactly once, for both executors.
+"""`--executor ray` against the local executor on a small cohort: the same logs and the same
+dataset byte for byte, and a worker killed mid-task still gives every log exactly once (and the
+same dataset), for both executors.
 
 One Ray session (2 CPUs, no dashboard) serves the whole module: starting Ray takes seconds.
 """
@@ -12,6 +13,7 @@ from pathlib import Path
 
 import pytest
 
+from frtools.dataset.build import BuildOptions, build_dataset
 from frtools.executor import FAULT_ENV, ExecutorError, ExecutorSpec, FaultPlan, run_tasks
 from frtools.sim.record import RecordConfig, record_cohort
 
@@ -37,17 +39,38 @@ def _config(out_dir: Path, executor: str) -> RecordConfig:
 
 
 def _digests(folder: Path) -> dict[str, str]:
-    return {p.name: hashlib.sha256(p.read_bytes()).hexdigest()
-            for p in sorted(folder.iterdir())}
+    """relative path -> sha256 of every file under `folder`."""
+    return {p.relative_to(folder).as_posix(): hashlib.sha256(p.read_bytes()).hexdigest()
+            for p in sorted(folder.rglob("*")) if p.is_file()}
 
 
 @pytest.fixture(scope="module")
-def local_logs(tmp_path_factory) -> dict[str, str]:
+def logs_dir(tmp_path_factory) -> Path:
     """The reference: the local process pool's logs of the small cohort."""
     out = tmp_path_factory.mktemp("local")
     summary = record_cohort(_config(out, "local"), progress=False)
     assert [r.scene_id for r in summary.records] == KEYS
+    return out
+
+
+@pytest.fixture(scope="module")
+def local_logs(logs_dir) -> dict[str, str]:
+    return _digests(logs_dir)
+
+
+def _build(logs: Path, out: Path, executor: str) -> dict[str, str]:
+    manifest = build_dataset(BuildOptions(out=out, train=logs, samples_per_log=40, seed=2,
+                                          workers=2, executor=executor))
+    assert manifest.splits["train"].labels.samples == 3 * 40
     return _digests(out)
+
+
+@pytest.fixture(scope="module")
+def local_dataset(logs_dir, tmp_path_factory) -> tuple[Path, dict[str, str]]:
+    """The local pool's dataset of the reference logs, and where it was built (the output path
+    is part of dataset.json, so every build of a test goes to the same place)."""
+    out = tmp_path_factory.mktemp("dataset") / "ds"
+    return out, _build(logs_dir, out, "local")
 
 
 def test_ray_records_the_same_logs_byte_for_byte(ray_session, local_logs, tmp_path) -> None:
@@ -88,3 +111,20 @@ def test_a_ray_task_dying_past_max_retries_is_a_clear_error(ray_session, tmp_pat
 def test_a_task_error_on_ray_is_raised_as_itself(ray_session) -> None:
     with pytest.raises(TypeError, match="bad operand type for abs"):
         list(run_tasks(abs, [("a", "text")], spec=ExecutorSpec(kind="ray", workers=1)))
+
+
+def test_ray_builds_the_same_dataset_byte_for_byte(ray_session, logs_dir, local_dataset) -> None:
+    out, reference = local_dataset
+    assert {"dataset.json", "train/part-00000.parquet"} <= set(reference)
+    assert _build(logs_dir, out, "ray") == reference
+
+
+@pytest.mark.parametrize("executor", ["local", "ray"])
+def test_a_worker_killed_while_reading_a_log_still_gives_the_same_dataset(
+        executor, logs_dir, local_dataset, tmp_path, monkeypatch, request) -> None:
+    if executor == "ray":
+        request.getfixturevalue("ray_session")
+    out, reference = local_dataset
+    monkeypatch.setenv(FAULT_ENV, f"{tmp_path}:demo-val-0001__goal_seek.mcap")
+    assert _build(logs_dir, out, executor) == reference
+    assert (tmp_path / "demo-val-0001__goal_seek.mcap.killed").is_file()
