@@ -64,7 +64,8 @@ def inference(tmp: Path, *, threads: int) -> dict[str, float]:
     write_checkpoint(tmp / "best.pt", model=model, epoch=0, metrics={}, seed=0, config={},
                      parameter_count=0)
     export_onnx(model, tmp / "best.onnx")
-    nets = {"torch": load_perception(tmp / "best.pt"), "onnx": load_perception(tmp / "best.onnx", threads=threads)}
+    nets = {"torch": load_perception(tmp / "best.pt"),
+            "onnx": load_perception(tmp / "best.onnx", threads=threads)}
     out: dict[str, float] = {}
     for batch, calls in ((1, 20), (16, 3)):
         depth = _frames(batch, 1).depth
@@ -77,7 +78,8 @@ def inference(tmp: Path, *, threads: int) -> dict[str, float]:
         bare_ms = _best_ms_per_frame(bare, batch, calls)
         out[f"bare_torch_ms_per_frame_b{batch}"] = round(bare_ms, 3)
         for name, net in nets.items():
-            ms = _best_ms_per_frame(lambda net=net, depth=depth: net.predict(depth), batch, calls)
+            ms = _best_ms_per_frame(lambda net=net, depth=depth: net.predict(depth), batch,
+                                    calls)
             out[f"{name}_ms_per_frame_b{batch}"] = round(ms, 3)
             out[f"{name}_vs_bare_b{batch}"] = round(ms / bare_ms, 3)
     return out

@@ -272,6 +272,33 @@ def evaluate(model: PerceptionNet, depth: Tensor, ranges11: Tensor, ranges90: Te
     }
 
 
+@dataclass
+class EarlyStopping:
+    """Early stopping on the validation loss: stop after `patience` epochs without a lower one.
+
+    A NaN loss never counts as lower, so a diverged run stops instead of saving NaN weights.
+    """
+
+    patience: int
+    best_loss: float = math.inf
+    best_epoch: int = -1
+    """-1 until an epoch has improved on infinity."""
+    bad_epochs: int = 0
+
+    def update(self, loss: float, *, epoch: int) -> bool:
+        """Record an epoch's validation loss; True if it is the best so far."""
+        if loss < self.best_loss:
+            self.best_loss, self.best_epoch, self.bad_epochs = loss, epoch, 0
+            return True
+        self.bad_epochs += 1
+        return False
+
+    @property
+    def stop(self) -> bool:
+        """Whether `patience` epochs in a row have not improved."""
+        return self.bad_epochs >= self.patience
+
+
 def _progress(enabled: bool) -> Any:
     from rich.progress import (BarColumn, MofNCompleteColumn, Progress, TextColumn,
                                TimeElapsedColumn)
@@ -322,7 +349,7 @@ def train_perception(config: Any, *, toml_path: Path | None = None) -> dict[str,
     # --- Model and optimiser ----------------------------------------------------------------
     model = PerceptionNet().to(device)
     optimizer = torch.optim.Adam(model.parameters(), lr=config.lr)
-    start_epoch, best_loss, best_epoch, bad_epochs = 0, math.inf, -1, 0
+    start_epoch, stopper = 0, EarlyStopping(patience=config.patience)
     best_metrics: dict[str, Any] = {}
     metrics_path = out / "metrics.jsonl"
     if config.resume and (out / "last.pt").exists():
@@ -330,8 +357,11 @@ def train_perception(config: Any, *, toml_path: Path | None = None) -> dict[str,
         model.load_state_dict(state["model_state"])
         optimizer.load_state_dict(state["optimizer_state"])
         start_epoch = int(state["epoch"]) + 1
-        best_loss, best_epoch = float(state["best_val_loss"]), int(state["best_epoch"])
-        bad_epochs, best_metrics = int(state["bad_epochs"]), dict(state["best_metrics"])
+        stopper = EarlyStopping(patience=config.patience,
+                                best_loss=float(state["best_val_loss"]),
+                                best_epoch=int(state["best_epoch"]),
+                                bad_epochs=int(state["bad_epochs"]))
+        best_metrics = dict(state["best_metrics"])
     elif metrics_path.exists():
         metrics_path.unlink()
     (out / "config.json").write_text(config.to_json())
@@ -347,7 +377,7 @@ def train_perception(config: Any, *, toml_path: Path | None = None) -> dict[str,
         task = progress.add_task("perception", total=config.epochs, completed=start_epoch,
                                  info="")
         for epoch in range(start_epoch, config.epochs):
-            if bad_epochs >= config.patience:
+            if stopper.stop:
                 stopped_early = True
                 break
             model.train()
@@ -380,22 +410,20 @@ def train_perception(config: Any, *, toml_path: Path | None = None) -> dict[str,
                 "train/images_per_s": steps * config.batch_size / train_s,
                 **evaluate(model, va_depth, va11, va90, batch_size=config.eval_batch_size),
             }
-            improved = metrics["val/loss"] < best_loss
+            improved = stopper.update(metrics["val/loss"], epoch=epoch)
             if improved:
-                best_loss, best_epoch, bad_epochs, best_metrics = (
-                    metrics["val/loss"], epoch, 0, metrics)
+                best_metrics = metrics
                 ckpt.write_checkpoint(out / "best.pt", model=model, epoch=epoch,
                                       metrics=metrics, **meta)
-            else:
-                bad_epochs += 1
-            metrics["best_epoch"] = best_epoch
+            metrics["best_epoch"] = stopper.best_epoch
             with metrics_path.open("a") as fh:
                 fh.write(json.dumps(metrics, sort_keys=True) + "\n")
             ckpt.write_checkpoint(
                 out / "last.pt", model=model, epoch=epoch, metrics=metrics,
-                extra={"optimizer_state": optimizer.state_dict(), "best_val_loss": best_loss,
-                       "best_epoch": best_epoch, "bad_epochs": bad_epochs,
-                       "best_metrics": best_metrics}, **meta)
+                extra={"optimizer_state": optimizer.state_dict(),
+                       "best_val_loss": stopper.best_loss, "best_epoch": stopper.best_epoch,
+                       "bad_epochs": stopper.bad_epochs, "best_metrics": best_metrics},
+                **meta)
             info = (f"loss {metrics['train/loss']:.4f}/{metrics['val/loss']:.4f}  "
                     f"mae90 {_fmt(metrics['val/mae90_m'])} m  "
                     f"near {_fmt(metrics['val/mae90_near_m'])} m")
@@ -405,6 +433,7 @@ def train_perception(config: Any, *, toml_path: Path | None = None) -> dict[str,
                                        highlight=False)
 
     # --- Export --------------------------------------------------------------------------------
+    best_epoch = stopper.best_epoch
     if best_epoch < 0:
         raise TrainError(f"{out}: no epoch finished; nothing to export")
     best = ckpt.read_checkpoint(out / "best.pt")
@@ -432,6 +461,7 @@ def with_updates(config: PerceptionConfig, **changes: Any) -> PerceptionConfig:
 
 __all__ = [
     "NEAR_RANGE_M",
+    "EarlyStopping",
     "PerceptionConfig",
     "evaluate",
     "from_train_config",

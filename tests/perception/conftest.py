@@ -73,7 +73,8 @@ def synthetic_frames(n: int, seed: int = 0) -> tuple[NDArray[np.float32], NDArra
                                                      NDArray[np.float32]]:
     """n frames: depth (n, 90, 160), ranges11 (n, 11), ranges90 (n, 90)."""
     frames = [render(random_cylinders(seed, i)) for i in range(n)]
-    return tuple(np.stack(parts) for parts in zip(*frames, strict=True))  # type: ignore[return-value]
+    depth, r11, r90 = (np.stack(parts) for parts in zip(*frames, strict=True))
+    return depth, r11, r90
 
 
 @pytest.fixture

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
+from typing import Any
 import numpy as np
 import torch
 
@@ -10,12 +12,16 @@ from frtools.train.perception_data import AugmentConfig, augment, flip_lr, gauss
 
 OFF = AugmentConfig(flip=False, blur=False, noise=False, erase=False)
 
+Frames = Callable[..., tuple[Any, ...]]
+"""synthetic_frames / render from tests/perception/conftest.py."""
 
-def _batch(frames, n=4, seed=0):  # type: ignore[no-untyped-def]
+
+
+def _batch(frames: Frames, n: int = 4, seed: int = 0) -> tuple[torch.Tensor, ...]:
     return tuple(torch.from_numpy(a) for a in frames(n, seed))
 
 
-def test_flip_reverses_the_ray_order_exactly(frames) -> None:  # type: ignore[no-untyped-def]
+def test_flip_reverses_the_ray_order_exactly(frames: Frames) -> None:
     depth, r11, r90 = _batch(frames)
     f_depth, f11, f90 = flip_lr(depth, r11, r90)
     assert torch.equal(f11, r11[:, torch.arange(C.J11 - 1, -1, -1)])
@@ -29,7 +35,7 @@ def test_flip_reverses_the_ray_order_exactly(frames) -> None:  # type: ignore[no
     assert torch.equal(a_depth, torch.where(f_depth > 0, f_depth, C.DEPTH_MAX))
 
 
-def test_flipped_frame_equals_the_mirrored_scene(renderer) -> None:  # type: ignore[no-untyped-def]
+def test_flipped_frame_equals_the_mirrored_scene(renderer: Frames) -> None:
     """Mirroring the world (y -> -y) and flipping the frame give the same image and labels: the
     flip is label-consistent with the contract's bearing order, not just self-consistent."""
     scene = np.array([[2.0, 0.8, 0.3, 1.0], [3.5, -1.2, 0.5, 1.2], [1.2, 0.1, 0.15, 0.6]])
@@ -43,7 +49,7 @@ def test_flipped_frame_equals_the_mirrored_scene(renderer) -> None:  # type: ign
     assert (r90 < C.R_MAX).sum() > 10  # the scene is really in view
 
 
-def test_photometric_augmentations_leave_targets_alone_and_are_seeded(frames) -> None:  # type: ignore[no-untyped-def]
+def test_photometric_augmentations_leave_targets_alone_and_are_seeded(frames: Frames) -> None:
     depth, r11, r90 = _batch(frames, n=8)
     config = AugmentConfig(flip=False, blur=True, blur_p=1.0, noise=True, noise_p=1.0,
                            erase=True, erase_p=1.0)
@@ -56,7 +62,7 @@ def test_photometric_augmentations_leave_targets_alone_and_are_seeded(frames) ->
     assert not torch.equal(out1[0], depth)
 
 
-def test_random_erasing_covers_the_configured_share_of_the_image(frames) -> None:  # type: ignore[no-untyped-def]
+def test_random_erasing_covers_the_configured_share_of_the_image(frames: Frames) -> None:
     depth, r11, r90 = _batch(frames, n=16)
     depth = torch.where(depth > 0, depth, 1.0)  # no holes before erasing
     config = AugmentConfig(flip=False, blur=False, noise=False, erase=True, erase_p=1.0,
@@ -66,11 +72,12 @@ def test_random_erasing_covers_the_configured_share_of_the_image(frames) -> None
     assert bool(((share > 0.03) & (share < 0.12)).all()), share
 
 
-def test_noise_drops_pixels_to_no_return_and_stays_relative(frames) -> None:  # type: ignore[no-untyped-def]
+def test_noise_drops_pixels_to_no_return_and_stays_relative(frames: Frames) -> None:
     depth = torch.full((4, C.CAM_HEIGHT, C.CAM_WIDTH), 3.0)
     r11, r90 = torch.ones(4, C.J11), torch.ones(4, C.J)
     config = AugmentConfig(flip=False, blur=False, noise=True, noise_p=1.0, noise_rel_sigma=0.02,
                            dropout_p=0.05, erase=False)
+
     out, _, _ = augment(depth, r11, r90, config=config, generator=torch.Generator().manual_seed(2))
     dropped = out == 0
     assert 0.03 < dropped.float().mean() < 0.07
@@ -88,7 +95,7 @@ def test_blur_preserves_constant_depth_and_softens_an_edge() -> None:
     assert 1.0 < float(row[79]) < 5.0 and 1.0 < float(row[80]) < 5.0
 
 
-def test_everything_off_only_fills_no_return(frames) -> None:  # type: ignore[no-untyped-def]
+def test_everything_off_only_fills_no_return(frames: Frames) -> None:
     depth, r11, r90 = _batch(frames)
     out, o11, o90 = augment(depth, r11, r90, config=OFF, generator=torch.Generator())
     assert torch.equal(out, torch.where(depth > 0, depth, C.DEPTH_MAX))

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import json
 from pathlib import Path
 
@@ -12,7 +14,8 @@ from frtools.train.perception_data import read_perception_frames
 PIPELINE = Path(__file__).resolve().parents[2] / "pipelines" / "perception.toml"
 
 
-def test_train_command_with_model_perception(dataset_writer, tmp_path: Path, capsys) -> None:  # type: ignore[no-untyped-def]
+def test_train_command_with_model_perception(dataset_writer: Callable[..., Path], tmp_path: Path,
+                                             capsys: pytest.CaptureFixture[str]) -> None:
     dataset = dataset_writer(tmp_path / "ds", n_train=8, n_val=4, seed=5)
     out = tmp_path / "perception-demo"
     code = main(["train", "--model", "perception", str(dataset), "--out", str(out),
@@ -33,9 +36,12 @@ def test_train_command_with_model_perception(dataset_writer, tmp_path: Path, cap
     assert r11.shape == (4, 11) and r90.shape == (4, 90)
 
 
-def test_train_command_names_a_dataset_without_perception_frames(tmp_path: Path, capsys) -> None:  # type: ignore[no-untyped-def]
+def test_train_command_names_a_dataset_without_perception_frames(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     code = main(["train", "--model", "perception", str(tmp_path / "none"), "--out",
                  str(tmp_path / "m"), "--device", "cpu"])
+
+
     assert code != 0
     err = capsys.readouterr().err
     assert "frtools: error:" in err and "none" in err and "dataset.json" in err

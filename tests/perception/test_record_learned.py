@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -18,14 +19,19 @@ from frtools.sim.record import record_scene
 from frtools.sim.scenes import make_scene
 from frtools.sim.sensors import make_range_source
 
+Run = dict[str, Any]
+"""The overfit_run fixture (tests/perception/conftest.py)."""
 
-def test_learned_ranges_are_the_nets_output_on_the_logged_depth(overfit_run, tmp_path: Path  # type: ignore[no-untyped-def]
-                                                                 ) -> None:
+
+
+def test_learned_ranges_are_the_nets_output_on_the_logged_depth(overfit_run: Run,
+                                                                 tmp_path: Path) -> None:
     model = overfit_run["out"] / "best.onnx"
     scene = make_scene("demo", "bench", 1, robot="base")
     path = record_scene(scene=scene, robot="base", controller="goal_seek", out_dir=tmp_path,
                         seed=3, ranges_source=f"learned:{model}",
                         options=EpisodeOptions(limit_s=0.5))
+
     log = read_log(path, topics_wanted=[T.DEPTH, T.RANGES])
     assert log.run_meta()["ranges_source"] == f"learned:{model}"
     _, depth = decode_depth_images(log.messages[T.DEPTH])

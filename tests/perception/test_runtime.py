@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import onnx
@@ -14,8 +15,12 @@ from frtools.errors import ModelError
 from frtools.perception import load_perception
 from frtools.train.perception_data import read_perception_frames
 
+Run = dict[str, Any]
+"""The overfit_run fixture (tests/perception/conftest.py)."""
 
-def test_onnx_matches_torch_within_1e_4(overfit_run) -> None:  # type: ignore[no-untyped-def]
+
+
+def test_onnx_matches_torch_within_1e_4(overfit_run: Run) -> None:
     depth = np.array(read_perception_frames(overfit_run["dataset"], "val").depth)
     depth[0, :10, :10] = 0.0  # no return
     depth[1, 40, :] = np.nan
@@ -32,7 +37,7 @@ def test_onnx_matches_torch_within_1e_4(overfit_run) -> None:  # type: ignore[no
     assert onnx_net.metadata["epoch"] == overfit_run["summary"]["best_epoch"]
 
 
-def test_predict_is_batched_and_accepts_one_frame(overfit_run) -> None:  # type: ignore[no-untyped-def]
+def test_predict_is_batched_and_accepts_one_frame(overfit_run: Run) -> None:
     depth = read_perception_frames(overfit_run["dataset"], "val").depth
     whole = load_perception(overfit_run["out"] / "best.onnx")
     chunked = load_perception(overfit_run["out"] / "best.onnx", batch_size=5)
@@ -46,7 +51,7 @@ def test_predict_is_batched_and_accepts_one_frame(overfit_run) -> None:  # type:
         whole.predict(np.zeros((2, 160, 90), np.float32))
 
 
-def test_another_schema_version_is_refused(overfit_run, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
+def test_another_schema_version_is_refused(overfit_run: Run, tmp_path: Path) -> None:
     data = torch.load(overfit_run["out"] / "best.pt", weights_only=True)
     data["schema_version"] = C.SCHEMA_VERSION + 1
     old = tmp_path / "old.pt"

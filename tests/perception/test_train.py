@@ -5,18 +5,24 @@ from __future__ import annotations
 import json
 import shutil
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
 
 from frtools.dataset.samples import PerceptionFrames
 from frtools.errors import DatasetError, TrainError
-from frtools.train.perception import PerceptionConfig, train_perception, with_updates
+from frtools.train.perception import (EarlyStopping, PerceptionConfig, train_perception,
+                                      with_updates)
 from frtools.train.perception_checkpoint import read_checkpoint
 from frtools.train.perception_data import read_perception_frames, write_perception_dataset
 
+Run = dict[str, Any]
+"""The overfit_run fixture (tests/perception/conftest.py)."""
 
-def test_overfits_a_small_set_of_frames(overfit_run) -> None:  # type: ignore[no-untyped-def]
+
+
+def test_overfits_a_small_set_of_frames(overfit_run: Run) -> None:
     frames = read_perception_frames(overfit_run["dataset"], "train")
     spread = float(np.abs(frames.ranges90 - frames.ranges90.mean()).mean())
     assert spread > 1.5  # targets really vary (near cylinders and open 6 m rays)
@@ -29,7 +35,7 @@ def test_overfits_a_small_set_of_frames(overfit_run) -> None:  # type: ignore[no
     assert best["val/loss"] < 0.2 * first["val/loss"]
 
 
-def test_metrics_and_files_of_a_run(overfit_run) -> None:  # type: ignore[no-untyped-def]
+def test_metrics_and_files_of_a_run(overfit_run: Run) -> None:
     out: Path = overfit_run["out"]
     summary = overfit_run["summary"]
     assert {"best.pt", "last.pt", "best.onnx", "config.json", "metrics.jsonl"} <= set(
@@ -51,7 +57,7 @@ def test_metrics_and_files_of_a_run(overfit_run) -> None:  # type: ignore[no-unt
     assert last["epoch"] == 3 and "optimizer_state" in last
 
 
-def test_resume_continues_where_last_pt_stopped(overfit_run, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
+def test_resume_continues_where_last_pt_stopped(overfit_run: Run, tmp_path: Path) -> None:
     out = tmp_path / "model"
     shutil.copytree(overfit_run["out"], out)
     config = with_updates(overfit_run["config"], out=out, epochs=5, resume=True,
@@ -64,7 +70,8 @@ def test_resume_continues_where_last_pt_stopped(overfit_run, tmp_path: Path) -> 
 
 
 def test_dataset_without_perception_frames_is_refused(tmp_path: Path) -> None:
-    empty = PerceptionFrames(t_ns=np.zeros(0, np.int64), depth=np.zeros((0, 90, 160), np.float32),
+    empty = PerceptionFrames(t_ns=np.zeros(0, np.int64),
+                             depth=np.zeros((0, 90, 160), np.float32),
                              ranges11=np.zeros((0, 11), np.float32),
                              ranges90=np.zeros((0, 90), np.float32))
     root = write_perception_dataset(tmp_path / "ds", {"train": empty, "val": empty})
@@ -82,3 +89,27 @@ def test_cuda_without_a_gpu_is_a_train_error(tmp_path: Path) -> None:
     with pytest.raises(TrainError, match="--device cuda: no CUDA device"):
         train_perception(PerceptionConfig(dataset=tmp_path, out=tmp_path / "m", device="cuda",
                                           progress=False))
+
+
+def test_early_stopping_waits_patience_epochs_and_ignores_nan() -> None:
+    stopper = EarlyStopping(patience=2)
+    assert stopper.update(1.0, epoch=0) and stopper.best_epoch == 0
+    assert not stopper.update(1.0, epoch=1) and not stopper.stop  # equal is not lower
+    assert stopper.update(0.5, epoch=2) and stopper.bad_epochs == 0
+    assert not stopper.update(float("nan"), epoch=3)
+    assert not stopper.update(0.7, epoch=4)
+    assert stopper.stop and (stopper.best_epoch, stopper.best_loss) == (2, 0.5)
+
+
+def test_same_command_on_cuda_keeps_the_data_on_the_device(overfit_run: Run,
+                                                           tmp_path: Path) -> None:
+    import torch
+
+    if not torch.cuda.is_available():
+        pytest.skip("no CUDA device here; the GPU path runs where one is")
+    config = with_updates(overfit_run["config"], out=tmp_path / "cuda", device="auto", epochs=2,
+                          augment=PerceptionConfig().augment)
+
+    summary = train_perception(config)
+    assert summary["device"].startswith("cuda")
+    assert (tmp_path / "cuda" / "best.onnx").is_file()
