@@ -344,7 +344,8 @@ def train_perception(config: Any, *, toml_path: Path | None = None) -> dict[str,
     tr_depth, tr11, tr90 = on_device(train.depth), on_device(train.ranges11), on_device(
         train.ranges90)
     va_depth, va11, va90 = on_device(val.depth), on_device(val.ranges11), on_device(val.ranges90)
-    n_train = len(train)
+    n_train, n_val = len(train), len(val)
+    del train, val  # on CUDA the host copies are no longer needed (11 GB at paper scale)
 
     # --- Model and optimiser ----------------------------------------------------------------
     model = PerceptionNet().to(device)
@@ -449,7 +450,7 @@ def train_perception(config: Any, *, toml_path: Path | None = None) -> dict[str,
         "stopped_early": stopped_early,
         "best": best_metrics,
         "train_frames": n_train,
-        "val_frames": len(val),
+        "val_frames": n_val,
         "files": sorted(p.name for p in out.iterdir() if p.is_file()),
     }
 
