@@ -4,7 +4,7 @@
 # FutureRay with the paper's settings, run the closed-loop bench under each forecaster, and
 # replay-eval. Every setting comes from pipelines/paper.toml (or --config); see
 # docs/paper_scale.md. Outputs: ROOT/{runs,datasets,models,reports}/NAME; wall times per step
-# in ROOT/reports/NAME/wall_times.tsv.
+# in ROOT/runs/NAME/wall_times.tsv.
 #
 #   bash pipelines/paper.sh [--config TOML] [--executor local|ray] [--ray-address ADDR]
 #        [--workers N] [--root DIR] [--scenes A:B] [--robot go2|base] [--epochs N] [--dry-run]
@@ -62,6 +62,7 @@ RAY_ADDRESS=${RAY_ADDRESS:-$(cfg executor.ray_address)}
 EPOCHS=${EPOCHS:-$(cfg train.epochs)}
 RUNS=$ROOT/runs/$NAME DATA=$ROOT/datasets/$NAME MODELS=$ROOT/models/$NAME
 REPORTS=$ROOT/reports/$NAME
+TIMES=$RUNS/wall_times.tsv  # not under REPORTS: replay-eval replaces that folder
 
 EXEC_OPTS=(--executor "$EXECUTOR" --workers "$WORKERS")
 [ -n "$RAY_ADDRESS" ] && EXEC_OPTS+=(--ray-address "$RAY_ADDRESS")
@@ -82,12 +83,12 @@ run() {
   t0=$(date +%s%N)
   "$@"
   ms=$(( ($(date +%s%N) - t0) / 1000000 ))
-  printf '%s\t%d.%03d\t%s\n' "$name" $((ms / 1000)) $((ms % 1000)) "$*" >> "$REPORTS/wall_times.tsv"
+  printf '%s\t%d.%03d\t%s\n' "$name" $((ms / 1000)) $((ms % 1000)) "$*" >> "$TIMES"
 }
 
 if [ "$DRY" = 0 ]; then
-  mkdir -p "$REPORTS"
-  printf 'step\twall_s\tcommand\n' > "$REPORTS/wall_times.tsv"
+  mkdir -p "$RUNS"
+  printf 'step\twall_s\tcommand\n' > "$TIMES"
 fi
 
 step "1/5 record the $COHORT cohort's training and validation scenes ($ROBOT, $EXECUTOR x $WORKERS)"
@@ -143,5 +144,5 @@ Paper-scale run finished. Outputs:
   logs      $RUNS/{train,val,bench}/*.mcap
   dataset   $DATA/
   model     $MODELS/best.pt, best.onnx
-  report    $REPORTS/report.md   (wall times per step: $REPORTS/wall_times.tsv)
+  report    $REPORTS/report.md   (wall times per step: $TIMES)
 MSG
