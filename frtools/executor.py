@@ -230,8 +230,10 @@ def _pool(fn: Callable[[T], R], tasks: Sequence[tuple[str, T]], *, spec: Executo
                 key, task = tasks[i]
                 inflight[i] = pool.submit(_attempt, fn, key, task, fault)
             done, _ = cf.wait(inflight.values(), return_when=cf.FIRST_COMPLETED)
+            ready = [i for i, f in inflight.items() if f in done]
+            del done  # hold no result longer than `results` does (memory is bounded by window)
             broken = False
-            for i in [i for i, f in inflight.items() if f in done]:
+            for i in ready:
                 try:
                     result = inflight[i].result()
                 except BrokenProcessPool:
@@ -239,6 +241,7 @@ def _pool(fn: Callable[[T], R], tasks: Sequence[tuple[str, T]], *, spec: Executo
                     continue
                 del inflight[i]
                 finish(i, result)
+                del result
             if broken:
                 # Every task still in flight died with the pool: collect the ones that
                 # finished just before, resubmit the rest in a fresh pool.
