@@ -7,6 +7,7 @@ PATH` (robot logs). Both file kinds give the same numbers within float32 roundin
 
 from __future__ import annotations
 
+import hashlib
 import json
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -139,6 +140,8 @@ class LearnedRanges:
         self.path = Path(path)
         self.net = load_perception(self.path)
         self.name = f"learned:{self.path}"
+        self.model_checksum = hashlib.sha256(self.path.read_bytes()).hexdigest()
+        """sha256 of the model file (the run metadata's ranges_model_checksum)."""
 
     def reset(self, *, seed: int) -> None:
         """Start an episode (the net is stateless and deterministic; the seed is unused)."""

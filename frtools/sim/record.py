@@ -215,7 +215,9 @@ def _record(*, scene: Scene, robot: Locomotion | str, controller: Controller | s
         "forecaster": ctrl.forecaster, "privileged": bool(ctrl.privileged),
         "perturb": bool(getattr(ctrl, "perturb", False)),
         "model_checksum": getattr(ctrl, "model_checksum", None),
-        "ranges_source": source.name, "start": list(scene.start), "goal": list(scene.goal),
+        "ranges_source": source.name,
+        "ranges_model_checksum": getattr(source, "model_checksum", None),
+        "start": list(scene.start), "goal": list(scene.goal),
         "cruise_speed_mps": scene.cruise_speed_mps,
         "stop_on_collision": options.stop_on_collision, "depth": options.depth,
     }

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import hashlib
 from pathlib import Path
 from typing import Any
 
@@ -33,7 +34,9 @@ def test_learned_ranges_are_the_nets_output_on_the_logged_depth(overfit_run: Run
                         options=EpisodeOptions(limit_s=0.5))
 
     log = read_log(path, topics_wanted=[T.DEPTH, T.RANGES])
-    assert log.run_meta()["ranges_source"] == f"learned:{model}"
+    meta = log.run_meta()
+    assert meta["ranges_source"] == f"learned:{model}"
+    assert meta["ranges_model_checksum"] == hashlib.sha256(model.read_bytes()).hexdigest()
     _, depth = decode_depth_images(log.messages[T.DEPTH])
     _, ranges = decode_scans(log.messages[T.RANGES])
     assert depth.shape[0] == ranges.shape[0] >= 10
