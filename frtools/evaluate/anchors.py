@@ -71,8 +71,16 @@ def anchors_from_contents(contents: LogContents, *, log_name: str | None = None)
         geometry_now=geometry_now.reshape(len(samples), C.J),
         goal=_goal(run, scene), scene_json=scene,
         log_forecaster=str(run.get("forecaster") or "") or None,
+        command_limits=_limits(run.get("planner_command_limits")),
         logged=logged_decisions(contents, samples.t_ns),
     )
+
+
+def _limits(value: Any) -> tuple[float, float, float] | None:
+    """planner_command_limits of the run metadata as (vx, vy, wz), None if absent or malformed."""
+    if not isinstance(value, list) or len(value) != 3:
+        return None
+    return (float(value[0]), float(value[1]), float(value[2]))
 
 
 def interpolate_poses(odom: A.Stream, t_ns: NDArray[np.int64]) -> NDArray[np.float64]:

@@ -78,8 +78,10 @@ def replay_decisions(anchors: Anchors, ranges: NDArray[np.float32], risk: NDArra
     and heading; `forecaster_name` equal to the log's own forecaster also measures how often the
     replayed heading reproduces the logged one.
     """
+    from frtools.planner.config import default_config
     from frtools.planner.planner import FORWARD, PlannerState, decide
 
+    config = default_config().for_robot(anchors.command_limits)
     n = len(anchors)
     flag = np.zeros(n, dtype=bool)
     chosen = np.zeros(n, dtype=np.int64)
@@ -98,7 +100,8 @@ def replay_decisions(anchors: Anchors, ranges: NDArray[np.float32], risk: NDArra
                                      heading=int(logged.prev_chosen[i]),
                                      side_pressure=state.side_pressure)
             d = decide(current=anchors.current[i], forecast=ranges[i], risk=float(risk[i]),
-                       risk_threshold=risk_threshold, goal_body=goals[i], state=state)
+                       risk_threshold=risk_threshold, goal_body=goals[i], state=state,
+                       config=config)
             flag[i] = d.proximity[FORWARD]
             chosen[i], braking[i], used[i] = d.chosen, d.braking, d.used_forecast
             command[i] = d.command

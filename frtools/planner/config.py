@@ -7,10 +7,11 @@ fall back to a default; the reasons for each value are comments in the TOML file
 from __future__ import annotations
 
 import tomllib
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, fields, replace
 from pathlib import Path
 from typing import Any
 
+from frtools import constants as C
 from frtools.errors import ConfigError
 
 DEFAULT_PATH = Path(__file__).resolve().parents[2] / "pipelines" / "planner.toml"
@@ -130,6 +131,22 @@ class PlannerConfig:
     perturb: PerturbConfig
     source: str = ""
     """The file it was read from (for messages and run metadata)."""
+    command_limits: tuple[float, float] = (C.VX_MAX, C.VY_MAX)
+    """Forward and lateral command limits (m/s): the paper's 1.9 / 0.8, lowered by for_robot()
+    to what the robot's locomotion can follow."""
+
+    def for_robot(self, max_command: tuple[float, float, float] | None) -> PlannerConfig:
+        """This config with its command limits lowered to a robot's (vx, vy, wz) limits.
+
+        A command the robot cannot follow is clipped inside the locomotion layer, where the
+        planner's rate limits no longer see it: braking from a logged 1.9 m/s to a real 1.3 m/s
+        would then start late. None (a robot without limits) keeps the paper's."""
+        if max_command is None:
+            return self
+        vx, vy, wz = (float(v) for v in max_command)
+        return replace(self, command_limits=(min(self.command_limits[0], vx),
+                                             min(self.command_limits[1], vy)),
+                       yaw=replace(self.yaw, wz_max_rps=min(self.yaw.wz_max_rps, wz)))
 
 
 _SECTIONS: dict[str, type] = {

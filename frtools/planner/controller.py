@@ -65,6 +65,10 @@ class PlannerController:
         self._offset = np.zeros(3)
         self._relax = 1.0
 
+    def limit_commands(self, max_command: tuple[float, float, float] | None) -> None:
+        """Plan within a robot's (vx, vy, wz) command limits (see PlannerConfig.for_robot)."""
+        self.config = self.config.for_robot(max_command)
+
     def reset(self, *, scene: Scene, seed: int) -> None:
         """Start an episode: zero command, empty pose history, perturbations seeded by `seed`."""
         self._state = PlannerState()

@@ -139,7 +139,8 @@ def rate_limit(target: ArrayLike, previous: ArrayLike, *,
     hi = prev + np.array([rl.ax_accel, rl.ay, rl.ayaw]) * C.DT
     out = np.clip(tgt, lo, hi)
     wz = config.yaw.wz_max_rps
-    lo_lim, hi_lim = [0.0, -C.VY_MAX, -wz], [C.VX_MAX, C.VY_MAX, wz]
+    vx_max, vy_max = config.command_limits
+    lo_lim, hi_lim = [0.0, -vy_max, -wz], [vx_max, vy_max, wz]
     return np.clip(out, lo_lim, hi_lim)  # type: ignore[no-any-return]
 
 
@@ -220,10 +221,16 @@ class Decision:
 _SIN_FWD = np.sin(np.deg2rad(C.FIELD_HALF_DEG))
 _COS_H = np.cos(HEADINGS_RAD)
 _SIN_H = np.sin(HEADINGS_RAD)
-_NOMINAL = np.minimum(C.VX_MAX / _COS_H,
-                      np.where(np.abs(_SIN_H) > 1e-9, C.VY_MAX / np.maximum(np.abs(_SIN_H), 1e-9),
-                               np.inf))
-"""(M,) the largest speed along each heading within the 1.9 / 0.8 m/s component limits."""
+
+
+def nominal_speeds(vx_max: float, vy_max: float) -> NDArray[np.float64]:
+    """(M,) the largest speed along each heading within the forward / lateral limits (m/s)."""
+    lateral = np.where(np.abs(_SIN_H) > 1e-9, vy_max / np.maximum(np.abs(_SIN_H), 1e-9), np.inf)
+    return np.minimum(vx_max / _COS_H, lateral)  # type: ignore[no-any-return]
+
+
+_NOMINAL = nominal_speeds(C.VX_MAX, C.VY_MAX)
+"""(M,) nominal_speeds at the paper's 1.9 / 0.8 m/s limits."""
 _SIDE = np.sign(C.BEARINGS_RAD)
 SIDE_TIE = 0.1
 """Side pressures closer than this count as equal when choosing a braking slide."""
@@ -272,12 +279,15 @@ def decide(*, current: ArrayLike, forecast: ArrayLike, risk: float, risk_thresho
     realigning = abs(goal_bearing) > np.deg2rad(C.FIELD_HALF_DEG)
     risk_active = risk >= risk_threshold
     speed = lower_quartile(safe_speed(c)) * speed_relax
-    cap = min(C.VX_MAX, cfg.speed.goal_speed_gain * goal_dist)
+    vx_max = cfg.command_limits[0]
+    cap = min(vx_max, cfg.speed.goal_speed_gain * goal_dist)
     if risk_active:
-        cap = min(cap, C.VX_MAX * (1.0 - cfg.speed.risk_speed_slowdown * risk))
+        cap = min(cap, vx_max * (1.0 - cfg.speed.risk_speed_slowdown * risk))
     if realigning:
         cap = min(cap, cfg.speed.realign_speed_mps)
-    speed = np.minimum(np.minimum(speed, _NOMINAL), cap)
+    nominal = _NOMINAL if cfg.command_limits == (C.VX_MAX, C.VY_MAX) \
+        else nominal_speeds(*cfg.command_limits)
+    speed = np.minimum(np.minimum(speed, nominal), cap)
     speed = np.where(proximity, speed * cfg.speed.proximity_speed_factor, speed)
 
     # --- utility -------------------------------------------------------------------------------

@@ -207,6 +207,9 @@ def _record(*, scene: Scene, robot: Locomotion | str, controller: Controller | s
     ctrl = make_controller(controller) if isinstance(controller, str) else controller
     source = make_range_source(ranges_source) if isinstance(ranges_source, str) \
         else ranges_source
+    limit = getattr(ctrl, "limit_commands", None)
+    if limit is not None:  # a planner plans within what the robot can follow
+        limit(getattr(loco, "max_command", None))
     path = out_dir / T.log_name(scene.scene_id, ctrl.name, ctrl.forecaster)
     run_meta = {
         "cohort": scene.cohort, "split": scene.split, "index": scene.index,
@@ -221,6 +224,10 @@ def _record(*, scene: Scene, robot: Locomotion | str, controller: Controller | s
         "cruise_speed_mps": scene.cruise_speed_mps,
         "stop_on_collision": options.stop_on_collision, "depth": options.depth,
     }
+    config = getattr(ctrl, "config", None)
+    if limit is not None and config is not None:
+        # What the planner planned within (vx, vy m/s, wz rad/s), so replay decides the same way.
+        run_meta["planner_command_limits"] = [*config.command_limits, config.yaw.wz_max_rps]
     with LogWriter(path, run_meta=run_meta, scene_json=scene.to_json()) as log:
         result = run_episode(scene=scene, robot=loco, controller=ctrl, seed=seed,
                              ranges_source=source, sink=LogSink(log, scene), options=options)

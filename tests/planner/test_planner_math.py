@@ -153,6 +153,24 @@ def test_planner_ramps_up_on_an_open_field_within_limits() -> None:
     assert speeds[-1] == pytest.approx(C.VX_MAX)
 
 
+def test_planner_plans_within_a_slower_robots_limits() -> None:
+    # The go2 follows at most 1.3 m/s forward and 1.5 rad/s: the planner's command must stop
+    # there (not at the paper's 1.9), so its rate limits act on what the robot really does.
+    cfg = default_config().for_robot((1.3, 0.6, 1.5))
+    assert cfg.command_limits == (1.3, 0.6)
+    assert cfg.yaw.wz_max_rps == min(default_config().yaw.wz_max_rps, 1.5)
+    assert default_config().for_robot(None) is default_config()
+    state = PlannerState()
+    for _ in range(25):
+        d = decide(current=OPEN, forecast=np.tile(OPEN, (C.K, 1)), risk=0.0,
+                   risk_threshold=0.5, goal_body=[20.0, 0.0], state=state, config=cfg)
+        state = d.next_state()
+        assert d.command[0] <= 1.3 + 1e-12
+    assert d.command[0] == pytest.approx(1.3)
+    step = rate_limit([1.9, 0.8, 0.0], [1.3, 0.6, 0.0], config=cfg)
+    np.testing.assert_allclose(step, [1.3, 0.6, 0.0])
+
+
 def test_forecast_is_used_only_below_five_metres() -> None:
     near = OPEN.copy()
     near[:5] = 4.9
