@@ -19,6 +19,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from frtools.errors import BagError
+from frtools.logs.messages import quaternion_yaw
 from frtools.robot.frames import Rigid, TfTree
 from frtools.robot.mapping import OdometryMap
 
@@ -57,10 +58,6 @@ def hold_last(src_t: NDArray[np.int64], grid_t: NDArray[np.int64], *, hold_ns: i
     idx = np.clip(idx, 0, max(len(src_t) - 1, 0))
     ok &= (grid_t - src_t[idx]) <= hold_ns
     return idx, ok
-
-
-def _yaw(q: Any) -> float:
-    return math.atan2(2.0 * (q.w * q.z + q.x * q.y), 1.0 - 2.0 * (q.y * q.y + q.z * q.z))
 
 
 def body_from_world(yaw: NDArray[np.float64], vx_w: NDArray[np.float64],
@@ -105,7 +102,7 @@ def from_odometry(t_ns: NDArray[np.int64], msgs: list[Any], *, cfg: OdometryMap,
     children = set()
     for i, m in enumerate(msgs):
         p, tw = m.pose.pose, m.twist.twist
-        raw[i] = (p.position.x, p.position.y, _yaw(p.orientation), tw.linear.x, tw.linear.y,
+        raw[i] = (p.position.x, p.position.y, quaternion_yaw(p.orientation), tw.linear.x, tw.linear.y,
                   tw.angular.z)
         children.add(m.child_frame_id.lstrip("/") or cfg.base_frame)
     child = sorted(children)[0]
