@@ -8,7 +8,6 @@ that fails or is killed leaves no folder under the output name.
 
 from __future__ import annotations
 
-import json
 import os
 import shutil
 from collections.abc import Callable, Iterator
@@ -29,7 +28,7 @@ from frtools.dataset.schema import PERCEPTION, SAMPLES
 from frtools.errors import DatasetError, LogError, UsageError
 from frtools.executor import ExecutorSpec, run_tasks
 from frtools.logs import topics
-from frtools.logs.reader import MCAP_MAGIC, read_log
+from frtools.logs.reader import MCAP_MAGIC, decode_metadata, read_log
 from frtools.logs.writer import PARTIAL_SUFFIX
 
 LASER_SCAN = "sensor_msgs/msg/LaserScan"
@@ -141,7 +140,7 @@ def peek_run_meta(path: Path) -> dict[str, Any]:
             stream.seek(0)
             for record in StreamReader(stream, skip_magic=False).records:
                 if isinstance(record, Metadata) and record.name == topics.META_RUN:
-                    return {k: _json_value(v) for k, v in record.metadata.items()}
+                    return decode_metadata(record.metadata)
                 if isinstance(record, Message | Channel | Schema):
                     break
     except LogError:
@@ -149,13 +148,6 @@ def peek_run_meta(path: Path) -> dict[str, Any]:
     except Exception as err:  # noqa: BLE001  a torn or foreign file
         raise LogError(f"{path}: unreadable start of file ({type(err).__name__})") from err
     raise LogError(f"{path}: no '{topics.META_RUN}' metadata; not an frtools log")
-
-
-def _json_value(text: str) -> Any:
-    try:
-        return json.loads(text)
-    except ValueError:
-        return text
 
 
 def check_run_meta(path: Path, meta: dict[str, Any]) -> tuple[str, str]:

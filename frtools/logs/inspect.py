@@ -55,26 +55,12 @@ class LogSummary:
         return not self.problems
 
 
-def _decoded(raw: dict[str, str] | None) -> dict[str, Any] | None:
-    if raw is None:
-        return None
-    import json
-
-    out: dict[str, Any] = {}
-    for key, value in raw.items():
-        try:
-            out[key] = json.loads(value)
-        except ValueError:
-            out[key] = value
-    return out
-
-
 def inspect_log(path: Path | str) -> LogSummary:
     """Summarise a log and check it against the contract (LogError if it is not an MCAP file)."""
     path = Path(path)
     log = read_log(path, topics_wanted=())
-    run_meta = _decoded(log.metadata.get(T.META_RUN))
-    outcome = _decoded(log.metadata.get(T.META_OUTCOME))
+    run_meta = log.run_meta() if T.META_RUN in log.metadata else None
+    outcome = log.outcome()
     topics = [TopicSummary(topic=c.topic, typename=c.typename, count=c.count,
                            rate_hz=c.rate_hz,
                            nominal_hz=T.BY_TOPIC[c.topic].rate_hz if c.topic in T.BY_TOPIC

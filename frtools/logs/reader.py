@@ -83,12 +83,12 @@ class LogContents:
 
     def run_meta(self) -> dict[str, Any]:
         """`frtools.run` metadata with JSON values decoded (raises LogError if absent)."""
-        return _decoded(self.metadata_required(topics.META_RUN))
+        return decode_metadata(self.metadata_required(topics.META_RUN))
 
     def outcome(self) -> dict[str, Any] | None:
         """`frtools.outcome` metadata with JSON values decoded, or None (run did not finish)."""
         raw = self.metadata.get(topics.META_OUTCOME)
-        return None if raw is None else _decoded(raw)
+        return None if raw is None else decode_metadata(raw)
 
     def scene(self) -> dict[str, Any] | None:
         """The scene attachment as a dict, or None for a log without one (robot logs)."""
@@ -113,12 +113,13 @@ class LogContents:
         return self.messages.get(topic, [])
 
 
-def _decoded(raw: dict[str, str]) -> dict[str, Any]:
+def decode_metadata(raw: dict[str, str]) -> dict[str, Any]:
+    """A metadata record's values decoded as JSON; a value that is not JSON stays a string."""
     out: dict[str, Any] = {}
     for key, value in raw.items():
         try:
             out[key] = json.loads(value)
-        except (json.JSONDecodeError, ValueError):
+        except ValueError:  # json.JSONDecodeError included
             out[key] = value
     return out
 
