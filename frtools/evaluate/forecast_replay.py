@@ -19,6 +19,7 @@ from numpy.typing import NDArray
 from frtools import constants as C
 from frtools.errors import EvalError
 from frtools.features import encounter_label, trigger_label
+from frtools.train.metrics import auroc  # the trainer's val/risk_auroc, so the two agree
 
 OVERESTIMATE_WITHIN = 1.2
 """Overestimation is counted on label entries below this range (m), as in eq. ray-weight."""
@@ -102,23 +103,6 @@ class Forecaster(Protocol):
 
 
 # --- metrics --------------------------------------------------------------------------------------
-def auroc(score: NDArray[np.floating], label: NDArray[np.bool_]) -> float:
-    """Area under the ROC curve (Mann-Whitney, ties averaged); NaN with one class only."""
-    score = np.asarray(score, dtype=np.float64)
-    label = np.asarray(label, dtype=bool)
-    n_pos, n_neg = int(label.sum()), int((~label).sum())
-    if n_pos == 0 or n_neg == 0:
-        return float("nan")
-    order = np.argsort(score, kind="mergesort")
-    sorted_scores = score[order]
-    ranks = np.empty(len(score), dtype=np.float64)
-    # Average ranks over runs of equal scores.
-    _, first, counts = np.unique(sorted_scores, return_index=True, return_counts=True)
-    avg = first + (counts + 1) / 2.0
-    ranks[order] = np.repeat(avg, counts)
-    return float((ranks[label].sum() - n_pos * (n_pos + 1) / 2.0) / (n_pos * n_neg))
-
-
 def sensitivity_specificity(pred: NDArray[np.bool_], label: NDArray[np.bool_]
                             ) -> tuple[float, float]:
     """(TP / positives, TN / negatives); NaN where a class is absent."""
