@@ -25,7 +25,6 @@ import numpy as np
 import onnxruntime as ort
 from numpy.typing import NDArray
 
-from frtools.constants import VY_MAX
 from frtools.errors import SimError
 from frtools.sim.locomotion import CONTROL_DT, ROOT_BODY
 
@@ -68,10 +67,13 @@ FOOT_FRICTION_TORSIONAL = 0.006134
 # --- Command shaping ------------------------------------------------------------------------------
 COMMAND_SLEW = np.array([0.05, 0.04, 0.10])
 """Most the command (vx m/s, vy m/s, wz rad/s) may change per policy step, as the Go2's driver."""
-COMMAND_LIMIT = np.array([1.3, VY_MAX, 1.5])
-"""Largest command per axis (vx m/s, vy m/s, wz rad/s); larger ones are clipped. The policy tracks
-up to 1.3 m/s forward and stumbles or falls from 1.5 m/s; lateral up to the contract's VY_MAX.
-Combining extremes (1.3 forward with 0.8 lateral, or with 1 rad/s) degrades tracking."""
+COMMAND_LIMIT = np.array([1.2, 0.5, 1.0])
+"""Largest command per axis (vx m/s, vy m/s, wz rad/s); larger ones are clipped, and the planner
+plans within them. The policy tracks up to 1.3 m/s forward alone and stumbles or falls from
+1.5 m/s; combining extremes (1.3 forward with 0.8 lateral, or with 1.5 rad/s) degrades it. Under
+the planner's quick heading switches on the demo bench, limits of (1.3, 0.8, 1.5) let the go2 fall
+in 4 of 24 runs (4 forecasters x 6 scenes) and (1.2, 0.5, 1.0) in 1 of 24. 1.2 m/s is also the
+go2 cruise speed of pipelines/cohorts.toml, and 1 rad/s the turn DESIGN.md section 7 saw."""
 TRIM_TAU = 0.3
 """Seconds: low-pass time constant of the measured velocity the trim integrates against."""
 TRIM_GAIN = np.array([1.5, 1.5, 2.0])
