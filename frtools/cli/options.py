@@ -11,7 +11,6 @@ Seed = Annotated[int, typer.Option("--seed", help="Seed for every random choice 
 Workers = Annotated[int, typer.Option("--workers", min=1,
                                       help="Parallel worker processes (1 = in-process).")]
 OutDir = Annotated[Path, typer.Option("--out", help="Output folder.")]
-Device = Annotated[str, typer.Option("--device", help="auto, cpu or cuda.")]
 Executor = Annotated[str, typer.Option(
     "--executor", help="Where tasks run: local (this process or a process pool) or ray "
     "(pip install -e '.[ray]').")]

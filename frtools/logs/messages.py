@@ -200,8 +200,6 @@ def marker_array(t_ns: int, obstacles: Sequence[dict[str, Any]]) -> Any:
 
 def _empty_of(cls: type, field: str) -> Any:
     """An empty instance of a nested message field (used for optional texture fields)."""
-    from rosbags.typesys.store import Typestore  # noqa: F401  (documentation of origin)
-
     from frtools.logs.typestore import typestore
 
     store = typestore()

@@ -34,7 +34,6 @@ BODY_FROM_OPTICAL = np.array([[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0
 """Columns: the optical frame's x (right), y (down), z (forward) in the body frame (REP-103)."""
 OPTICAL_QUAT_XYZW = (-0.5, 0.5, -0.5, 0.5)
 """The rotation BODY_FROM_OPTICAL as a quaternion, for base_link -> camera on /tf_static."""
-_NO_HIT = -1.0
 
 
 def _groups(*groups: int) -> NDArray[np.uint8]:
