@@ -27,7 +27,7 @@ demo: $(STAMP)
 	FRTOOLS=$(FRTOOLS) WORKERS=$(DEMO_WORKERS) bash pipelines/demo.sh
 
 bench: $(STAMP)
-	for b in benchmarks/*.py; do $(BIN)/python $$b || exit 1; done
+	$(BIN)/python benchmarks/run_all.py --out benchmarks/results.json
 
 clean-demo:
 	rm -rf runs/demo datasets/demo models/demo reports/demo
