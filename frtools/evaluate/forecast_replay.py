@@ -69,9 +69,9 @@ class Anchors:
     """Planar goal (run metadata or scene), None if the log has none."""
     scene_json: str | None
     log_forecaster: str | None = None
+    """The forecaster the log was recorded with (frtools.run), None for other controllers."""
     command_limits: tuple[float, float, float] | None = None
     """The (vx, vy, wz) limits a planner run planned within (frtools.run), None for others."""
-    """The forecaster the log was recorded with (frtools.run), None for other controllers."""
     logged: LoggedDecisions | None = None
     """The planner decisions the log recorded on /frtools/planner, matched to the anchors."""
 
