@@ -66,15 +66,20 @@ def _check(history: ArrayLike, context: ArrayLike,
     return h, c, r
 
 
-class PersistenceForecaster:
-    """The current field repeated over the horizon; analytic risk."""
-
-    name = "persistence"
-    privileged = False
+class _AnalyticRisk:
+    """A forecaster whose risk is the planner's analytic risk of its own field (persistence,
+    kalman, oracle), active at the configured analytic threshold."""
 
     def __init__(self, config: PlannerConfig) -> None:
         self.config = config
         self.risk_threshold = config.risk.analytic_threshold
+
+
+class PersistenceForecaster(_AnalyticRisk):
+    """The current field repeated over the horizon; analytic risk."""
+
+    name = "persistence"
+    privileged = False
 
     def forecast(self, history: ArrayLike, context: ArrayLike, current: ArrayLike,
                  privileged: list[Privileged] | None = None, *,
@@ -86,15 +91,11 @@ class PersistenceForecaster:
         return ranges, analytic_risk(ranges, config=self.config)
 
 
-class KalmanForecaster:
+class KalmanForecaster(_AnalyticRisk):
     """Causal Cartesian Kalman rollout (frtools/planner/kalman.py); analytic risk."""
 
     name = "kalman"
     privileged = False
-
-    def __init__(self, config: PlannerConfig) -> None:
-        self.config = config
-        self.risk_threshold = config.risk.analytic_threshold
 
     def forecast(self, history: ArrayLike, context: ArrayLike, current: ArrayLike,
                  privileged: list[Privileged] | None = None, *,
@@ -146,7 +147,7 @@ class FutureRayForecaster:
         return ranges, np.clip(np.asarray(risk, dtype=np.float32).reshape(-1), 0.0, 1.0)
 
 
-class OracleForecaster:
+class OracleForecaster(_AnalyticRisk):
     """PRIVILEGED upper bound: future obstacle positions cast from the current pose.
 
     In closed loop the oracle casts from the current pose, the frame the planner queries. In
@@ -156,10 +157,6 @@ class OracleForecaster:
 
     name = "oracle"
     privileged = True
-
-    def __init__(self, config: PlannerConfig) -> None:
-        self.config = config
-        self.risk_threshold = config.risk.analytic_threshold
 
     def forecast(self, history: ArrayLike, context: ArrayLike, current: ArrayLike,
                  privileged: list[Privileged] | None = None, *,
