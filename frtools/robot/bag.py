@@ -28,6 +28,7 @@ from rosbags.convert.converter import migrate_message
 from rosbags.highlevel import AnyReader, AnyReaderError
 
 from frtools.errors import BagError
+from frtools.logs.messages import stamp_ns
 from frtools.logs.typestore import typestore
 from frtools.robot.frames import Rigid, TfTree
 
@@ -151,9 +152,7 @@ def raw_stamp_ns(raw: bytes, *, ros2: bool) -> int:
 def msg_stamp_ns(msg: Any) -> int:
     """Header stamp of a decoded message (0 without a header)."""
     hdr = getattr(msg, "header", None)
-    if hdr is None:
-        return 0
-    return int(hdr.stamp.sec) * 1_000_000_000 + int(hdr.stamp.nanosec)
+    return 0 if hdr is None else stamp_ns(hdr)
 
 
 def read_streams(bag: Bag, wanted: dict[str, set[str]], *, lazy: frozenset[str] = frozenset(),
