@@ -31,6 +31,7 @@ from numpy.typing import NDArray
 from frtools import constants as C
 from frtools.errors import LogError
 from frtools.logs import topics
+from frtools.logs.messages import quaternion_yaw
 from frtools.logs.typestore import typestore
 
 MCAP_MAGIC = b"\x89MCAP0\r\n"
@@ -489,12 +490,15 @@ def decode_odometry(payloads: list[tuple[int, bytes]]) -> tuple[NDArray[np.int64
             state = np.stack([pose[:, 0], pose[:, 1], yaw, twist[:, 0], twist[:, 1], twist[:, 5]],
                              axis=1)
             return t, state.astype(np.float64, copy=False)
-    from frtools.logs.messages import quaternion_yaw
-
     out = np.empty((len(payloads), 6), dtype=np.float64)
     for i, (_t_ns, data) in enumerate(payloads):
-        msg = decode(data, "nav_msgs/msg/Odometry")
-        p, tw = msg.pose.pose, msg.twist.twist
-        out[i] = (p.position.x, p.position.y, quaternion_yaw(p.orientation), tw.linear.x,
-                  tw.linear.y, tw.angular.z)
+        out[i] = odometry_state(decode(data, "nav_msgs/msg/Odometry"))
     return t, out
+
+
+def odometry_state(msg: Any) -> tuple[float, float, float, float, float, float]:
+    """(x, y, yaw, vx, vy, wz) of a decoded nav_msgs/Odometry: its pose in the parent frame and
+    its twist as given (body frame under REP-105)."""
+    p, tw = msg.pose.pose, msg.twist.twist
+    return (p.position.x, p.position.y, quaternion_yaw(p.orientation), tw.linear.x,
+            tw.linear.y, tw.angular.z)

@@ -19,7 +19,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from frtools.errors import BagError
-from frtools.logs.messages import quaternion_yaw
+from frtools.logs.reader import odometry_state
 from frtools.robot.frames import Rigid, TfTree
 from frtools.robot.mapping import OdometryMap
 
@@ -101,9 +101,7 @@ def from_odometry(t_ns: NDArray[np.int64], msgs: list[Any], *, cfg: OdometryMap,
     raw = np.empty((n, 6))
     children = set()
     for i, m in enumerate(msgs):
-        p, tw = m.pose.pose, m.twist.twist
-        raw[i] = (p.position.x, p.position.y, quaternion_yaw(p.orientation), tw.linear.x, tw.linear.y,
-                  tw.angular.z)
+        raw[i] = odometry_state(m)
         children.add(m.child_frame_id.lstrip("/") or cfg.base_frame)
     child = sorted(children)[0]
     if len(children) > 1:
