@@ -28,12 +28,11 @@ from frtools.errors import ConfigError, TrainError
 from frtools.models.perception import PerceptionNet, count_parameters, log_ranges, ranges_from_log
 from frtools.seeding import derive_seed, seed_torch
 from frtools.train import perception_checkpoint as ckpt
+from frtools.train.config import DEVICES
 from frtools.train.perception_data import AugmentConfig, augment, read_perception_frames
 
 NEAR_RANGE_M = 1.5
 """Targets below this (m) count as near for the `*_near_m` metrics."""
-
-DEVICES = ("auto", "cpu", "cuda")
 
 
 @dataclass(frozen=True)
