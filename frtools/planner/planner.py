@@ -262,10 +262,8 @@ def decide(*, current: ArrayLike, forecast: ArrayLike, risk: float, risk_thresho
     fields_m = np.concatenate([cur[None], plan], axis=0)  # (K + 1, J): current, then steps
 
     # --- corridor clearance and radial window minimum, (M, K) ---------------------------------
-    t = _tables(cfg.speed.window_half_deg)
-    f = fields_m[:, None, :]
-    corr = np.where(t.forward & (f <= t.max_range), f * t.cos, C.R_MAX).min(axis=-1).T
-    win = np.where(t.window, f, np.inf).min(axis=-1).T
+    corr = corridor_clearance(fields_m).T
+    win = window_minimum(fields_m, window_half_deg=cfg.speed.window_half_deg).T
     clearance = corr[:, 1:].copy()
     clearance[:, 0] = np.minimum(clearance[:, 0], corr[:, 0])
     c = win[:, 1:].copy()
