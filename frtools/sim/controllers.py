@@ -34,10 +34,10 @@ PERTURB_EVERY_S = 0.5
 PERTURB_SIGMA = np.array([0.08, 0.08, 0.2])
 """... with these standard deviations (vx m/s, vy m/s, wz rad/s) ..."""
 PERTURB_SMOOTHING = 0.2
+"""... approached by this fraction per 20 Hz tick (a smooth, not stepped, perturbation)."""
 COMMAND_ACCEL = np.array([1.5, 1.5, 4.0])
 """The command changes by at most this per second (vx, vy m/s^2, wz rad/s^2): legged
 locomotion falls on step commands near its speed limit."""
-"""... approached by this fraction per 20 Hz tick (a smooth, not stepped, perturbation)."""
 CORRIDOR_HALF_M = C.R_ROBOT + 0.1
 """Half width of the corridor checked along a translation heading: footprint plus a margin."""
 NEED_RANGE_M = 2.0
