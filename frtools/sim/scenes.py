@@ -148,10 +148,6 @@ class Scene:
         return [{"id": ob.id, "shape": ob.shape, "x": float(pos[i, 0]), "y": float(pos[i, 1]),
                  "yaw": ob.yaw, "size": list(ob.size)} for i, ob in enumerate(self.obstacles)]
 
-    @property
-    def route_length_m(self) -> float:
-        return math.hypot(self.goal[0] - self.start[0], self.goal[1] - self.start[1])
-
     def nominal_arrival_s(self, along_m: float | NDArray[np.float64]) -> Any:
         """When a robot on the straight route at cruise speed is `along_m` from the start."""
         return self.startup_s + np.asarray(along_m) / self.cruise_speed_mps
