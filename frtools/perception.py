@@ -8,7 +8,6 @@ PATH` (robot logs). Both file kinds give the same numbers within float32 roundin
 from __future__ import annotations
 
 import hashlib
-import json
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -96,6 +95,7 @@ def load_perception(path: Path | str, *, batch_size: int = DEFAULT_BATCH,
 def _load_onnx(path: Path, *, batch_size: int, threads: int) -> LoadedPerception:
     import onnxruntime as ort
 
+    from frtools.logs.reader import decode_metadata
     from frtools.train.perception_checkpoint import FORMAT, INPUT_NAMES
 
     if not path.is_file():
@@ -121,9 +121,9 @@ def _load_onnx(path: Path, *, batch_size: int, threads: int) -> LoadedPerception
     if version != C.SCHEMA_VERSION:
         raise ModelError(f"{path}: model schema_version {version}, this frtools reads "
                          f"{C.SCHEMA_VERSION}; retrain with this version")
-    extra = {k.removeprefix("frtools."): _json_or_str(v) for k, v in meta.items()
-             if k.startswith("frtools.") and k not in ("frtools.config", "frtools.format")}
-    return LoadedPerception(model=session, config=_json_or_str(meta.get("frtools.config", "{}")),
+    extra = decode_metadata({k.removeprefix("frtools."): v for k, v in meta.items()
+                             if k.startswith("frtools.") and k != "frtools.format"})
+    return LoadedPerception(model=session, config=extra.pop("config", {}),
                             schema_version=version, path=path, batch_size=batch_size,
                             metadata=extra)
 
@@ -154,13 +154,6 @@ class LearnedRanges:
             raise ModelError(f"{self.name}: learned ranges need depth frames (depth is off)")
         _, ranges90 = self.net.predict(depth_m)
         return np.clip(ranges90, MIN_RANGE_M, C.R_MAX).astype(np.float32)
-
-
-def _json_or_str(text: str) -> Any:
-    try:
-        return json.loads(text)
-    except ValueError:
-        return text
 
 
 __all__ = ["DEFAULT_BATCH", "LearnedRanges", "LoadedPerception", "load_perception"]
