@@ -44,6 +44,7 @@ from frtools.robot.depth_to_range import depth_to_ranges
 from frtools.robot.frames import OPTICAL_FROM_LINK, Rigid, matrix_quat
 from frtools.robot.mapping import BagMap, load_map
 from frtools.robot.scan_to_range import scan_to_ranges
+from frtools.sim.geometry import path_length_m
 
 COHORT = "robot"
 LOG_CONTROLLER = "robot"
@@ -581,7 +582,7 @@ def _write_log(path: Path, *, meta: dict[str, Any], grid: NDArray[np.int64],
         outcome = {
             "completed": completed, "collided": None, "fell": None, "timed_out": None,
             "t_end": duration_s, "duration_s": duration_s,
-            "path_length_m": round(M.path_length_m(odom_state), 4),
+            "path_length_m": round(path_length_m(odom_state), 4),
             "frames": int(ok.sum()), "frames_skipped": int((~ok).sum()),
             "unknown": ["collided", "fell", "timed_out"] + ([] if goal else ["completed"]),
             "note": "robot log: contacts and falls are not observed; completion needs a goal",

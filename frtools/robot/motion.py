@@ -179,12 +179,5 @@ def from_tf(edges: dict[tuple[str, str], tuple[NDArray[np.int64], list[Rigid]]],
                   twist_check={"child_rms_mps": None, "world_rms_mps": None})
 
 
-def path_length_m(state: NDArray[np.float64]) -> float:
-    """Planar distance travelled along the (N, >=2) x, y sequence."""
-    if len(state) < 2:
-        return 0.0
-    return float(np.hypot(np.diff(state[:, 0]), np.diff(state[:, 1])).sum())
-
-
 __all__ = ["Motion", "body_from_world", "differentiated", "from_odometry", "from_tf",
-           "hold_last", "nearest", "path_length_m"]
+           "hold_last", "nearest"]

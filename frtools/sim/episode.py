@@ -28,7 +28,7 @@ from frtools import constants as C
 from frtools.errors import SimError
 from frtools.seeding import derive_seed
 from frtools.sim.control import ControlOutput, Controller, Observation, Privileged
-from frtools.sim.geometry import surface_distance
+from frtools.sim.geometry import path_length_m, surface_distance
 from frtools.sim.locomotion import CONTROL_DT, Locomotion
 from frtools.sim.scenes import Scene
 from frtools.sim.sensors import DepthCamera, PlanarRays, RangeSource
@@ -215,8 +215,7 @@ def _outcome(scene: Scene, world: World, t_ns: NDArray[np.int64], state: NDArray
     monitor = world.monitor
     t_s = t_ns * 1e-9
     xy = state[:, :2]
-    step = np.hypot(*np.diff(xy, axis=0).T) if len(xy) > 1 else np.zeros(0)
-    path_length = float(step.sum())
+    path_length = path_length_m(xy)
     t_end = float(t_s[-1])
     clearance = surface_distance(scene, t_s, xy) - C.R_ROBOT
     after = t_s > VX_AFTER_S

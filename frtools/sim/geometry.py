@@ -132,4 +132,13 @@ def surface_distance(scene: Scene | str | dict[str, Any], t_s: ArrayLike,
     return d.min(axis=1)
 
 
-__all__ = ["planar_ranges", "ray_hits", "surface_distance"]
+def path_length_m(xy: ArrayLike) -> float:
+    """Planar distance travelled along (N, >=2) positions (columns x, y), metres: the
+    `path_length_m` of a log's outcome, simulated or imported."""
+    p = np.asarray(xy, dtype=np.float64)
+    if len(p) < 2:
+        return 0.0
+    return float(np.hypot(np.diff(p[:, 0]), np.diff(p[:, 1])).sum())
+
+
+__all__ = ["path_length_m", "planar_ranges", "ray_hits", "surface_distance"]
