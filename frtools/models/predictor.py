@@ -9,11 +9,15 @@ exactly the 504,709 trainable parameters the paper states.
 Output parametrisation (the paper fixes only the range, (0, 6] m): with `skip=True` (the
 default) the range head predicts the change in metres from the current field, y = R_t + delta,
 so an untrained head forecasts persistence and training learns the motion; this adds no
-parameters. y is then folded smoothly into (RANGE_FLOOR, R_MAX] by two softplus clips of
-sharpness SOFT_CLIP_BETA (a 6.0 m input comes out 1.4 cm short until the head learns the
-offset), which keeps a gradient everywhere, unlike a hard clamp. With `skip=False` the head's
-output is a logit and the range R_MAX * sigmoid(logit). Input normalisation (ranges / R_MAX,
-rdot_max / RATE_CLIP) is inside the model, so an ONNX export takes the raw table columns.
+parameters. y is then clipped into [RANGE_FLOOR, R_MAX]. With `clip="hard"` (the default) the
+forward pass clamps and the backward pass is the identity (straight-through): a far ray can
+forecast exactly 6.0 m, and an entry the head has pushed past 6 m still gets the gradient that
+pulls it back when an obstacle appears there. The earlier `clip="soft"` (two softplus clips of
+sharpness SOFT_CLIP_BETA) left a 6.0 m ray 1.4 cm short and, once training pushed far rays past
+6 m (a median of +1.9 m under an L1 fit on go2 data), gave 54 % of the far-to-hit entries less
+than 5 % of their gradient (docs/training.md). With `skip=False` the head's output is a logit and
+the range R_MAX * sigmoid(logit). Input normalisation (ranges / R_MAX, rdot_max / RATE_CLIP) is
+inside the model, so an ONNX export takes the raw table columns.
 """
 
 from __future__ import annotations
@@ -31,6 +35,9 @@ RANGE_FLOOR = 1e-3
 """Smallest range the model outputs, metres; keeps the output inside (0, R_MAX]."""
 SOFT_CLIP_BETA = 50.0
 """Sharpness (1/m) of the softplus clips that keep skip outputs inside (RANGE_FLOOR, R_MAX]."""
+
+CLIPS = ("hard", "soft")
+"""PredictorConfig.clip values."""
 
 EXPECTED_PARAMETERS = 504_709
 """The paper's count of trainable parameters."""
@@ -55,6 +62,9 @@ class PredictorConfig:
     skip: bool = True
     """Head predicts the change from the current field in metres (persistence at init);
     False: the head predicts a logit, range = R_MAX * sigmoid(logit)."""
+    clip: str = "hard"
+    """How skip outputs are kept in (0, R_MAX]: "hard" (clamp, straight-through gradient) or
+    "soft" (softplus clips; checkpoints written before the clip field existed)."""
 
     def to_dict(self) -> dict[str, Any]:
         """Plain dict for checkpoints and JSON."""
@@ -64,6 +74,8 @@ class PredictorConfig:
     def from_dict(cls, data: dict[str, Any]) -> PredictorConfig:
         """Inverse of to_dict; unknown keys are ignored so older checkpoints still load."""
         known = {f: data[f] for f in cls.__dataclass_fields__ if f in data}
+        if data and "clip" not in data:
+            known["clip"] = "soft"  # the only clip before the field existed
         return cls(**known)
 
 
@@ -76,6 +88,8 @@ class FutureRayPredictor(nn.Module):
     def __init__(self, config: PredictorConfig | None = None) -> None:
         super().__init__()
         cfg = config or PredictorConfig()
+        if cfg.clip not in CLIPS:
+            raise ValueError(f"PredictorConfig.clip = {cfg.clip!r}: must be one of {CLIPS}")
         self.config = cfg
         self.frame_encoder = nn.Sequential(
             nn.Linear(C.J, cfg.frame_hidden), nn.LayerNorm(cfg.frame_hidden), nn.GELU(),
@@ -112,7 +126,11 @@ class FutureRayPredictor(nn.Module):
         _, h_last = self.gru(frames)                           # (1, B, 128)
         z = self.context_mlp(torch.cat([h_last[0], context * self.context_scale], dim=-1))
         head = self.range_head(z).view(-1, C.K, C.J)           # (B, 10, 90)
-        if self.config.skip:
+        if self.config.skip and self.config.clip == "hard":
+            y = history[:, -1:, :] + head
+            # Exactly the clamped value forward, the identity backward (straight-through).
+            ranges = y.clamp(RANGE_FLOOR, C.R_MAX) + (y - y.detach())
+        elif self.config.skip:
             y = history[:, -1:, :] + head
             y = C.R_MAX - F.softplus(C.R_MAX - y, beta=SOFT_CLIP_BETA)
             ranges = RANGE_FLOOR + F.softplus(y - RANGE_FLOOR, beta=SOFT_CLIP_BETA)
@@ -127,5 +145,5 @@ def count_parameters(model: nn.Module) -> int:
     return sum(p.numel() for p in model.parameters() if p.requires_grad)
 
 
-__all__ = ["EXPECTED_PARAMETERS", "RANGE_FLOOR", "SOFT_CLIP_BETA", "FutureRayPredictor",
+__all__ = ["CLIPS", "EXPECTED_PARAMETERS", "RANGE_FLOOR", "SOFT_CLIP_BETA", "FutureRayPredictor",
            "PredictorConfig", "count_parameters"]
