@@ -84,9 +84,11 @@ class ExecutorSpec:
 class FaultPlan:
     """Fault injection for tests and drills: the worker running a task whose key is in `keys`
     kills itself with SIGKILL on that task's first attempt, `delay_s` after the task started
-    (mid-task, while it writes), so the executor's retry path runs for real. Marker files in
-    `marker_dir` record the first attempt (`<key>.armed`) and the kill (`<key>.killed`, written
-    just before it; absent if the task finished first).
+    (mid-task, while it writes), so the executor's retry path runs for real. A task that ends
+    before the timer fires (a busy machine can starve the timer thread) is killed right then,
+    before its result is returned, so the kill happens on every planned first attempt. Marker
+    files in `marker_dir` record the first attempt (`<key>.armed`) and the kill (`<key>.killed`,
+    written just before it).
 
     `run_tasks` reads it from the FRTOOLS_FAULT_KILL environment variable
     (`MARKER_DIR:KEY[,KEY...][@DELAY_S]`) unless one is passed.
@@ -138,11 +140,11 @@ def _kill_self(marker: Path) -> None:
 def _attempt(fn: Callable[[T], R], key: str, task: T, fault: FaultPlan | None) -> R:
     """One attempt at one task (runs in a worker)."""
     timer = fault.arm(key) if fault is not None else None
-    try:
-        return fn(task)
-    finally:
-        if timer is not None:  # the task beat the planned kill: leave the next task alone
-            timer.cancel()
+    result = fn(task)
+    if timer is not None:  # the task beat the planned kill: die now, before returning
+        timer.cancel()
+        _kill_self(*timer.args)
+    return result
 
 
 def _init_worker() -> None:
