@@ -102,25 +102,38 @@ def train_epoch(model: FutureRayPredictor, optimizer: torch.optim.Optimizer,
 
 
 @torch.no_grad()
-def evaluate(model: FutureRayPredictor, data: SampleTensors, *, batch_size: int,
+def evaluate(model: FutureRayPredictor | None, data: SampleTensors, *, batch_size: int,
              settings: LossSettings, static_fp_rate: float) -> dict[str, float]:
-    """Validation loss (val/loss, sample-weighted over minibatches) and the val/* figures."""
-    model.eval()
+    """Validation loss (val/loss and its terms val/ray, val/clr, val/trig, val/risk,
+    sample-weighted over minibatches) and the val/* figures.
+
+    model=None scores persistence (the current field repeated, risk 0.5): the baseline that the
+    same figures are set beside.
+    """
+    if model is not None:
+        model.eval()
     acc = ForecastAccumulator()
-    loss_sum = 0.0
+    sums = dict.fromkeys(LOSS_KEYS, 0.0)
     for start in range(0, len(data), batch_size):
         sl = slice(start, start + batch_size)
-        ranges, risk_logit = model(data.history[sl], data.context[sl])
+        if model is None:
+            ranges = data.history[sl, -1:, :].expand(-1, C.K, -1)
+            risk_logit = torch.zeros(ranges.shape[0], device=ranges.device)
+        else:
+            ranges, risk_logit = model(data.history[sl], data.context[sl])
         terms = predictor_loss(ranges, risk_logit, target=data.future[sl],
                                trigger=data.trigger[sl], encounter=data.encounter[sl],
                                settings=settings, target_min=_rows(data.target_min, sl))
-        loss_sum += float(terms["losses/total"]) * len(ranges)
+        for key in LOSS_KEYS:
+            sums[key] += float(terms[key]) * len(ranges)
         acc.update(pred=ranges.cpu().numpy(), target=data.future[sl].cpu().numpy(),
                    trigger=data.trigger[sl].cpu().numpy() > 0.5,
                    risk=torch.sigmoid(risk_logit).cpu().numpy(),
                    encounter=data.encounter[sl].cpu().numpy() > 0.5,
                    static=data.static[sl].cpu().numpy())
-    return {"val/loss": loss_sum / len(data), **acc.result(static_fp_rate=static_fp_rate)}
+    losses = {"val/" + key.split("/")[1]: total / len(data) for key, total in sums.items()}
+    losses["val/loss"] = losses.pop("val/total")
+    return {**losses, **acc.result(static_fp_rate=static_fp_rate)}
 
 
 def persistence_mae(data: SampleTensors) -> float:
@@ -148,7 +161,8 @@ def _epoch_line(record: dict[str, Any]) -> str:
     return (f"epoch {record['epoch']:3d}  loss {record['losses/total']:.4f}  "
             f"ray {cm('losses/ray')}  clr {cm('losses/clr')}  trig {cm('losses/trig')}  "
             f"risk {cm('losses/risk')}\n"
-            f"  val loss {record['val/loss']:.4f}  MAE {cm('val/mae_all')}  first3 "
+            f"  val loss {record['val/loss']:.4f}  ray {cm('val/ray')}  MAE {cm('val/mae_all')}"
+            f"  first3 "
             f"{cm('val/mae_first3')}  center-min {cm('val/mae_center_min')} m"
             f"{'  (best)' if record['best'] else ''}\n"
             f"  trigger sens {pct('val/trigger_sens')}  spec {pct('val/trigger_spec')}  "
@@ -197,13 +211,19 @@ def train_predictor(config: TrainConfig, *, on_epoch_end: EpochHook | None = Non
     val = load_split(config.dataset, "val", device=device).with_target_minima(temperature)
     console.print(f"dataset {config.dataset}: {len(train)} train / {len(val)} val samples, "
                   f"manifest sha256 {dataset_sha[:12]}")
-    console.print(f"persistence val MAE {persistence_mae(val):.3f} m; device {device}")
+    settings = LossSettings.from_config(config)
+    baseline = evaluate(None, val, batch_size=config.eval_batch_size, settings=settings,
+                        static_fp_rate=config.static_fp_rate)
+    console.print(f"persistence on val: MAE {baseline['val/mae_all']:.3f}  first3 "
+                  f"{baseline['val/mae_first3']:.3f}  center-min "
+                  f"{baseline['val/mae_center_min']:.3f} m  ray loss {baseline['val/ray']:.3f}  "
+                  f"trigger sens {baseline['val/trigger_sens']:.1%}  spec "
+                  f"{baseline['val/trigger_spec']:.1%}; device {device}")
 
     # --- Model and optimizer --------------------------------------------------------------------
     model_config = PredictorConfig()
     model = FutureRayPredictor(model_config).to(device)
     optimizer = torch.optim.Adam(model.parameters(), lr=config.lr)
-    settings = LossSettings.from_config(config)
     console.print(f"FutureRayPredictor: {count_parameters(model):,} trainable parameters")
 
     # --- Resume ---------------------------------------------------------------------------------
@@ -305,7 +325,9 @@ def train_predictor(config: TrainConfig, *, on_epoch_end: EpochHook | None = Non
     (out / "summary.json").write_text(json.dumps({
         "best_epoch": result.best_epoch, "epochs_run": result.epochs_run,
         "stopped_early": result.stopped_early, "risk_threshold": result.risk_threshold,
-        "metrics": result.metrics, "persistence_val_mae": persistence_mae(val)},
+        "metrics": result.metrics, "persistence_val_mae": persistence_mae(val),
+        "persistence": _json_safe({k: v for k, v in baseline.items()
+                                   if not k.startswith("val/risk")})},
         indent=2, sort_keys=True) + "\n")
     return result
 

@@ -85,8 +85,17 @@ def test_output_folder_and_checkpoint_contents(trained_run, tiny_dataset: Path) 
     assert [r["epoch"] for r in rows] == [1, 2]
     for key in ("losses/ray", "losses/clr", "losses/trig", "losses/risk", "val/mae_all",
                 "val/mae_first3", "val/mae_center_min", "val/trigger_sens",
-                "val/trigger_spec", "val/risk_auroc"):
+                "val/trigger_spec", "val/risk_auroc", "val/ray", "val/clr", "val/trig"):
         assert key in rows[0], key
+    # Persistence is scored with the same figures, so a run can be set beside its baseline.
+    summary = json.loads((out / "summary.json").read_text())
+    s = synthetic_samples(48, seed=6)                      # the tiny dataset's val split
+    persistence = np.abs(s["future"] - s["history"][:, -1:, :])
+    assert summary["persistence"]["val/mae_all"] == pytest.approx(persistence.mean(), rel=1e-5)
+    assert summary["persistence"]["val/mae_first3"] == pytest.approx(
+        persistence[:, :3].mean(), rel=1e-5)
+    assert summary["persistence_val_mae"] == pytest.approx(persistence.mean(), rel=1e-5)
+    assert summary["persistence"]["val/loss"] > 0 and "val/risk_auroc" not in summary["persistence"]
     import hashlib
 
     best = read_checkpoint(out / "best.pt")
