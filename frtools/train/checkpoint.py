@@ -41,6 +41,13 @@ def save_checkpoint(path: Path, payload: dict[str, Any]) -> Path:
 def read_checkpoint(path: Path) -> dict[str, Any]:
     """Load a checkpoint dict with weights_only=True; ModelError naming the file if it is not
     an frtools predictor checkpoint of this schema version."""
+    return read_tagged_checkpoint(path, fmt=FORMAT, kind="predictor")
+
+
+def read_tagged_checkpoint(path: Path, *, fmt: str, kind: str) -> dict[str, Any]:
+    """Load a checkpoint dict with weights_only=True and check its `format` tag and schema
+    version; ModelError naming the file if it is missing, unreadable, not an frtools `kind`
+    checkpoint, or of another schema version."""
     path = Path(path)
     if not path.is_file():
         raise ModelError(f"{path}: checkpoint not found")
@@ -49,8 +56,9 @@ def read_checkpoint(path: Path) -> dict[str, Any]:
     except Exception as err:  # unpickling errors come in many types
         raise ModelError(f"{path}: not a readable checkpoint ({type(err).__name__}: {err})") \
             from err
-    if not isinstance(data, dict) or data.get("format") != FORMAT:
-        raise ModelError(f"{path}: not an frtools predictor checkpoint")
+    if not isinstance(data, dict) or data.get("format") != fmt:
+        found = data.get("format") if isinstance(data, dict) else type(data).__name__
+        raise ModelError(f"{path}: not an frtools {kind} checkpoint (format {found!r})")
     version = data.get("schema_version")
     if version != C.SCHEMA_VERSION:
         raise ModelError(f"{path}: checkpoint schema_version {version!r}, this frtools reads "

@@ -26,7 +26,7 @@ from frtools import __version__
 from frtools import constants as C
 from frtools.errors import ModelError
 from frtools.models.perception import PerceptionNet, ranges_from_log
-from frtools.train.checkpoint import save_checkpoint
+from frtools.train.checkpoint import read_tagged_checkpoint, save_checkpoint
 
 FORMAT = "frtools.perception"
 INPUT_NAMES = ("depth",)
@@ -55,22 +55,7 @@ def write_checkpoint(path: Path, *, model: nn.Module, epoch: int, metrics: dict[
 def read_checkpoint(path: Path) -> dict[str, Any]:
     """Load a perception checkpoint with weights_only=True; ModelError naming the file if it is
     missing, unreadable, not a perception checkpoint, or of another schema version."""
-    path = Path(path)
-    if not path.is_file():
-        raise ModelError(f"{path}: checkpoint not found")
-    try:
-        data = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as err:  # unpickling errors come in many types
-        raise ModelError(f"{path}: not a readable checkpoint ({type(err).__name__}: {err})") \
-            from err
-    if not isinstance(data, dict) or data.get("format") != FORMAT:
-        found = data.get("format") if isinstance(data, dict) else type(data).__name__
-        raise ModelError(f"{path}: not an frtools perception checkpoint (format {found!r})")
-    version = data.get("schema_version")
-    if version != C.SCHEMA_VERSION:
-        raise ModelError(f"{path}: checkpoint schema_version {version!r}, this frtools reads "
-                         f"{C.SCHEMA_VERSION}; retrain with this version")
-    return data
+    return read_tagged_checkpoint(path, fmt=FORMAT, kind="perception")
 
 
 def model_from_checkpoint(data: dict[str, Any], *, where: str) -> PerceptionNet:
