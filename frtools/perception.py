@@ -93,34 +93,14 @@ def load_perception(path: Path | str, *, batch_size: int = DEFAULT_BATCH,
 
 
 def _load_onnx(path: Path, *, batch_size: int, threads: int) -> LoadedPerception:
-    import onnxruntime as ort
-
     from frtools.logs.reader import decode_metadata
+    from frtools.train.checkpoint import open_onnx
     from frtools.train.perception_checkpoint import FORMAT, INPUT_NAMES
 
-    if not path.is_file():
-        raise ModelError(f"{path}: ONNX model not found")
-    try:
-        options = ort.SessionOptions()
-        options.intra_op_num_threads = threads
-        session = ort.InferenceSession(str(path), sess_options=options,
-                                       providers=["CPUExecutionProvider"])
-    except Exception as err:  # onnxruntime raises its own untyped errors
-        raise ModelError(f"{path}: not a loadable ONNX model ({err})") from err
-    meta = session.get_modelmeta().custom_metadata_map
+    session, meta, version = open_onnx(path, input_names=tuple(INPUT_NAMES), threads=threads)
     if meta.get("frtools.format") != FORMAT:
         raise ModelError(f"{path}: not an frtools perception model "
                          f"(format {meta.get('frtools.format')!r})")
-    names = tuple(i.name for i in session.get_inputs())
-    if names != INPUT_NAMES:
-        raise ModelError(f"{path}: inputs {list(names)}, expected {list(INPUT_NAMES)}")
-    try:
-        version = int(meta.get("frtools.schema_version", "-1"))
-    except ValueError:
-        version = -1
-    if version != C.SCHEMA_VERSION:
-        raise ModelError(f"{path}: model schema_version {version}, this frtools reads "
-                         f"{C.SCHEMA_VERSION}; retrain with this version")
     extra = decode_metadata({k.removeprefix("frtools."): v for k, v in meta.items()
                              if k.startswith("frtools.") and k != "frtools.format"})
     return LoadedPerception(model=session, config=extra.pop("config", {}),

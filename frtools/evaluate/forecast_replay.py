@@ -215,7 +215,8 @@ def privileged_inputs(anchors: Anchors) -> list[Any]:
 
     scene = Scene.from_json(anchors.scene_json)
     future = anchors.future_poses
-    return [Privileged(scene=scene, t_s=float(t), future_poses=None if future is None else future[i])
+    return [Privileged(scene=scene, t_s=float(t),
+                       future_poses=None if future is None else future[i])
             for i, t in enumerate(anchors.t_s)]
 
 

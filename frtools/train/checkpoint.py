@@ -125,19 +125,28 @@ def load_predictor(path: Path | str) -> LoadedPredictor:
                            schema_version=int(data["schema_version"]), path=path)
 
 
-def _load_onnx(path: Path) -> LoadedPredictor:
+def open_onnx(path: Path, *, input_names: tuple[str, ...], threads: int = 1
+              ) -> tuple[Any, dict[str, str], int]:
+    """(onnxruntime session, frtools metadata, schema version) of an exported model; ModelError
+    naming the file if it is missing, not loadable, has other inputs or another schema version.
+
+    threads: intra-op threads (0 = onnxruntime's default of one per core). One is the default:
+    inference runs beside the simulator, and more threads spin-wait for the same cores."""
     import onnxruntime as ort
 
     if not path.is_file():
         raise ModelError(f"{path}: ONNX model not found")
     try:
-        session = ort.InferenceSession(str(path), providers=["CPUExecutionProvider"])
-    except Exception as err:
+        options = ort.SessionOptions()
+        options.intra_op_num_threads = threads
+        session = ort.InferenceSession(str(path), sess_options=options,
+                                       providers=["CPUExecutionProvider"])
+    except Exception as err:  # onnxruntime raises its own untyped errors
         raise ModelError(f"{path}: not a loadable ONNX model ({err})") from err
-    meta = session.get_modelmeta().custom_metadata_map
-    names = [i.name for i in session.get_inputs()]
-    if names != ["history", "context"]:
-        raise ModelError(f"{path}: inputs {names}, expected ['history', 'context']")
+    meta = dict(session.get_modelmeta().custom_metadata_map)
+    names = tuple(i.name for i in session.get_inputs())
+    if names != input_names:
+        raise ModelError(f"{path}: inputs {list(names)}, expected {list(input_names)}")
     try:
         version = int(meta.get("frtools.schema_version", "-1"))
     except ValueError:
@@ -145,11 +154,16 @@ def _load_onnx(path: Path) -> LoadedPredictor:
     if version != C.SCHEMA_VERSION:
         raise ModelError(f"{path}: model schema_version {version}, this frtools reads "
                          f"{C.SCHEMA_VERSION}; retrain with this version")
+    return session, meta, version
+
+
+def _load_onnx(path: Path) -> LoadedPredictor:
+    session, meta, version = open_onnx(path, input_names=("history", "context"))
     return LoadedPredictor(model=session,
                            risk_threshold=float(meta.get("frtools.risk_threshold", "0.5")),
                            config=json.loads(meta.get("frtools.config", "{}")),
                            schema_version=version, path=path)
 
 
-__all__ = ["FORMAT", "LoadedPredictor", "load_predictor", "model_from_checkpoint",
+__all__ = ["FORMAT", "LoadedPredictor", "load_predictor", "model_from_checkpoint", "open_onnx",
            "read_checkpoint", "save_checkpoint"]
