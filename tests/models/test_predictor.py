@@ -76,7 +76,7 @@ def test_hard_clip_passes_the_gradient_of_a_ray_pushed_past_the_range_limit():
             model.range_head[-1].bias.fill_(0.5)           # every ray forecast 0.5 m further
         history = torch.full((1, C.HISTORY, C.J), C.R_MAX)
         ranges, _ = model(history, torch.zeros(1, C.CONTEXT_DIM))
-        assert float(ranges.max()) <= C.R_MAX
+        assert float(ranges.detach().max()) <= C.R_MAX
         (ranges - 2.0).abs().mean().backward()             # the target: an obstacle at 2 m
         grads[clip] = float(model.range_head[-1].bias.grad.abs().sum())
     assert grads["hard"] == pytest.approx(1.0, rel=1e-5)   # d mean|r - 2| / d bias, all entries
