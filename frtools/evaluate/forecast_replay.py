@@ -205,8 +205,9 @@ def risk_threshold_of(forecaster: Any) -> float:
     return DEFAULT_RISK_THRESHOLD if value is None else float(value)
 
 
-def privileged_inputs(anchors: Anchors) -> list[Any]:
-    """Privileged(scene, t_s) per anchor, for the oracle (simulation logs only)."""
+def privileged_inputs(anchors: Anchors, *, online: bool = False) -> list[Any]:
+    """Privileged(scene, t_s) per anchor, for the oracle (simulation logs only); with the later
+    logged poses unless `online` (what the oracle knew in closed loop: the current pose)."""
     if anchors.scene_json is None:
         raise EvalError(f"{anchors.log}: the oracle needs the scene attachment (a simulation "
                         "log); robot logs have none")
@@ -214,7 +215,7 @@ def privileged_inputs(anchors: Anchors) -> list[Any]:
     from frtools.sim.scenes import Scene
 
     scene = Scene.from_json(anchors.scene_json)
-    future = anchors.future_poses
+    future = None if online else anchors.future_poses
     return [Privileged(scene=scene, t_s=float(t),
                        future_poses=None if future is None else future[i])
             for i, t in enumerate(anchors.t_s)]
@@ -225,10 +226,14 @@ FORECAST_BATCH = 16
 rollout's (batch, K, J, segments) temporaries stay in cache instead of paging."""
 
 
-def run_forecaster(forecaster: Forecaster, anchors: Anchors, *, batch: int = FORECAST_BATCH
-                   ) -> tuple[NDArray[np.float32], NDArray[np.float32]]:
-    """(ranges (B, K, J), risk (B,)) of one forecaster over one log's anchors, in batches."""
-    priv = privileged_inputs(anchors) if getattr(forecaster, "privileged", False) else None
+def run_forecaster(forecaster: Forecaster, anchors: Anchors, *, batch: int = FORECAST_BATCH,
+                   online: bool = False) -> tuple[NDArray[np.float32], NDArray[np.float32]]:
+    """(ranges (B, K, J), risk (B,)) of one forecaster over one log's anchors, in batches.
+
+    online: give a privileged forecaster only what it had in closed loop (the planner replay);
+    by default it also knows the later logged poses (the open-loop forecast figures)."""
+    priv = privileged_inputs(anchors, online=online) \
+        if getattr(forecaster, "privileged", False) else None
     n = len(anchors)
     ranges = np.empty((n, C.K, C.J), dtype=np.float32)
     risk = np.empty(n, dtype=np.float32)

@@ -228,7 +228,11 @@ class _Run:
                 continue
             ranges, risk = run_forecaster(fc, anchors)
             self.acc.add(fc, anchors, ranges, risk)
-            self.planner.add(fc, anchors, ranges, risk, goal=anchors.goal)
+            if getattr(fc, "privileged", False):  # the planner saw the closed-loop oracle
+                online, online_risk = run_forecaster(fc, anchors, online=True)
+                self.planner.add(fc, anchors, online, online_risk, goal=anchors.goal)
+            else:
+                self.planner.add(fc, anchors, ranges, risk, goal=anchors.goal)
             for fields, i in zip(per_pick, picks, strict=True):
                 fields[fc.name] = ranges[i]
         for fields, i in zip(per_pick, picks, strict=True):

@@ -267,10 +267,10 @@ def report_markdown(result: ReplayEvalResult, figures: dict[str, Any]) -> str:
         lines += ["## Open-loop forecast replay", "",
                   f"{fr.anchors} anchors from {fr.logs} logs; labels are the later logged "
                   "geometry (simulation) or the later observed ranges (robot logs). Rates in "
-                  "[0, 1]; risk at each forecaster's own threshold. The oracle casts the "
-                  "future obstacle positions from the current pose (it does not know the "
-                  "robot's own later motion), so against later-pose labels its error is zero "
-                  "only for a robot standing still.", "",
+                  "[0, 1]; risk at each forecaster's own threshold. Here the oracle casts the "
+                  "future obstacle positions from the later logged poses, the labels' own "
+                  "definition, so its error checks the labelling chain (near zero); in closed "
+                  "loop and in the planner replay below it casts from the current pose.", "",
                   markdown_table(["Forecaster"] + [METRIC_TITLES[k] for k in keys], rows), "",
                   "Per stratum and label source: forecast_replay.csv.", ""]
     if result.planner is not None:

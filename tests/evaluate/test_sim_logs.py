@@ -90,3 +90,27 @@ def test_planner_replay_reproduces_the_logged_decisions(sim_bench: Path) -> None
         assert anchors.logged is not None and (anchors.logged.chosen >= 0).all()
         np.testing.assert_array_equal(dec.chosen, anchors.logged.chosen, err_msg=path.name)
         assert dec.agreement == 1.0
+
+
+def test_planner_replay_of_an_oracle_run_uses_what_the_oracle_knew_online(tmp_path: Path
+                                                                          ) -> None:
+    # In closed loop the oracle casts from the current pose; the planner replay must do the
+    # same to reproduce its decisions (the open-loop figures use the later poses instead).
+    from frtools.evaluate.forecast_replay import run_forecaster
+    from frtools.evaluate.planner_replay import replay_decisions
+    from frtools.planner.controller import PlannerController
+    from frtools.planner.forecasters import make_forecaster
+
+    path = record_scene(scene=make_scene("demo", "bench", CROSSING), robot="base",
+                        controller=PlannerController(forecaster="oracle"), out_dir=tmp_path,
+                        seed=0, options=EpisodeOptions(depth=False))
+    anchors = load_anchors(path)
+    fc = make_forecaster("oracle")
+    ranges, risk = run_forecaster(fc, anchors, online=True)
+    dec = replay_decisions(anchors, ranges, risk, risk_threshold=fc.risk_threshold,
+                           goal=anchors.goal, forecaster_name=fc.name)
+    assert anchors.logged is not None
+    np.testing.assert_array_equal(dec.chosen, anchors.logged.chosen)
+    offline, _ = run_forecaster(fc, anchors)
+    # the later-pose labels, up to grazing rays at obstacle edges (MuJoCo vs analytic geometry)
+    assert np.abs(offline - anchors.future).mean() < 5e-3
