@@ -77,17 +77,25 @@ def _print_figures(metrics: dict[str, Any], *, best_epoch: int, epochs_run: int,
             return "n/a"
         return f"{value:.1%}" if "trigger" in key or "sens" in key else f"{value:.3f} m"
 
+    # The same figures for persistence (the current field repeated), which train wrote into
+    # summary.json: the baseline a forecast has to beat.
+    try:
+        baseline = json.loads((out / "summary.json").read_text()).get("persistence", {})
+    except (OSError, ValueError):
+        baseline = {}
     table = Table(title=f"validation, best epoch {best_epoch} of {epochs_run} ({out})")
     table.add_column("figure")
     table.add_column("this run", justify="right")
+    table.add_column("persistence", justify="right")
     table.add_column("paper", justify="right")
     names = {"val/mae_all": "MAE, all entries", "val/mae_first3": "MAE, first 3 steps",
              "val/mae_center_min": "MAE, center minimum", "val/trigger_sens":
              "trigger sensitivity", "val/trigger_spec": "trigger specificity"}
     for key, paper in PAPER_FIGURES.items():
-        table.add_row(names[key], show(key, metrics.get(key)), show(key, paper))
+        table.add_row(names[key], show(key, metrics.get(key)), show(key, baseline.get(key)),
+                      show(key, paper))
     auroc = metrics.get("val/risk_auroc")
     table.add_row("risk AUROC", "n/a" if auroc is None or math.isnan(auroc) else f"{auroc:.3f}",
-                  "-")
-    table.add_row("risk threshold (static FP <= 1%)", f"{risk_threshold:.3f}", "-")
+                  "-", "-")
+    table.add_row("risk threshold (static FP <= 1%)", f"{risk_threshold:.3f}", "-", "-")
     Console(highlight=False).print(table)

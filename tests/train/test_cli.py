@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 from frtools.cli import main
@@ -26,6 +27,9 @@ def test_a_short_run_prints_figures_beside_the_papers(tiny_dataset: Path, tmp_pa
     assert (out / "best.onnx").is_file() and (out / "last.pt").is_file()
     assert "0.225 m" in printed and "92.9%" in printed and "98.8%" in printed
     assert "MAE, center minimum" in printed
+    # persistence's figures, from summary.json, sit beside the model's
+    baseline = json.loads((out / "summary.json").read_text())["persistence"]
+    assert "persistence" in printed and f"{baseline['val/mae_all']:.3f} m" in printed
 
 
 def test_bad_dataset_is_one_line_on_stderr(tmp_path: Path, capsys) -> None:
