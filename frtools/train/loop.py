@@ -26,7 +26,7 @@ from frtools.errors import TrainError
 from frtools.models.predictor import FutureRayPredictor, PredictorConfig, count_parameters
 from frtools.seeding import derive_seed, seed_torch
 from frtools.train.checkpoint import FORMAT, read_checkpoint, save_checkpoint
-from frtools.train.config import TrainConfig
+from frtools.train.config import DEVICES, TrainConfig
 from frtools.train.data import SampleTensors, load_split, manifest_sha256, read_manifest
 from frtools.train.export import export_onnx
 from frtools.train.losses import LOSS_KEYS, LossSettings, predictor_loss
@@ -56,11 +56,14 @@ class TrainResult:
 
 
 def resolve_device(name: str) -> torch.device:
-    """auto -> cuda when available, else cpu; TrainError for cuda without a GPU."""
+    """`auto` -> cuda when available, else cpu; TrainError for cuda without a GPU or a name
+    outside DEVICES."""
     if name == "auto":
         return torch.device("cuda" if torch.cuda.is_available() else "cpu")
     if name == "cuda" and not torch.cuda.is_available():
         raise TrainError("--device cuda: no CUDA device is available to torch")
+    if name not in DEVICES:
+        raise TrainError(f"--device {name!r}: must be one of {', '.join(DEVICES)}")
     return torch.device(name)
 
 

@@ -29,6 +29,7 @@ from frtools.models.perception import PerceptionNet, count_parameters, log_range
 from frtools.seeding import derive_seed, seed_torch
 from frtools.train import perception_checkpoint as ckpt
 from frtools.train.config import DEVICES
+from frtools.train.loop import resolve_device
 from frtools.train.perception_data import AugmentConfig, augment, read_perception_frames
 
 NEAR_RANGE_M = 1.5
@@ -216,17 +217,6 @@ def from_train_config(config: Any, *, toml_path: Path | None = None) -> Percepti
 
 
 # --- Helpers --------------------------------------------------------------------------------------
-
-def resolve_device(name: str) -> torch.device:
-    """`auto` -> cuda when available, else cpu; TrainError for cuda without a GPU."""
-    if name == "auto":
-        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
-    if name == "cuda" and not torch.cuda.is_available():
-        raise TrainError("--device cuda: no CUDA device is available to torch")
-    if name not in DEVICES:
-        raise TrainError(f"--device {name!r}: must be one of {', '.join(DEVICES)}")
-    return torch.device(name)
-
 
 def perception_loss(pred11: Tensor, pred90: Tensor, ranges11_m: Tensor, ranges90_m: Tensor
                     ) -> Tensor:
