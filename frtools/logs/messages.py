@@ -6,8 +6,10 @@ Time is always `t_ns`, integer nanoseconds of log time. Poses are planar (x, y, 
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Sequence
+from dataclasses import replace
 from typing import Any
 
 import numpy as np
@@ -180,35 +182,19 @@ def marker_array(t_ns: int, obstacles: Sequence[dict[str, Any]]) -> Any:
             kind, scale, z = marker_cls.CYLINDER, _vec3(2 * size[0], 2 * size[0], size[1]), size[1]
         else:
             kind, scale, z = marker_cls.CUBE, _vec3(size[0], size[1], size[2]), size[2]
-        fields: dict[str, Any] = {
-            "header": header(t_ns, topics.FRAME_WORLD), "ns": "obstacles", "id": int(ob["id"]),
-            "type": kind, "action": marker_cls.ADD,
-            "pose": _pose(ob["x"], ob["y"], ob.get("yaw", 0.0), z / 2.0), "scale": scale,
-            "color": _color(0.9, 0.4, 0.1, 0.9), "lifetime": duration, "frame_locked": False,
-            "points": [], "colors": [], "text": "", "mesh_resource": "",
-            "mesh_use_embedded_materials": False,
-        }
-        # Newer Marker definitions carry texture fields; fill them only where the type has them.
-        extra = {"texture_resource": "", "uv_coordinates": [], "mesh_file": None, "texture": None}
-        names = set(marker_cls.__dataclass_fields__)
-        for key, value in extra.items():
-            if key in names:
-                fields[key] = value if value is not None else _empty_of(marker_cls, key)
-        markers.append(marker_cls(**fields))
+        markers.append(replace(
+            _empty_marker(), header=header(t_ns, topics.FRAME_WORLD), ns="obstacles",
+            id=int(ob["id"]), type=kind, action=marker_cls.ADD,
+            pose=_pose(ob["x"], ob["y"], ob.get("yaw", 0.0), z / 2.0), scale=scale,
+            color=_color(0.9, 0.4, 0.1, 0.9), lifetime=duration))
     return msg_class("visualization_msgs/msg/MarkerArray")(markers=markers)
 
 
-def _empty_of(cls: type, field: str) -> Any:
-    """An empty instance of a nested message field (used for optional texture fields)."""
-    from frtools.logs.typestore import typestore
-
-    store = typestore()
-    for name, desc in store.fielddefs[cls.__msgtype__][1]:  # type: ignore[attr-defined]
-        if name == field:
-            sub = desc[1][0] if isinstance(desc[1], tuple) else desc[1]
-            sub_cls = store.types[sub]
-            return _default_instance(sub_cls)
-    raise KeyError(field)
+@functools.cache
+def _empty_marker() -> Any:
+    """A Marker with every field empty or zero, whatever fields this typestore's definition has
+    (newer ones add texture fields); marker_array replaces the ones it sets."""
+    return _default_instance(msg_class("visualization_msgs/msg/Marker"))
 
 
 def _default_instance(cls: type) -> Any:
