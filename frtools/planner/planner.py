@@ -223,14 +223,14 @@ _COS_H = np.cos(HEADINGS_RAD)
 _SIN_H = np.sin(HEADINGS_RAD)
 
 
+@lru_cache(maxsize=None)
 def nominal_speeds(vx_max: float, vy_max: float) -> NDArray[np.float64]:
-    """(M,) the largest speed along each heading within the forward / lateral limits (m/s)."""
+    """(M,) the largest speed along each heading within the forward / lateral limits (m/s);
+    cached per pair of limits (read-only: do not modify the array)."""
     lateral = np.where(np.abs(_SIN_H) > 1e-9, vy_max / np.maximum(np.abs(_SIN_H), 1e-9), np.inf)
     return np.minimum(vx_max / _COS_H, lateral)  # type: ignore[no-any-return]
 
 
-_NOMINAL = nominal_speeds(C.VX_MAX, C.VY_MAX)
-"""(M,) nominal_speeds at the paper's 1.9 / 0.8 m/s limits."""
 _SIDE = np.sign(C.BEARINGS_RAD)
 SIDE_TIE = 0.1
 """Side pressures closer than this count as equal when choosing a braking slide."""
@@ -283,9 +283,7 @@ def decide(*, current: ArrayLike, forecast: ArrayLike, risk: float, risk_thresho
         cap = min(cap, vx_max * (1.0 - cfg.speed.risk_speed_slowdown * risk))
     if realigning:
         cap = min(cap, cfg.speed.realign_speed_mps)
-    nominal = _NOMINAL if cfg.command_limits == (C.VX_MAX, C.VY_MAX) \
-        else nominal_speeds(*cfg.command_limits)
-    speed = np.minimum(np.minimum(speed, nominal), cap)
+    speed = np.minimum(np.minimum(speed, nominal_speeds(*cfg.command_limits)), cap)
     speed = np.where(proximity, speed * cfg.speed.proximity_speed_factor, speed)
 
     # --- utility -------------------------------------------------------------------------------
