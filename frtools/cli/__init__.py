@@ -34,38 +34,42 @@ def debug_enabled() -> bool:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Console-script entry point. Returns the exit code (and exits with it when run)."""
+    """Console-script entry point. Returns the exit code (and exits with it when run).
+
+    Typer runs in standalone mode, so the CLI framework itself reports usage errors (usage line,
+    the option or argument named, exit 2), --help, aborts and Ctrl-C (exit 130), whatever Typer
+    release and whichever click it bundles; this function adds the one-line FrtoolsError report
+    and the internal-error fallback.
+    """
     _register()
     try:
-        app(args=argv, standalone_mode=False)
+        app(args=argv, prog_name="frtools", standalone_mode=True)
+    except SystemExit as done:
+        code = _exit_status(done.code)
     except FrtoolsError as err:
         if debug_enabled():
             raise
         typer.secho(f"frtools: error: {err}", err=True, fg=typer.colors.RED)
         code = err.exit_code
-    except KeyboardInterrupt:
-        typer.secho("frtools: interrupted", err=True, fg=typer.colors.RED)
-        code = 130
-    except Exception as err:  # click's own usage errors and aborts
-        import click
-
-        if isinstance(err, click.exceptions.ClickException):
-            err.show()
-            code = err.exit_code
-        elif isinstance(err, click.exceptions.Exit):
-            code = err.exit_code
-        elif isinstance(err, click.exceptions.Abort):
-            typer.secho("frtools: aborted", err=True, fg=typer.colors.RED)
-            code = 1
-        else:
-            if debug_enabled():
-                raise
-            typer.secho(f"frtools: internal error: {type(err).__name__}: {err} "
-                        "(set FRTOOLS_DEBUG=1 for the traceback)", err=True,
-                        fg=typer.colors.RED)
-            code = 70
+    except Exception as err:  # a bug: one line unless FRTOOLS_DEBUG asks for the traceback
+        if debug_enabled():
+            raise
+        typer.secho(f"frtools: internal error: {type(err).__name__}: {err} "
+                    "(set FRTOOLS_DEBUG=1 for the traceback)", err=True, fg=typer.colors.RED)
+        code = INTERNAL_ERROR
     else:
         code = 0
     if argv is None:
         sys.exit(code)
     return code
+
+
+INTERNAL_ERROR = 70
+"""Exit status of an unexpected exception (EX_SOFTWARE): a bug to report, never bad input."""
+
+
+def _exit_status(code: object) -> int:
+    """SystemExit.code as a process exit status (None is success, a message is failure)."""
+    if code is None:
+        return 0
+    return code if isinstance(code, int) else 1
