@@ -16,6 +16,7 @@ from frtools.errors import ConfigError
 
 MODELS = ("predictor", "perception")
 DEVICES = ("auto", "cpu", "cuda")
+LR_SCHEDULES = ("constant", "cosine")
 
 # Paper section 5: the perception net trains with Adam at 1e-3, batch 128.
 _MODEL_DEFAULTS: dict[str, dict[str, Any]] = {
@@ -42,6 +43,9 @@ class TrainConfig:
     """Minibatch size (paper: 256 for FutureRay)."""
     lr: float = 2e-4
     """Adam learning rate (paper: 2e-4 for FutureRay)."""
+    lr_schedule: str = "constant"
+    """constant (the paper) or cosine: the rate of epoch e is lr * (1 + cos(pi (e-1) / epochs)) / 2,
+    annealed towards 0 by the last epoch, so a run ends converged rather than mid-oscillation."""
     device: str = "auto"
     """auto (cuda when available), cpu or cuda."""
     seed: int = 0
@@ -95,6 +99,7 @@ class TrainConfig:
             ("batch_size", self.batch_size >= 1, ">= 1"),
             ("eval_batch_size", self.eval_batch_size >= 1, ">= 1"),
             ("lr", self.lr > 0, "> 0"),
+            ("lr_schedule", self.lr_schedule in LR_SCHEDULES, f"one of {', '.join(LR_SCHEDULES)}"),
             ("softmin_temperature", self.softmin_temperature > 0, "> 0"),
             ("overestimation_factor", self.overestimation_factor >= 1, ">= 1"),
             ("trigger_smoothing", self.trigger_smoothing > 0, "> 0"),
@@ -178,4 +183,4 @@ def with_updates(config: TrainConfig, **changes: Any) -> TrainConfig:
     return replace(config, **changes).validate()
 
 
-__all__ = ["DEVICES", "MODELS", "TrainConfig", "build_config", "read_toml", "with_updates"]
+__all__ = ["DEVICES", "LR_SCHEDULES", "MODELS", "TrainConfig", "build_config", "read_toml", "with_updates"]

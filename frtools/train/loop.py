@@ -34,8 +34,15 @@ from frtools.train.metrics import ForecastAccumulator
 
 EpochHook = Callable[[int, dict[str, Any]], None]
 
+
+def epoch_lr(config: TrainConfig, epoch: int) -> float:
+    """The learning rate of 1-based `epoch` under config.lr_schedule (see TrainConfig)."""
+    if config.lr_schedule == "cosine":
+        return config.lr * 0.5 * (1.0 + math.cos(math.pi * (epoch - 1) / config.epochs))
+    return config.lr
+
 # Fields that must match between a run and its resume, or the resumed run is another run.
-_RESUME_FIELDS = ("model", "batch_size", "lr", "seed", "softmin_temperature",
+_RESUME_FIELDS = ("model", "batch_size", "lr", "lr_schedule", "seed", "softmin_temperature",
                   "overestimation_factor", "trigger_smoothing", "clearance_weight",
                   "trigger_weight", "risk_weight")
 
@@ -277,6 +284,8 @@ def train_predictor(config: TrainConfig, *, on_epoch_end: EpochHook | None = Non
             task = progress.add_task(f"epoch {epoch}/{config.epochs}",
                                      total=math.ceil(len(train) / config.batch_size))
             t0 = time.perf_counter()
+            for group in optimizer.param_groups:
+                group["lr"] = epoch_lr(config, epoch)
             order = epoch_order(config.seed, epoch - 1, len(train), device)
             losses = train_epoch(model, optimizer, train, order=order,
                                  batch_size=config.batch_size, settings=settings,
@@ -342,7 +351,9 @@ def _check_resumable(state: dict[str, Any], *, config: TrainConfig, dataset_sha:
                          f"{str(state.get('dataset_sha256'))[:12]}, now {dataset_sha[:12]}); "
                          "resume needs the same dataset")
     saved = state.get("config", {})
-    for name in _RESUME_FIELDS:
+    # A cosine schedule is a function of the epoch count, so it may not change on resume.
+    names = _RESUME_FIELDS + (("epochs",) if config.lr_schedule == "cosine" else ())
+    for name in names:
         if name in saved and saved[name] != getattr(config, name):
             raise TrainError(f"{where}: was trained with {name} = {saved[name]!r}, this run has "
                              f"{getattr(config, name)!r}; resume needs the same value")
@@ -351,5 +362,5 @@ def _check_resumable(state: dict[str, Any], *, config: TrainConfig, dataset_sha:
             raise TrainError(f"{where}: not a resumable checkpoint (no '{key}')")
 
 
-__all__ = ["TrainResult", "epoch_order", "evaluate", "persistence_mae", "resolve_device",
+__all__ = ["TrainResult", "epoch_lr", "epoch_order", "evaluate", "persistence_mae", "resolve_device",
            "train_epoch", "train_predictor"]

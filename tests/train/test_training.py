@@ -11,9 +11,10 @@ import pytest
 import torch
 
 from frtools import constants as C
-from frtools.errors import DatasetError, TrainError
+from frtools.errors import ConfigError, DatasetError, TrainError
 from frtools.train.checkpoint import read_checkpoint
-from frtools.train.loop import train_predictor
+from frtools.train.config import with_updates
+from frtools.train.loop import epoch_lr, train_predictor
 from frtools.train.synthetic import synthetic_samples, write_synthetic_dataset
 
 
@@ -25,8 +26,10 @@ def test_overfits_approaching_obstacles_well_below_persistence(quick_config,
     persistence = np.abs(s["future"] - s["history"][:, -1:, :])
     center = s["future"][:, :, C.CENTER].min(axis=(1, 2))
     persistence_center = np.abs(s["history"][:, -1, C.CENTER].min(axis=1) - center).mean()
+    # Annealed to convergence: a constant rate leaves risk AUROC swinging 0.79-0.95 from epoch to
+    # epoch, so the early-stopped epoch (and the figure) moved with the CPU's float rounding.
     result = train_predictor(quick_config(data, tmp_path / "out", epochs=40, batch_size=32,
-                                          lr=1e-3, seed=0))
+                                          lr=1e-3, lr_schedule="cosine", seed=0))
     m = result.metrics
     assert persistence.mean() > 0.3                       # the obstacles really move
     assert m["val/mae_all"] < 0.5 * persistence.mean()
@@ -72,6 +75,20 @@ def test_resume_refuses_other_settings(quick_config, trained_run, tiny_dataset: 
     with pytest.raises(TrainError, match="lr"):
         train_predictor(quick_config(tiny_dataset, trained_run.out, lr=5e-4, epochs=3,
                                      resume=True))
+
+
+def test_cosine_schedule_anneals_each_epoch_and_pins_the_epoch_count_on_resume(
+        quick_config, tiny_dataset: Path, tmp_path: Path) -> None:
+    config = quick_config(tiny_dataset, tmp_path / "cos", epochs=4, lr=1e-3, lr_schedule="cosine")
+    assert [epoch_lr(config, e) for e in (1, 2, 3, 4)] == pytest.approx(
+        [1e-3, 0.5e-3 * (1 + np.cos(np.pi / 4)), 0.5e-3, 0.5e-3 * (1 - np.cos(np.pi / 4))])
+    assert epoch_lr(quick_config(tiny_dataset, tmp_path, lr=1e-3), 4) == 1e-3  # constant
+    train_predictor(with_updates(config, epochs=2))
+    # The rate of every epoch depends on the count, so a resumed run may not change it.
+    with pytest.raises(TrainError, match="epochs = 2"):
+        train_predictor(with_updates(config, epochs=3, resume=True))
+    with pytest.raises(ConfigError, match="lr_schedule"):
+        with_updates(config, lr_schedule="step")
 
 
 def test_output_folder_and_checkpoint_contents(trained_run, tiny_dataset: Path) -> None:
