@@ -40,19 +40,18 @@ from frtools.logs import messages, topics
 from frtools.logs.writer import LogWriter
 from frtools.robot import bag as B
 from frtools.robot import motion as M
-from frtools.robot.depth_to_range import depth_to_ranges
-from frtools.robot.frames import OPTICAL_FROM_LINK, Rigid, matrix_quat
+from frtools.robot import sources as S
+from frtools.robot.depth_image import COMPRESSED_TYPE, IMAGE_TYPE
+from frtools.robot.frames import matrix_quat
 from frtools.robot.mapping import BagMap, load_map
-from frtools.robot.scan_to_range import scan_to_ranges
 from frtools.sim.geometry import path_length_m
 
 COHORT = "robot"
 LOG_CONTROLLER = "robot"
 """Log names are `<scene_id>__robot.mcap`; who drove (teleop or the robot) is in the metadata."""
 ODOM_DT_NS = 1_000_000_000 // C.CONTROL_HZ
-IMAGE_TYPE = "sensor_msgs/msg/Image"
 TYPES = {
-    "depth": {IMAGE_TYPE},
+    "depth": {IMAGE_TYPE, COMPRESSED_TYPE},
     "camera_info": {"sensor_msgs/msg/CameraInfo"},
     "odometry": {"nav_msgs/msg/Odometry"},
     "command": {"geometry_msgs/msg/Twist", "geometry_msgs/msg/TwistStamped"},
@@ -64,7 +63,6 @@ TYPES = {
 OPTIONAL = {"command", "goal", "tf", "tf_static", "camera_info"}
 """Roles whose topic may be absent from a bag even when mapped (camera_info unless the map has
 no intrinsics; tf unless odometry comes from it)."""
-DEPTH_ENCODINGS = {"16UC1": ("<u2", 0.001), "mono16": ("<u2", 0.001), "32FC1": ("<f4", 1.0)}
 RANGE_METHODS = {
     "laser_scan": "LaserScan returns moved into the base frame via tf, minimum per 1-deg sector "
                   "about the base's forward axis; no return (inf, 0, NaN, < range_min, "
@@ -204,14 +202,14 @@ def import_bag(path: Path, *, scene_id: str, bag_map: BagMap, out_dir: Path,
         tree = B.tf_tree(streams, tf=bag_map.topics.tf, tf_static=bag_map.topics.tf_static)
         motion = _motion(streams, roles, bag_map=bag_map, tree=tree, where=where)
         if bag_map.range_source == "scan":
-            source = _scan_source(streams[roles["scan"]], bag_map=bag_map, tree=tree,
+            source = S.scan_source(streams[roles["scan"]], bag_map=bag_map, tree=tree,
                                   where=where)
         else:
-            source = _depth_source(bag, streams, roles, bag_map=bag_map, tree=tree,
+            source = S.depth_source(bag, streams, roles, bag_map=bag_map, tree=tree,
                                    where=where)
         grid, pick = _grid(source.t_ns, motion.t_ns, bag_map=bag_map, where=where)
         if perception is not None and source.kind == "depth":
-            ranges = _perception_ranges(source, pick, perception)
+            ranges = S.perception_ranges(source, pick, perception)
             ranges_source = "perception"
         else:
             ranges = source.ranges(pick)
@@ -306,185 +304,6 @@ def _grid(source_t: NDArray[np.int64], odom_t: NDArray[np.int64], *, bag_map: Ba
     return grid, np.where(ok & odom_ok, idx, -1)
 
 
-# --- range sources -------------------------------------------------------------------------------
-@dataclass
-class _Source:
-    """The range source: its times and how to turn chosen messages into 90-ray fields."""
-
-    kind: str
-    t_ns: NDArray[np.int64]
-    convert: Any
-    """f(indices (N,)) -> (N, J) ranges."""
-    depth: Any = None
-    """f(indices) -> (N, H, W) metres (depth sources only)."""
-    intrinsics: tuple[float, float, float, float] | None = None
-    cam_on_base: Rigid | None = None
-    frame: str = ""
-    static: list[tuple[str, Rigid]] = field(default_factory=list)
-    """(child frame, T_base_child) to write on /tf_static."""
-
-    def ranges(self, pick: NDArray[np.int64]) -> NDArray[np.float32]:
-        out = np.full((len(pick), C.J), C.R_MAX, dtype=np.float32)
-        ok = pick >= 0
-        if ok.any():
-            out[ok] = self.convert(pick[ok])
-        return out
-
-
-def _sensor_pose(tree: Any, *, base: str, frame: str, pose: tuple[float, ...] | None,
-                 what: str, field_name: str, where: str) -> Rigid:
-    found = tree.lookup(base, frame, moving=(base,)) if frame else None
-    if found is not None:
-        return found  # type: ignore[no-any-return]
-    if pose is not None:
-        return Rigid.from_pose(pose)
-    raise BagError(f"{where}: the {what} frame '{frame}' is not connected to '{base}' in "
-                   f"/tf_static or /tf, and the map has no {field_name}; tf frames: "
-                   f"{', '.join(tree.frames()) or 'none'}")
-
-
-def _scan_source(stream: B.Stream, *, bag_map: BagMap, tree: Any, where: str) -> _Source:
-    base = bag_map.odometry.base_frame
-    groups: dict[tuple[Any, ...], list[int]] = {}
-    for i, msg in enumerate(stream.msgs):
-        frame = bag_map.scan.frame or msg.header.frame_id.lstrip("/")
-        key = (frame, float(msg.angle_min), float(msg.angle_increment), len(msg.ranges),
-               float(msg.range_min), float(msg.range_max))
-        groups.setdefault(key, []).append(i)
-    poses = {}
-    for key in groups:
-        frame = key[0]
-        if frame not in poses:
-            poses[frame] = _sensor_pose(tree, base=base, frame=frame, pose=bag_map.scan.pose,
-                                        what="laser", field_name="scan.pose", where=where)
-    group_of = np.empty(len(stream.msgs), dtype=np.int64)
-    keys = list(groups)
-    for g, key in enumerate(keys):
-        group_of[groups[key]] = g
-
-    def convert(idx: NDArray[np.int64]) -> NDArray[np.float32]:
-        out = np.empty((len(idx), C.J), dtype=np.float32)
-        for g, key in enumerate(keys):
-            rows = np.flatnonzero(group_of[idx] == g)
-            if not len(rows):
-                continue
-            scans = np.stack([np.asarray(stream.msgs[int(i)].ranges, dtype=np.float32)
-                              for i in idx[rows]])
-            frame, amin, ainc, _n, rmin, rmax = key
-            out[rows] = scan_to_ranges(scans, angle_min=amin, angle_increment=ainc,
-                                       range_min=rmin, range_max=rmax,
-                                       laser_on_base=poses[frame])
-        return out
-
-    return _Source(kind="scan", t_ns=stream.t_ns, convert=convert,
-                   static=[(f, p) for f, p in sorted(poses.items(), key=lambda x: x[0])])
-
-
-def decode_depth(msg: Any, *, where: str) -> NDArray[np.float32]:
-    """(H, W) float32 metres of a ROS 2 form sensor_msgs/Image; 0 = no return.
-
-    BagError naming `where` for an encoding other than 16UC1 / mono16 (mm) or 32FC1 (m).
-    """
-    enc = DEPTH_ENCODINGS.get(msg.encoding)
-    if enc is None:
-        raise BagError(f"{where}: unsupported depth image encoding '{msg.encoding}' "
-                       "(16UC1 millimetres or 32FC1 metres)")
-    dtype, scale = enc
-    dt = np.dtype(dtype).newbyteorder(">" if msg.is_bigendian else "<")
-    data = np.asarray(msg.data, dtype=np.uint8)
-    h, w, step = int(msg.height), int(msg.width), int(msg.step)
-    if step < w * dt.itemsize or len(data) < h * step:
-        raise BagError(f"{where}: depth image {w}x{h} step {step} has {len(data)} bytes")
-    px = data[: h * step].reshape(h, step)[:, : w * dt.itemsize].copy().view(dt)
-    out = px.astype(np.float32) * np.float32(scale)
-    return np.nan_to_num(out, nan=0.0, posinf=0.0, neginf=0.0)
-
-
-def _depth_source(bag: B.Bag, streams: dict[str, B.Stream], roles: dict[str, str], *,
-                  bag_map: BagMap, tree: Any, where: str) -> _Source:
-    stream = streams[roles["depth"]]
-    topic = stream.topic
-    first = bag.decode(stream.msgs[0], stream.types[0])
-    decode_depth(first, where=f"{where}: {topic}")  # encoding check before any work
-    info = streams.get(roles.get("camera_info", ""))
-    if info is not None and len(info):
-        k = np.asarray(info.msgs[0].k, dtype=np.float64)
-        intrinsics = (float(k[0]), float(k[4]), float(k[2]), float(k[5]))
-        if intrinsics[0] <= 0 or intrinsics[1] <= 0:
-            raise BagError(f"{where}: {info.topic} has no intrinsics (K is zero); set "
-                           "camera.intrinsics in the map")
-    else:
-        assert bag_map.camera.intrinsics is not None
-        intrinsics = tuple(bag_map.camera.intrinsics)  # type: ignore[assignment]
-    frame = bag_map.camera.frame or first.header.frame_id.lstrip("/")
-    base = bag_map.odometry.base_frame
-    found = tree.lookup(base, frame, moving=(base,)) if frame else None
-    if found is not None:
-        # A tf frame of a camera is usually its optical frame (z forward); a link frame
-        # (x forward) is recognised by its name not ending in "optical_frame".
-        cam_link = found if not frame.endswith("optical_frame") else Rigid(
-            found.rot @ OPTICAL_FROM_LINK, found.trans)
-    else:
-        cam_link = _sensor_pose(tree, base=base, frame="", pose=bag_map.camera.pose,
-                                what="camera", field_name="camera.pose", where=where)
-    zmin, zmax = (b - bag_map.camera.base_height_m for b in bag_map.camera.band_m)
-    cam_pose = cam_link.pose()
-
-    def depth(idx: NDArray[np.int64]) -> NDArray[np.float32]:
-        frames = [decode_depth(bag.decode(stream.msgs[int(i)], stream.types[int(i)]),
-                               where=f"{where}: {topic}") for i in idx]
-        shapes = {f.shape for f in frames}
-        if len(shapes) > 1:
-            raise BagError(f"{where}: {topic} changes image size ({sorted(shapes)})")
-        return np.stack(frames)
-
-    def convert(idx: NDArray[np.int64]) -> NDArray[np.float32]:
-        out = np.empty((len(idx), C.J), dtype=np.float32)
-        for lo in range(0, len(idx), 64):
-            out[lo:lo + 64] = depth_to_ranges(depth(idx[lo:lo + 64]), intrinsics=intrinsics,
-                                              cam_pose_on_base=cam_pose, band=(zmin, zmax))
-        return out
-
-    optical = Rigid(cam_link.rot @ OPTICAL_FROM_LINK.T, cam_link.trans)
-    return _Source(kind="depth", t_ns=stream.t_ns, convert=convert, depth=depth,
-                   intrinsics=intrinsics, cam_on_base=cam_link, frame=frame,
-                   static=[(topics.FRAME_CAMERA, optical)])
-
-
-def fit_contract_camera(depth: NDArray[np.float32], intrinsics: tuple[float, ...]
-                        ) -> tuple[NDArray[np.float32], tuple[float, float, float, float]]:
-    """Centre-crop to 16:9 and resample (nearest) to the contract's 160 x 90 camera.
-
-    depth: (B, H, W) metres. Returns ((B, 90, 160), adjusted (fx, fy, cx, cy)).
-    """
-    _, h, w = depth.shape
-    fx, fy, cx, cy = (float(v) for v in intrinsics)
-    if (h, w) == (C.CAM_HEIGHT, C.CAM_WIDTH):
-        return depth, (fx, fy, cx, cy)
-    aspect = C.CAM_WIDTH / C.CAM_HEIGHT
-    cw, ch = (round(h * aspect), h) if w / h > aspect else (w, round(w / aspect))
-    ox, oy = (w - cw) // 2, (h - ch) // 2
-    sx, sy = C.CAM_WIDTH / cw, C.CAM_HEIGHT / ch
-    us = ox + np.minimum(((np.arange(C.CAM_WIDTH) + 0.5) / sx).astype(np.int64), cw - 1)
-    vs = oy + np.minimum(((np.arange(C.CAM_HEIGHT) + 0.5) / sy).astype(np.int64), ch - 1)
-    out = depth[:, vs][:, :, us]
-    return out, (fx * sx, fy * sy, (cx - ox + 0.5) * sx - 0.5, (cy - oy + 0.5) * sy - 0.5)
-
-
-def _perception_ranges(source: _Source, pick: NDArray[np.int64], net: Any
-                       ) -> NDArray[np.float32]:
-    out = np.full((len(pick), C.J), C.R_MAX, dtype=np.float32)
-    rows = np.flatnonzero(pick >= 0)
-    for lo in range(0, len(rows), 64):
-        sel = rows[lo:lo + 64]
-        assert source.intrinsics is not None
-        depth, _ = fit_contract_camera(source.depth(pick[sel]), source.intrinsics)
-        clipped = np.where((depth >= C.DEPTH_MIN) & (depth <= C.DEPTH_MAX), depth, 0.0)
-        _, r90 = net.predict(clipped.astype(np.float32))
-        out[sel] = np.clip(r90, 1e-3, C.R_MAX)
-    return out
-
-
 # --- commands and goal ---------------------------------------------------------------------------
 def _commands(stream: B.Stream | None) -> tuple[NDArray[np.int64], NDArray[np.float64]] | None:
     """(t_ns (N,), (N, 3) vx, vy, wz) of Twist / TwistStamped messages, or None."""
@@ -507,7 +326,7 @@ def _goal(stream: B.Stream | None, bag_map: BagMap) -> tuple[float, float] | Non
 # --- writing -------------------------------------------------------------------------------------
 def _write_log(path: Path, *, meta: dict[str, Any], grid: NDArray[np.int64],
                pick: NDArray[np.int64], ranges: NDArray[np.float32], motion: M.Motion,
-               source: _Source, command: Any, goal: tuple[float, float] | None,
+               source: S.RangeSource, command: Any, goal: tuple[float, float] | None,
                bag_map: BagMap) -> dict[str, Any]:
     """One contract log over the grid frames `grid` (bag times); returns its summary."""
     t0 = int(grid[0])
@@ -533,7 +352,7 @@ def _write_log(path: Path, *, meta: dict[str, Any], grid: NDArray[np.int64],
         cam_intr = (0.0, 0.0, 0.0, 0.0)
         if depth_frames and source.intrinsics is not None:
             first = source.depth(pick[ok][:1])
-            _, cam_intr = fit_contract_camera(first, source.intrinsics)
+            _, cam_intr = S.fit_contract_camera(first, source.intrinsics)
             log.write(topics.CAMERA_INFO, _camera_info(0, cam_intr), 0)
         events = _merge_times(grid[ok], odom_t)
         cmd_iter = None
@@ -569,7 +388,7 @@ def _write_log(path: Path, *, meta: dict[str, Any], grid: NDArray[np.int64],
                     block = np.flatnonzero(ok)
                     block = block[block >= frame][:64]
                     assert source.intrinsics is not None
-                    imgs, _ = fit_contract_camera(source.depth(pick[block]), source.intrinsics)
+                    imgs, _ = S.fit_contract_camera(source.depth(pick[block]), source.intrinsics)
                     depth_cache.update({int(b): img for b, img in zip(block, imgs, strict=True)})
                 log.write(topics.DEPTH, messages.depth_image(depth_cache[frame], t), t)
                 if frame % C.FRAME_HZ == 0 and frame > 0:
@@ -606,5 +425,4 @@ def _camera_info(t: int, intrinsics: tuple[float, float, float, float]) -> Any:
     return msg
 
 
-__all__ = ["ImportConfig", "ImportSummary", "decode_depth", "fit_contract_camera",
-           "import_bag", "import_bags", "scene_id_of"]
+__all__ = ["ImportConfig", "ImportSummary", "import_bag", "import_bags", "scene_id_of"]
