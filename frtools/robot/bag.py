@@ -7,15 +7,20 @@ dialect. Reader errors become BagError naming the bag; an unindexed ROS 1 bag ge
 hint.
 
 Times: each message gets the clock the map asks for: its header stamp (the sensor's time), or
-the recorder's log time for a message without a header or with a zero stamp. A topic may have
-several connections (publishers); each connection's stamps are checked for backward jumps
-(a reset or stepped clock) before the connections are merged in time order.
+the recorder's log time for a message without a header or with a zero stamp. A publisher whose
+header stamps lie more than a year from their log times runs another clock (simulation time, or
+time since boot, while the recorder logs wall-clock time): pairing it with log-timed topics would
+drop all of one side, so that connection uses its log times and the stream carries a note saying
+so (`Stream.clock_notes`). A topic may have several connections (publishers); each connection's
+stamps are checked for backward jumps (a reset or stepped clock) before the connections are
+merged in time order.
 """
 
 from __future__ import annotations
 
 import hashlib
 import struct
+from collections import Counter
 from collections.abc import Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass, field
@@ -35,6 +40,8 @@ from frtools.robot.frames import Rigid, TfTree
 REINDEX_HINT = ("reindex it first: `rosbag reindex BAG` (ROS 1), or convert it with "
                 "`rosbags-convert --src BAG --dst OUT`")
 _STAMP = struct.Struct("<iI")
+CLOCK_MISMATCH_NS = 365 * 24 * 3600 * 1_000_000_000
+"""Header stamps further than this (median) from their log times are on another clock."""
 
 
 @dataclass
@@ -49,6 +56,8 @@ class Stream:
     types: list[str]
     """(N,) message type of each entry (a topic's publishers may differ)."""
     connections: int = 1
+    clock_notes: list[str] = field(default_factory=list)
+    """One line per connection whose header stamps were on another clock (log time used)."""
 
     def __len__(self) -> int:
         return len(self.msgs)
@@ -83,7 +92,8 @@ class Bag:
 
     def topic_list(self) -> str:
         """'topic (type), ...' for error messages."""
-        return ", ".join(f"{t} ({'|'.join(sorted(set(ty)))})" for t, ty in sorted(self.topics.items()))
+        return ", ".join(f"{t} ({'|'.join(sorted(set(ty)))})"
+                         for t, ty in sorted(self.topics.items()))
 
     def decode(self, raw: bytes, msgtype: str) -> Any:
         """A payload of this bag as a ROS 2 form message of frtools' typestore."""
@@ -103,8 +113,14 @@ def open_bag(path: Path) -> Iterator[Bag]:
     """Open a bag with AnyReader; BagError naming it if that fails."""
     if not path.exists():
         raise BagError(f"{path}: no such bag file or folder")
-    reader = AnyReader([path], default_typestore=typestore())
+    if path.is_dir() and not (path / "metadata.yaml").is_file():
+        inside = sorted(p.name for p in path.iterdir())
+        has = f"it holds {', '.join(inside[:5])}{', ...' if len(inside) > 5 else ''}" \
+            if inside else "it is empty"
+        raise BagError(f"{path}: not a ROS 1 bag or ROS 2 bag folder (a ROS 2 bag folder holds "
+                       f"metadata.yaml; {has})")
     try:
+        reader = AnyReader([path], default_typestore=typestore())
         reader.open()
     except AnyReaderError as err:
         text = " ".join(str(a) for a in err.args) or type(err).__name__
@@ -168,6 +184,7 @@ def read_streams(bag: Bag, wanted: dict[str, set[str]], *, lazy: frozenset[str] 
         if conn.msgtype not in wanted[conn.topic]:
             raise BagError(f"{bag.path}: topic {conn.topic} has type {conn.msgtype}, expected "
                            f"{' or '.join(sorted(wanted[conn.topic]))}")
+    n_conns = Counter(c.topic for c in conns)
     per_conn: dict[int, tuple[list[int], list[int], list[Any], str, str]] = {}
     for conn, log_ns, raw in bag.reader.messages(connections=conns):
         entry = per_conn.setdefault(id(conn), ([], [], [], conn.topic, conn.msgtype))
@@ -180,11 +197,15 @@ def read_streams(bag: Bag, wanted: dict[str, set[str]], *, lazy: frozenset[str] 
             entry[2].append(msg)
         entry[0].append(int(log_ns))
         entry[1].append(stamp)
-    merged: dict[str, list[tuple[NDArray[np.int64], list[Any], str]]] = {}
+    merged: dict[str, list[tuple[NDArray[np.int64], list[Any], str, str]]] = {}
     for log_list, stamp_list, msgs, topic, msgtype in per_conn.values():
         log = np.asarray(log_list, dtype=np.int64)
         stamps = np.asarray(stamp_list, dtype=np.int64)
         use_header = clock == "header" and bool(np.all(stamps > 0))
+        note = ""
+        if use_header and other_clock(stamps, log):
+            use_header = False
+            note = clock_note(topic, stamps, log, several=n_conns[topic] > 1)
         t = stamps if use_header else log
         if use_header and len(t) > 1:
             jumps = np.diff(t)
@@ -195,7 +216,7 @@ def read_streams(bag: Bag, wanted: dict[str, set[str]], *, lazy: frozenset[str] 
                                f"on {topic} at {at_s:.2f} s into the bag (header stamps); "
                                "a restarted or stepped clock: split the bag there, or set "
                                "sync.clock = \"log\" in the map")
-        merged.setdefault(topic, []).append((t, msgs, msgtype))
+        merged.setdefault(topic, []).append((t, msgs, msgtype, note))
     streams: dict[str, Stream] = {}
     for topic, parts in merged.items():
         t_all = np.concatenate([p[0] for p in parts])
@@ -204,8 +225,25 @@ def read_streams(bag: Bag, wanted: dict[str, set[str]], *, lazy: frozenset[str] 
         order = np.argsort(t_all, kind="stable")
         streams[topic] = Stream(topic=topic, t_ns=t_all[order],
                                 msgs=[msgs_all[i] for i in order],
-                                types=[types_all[i] for i in order], connections=len(parts))
+                                types=[types_all[i] for i in order], connections=len(parts),
+                                clock_notes=[p[3] for p in parts if p[3]])
     return streams
+
+
+def other_clock(stamps: NDArray[np.int64], log_ns: NDArray[np.int64]) -> bool:
+    """Whether header stamps (N,) run on another clock than the log times (N,) they came with."""
+    return bool(len(stamps)) and float(np.median(np.abs(stamps - log_ns))) > CLOCK_MISMATCH_NS
+
+
+def clock_note(topic: str, stamps: NDArray[np.int64], log_ns: NDArray[np.int64], *,
+               several: bool = False) -> str:
+    """The note of a topic (or one of its publishers) read at log time for `other_clock`."""
+    years = float(np.median(np.abs(stamps - log_ns))) / (CLOCK_MISMATCH_NS)
+    first = int(stamps[0]) / 1e9
+    return (f"{topic}{' (one publisher)' if several else ''}: header stamps (first "
+            f"{first:.1f} s) are {years:.1f} years from the log times, another clock "
+            "(simulation time?): log time used for it; set sync.clock = \"log\" in the map to "
+            "use log time for every topic")
 
 
 def tf_tree(streams: dict[str, Stream], *, tf: str, tf_static: str) -> TfTree:
@@ -222,23 +260,32 @@ def tf_tree(streams: dict[str, Stream], *, tf: str, tf_static: str) -> TfTree:
     return tree
 
 
-def tf_edges(stream: Stream | None, *, clock: str,
+def tf_edges(stream: Stream | None, *, clock: str, notes: list[str] | None = None,
              ) -> dict[tuple[str, str], tuple[NDArray[np.int64], list[Rigid]]]:
     """(parent, child) -> (t_ns (N,), transforms) of a /tf stream, each transform at its own
-    header stamp (clock 'header') or at the message's log time (clock 'log')."""
-    out: dict[tuple[str, str], tuple[list[int], list[Rigid]]] = {}
+    header stamp (clock 'header') or at the message's log time (clock 'log').
+
+    An edge whose stamps are on another clock than the log times (`other_clock`) is placed at
+    the log times, with a line appended to `notes`.
+    """
+    out: dict[tuple[str, str], tuple[list[int], list[int], list[Rigid]]] = {}
     if stream is None:
         return {}
     for t_msg, msg in zip(stream.t_ns, stream.msgs, strict=True):
         for tr in msg.transforms:
             key = (tr.header.frame_id.lstrip("/"), tr.child_frame_id.lstrip("/"))
             stamp = (msg_stamp_ns(tr) if clock == "header" else 0) or int(t_msg)
-            times, values = out.setdefault(key, ([], []))
+            times, logs, values = out.setdefault(key, ([], [], []))
             times.append(stamp)
+            logs.append(int(t_msg))
             values.append(Rigid.from_msg(tr.transform))
     result = {}
-    for key, (times, values) in out.items():
-        t = np.asarray(times, dtype=np.int64)
+    for key, (times, logs, values) in out.items():
+        t, log = np.asarray(times, dtype=np.int64), np.asarray(logs, dtype=np.int64)
+        if other_clock(t, log):
+            if notes is not None:
+                notes.append(clock_note(f"{stream.topic} {key[0]} -> {key[1]}", t, log))
+            t = log
         order = np.argsort(t, kind="stable")
         result[key] = (t[order], [values[i] for i in order])
     return result

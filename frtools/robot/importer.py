@@ -11,10 +11,14 @@ Per bag (one log, or one per episode when `episode_s` cuts it):
    perception net;
 4. write /frtools/ranges (20 Hz), /odom and /tf (50 Hz, nearest odometry within
    `sync.odom_tolerance_s`), /tf_static, /cmd_vel (20 Hz from the first command: the last
-   command, or zero once it is older than `sync.command_hold_s`), /camera/depth/* when the bag has depth, /goal_pose when a goal is
-   known. Log times start at 0 at the first grid frame; `time_offset_ns` in the run metadata is
-   the bag time of that frame. Robot logs have no /frtools/ranges_gt: labels come from the later
-   observed ranges (label_source = observed).
+   command, or zero once it is older than `sync.command_hold_s`), /camera/depth/* when the bag
+   has depth, /goal_pose when a goal is known. Log times start at 0 at the first grid frame;
+   `time_offset_ns` in the run metadata is the bag time of that frame. Robot logs have no
+   /frtools/ranges_gt: labels come from the later observed ranges (label_source = observed).
+5. warnings (a topic read at log time because its stamps were on another clock, a mapped topic
+   most of whose messages lie outside the span, a world-frame twist) are printed and written
+   into the run metadata as `import_warnings`; a mapped topic none of whose messages lies in
+   the span is a BagError.
 
 All logs of one call are written into a temporary folder beside the output folder and moved into
 place only when every bag has imported: a bad bag leaves nothing behind.
@@ -66,7 +70,7 @@ no intrinsics; tf unless odometry comes from it)."""
 RANGE_METHODS = {
     "laser_scan": "LaserScan returns moved into the base frame via tf, minimum per 1-deg sector "
                   "about the base's forward axis; no return (inf, 0, NaN, < range_min, "
-                  "> range_max) = R_MAX",
+                  ">= range_max) = R_MAX",
     "depth_geometry": "depth pixels back-projected with the intrinsics and the camera pose, kept "
                       "within the height band above the floor, nearest planar distance per 1-deg "
                       "sector about the base's forward axis (frtools/robot/depth_to_range.py)",
@@ -135,23 +139,42 @@ def import_bags(config: ImportConfig) -> ImportSummary:
     dupes = sorted({i for i in ids if ids.count(i) > 1})
     if dupes:
         raise UsageError(f"several bags would become scene {dupes[0]}; rename one")
-    config.out_dir.mkdir(parents=True, exist_ok=True)
+    out = config.out_dir
+    if out.exists() and not out.is_dir():
+        raise UsageError(f"--out {out}: exists and is not a folder")
     # Staged beside the output folder (same file system, so the final moves are renames), not
-    # inside it: a killed import must not leave .partial logs where build-dataset looks.
-    staging = Path(tempfile.mkdtemp(prefix=f".{config.out_dir.name}.import-",
-                                    dir=config.out_dir.resolve().parent))
-    summary = ImportSummary(out_dir=config.out_dir)
+    # inside it: a killed import must not leave .partial logs where build-dataset looks. The
+    # output folder itself (and any missing parent) is made only once every bag has imported.
+    parent = out.resolve().parent
+    made = [d for d in (parent, *parent.parents) if not d.exists()]
+    parent.mkdir(parents=True, exist_ok=True)
+    staging = Path(tempfile.mkdtemp(prefix=f".{out.name}.import-", dir=parent))
+    summary = ImportSummary(out_dir=out)
+    done = False
     try:
         for bag_path, scene_id in zip(config.bags, ids, strict=True):
             summary.logs.extend(import_bag(bag_path, scene_id=scene_id, bag_map=bag_map,
                                            out_dir=staging, perception=perception,
                                            perception_path=config.perception,
                                            episode_s=episode_s))
+        out.mkdir(exist_ok=True)
         for log in summary.logs:
-            (staging / log["log"]).replace(config.out_dir / log["log"])
+            (staging / log["log"]).replace(out / log["log"])
+        done = True
     finally:
         shutil.rmtree(staging, ignore_errors=True)
+        if not done:
+            _remove_empty(made)
     return summary
+
+
+def _remove_empty(folders: list[Path]) -> None:
+    """Remove the folders a failed import made, deepest first, while they are empty."""
+    for folder in folders:
+        try:
+            folder.rmdir()
+        except OSError:  # not empty (someone else wrote there) or already gone: leave it
+            return
 
 
 # --- one bag -------------------------------------------------------------------------------------
@@ -200,7 +223,8 @@ def import_bag(path: Path, *, scene_id: str, bag_map: BagMap, out_dir: Path,
         fmt = bag.format
         where = str(path)
         tree = B.tf_tree(streams, tf=bag_map.topics.tf, tf_static=bag_map.topics.tf_static)
-        motion = _motion(streams, roles, bag_map=bag_map, tree=tree, where=where)
+        notes = [n for r in sorted(roles) for n in streams[roles[r]].clock_notes]
+        motion = _motion(streams, roles, bag_map=bag_map, tree=tree, where=where, notes=notes)
         if bag_map.range_source == "scan":
             source = S.scan_source(streams[roles["scan"]], bag_map=bag_map, tree=tree,
                                   where=where)
@@ -208,6 +232,7 @@ def import_bag(path: Path, *, scene_id: str, bag_map: BagMap, out_dir: Path,
             source = S.depth_source(bag, streams, roles, bag_map=bag_map, tree=tree,
                                    where=where)
         grid, pick = _grid(source.t_ns, motion.t_ns, bag_map=bag_map, where=where)
+        notes += _coverage(streams, roles, motion, grid, bag_map=bag_map, where=where)
         if perception is not None and source.kind == "depth":
             ranges = S.perception_ranges(source, pick, perception)
             ranges_source = "perception"
@@ -219,7 +244,7 @@ def import_bag(path: Path, *, scene_id: str, bag_map: BagMap, out_dir: Path,
     sha = B.source_sha256(path)
     map_sha = hashlib.sha256(bag_map.path.read_bytes()).hexdigest()
     frames_ok = pick >= 0
-    warnings = _warnings(motion, bag_map)
+    warnings = notes + _warnings(motion, bag_map)
     episodes = _episodes(grid, episode_s)
     results = []
     for index, (lo, hi) in enumerate(episodes):
@@ -240,6 +265,7 @@ def import_bag(path: Path, *, scene_id: str, bag_map: BagMap, out_dir: Path,
             "episode": index, "episodes": len(episodes),
             "episode_start_s": (grid[lo] - grid[0]) / 1e9,
             "twist_check": motion.twist_check, "goal": list(goal) if goal else None,
+            "import_warnings": warnings,
         }
         name = topics.log_name(ep_id, LOG_CONTROLLER)
         written = _write_log(out_dir / name, meta=meta, grid=grid[sel], pick=pick[sel],
@@ -282,12 +308,14 @@ def _episodes(grid: NDArray[np.int64], episode_s: float) -> list[tuple[int, int]
 
 # --- motion and grid -----------------------------------------------------------------------------
 def _motion(streams: dict[str, B.Stream], roles: dict[str, str], *, bag_map: BagMap,
-            tree: Any, where: str) -> M.Motion:
+            tree: Any, where: str, notes: list[str]) -> M.Motion:
     if bag_map.odometry.source == "tf":
-        edges = B.tf_edges(streams.get(roles.get("tf", "")), clock=bag_map.sync.clock)
+        edges = B.tf_edges(streams.get(roles.get("tf", "")), clock=bag_map.sync.clock,
+                           notes=notes)
         return M.from_tf(edges, cfg=bag_map.odometry, tree=tree, where=where)
     odom = streams[roles["odometry"]]
-    return M.from_odometry(odom.t_ns, odom.msgs, cfg=bag_map.odometry, tree=tree, where=where)
+    return M.from_odometry(odom.t_ns, odom.msgs, cfg=bag_map.odometry, tree=tree,
+                           where=f"{where}: {odom.topic}")
 
 
 def _grid(source_t: NDArray[np.int64], odom_t: NDArray[np.int64], *, bag_map: BagMap,
@@ -302,6 +330,35 @@ def _grid(source_t: NDArray[np.int64], odom_t: NDArray[np.int64], *, bag_map: Ba
     idx, ok = M.nearest(source_t, grid, tolerance_ns=int(bag_map.sync.tolerance_s * 1e9))
     _, odom_ok = M.nearest(odom_t, grid, tolerance_ns=int(bag_map.sync.odom_tolerance_s * 1e9))
     return grid, np.where(ok & odom_ok, idx, -1)
+
+
+def _coverage(streams: dict[str, B.Stream], roles: dict[str, str], motion: M.Motion,
+              grid: NDArray[np.int64], *, bag_map: BagMap, where: str) -> list[str]:
+    """No mapped stream is dropped silently: a warning for a topic most of whose messages lie
+    outside the imported span, a BagError for one with none inside (another clock)."""
+    sync = bag_map.sync
+    src = "scan" if bag_map.range_source == "scan" else "depth"
+    checks = [(src, roles[src], streams[roles[src]].t_ns, sync.tolerance_s, 0.0)]
+    odom_role = "odometry" if bag_map.odometry.source == "topic" else "tf"
+    checks.append((odom_role, roles[odom_role], motion.t_ns, sync.odom_tolerance_s, 0.0))
+    if "command" in roles:  # a command shortly before the span still holds into it
+        checks.append(("command", roles["command"], streams[roles["command"]].t_ns, 0.0,
+                       sync.command_hold_s))
+    lo, hi = int(grid[0]), int(grid[-1])
+    span = f"{lo / 1e9:.1f}..{hi / 1e9:.1f} s"
+    out = []
+    for role, topic, t, tol_s, hold_s in checks:
+        inside = int(((t >= lo - (tol_s + hold_s) * 1e9) & (t <= hi + tol_s * 1e9)).sum())
+        times = f"{t[0] / 1e9:.1f}..{t[-1] / 1e9:.1f} s"
+        if inside == 0:
+            raise BagError(f"{where}: topic {topic} (map {bag_map.path.name}: topics.{role}): "
+                           f"none of its {len(t)} messages ({times}) lies in the imported span "
+                           f"({span}): its clock differs from the {src} topic's; check "
+                           "sync.clock in the map")
+        if 2 * inside < len(t):
+            out.append(f"{topic}: only {inside} of {len(t)} messages ({times}) lie in the "
+                       f"imported span ({span}); the others are dropped")
+    return out
 
 
 # --- commands and goal ---------------------------------------------------------------------------
@@ -409,7 +466,7 @@ def _write_log(path: Path, *, meta: dict[str, Any], grid: NDArray[np.int64],
         log.set_outcome(outcome)
     return {"frames": int(ok.sum()), "frames_skipped": int((~ok).sum()),
             "duration_s": duration_s, "path_length_m": outcome["path_length_m"],
-            "odom": int(len(odom_t))}
+            "odom": len(odom_t)}
 
 
 def _merge_times(a: NDArray[np.int64], b: NDArray[np.int64]) -> NDArray[np.int64]:

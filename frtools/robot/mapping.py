@@ -52,6 +52,9 @@ class OdometryMap:
     """'topic' (nav_msgs/Odometry) or 'tf' (the /tf chain world_frame -> base_frame)."""
     world_frame: str = "odom"
     base_frame: str = "base_link"
+    child_frame: str = ""
+    """Frame the Odometry messages describe ('' = their child_frame_id, which must then be set:
+    an empty one is an error naming the topic, as for a sensor frame tf does not know)."""
     twist: str = "child"
     """Frame of the Odometry twist: 'child' (REP-105, the usual), 'world', or 'differentiate'
     (ignore it; body velocity from the pose sequence)."""
@@ -195,6 +198,7 @@ def load_map(path: Path | str) -> BagMap:
     odom = OdometryMap(source=o.string("source", "topic", ODOM_SOURCES),
                        world_frame=o.string("world_frame", "odom"),
                        base_frame=o.string("base_frame", "base_link"),
+                       child_frame=o.string("child_frame", ""),
                        twist=o.string("twist", "child", TWIST_FRAMES))
     c = top.sub("camera", set(CameraMap.__dataclass_fields__))
     band = c.numbers("band_m", 2) or CameraMap.band_m

@@ -94,15 +94,24 @@ def from_odometry(t_ns: NDArray[np.int64], msgs: list[Any], *, cfg: OdometryMap,
     """Motion of the base frame from nav_msgs/Odometry messages (ROS 2 form).
 
     Messages sharing a stamp (two publishers, a re-sent message) are kept once: the first.
+    The frame they describe is `cfg.child_frame`, else their child_frame_id; an empty one is a
+    BagError naming `where` (bag and topic) and the field.
     """
     t_ns, first = np.unique(t_ns, return_index=True)
     msgs = [msgs[i] for i in first]
     n = len(msgs)
     raw = np.empty((n, 6))
     children = set()
+    empty = 0
     for i, m in enumerate(msgs):
         raw[i] = odometry_state(m)
-        children.add(m.child_frame_id.lstrip("/") or cfg.base_frame)
+        frame = cfg.child_frame.lstrip("/") or m.child_frame_id.lstrip("/")
+        empty += not frame
+        children.add(frame)
+    if empty:
+        raise BagError(f"{where}: child_frame_id is empty in {empty} of {n} odometry messages, "
+                       "so the frame they describe is unknown; set odometry.child_frame in the "
+                       f"map (\"{cfg.base_frame}\" if they describe odometry.base_frame)")
     child = sorted(children)[0]
     if len(children) > 1:
         raise BagError(f"{where}: odometry messages name several child frames "

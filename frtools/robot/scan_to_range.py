@@ -8,9 +8,11 @@ sector (`depth_to_range.sector_minimum`). A full-circle scan thus keeps exactly 
 front of the base, wherever its own zero angle points.
 
 "No return" comes in several spellings: inf (TurtleBot 4), 0.0 (Neato), NaN, anything below
-range_min, and anything above range_max (the TurtleBot's RPLIDAR reports up to 19 m with
-range_max 12 m). Each counts as free space: the ray is projected to R_MAX along its direction,
-shows that its sector was observed, and the sector reads R_MAX unless another return is nearer.
+range_min, and anything at or above range_max (the TurtleBot's RPLIDAR reports up to 19 m with
+range_max 12 m; Stage and other simulated lasers report no return as exactly range_max, which
+read as an obstacle would put a wall at range_max wherever the beam saw nothing). Each counts
+as free space: the ray is projected to R_MAX along its direction, shows that its sector was
+observed, and the sector reads R_MAX unless another return is nearer.
 """
 
 from __future__ import annotations
@@ -28,7 +30,7 @@ def scan_to_ranges(ranges: ArrayLike, *, angle_min: float, angle_increment: floa
                    bearings_rad: NDArray[np.floating] = C.BEARINGS_RAD) -> NDArray[np.float32]:
     """(B, J) float32 metres of laser scans that share one geometry.
 
-    ranges: (B, N) metres as logged (inf, 0, NaN, < range_min, > range_max: no return).
+    ranges: (B, N) metres as logged (inf, 0, NaN, < range_min, >= range_max: no return).
     angle_min, angle_increment: radians of ray 0 and the step, in the laser frame.
     laser_on_base: T_base_laser. bearings_rad: (J,) sector centres about the base's x axis.
     """
@@ -36,7 +38,7 @@ def scan_to_ranges(ranges: ArrayLike, *, angle_min: float, angle_increment: floa
     if r.ndim == 1:
         r = r[None]
     angles = angle_min + angle_increment * np.arange(r.shape[1], dtype=np.float64)
-    valid = np.isfinite(r) & (r > 0.0) & (r >= range_min) & (r <= range_max)
+    valid = np.isfinite(r) & (r > 0.0) & (r >= range_min) & (r < range_max)
     rr = np.where(valid, r, C.R_MAX)
     local = np.stack([rr * np.cos(angles), rr * np.sin(angles), np.zeros_like(rr)], axis=-1)
     pts = local @ laser_on_base.rot.T + laser_on_base.trans  # (B, N, 3) base frame
