@@ -29,7 +29,8 @@ class TopicsMap:
     """Source topic names; an empty string means the bag does not have that stream."""
 
     depth: str = ""
-    """sensor_msgs/Image, 16UC1 millimetres or 32FC1 metres."""
+    """sensor_msgs/Image (16UC1 millimetres or 32FC1 metres) or sensor_msgs/CompressedImage in
+    image_transport's compressedDepth format (16UC1 or 32FC1, PNG)."""
     camera_info: str = ""
     """sensor_msgs/CameraInfo of the depth camera ('' = `camera.intrinsics`)."""
     odometry: str = ""
@@ -93,8 +94,9 @@ class SyncMap:
     """How streams at other rates meet the 20 Hz grid."""
 
     clock: str = "header"
-    """'header': message header stamps (the sensor's time; log time where a message has none or
-    a stamp of 0); 'log': the recorder's receive time."""
+    """'header': message header stamps (the sensor's time; log time where a message has none, a
+    stamp of 0, or stamps more than a year from the log times: simulation time, with a
+    warning); 'log': the recorder's receive time."""
     tolerance_s: float = 0.1
     """A grid frame takes the nearest message within this; a frame without one is skipped."""
     odom_tolerance_s: float = 0.1

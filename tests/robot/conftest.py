@@ -12,13 +12,16 @@ The scenes are analytic, so each test knows the true ranges and velocities:
 
 from __future__ import annotations
 
+import io
 import math
+import struct
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pytest
+from PIL import Image
 from rosbags.convert.converter import migrate_message
 from rosbags.rosbag1 import Writer as Writer1
 from rosbags.rosbag2 import StoragePlugin
@@ -82,9 +85,47 @@ def write_map(path: Path, text: str) -> Path:
 
 
 # --- scene pieces -----------------------------------------------------------------------------------
+def compressed_depth_msg(depth_m: np.ndarray, t_ns: int, *, fmt: str,
+                         frame: str = "camera_depth_optical_frame", depth_max: float = 10.0,
+                         depth_quantization: float = 100.0) -> Any:
+    """sensor_msgs/CompressedImage as compressed_depth_image_transport publishes it: a 12-byte
+    ConfigHeader (int32 format, float32 depthParam[2]) and a 16-bit PNG (made with Pillow).
+
+    '16UC1; compressedDepth': millimetres. '32FC1; compressedDepth': inverse depth quantised as
+    the publisher does (A = z0 (z0 + 1), B = 1 - A / depth_max, q = A / d + B, 0 beyond
+    depth_max or for no return). Any other format: a JPEG of a grey colour image.
+    """
+    a = depth_quantization * (depth_quantization + 1.0)
+    b = 1.0 - a / depth_max
+    if fmt.startswith("16UC1"):
+        px = np.rint(depth_m * 1000).astype(np.uint16)
+        body = _png(Image.fromarray(px))
+    elif fmt.startswith("32FC1"):
+        with np.errstate(divide="ignore"):
+            q = np.where((depth_m > 0) & (depth_m < depth_max), a / depth_m + b, 0.0)
+        body = _png(Image.fromarray(q.astype(np.uint16)))  # C++ casts truncate too
+    else:
+        grey = np.full((*depth_m.shape, 3), 128, np.uint8)
+        out = io.BytesIO()
+        Image.fromarray(grey).save(out, format="JPEG")
+        body = out.getvalue()
+    data = struct.pack("<iff", 0, a, b) + body if "compressedDepth" in fmt else body
+    return msg_class("sensor_msgs/msg/CompressedImage")(
+        header=msgs.header(t_ns, frame), format=fmt, data=np.frombuffer(data, np.uint8))
+
+
+def _png(img: Any) -> bytes:
+    out = io.BytesIO()
+    img.save(out, format="PNG")
+    return bytes(out.getvalue())
+
+
 def image_msg(depth_m: np.ndarray, t_ns: int, *, encoding: str = "32FC1",
               frame: str = "camera_depth_optical_frame") -> Any:
-    """sensor_msgs/Image of a depth image (H, W) metres in the given encoding."""
+    """sensor_msgs/Image of a depth image (H, W) metres in the given encoding; an encoding with
+    a ';' (`16UC1; compressedDepth`, `bgr8; jpeg compressed bgr8`) gives a CompressedImage."""
+    if ";" in encoding:
+        return compressed_depth_msg(depth_m, t_ns, fmt=encoding, frame=frame)
     h, w = depth_m.shape
     if encoding == "32FC1":
         data = depth_m.astype("<f4").reshape(-1).view(np.uint8)
@@ -306,7 +347,8 @@ def synth() -> Any:
         "BagSpec": BagSpec, "write_bag": write_bag, "write_map": write_map,
         "WallRun": WallRun, "wall_depth_bag": wall_depth_bag, "DEPTH_MAP": DEPTH_MAP,
         "ScanRun": ScanRun, "wall_scan_bag": wall_scan_bag, "SCAN_MAP": SCAN_MAP,
-        "image_msg": image_msg, "odometry_msg": odometry_msg, "scan_msg": scan_msg,
+        "image_msg": image_msg, "compressed_depth_msg": compressed_depth_msg,
+        "odometry_msg": odometry_msg, "scan_msg": scan_msg,
         "static_tf": static_tf, "wall_depth": wall_depth,
         "laser_wall_ranges": laser_wall_ranges, "camera_intrinsics": camera_intrinsics,
         "CAM_POSE": CAM_POSE, "T0_NS": T0_NS, "FORMATS": FORMATS,

@@ -20,8 +20,7 @@ def _run(tmp_path: Path, bags: tuple[Path, ...], map_text: str, synth: Any) -> N
 
 
 def _assert_nothing_written(tmp_path: Path) -> None:
-    runs = tmp_path / "runs"
-    assert not runs.exists() or list(runs.iterdir()) == []
+    assert not (tmp_path / "runs").exists()
     assert not list(tmp_path.glob(".runs.import-*"))
 
 
@@ -117,6 +116,81 @@ def test_laser_frame_missing_from_tf(tmp_path: Path, synth: Any) -> None:
     # With the laser's pose in the map instead, the same bag imports.
     _run(tmp_path, (bag,), synth.SCAN_MAP + "[scan]\npose = [0, 0, 0.2, 0, 0, 0]\n", synth)
     assert [p.name for p in (tmp_path / "runs").iterdir()] == ["no_tf__robot.mcap"]
+
+
+def test_failed_import_makes_no_out_folder_and_leaves_an_existing_one_as_it_was(
+        tmp_path: Path, synth: Any) -> None:
+    spec = synth.BagSpec()
+    spec.add("/odom", synth.odometry_msg(synth.T0_NS, x=0, y=0, yaw=0, vx=0, vy=0, wz=0),
+             synth.T0_NS)
+    bad = synth.write_bag(tmp_path / "no_scan", spec, "mcap")
+    m = synth.write_map(tmp_path / "map.toml", synth.SCAN_MAP)
+    new = tmp_path / "new" / "deeper" / "runs"
+    with pytest.raises(BagError, match="no_scan: topic /scan"):
+        import_bags(ImportConfig(bags=(bad,), map_path=m, out_dir=new))
+    assert not (tmp_path / "new").exists()
+    existing = tmp_path / "old_runs"
+    existing.mkdir()
+    (existing / "a__robot.mcap").write_bytes(b"earlier log")
+    with pytest.raises(BagError, match="no_scan: topic /scan"):
+        import_bags(ImportConfig(bags=(bad,), map_path=m, out_dir=existing))
+    assert [(p.name, p.read_bytes()) for p in existing.iterdir()] == [
+        ("a__robot.mcap", b"earlier log")]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["map.toml", "no_scan", "old_runs"]
+
+
+def test_empty_folder_is_not_a_bag(tmp_path: Path, synth: Any,
+                                   capsys: pytest.CaptureFixture[str]) -> None:
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    with pytest.raises(BagError) as err:
+        _run(tmp_path, (empty,), synth.SCAN_MAP, synth)
+    assert str(err.value) == (f"{empty}: not a ROS 1 bag or ROS 2 bag folder (a ROS 2 bag "
+                              "folder holds metadata.yaml; it is empty)")
+    _assert_nothing_written(tmp_path)
+    m = tmp_path / "map.toml"
+    code = main(["record", "--from-bag", str(empty), "--map", str(m), "--out",
+                 str(tmp_path / "runs")])
+    err_text = capsys.readouterr().err.strip()
+    assert code == 1
+    assert err_text == f"frtools: error: {err.value}"
+    text_file = tmp_path / "notes.txt"
+    text_file.write_text("not a bag")
+    with pytest.raises(BagError, match=r"notes\.txt: cannot open bag \(.*storage format"):
+        _run(tmp_path, (text_file,), synth.SCAN_MAP, synth)
+
+
+@pytest.mark.parametrize("fmt", ["ros1", "sqlite3"])
+def test_empty_odometry_child_frame_names_the_topic_and_field(tmp_path: Path, synth: Any,
+                                                              fmt: str) -> None:
+    spec = synth.BagSpec()
+    for i in range(10):
+        t = synth.T0_NS + i * 100_000_000
+        spec.add("/odom", synth.odometry_msg(t, x=0.1 * i, y=0, yaw=0, vx=1, vy=0, wz=0,
+                                             child=""), t)
+        spec.add("/scan", synth.scan_msg([1.0] * 10, t, angle_min=0.0, angle_increment=0.1,
+                                         frame="base_link"), t)
+    bag = synth.write_bag(tmp_path / "no_child", spec, fmt)
+    with pytest.raises(BagError) as err:
+        _run(tmp_path, (bag,), synth.SCAN_MAP, synth)
+    assert str(err.value) == (
+        f"{bag}: /odom: child_frame_id is empty in 10 of 10 odometry messages, so the frame "
+        "they describe is unknown; set odometry.child_frame in the map (\"base_link\" if they "
+        "describe odometry.base_frame)")
+    _assert_nothing_written(tmp_path)
+    _run(tmp_path, (bag,), synth.SCAN_MAP + '[odometry]\nchild_frame = "base_link"\n', synth)
+    assert [p.name for p in (tmp_path / "runs").iterdir()] == ["no_child__robot.mcap"]
+
+
+def test_colour_compressed_image_names_topic_and_format(tmp_path: Path, synth: Any) -> None:
+    run = synth.WallRun(duration_s=0.3, encoding="bgr8; jpeg compressed bgr8")
+    bag = synth.wall_depth_bag(tmp_path / "jpeg", "mcap", run)
+    with pytest.raises(BagError) as err:
+        _run(tmp_path, (bag,), synth.DEPTH_MAP.format(twist="child"), synth)
+    assert str(err.value).startswith(
+        f"{bag}: /camera/depth/image_raw: CompressedImage format 'bgr8; jpeg compressed bgr8' "
+        "is not depth this importer reads")
+    _assert_nothing_written(tmp_path)
 
 
 # --- maps ---------------------------------------------------------------------------------------

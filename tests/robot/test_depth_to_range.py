@@ -100,6 +100,20 @@ def test_laser_turned_on_its_mount_is_binned_about_the_base(synth: Any, laser_ya
     np.testing.assert_array_equal(out[np.abs(C.BEARINGS_DEG) > 29], C.R_MAX)
 
 
+def test_readings_at_range_max_or_below_range_min_are_no_return() -> None:
+    """Stage reports no return as exactly range_max: those rays are free space, not a 5 m wall;
+    a reading just inside the limits is a return."""
+    angles = np.deg2rad(np.arange(-45.0, 45.0, 1.0) + 0.5)  # one ray per sector centre
+    ranges = np.full(angles.shape, 5.0, np.float32)  # range_max everywhere ...
+    ranges[10], ranges[20], ranges[30] = 4.99, 0.01, 0.05  # ... a return, too near, a return
+    out = scan_to_ranges(ranges[None], angle_min=float(angles[0]),
+                         angle_increment=math.radians(1.0), range_min=0.02, range_max=5.0,
+                         laser_on_base=Rigid.identity())[0]
+    expected = np.full(C.J, C.R_MAX, np.float32)
+    expected[10], expected[30] = 4.99, 0.05
+    np.testing.assert_allclose(out, expected, atol=1e-5)
+
+
 def test_upside_down_laser_mirrors_its_angles() -> None:
     """A laser rolled by 180 deg sweeps clockwise: its +30.5 deg ray points 30.5 deg right."""
     angles = np.deg2rad(np.arange(-90.0, 90.5, 0.5))

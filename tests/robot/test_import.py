@@ -88,11 +88,13 @@ def test_world_frame_twist_is_rotated_into_the_body(tmp_path: Path, synth: Any) 
     assert summary.logs[0]["frames"] == 21
 
 
-@pytest.mark.parametrize(("no_return", "on_tf_static"), [(0.0, False), (math.inf, True)])
+@pytest.mark.parametrize(("no_return", "on_tf_static"), [(0.0, False), (math.inf, True),
+                                                       (5.0, True)])
 def test_full_circle_scan_from_an_offset_laser(tmp_path: Path, synth: Any, no_return: float,
                                                on_tf_static: bool) -> None:
-    """The Neato's mount (backwards, 10 cm behind, on /tf, 0.0 = no return, two publishers) and
-    the TurtleBot's conventions (/tf_static, inf = no return) give the same field."""
+    """The Neato's mount (backwards, 10 cm behind, on /tf, 0.0 = no return, two publishers),
+    the TurtleBot's conventions (/tf_static, inf = no return) and Stage's (no return = exactly
+    range_max, 5 m here) give the same field."""
     run = synth.ScanRun(no_return=no_return, on_tf_static=on_tf_static)
     bag = synth.wall_scan_bag(tmp_path / "scan_run", "ros1", run)
     summary = _import(tmp_path, bag, synth.SCAN_MAP, synth)
