@@ -129,6 +129,7 @@ def _fmt(value: Any) -> str:
 def render_log_summary(summary: LogSummary) -> None:
     """Print a summary with rich: topics, metadata, outcome and contract problems."""
     from rich.console import Console
+    from rich.markup import escape
     from rich.table import Table
 
     console = Console()
@@ -151,10 +152,15 @@ def render_log_summary(summary: LogSummary) -> None:
         meta.add_column("key")
         meta.add_column("value")
         for key in sorted(values):
-            meta.add_row(key, _fmt(values[key]))
+            meta.add_row(key, escape(_fmt(values[key])))  # values hold '[...]': not markup
         console.print(meta)
     if summary.attachments:
         console.print(f"attachments: {', '.join(summary.attachments)}")
+    warnings = (summary.run_meta or {}).get("import_warnings") or []
+    if warnings:  # a robot import's own warnings (frtools.robot.importer)
+        console.print(f"[bold yellow]import warnings ({len(warnings)}):[/]")
+        for warning in warnings:
+            console.print(f"  [yellow]-[/] {escape(str(warning))}")
     if summary.problems:
         console.print(f"[bold red]contract problems ({len(summary.problems)}):[/]")
         for problem in summary.problems:

@@ -10,6 +10,7 @@ from typing import Any
 import numpy as np
 import pytest
 
+from frtools.cli import main
 from frtools.errors import BagError
 from frtools.logs import messages as msgs
 from frtools.logs import read_log, topics
@@ -56,8 +57,8 @@ SCAN_CMD_MAP = 'robot = "sim"\nranges = "scan"\n[topics]\nscan = "/scan"\nodomet
                'command = "/cmd_vel"\n'
 
 
-def test_sim_time_stamps_with_epoch_log_times_use_log_time_and_say_so(tmp_path: Path,
-                                                                       synth: Any) -> None:
+def test_sim_time_stamps_with_epoch_log_times_use_log_time_and_say_so(
+        tmp_path: Path, synth: Any, capsys: pytest.CaptureFixture[str]) -> None:
     """Sensors stamped in simulation time, an unstamped Twist at log (epoch) time: once all 25
     commands were dropped silently; now the sensors are read at log time, with a warning."""
     bag = _sim_bag(tmp_path / "sim", synth, stamped_cmd=False, sim_sensors=True, sim_cmd=False)
@@ -74,6 +75,10 @@ def test_sim_time_stamps_with_epoch_log_times_use_log_time_and_say_so(tmp_path: 
     assert 'sync.clock = "log"' in warned[0]
     assert meta["time_offset_ns"] > synth.T0_NS  # the bag's epoch clock, not 300 s
     assert any(line.startswith("  warning: /scan: header stamps") for line in summary.lines())
+    assert main(["inspect", str(log_path)]) == 0
+    shown = capsys.readouterr().out
+    assert "import warnings (2):" in shown
+    assert "- /scan: header stamps (first 300.0 s)" in shown
     # The map's own fix gives the same log, without the warnings.
     fixed = _import(tmp_path, bag, SCAN_CMD_MAP + '[sync]\nclock = "log"\n', synth, out="fixed")
     assert fixed.logs[0]["warnings"] == []
