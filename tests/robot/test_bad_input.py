@@ -9,7 +9,7 @@ from typing import Any
 import pytest
 
 from frtools.cli import main
-from frtools.errors import BagError, ConfigError
+from frtools.errors import BagError, ConfigError, UsageError
 from frtools.robot.importer import ImportConfig, import_bags
 from frtools.robot.mapping import load_map
 
@@ -137,6 +137,11 @@ def test_failed_import_makes_no_out_folder_and_leaves_an_existing_one_as_it_was(
     assert [(p.name, p.read_bytes()) for p in existing.iterdir()] == [
         ("a__robot.mcap", b"earlier log")]
     assert sorted(p.name for p in tmp_path.iterdir()) == ["map.toml", "no_scan", "old_runs"]
+    a_file = tmp_path / "runs.txt"
+    a_file.write_text("keep")
+    with pytest.raises(UsageError, match=r"--out .*runs\.txt: exists and is not a folder"):
+        import_bags(ImportConfig(bags=(bad,), map_path=m, out_dir=a_file))
+    assert a_file.read_text() == "keep"
 
 
 def test_empty_folder_is_not_a_bag(tmp_path: Path, synth: Any,
