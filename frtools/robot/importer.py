@@ -11,10 +11,14 @@ Per bag (one log, or one per episode when `episode_s` cuts it):
    perception net;
 4. write /frtools/ranges (20 Hz), /odom and /tf (50 Hz, nearest odometry within
    `sync.odom_tolerance_s`), /tf_static, /cmd_vel (20 Hz from the first command: the last
-   command, or zero once it is older than `sync.command_hold_s`), /camera/depth/* when the bag has depth, /goal_pose when a goal is
-   known. Log times start at 0 at the first grid frame; `time_offset_ns` in the run metadata is
-   the bag time of that frame. Robot logs have no /frtools/ranges_gt: labels come from the later
-   observed ranges (label_source = observed).
+   command, or zero once it is older than `sync.command_hold_s`), /camera/depth/* when the bag
+   has depth, /goal_pose when a goal is known. Log times start at 0 at the first grid frame;
+   `time_offset_ns` in the run metadata is the bag time of that frame. Robot logs have no
+   /frtools/ranges_gt: labels come from the later observed ranges (label_source = observed).
+5. warnings (a topic read at log time because its stamps were on another clock, a mapped topic
+   most of whose messages lie outside the span, a world-frame twist) are printed and written
+   into the run metadata as `import_warnings`; a mapped topic none of whose messages lies in
+   the span is a BagError.
 
 All logs of one call are written into a temporary folder beside the output folder and moved into
 place only when every bag has imported: a bad bag leaves nothing behind.
@@ -40,19 +44,18 @@ from frtools.logs import messages, topics
 from frtools.logs.writer import LogWriter
 from frtools.robot import bag as B
 from frtools.robot import motion as M
-from frtools.robot.depth_to_range import depth_to_ranges
-from frtools.robot.frames import OPTICAL_FROM_LINK, Rigid, matrix_quat
+from frtools.robot import sources as S
+from frtools.robot.depth_image import COMPRESSED_TYPE, IMAGE_TYPE
+from frtools.robot.frames import matrix_quat
 from frtools.robot.mapping import BagMap, load_map
-from frtools.robot.scan_to_range import scan_to_ranges
 from frtools.sim.geometry import path_length_m
 
 COHORT = "robot"
 LOG_CONTROLLER = "robot"
 """Log names are `<scene_id>__robot.mcap`; who drove (teleop or the robot) is in the metadata."""
 ODOM_DT_NS = 1_000_000_000 // C.CONTROL_HZ
-IMAGE_TYPE = "sensor_msgs/msg/Image"
 TYPES = {
-    "depth": {IMAGE_TYPE},
+    "depth": {IMAGE_TYPE, COMPRESSED_TYPE},
     "camera_info": {"sensor_msgs/msg/CameraInfo"},
     "odometry": {"nav_msgs/msg/Odometry"},
     "command": {"geometry_msgs/msg/Twist", "geometry_msgs/msg/TwistStamped"},
@@ -64,11 +67,10 @@ TYPES = {
 OPTIONAL = {"command", "goal", "tf", "tf_static", "camera_info"}
 """Roles whose topic may be absent from a bag even when mapped (camera_info unless the map has
 no intrinsics; tf unless odometry comes from it)."""
-DEPTH_ENCODINGS = {"16UC1": ("<u2", 0.001), "mono16": ("<u2", 0.001), "32FC1": ("<f4", 1.0)}
 RANGE_METHODS = {
     "laser_scan": "LaserScan returns moved into the base frame via tf, minimum per 1-deg sector "
                   "about the base's forward axis; no return (inf, 0, NaN, < range_min, "
-                  "> range_max) = R_MAX",
+                  ">= range_max) = R_MAX",
     "depth_geometry": "depth pixels back-projected with the intrinsics and the camera pose, kept "
                       "within the height band above the floor, nearest planar distance per 1-deg "
                       "sector about the base's forward axis (frtools/robot/depth_to_range.py)",
@@ -137,23 +139,42 @@ def import_bags(config: ImportConfig) -> ImportSummary:
     dupes = sorted({i for i in ids if ids.count(i) > 1})
     if dupes:
         raise UsageError(f"several bags would become scene {dupes[0]}; rename one")
-    config.out_dir.mkdir(parents=True, exist_ok=True)
+    out = config.out_dir
+    if out.exists() and not out.is_dir():
+        raise UsageError(f"--out {out}: exists and is not a folder")
     # Staged beside the output folder (same file system, so the final moves are renames), not
-    # inside it: a killed import must not leave .partial logs where build-dataset looks.
-    staging = Path(tempfile.mkdtemp(prefix=f".{config.out_dir.name}.import-",
-                                    dir=config.out_dir.resolve().parent))
-    summary = ImportSummary(out_dir=config.out_dir)
+    # inside it: a killed import must not leave .partial logs where build-dataset looks. The
+    # output folder itself (and any missing parent) is made only once every bag has imported.
+    parent = out.resolve().parent
+    made = [d for d in (parent, *parent.parents) if not d.exists()]
+    parent.mkdir(parents=True, exist_ok=True)
+    staging = Path(tempfile.mkdtemp(prefix=f".{out.name}.import-", dir=parent))
+    summary = ImportSummary(out_dir=out)
+    done = False
     try:
         for bag_path, scene_id in zip(config.bags, ids, strict=True):
             summary.logs.extend(import_bag(bag_path, scene_id=scene_id, bag_map=bag_map,
                                            out_dir=staging, perception=perception,
                                            perception_path=config.perception,
                                            episode_s=episode_s))
+        out.mkdir(exist_ok=True)
         for log in summary.logs:
-            (staging / log["log"]).replace(config.out_dir / log["log"])
+            (staging / log["log"]).replace(out / log["log"])
+        done = True
     finally:
         shutil.rmtree(staging, ignore_errors=True)
+        if not done:
+            _remove_empty(made)
     return summary
+
+
+def _remove_empty(folders: list[Path]) -> None:
+    """Remove the folders a failed import made, deepest first, while they are empty."""
+    for folder in folders:
+        try:
+            folder.rmdir()
+        except OSError:  # not empty (someone else wrote there) or already gone: leave it
+            return
 
 
 # --- one bag -------------------------------------------------------------------------------------
@@ -202,16 +223,18 @@ def import_bag(path: Path, *, scene_id: str, bag_map: BagMap, out_dir: Path,
         fmt = bag.format
         where = str(path)
         tree = B.tf_tree(streams, tf=bag_map.topics.tf, tf_static=bag_map.topics.tf_static)
-        motion = _motion(streams, roles, bag_map=bag_map, tree=tree, where=where)
+        notes = [n for r in sorted(roles) for n in streams[roles[r]].clock_notes]
+        motion = _motion(streams, roles, bag_map=bag_map, tree=tree, where=where, notes=notes)
         if bag_map.range_source == "scan":
-            source = _scan_source(streams[roles["scan"]], bag_map=bag_map, tree=tree,
+            source = S.scan_source(streams[roles["scan"]], bag_map=bag_map, tree=tree,
                                   where=where)
         else:
-            source = _depth_source(bag, streams, roles, bag_map=bag_map, tree=tree,
+            source = S.depth_source(bag, streams, roles, bag_map=bag_map, tree=tree,
                                    where=where)
         grid, pick = _grid(source.t_ns, motion.t_ns, bag_map=bag_map, where=where)
+        notes += _coverage(streams, roles, motion, grid, bag_map=bag_map, where=where)
         if perception is not None and source.kind == "depth":
-            ranges = _perception_ranges(source, pick, perception)
+            ranges = S.perception_ranges(source, pick, perception)
             ranges_source = "perception"
         else:
             ranges = source.ranges(pick)
@@ -221,7 +244,7 @@ def import_bag(path: Path, *, scene_id: str, bag_map: BagMap, out_dir: Path,
     sha = B.source_sha256(path)
     map_sha = hashlib.sha256(bag_map.path.read_bytes()).hexdigest()
     frames_ok = pick >= 0
-    warnings = _warnings(motion, bag_map)
+    warnings = notes + _warnings(motion, bag_map)
     episodes = _episodes(grid, episode_s)
     results = []
     for index, (lo, hi) in enumerate(episodes):
@@ -242,6 +265,7 @@ def import_bag(path: Path, *, scene_id: str, bag_map: BagMap, out_dir: Path,
             "episode": index, "episodes": len(episodes),
             "episode_start_s": (grid[lo] - grid[0]) / 1e9,
             "twist_check": motion.twist_check, "goal": list(goal) if goal else None,
+            "import_warnings": warnings,
         }
         name = topics.log_name(ep_id, LOG_CONTROLLER)
         written = _write_log(out_dir / name, meta=meta, grid=grid[sel], pick=pick[sel],
@@ -284,12 +308,14 @@ def _episodes(grid: NDArray[np.int64], episode_s: float) -> list[tuple[int, int]
 
 # --- motion and grid -----------------------------------------------------------------------------
 def _motion(streams: dict[str, B.Stream], roles: dict[str, str], *, bag_map: BagMap,
-            tree: Any, where: str) -> M.Motion:
+            tree: Any, where: str, notes: list[str]) -> M.Motion:
     if bag_map.odometry.source == "tf":
-        edges = B.tf_edges(streams.get(roles.get("tf", "")), clock=bag_map.sync.clock)
+        edges = B.tf_edges(streams.get(roles.get("tf", "")), clock=bag_map.sync.clock,
+                           notes=notes)
         return M.from_tf(edges, cfg=bag_map.odometry, tree=tree, where=where)
     odom = streams[roles["odometry"]]
-    return M.from_odometry(odom.t_ns, odom.msgs, cfg=bag_map.odometry, tree=tree, where=where)
+    return M.from_odometry(odom.t_ns, odom.msgs, cfg=bag_map.odometry, tree=tree,
+                           where=f"{where}: {odom.topic}")
 
 
 def _grid(source_t: NDArray[np.int64], odom_t: NDArray[np.int64], *, bag_map: BagMap,
@@ -306,182 +332,32 @@ def _grid(source_t: NDArray[np.int64], odom_t: NDArray[np.int64], *, bag_map: Ba
     return grid, np.where(ok & odom_ok, idx, -1)
 
 
-# --- range sources -------------------------------------------------------------------------------
-@dataclass
-class _Source:
-    """The range source: its times and how to turn chosen messages into 90-ray fields."""
-
-    kind: str
-    t_ns: NDArray[np.int64]
-    convert: Any
-    """f(indices (N,)) -> (N, J) ranges."""
-    depth: Any = None
-    """f(indices) -> (N, H, W) metres (depth sources only)."""
-    intrinsics: tuple[float, float, float, float] | None = None
-    cam_on_base: Rigid | None = None
-    frame: str = ""
-    static: list[tuple[str, Rigid]] = field(default_factory=list)
-    """(child frame, T_base_child) to write on /tf_static."""
-
-    def ranges(self, pick: NDArray[np.int64]) -> NDArray[np.float32]:
-        out = np.full((len(pick), C.J), C.R_MAX, dtype=np.float32)
-        ok = pick >= 0
-        if ok.any():
-            out[ok] = self.convert(pick[ok])
-        return out
-
-
-def _sensor_pose(tree: Any, *, base: str, frame: str, pose: tuple[float, ...] | None,
-                 what: str, field_name: str, where: str) -> Rigid:
-    found = tree.lookup(base, frame, moving=(base,)) if frame else None
-    if found is not None:
-        return found  # type: ignore[no-any-return]
-    if pose is not None:
-        return Rigid.from_pose(pose)
-    raise BagError(f"{where}: the {what} frame '{frame}' is not connected to '{base}' in "
-                   f"/tf_static or /tf, and the map has no {field_name}; tf frames: "
-                   f"{', '.join(tree.frames()) or 'none'}")
-
-
-def _scan_source(stream: B.Stream, *, bag_map: BagMap, tree: Any, where: str) -> _Source:
-    base = bag_map.odometry.base_frame
-    groups: dict[tuple[Any, ...], list[int]] = {}
-    for i, msg in enumerate(stream.msgs):
-        frame = bag_map.scan.frame or msg.header.frame_id.lstrip("/")
-        key = (frame, float(msg.angle_min), float(msg.angle_increment), len(msg.ranges),
-               float(msg.range_min), float(msg.range_max))
-        groups.setdefault(key, []).append(i)
-    poses = {}
-    for key in groups:
-        frame = key[0]
-        if frame not in poses:
-            poses[frame] = _sensor_pose(tree, base=base, frame=frame, pose=bag_map.scan.pose,
-                                        what="laser", field_name="scan.pose", where=where)
-    group_of = np.empty(len(stream.msgs), dtype=np.int64)
-    keys = list(groups)
-    for g, key in enumerate(keys):
-        group_of[groups[key]] = g
-
-    def convert(idx: NDArray[np.int64]) -> NDArray[np.float32]:
-        out = np.empty((len(idx), C.J), dtype=np.float32)
-        for g, key in enumerate(keys):
-            rows = np.flatnonzero(group_of[idx] == g)
-            if not len(rows):
-                continue
-            scans = np.stack([np.asarray(stream.msgs[int(i)].ranges, dtype=np.float32)
-                              for i in idx[rows]])
-            frame, amin, ainc, _n, rmin, rmax = key
-            out[rows] = scan_to_ranges(scans, angle_min=amin, angle_increment=ainc,
-                                       range_min=rmin, range_max=rmax,
-                                       laser_on_base=poses[frame])
-        return out
-
-    return _Source(kind="scan", t_ns=stream.t_ns, convert=convert,
-                   static=[(f, p) for f, p in sorted(poses.items(), key=lambda x: x[0])])
-
-
-def decode_depth(msg: Any, *, where: str) -> NDArray[np.float32]:
-    """(H, W) float32 metres of a ROS 2 form sensor_msgs/Image; 0 = no return.
-
-    BagError naming `where` for an encoding other than 16UC1 / mono16 (mm) or 32FC1 (m).
-    """
-    enc = DEPTH_ENCODINGS.get(msg.encoding)
-    if enc is None:
-        raise BagError(f"{where}: unsupported depth image encoding '{msg.encoding}' "
-                       "(16UC1 millimetres or 32FC1 metres)")
-    dtype, scale = enc
-    dt = np.dtype(dtype).newbyteorder(">" if msg.is_bigendian else "<")
-    data = np.asarray(msg.data, dtype=np.uint8)
-    h, w, step = int(msg.height), int(msg.width), int(msg.step)
-    if step < w * dt.itemsize or len(data) < h * step:
-        raise BagError(f"{where}: depth image {w}x{h} step {step} has {len(data)} bytes")
-    px = data[: h * step].reshape(h, step)[:, : w * dt.itemsize].copy().view(dt)
-    out = px.astype(np.float32) * np.float32(scale)
-    return np.nan_to_num(out, nan=0.0, posinf=0.0, neginf=0.0)
-
-
-def _depth_source(bag: B.Bag, streams: dict[str, B.Stream], roles: dict[str, str], *,
-                  bag_map: BagMap, tree: Any, where: str) -> _Source:
-    stream = streams[roles["depth"]]
-    topic = stream.topic
-    first = bag.decode(stream.msgs[0], stream.types[0])
-    decode_depth(first, where=f"{where}: {topic}")  # encoding check before any work
-    info = streams.get(roles.get("camera_info", ""))
-    if info is not None and len(info):
-        k = np.asarray(info.msgs[0].k, dtype=np.float64)
-        intrinsics = (float(k[0]), float(k[4]), float(k[2]), float(k[5]))
-        if intrinsics[0] <= 0 or intrinsics[1] <= 0:
-            raise BagError(f"{where}: {info.topic} has no intrinsics (K is zero); set "
-                           "camera.intrinsics in the map")
-    else:
-        assert bag_map.camera.intrinsics is not None
-        intrinsics = tuple(bag_map.camera.intrinsics)  # type: ignore[assignment]
-    frame = bag_map.camera.frame or first.header.frame_id.lstrip("/")
-    base = bag_map.odometry.base_frame
-    found = tree.lookup(base, frame, moving=(base,)) if frame else None
-    if found is not None:
-        # A tf frame of a camera is usually its optical frame (z forward); a link frame
-        # (x forward) is recognised by its name not ending in "optical_frame".
-        cam_link = found if not frame.endswith("optical_frame") else Rigid(
-            found.rot @ OPTICAL_FROM_LINK, found.trans)
-    else:
-        cam_link = _sensor_pose(tree, base=base, frame="", pose=bag_map.camera.pose,
-                                what="camera", field_name="camera.pose", where=where)
-    zmin, zmax = (b - bag_map.camera.base_height_m for b in bag_map.camera.band_m)
-    cam_pose = cam_link.pose()
-
-    def depth(idx: NDArray[np.int64]) -> NDArray[np.float32]:
-        frames = [decode_depth(bag.decode(stream.msgs[int(i)], stream.types[int(i)]),
-                               where=f"{where}: {topic}") for i in idx]
-        shapes = {f.shape for f in frames}
-        if len(shapes) > 1:
-            raise BagError(f"{where}: {topic} changes image size ({sorted(shapes)})")
-        return np.stack(frames)
-
-    def convert(idx: NDArray[np.int64]) -> NDArray[np.float32]:
-        out = np.empty((len(idx), C.J), dtype=np.float32)
-        for lo in range(0, len(idx), 64):
-            out[lo:lo + 64] = depth_to_ranges(depth(idx[lo:lo + 64]), intrinsics=intrinsics,
-                                              cam_pose_on_base=cam_pose, band=(zmin, zmax))
-        return out
-
-    optical = Rigid(cam_link.rot @ OPTICAL_FROM_LINK.T, cam_link.trans)
-    return _Source(kind="depth", t_ns=stream.t_ns, convert=convert, depth=depth,
-                   intrinsics=intrinsics, cam_on_base=cam_link, frame=frame,
-                   static=[(topics.FRAME_CAMERA, optical)])
-
-
-def fit_contract_camera(depth: NDArray[np.float32], intrinsics: tuple[float, ...]
-                        ) -> tuple[NDArray[np.float32], tuple[float, float, float, float]]:
-    """Centre-crop to 16:9 and resample (nearest) to the contract's 160 x 90 camera.
-
-    depth: (B, H, W) metres. Returns ((B, 90, 160), adjusted (fx, fy, cx, cy)).
-    """
-    _, h, w = depth.shape
-    fx, fy, cx, cy = (float(v) for v in intrinsics)
-    if (h, w) == (C.CAM_HEIGHT, C.CAM_WIDTH):
-        return depth, (fx, fy, cx, cy)
-    aspect = C.CAM_WIDTH / C.CAM_HEIGHT
-    cw, ch = (round(h * aspect), h) if w / h > aspect else (w, round(w / aspect))
-    ox, oy = (w - cw) // 2, (h - ch) // 2
-    sx, sy = C.CAM_WIDTH / cw, C.CAM_HEIGHT / ch
-    us = ox + np.minimum(((np.arange(C.CAM_WIDTH) + 0.5) / sx).astype(np.int64), cw - 1)
-    vs = oy + np.minimum(((np.arange(C.CAM_HEIGHT) + 0.5) / sy).astype(np.int64), ch - 1)
-    out = depth[:, vs][:, :, us]
-    return out, (fx * sx, fy * sy, (cx - ox + 0.5) * sx - 0.5, (cy - oy + 0.5) * sy - 0.5)
-
-
-def _perception_ranges(source: _Source, pick: NDArray[np.int64], net: Any
-                       ) -> NDArray[np.float32]:
-    out = np.full((len(pick), C.J), C.R_MAX, dtype=np.float32)
-    rows = np.flatnonzero(pick >= 0)
-    for lo in range(0, len(rows), 64):
-        sel = rows[lo:lo + 64]
-        assert source.intrinsics is not None
-        depth, _ = fit_contract_camera(source.depth(pick[sel]), source.intrinsics)
-        clipped = np.where((depth >= C.DEPTH_MIN) & (depth <= C.DEPTH_MAX), depth, 0.0)
-        _, r90 = net.predict(clipped.astype(np.float32))
-        out[sel] = np.clip(r90, 1e-3, C.R_MAX)
+def _coverage(streams: dict[str, B.Stream], roles: dict[str, str], motion: M.Motion,
+              grid: NDArray[np.int64], *, bag_map: BagMap, where: str) -> list[str]:
+    """No mapped stream is dropped silently: a warning for a topic most of whose messages lie
+    outside the imported span, a BagError for one with none inside (another clock)."""
+    sync = bag_map.sync
+    src = "scan" if bag_map.range_source == "scan" else "depth"
+    checks = [(src, roles[src], streams[roles[src]].t_ns, sync.tolerance_s, 0.0)]
+    odom_role = "odometry" if bag_map.odometry.source == "topic" else "tf"
+    checks.append((odom_role, roles[odom_role], motion.t_ns, sync.odom_tolerance_s, 0.0))
+    if "command" in roles:  # a command shortly before the span still holds into it
+        checks.append(("command", roles["command"], streams[roles["command"]].t_ns, 0.0,
+                       sync.command_hold_s))
+    lo, hi = int(grid[0]), int(grid[-1])
+    span = f"{lo / 1e9:.1f}..{hi / 1e9:.1f} s"
+    out = []
+    for role, topic, t, tol_s, hold_s in checks:
+        inside = int(((t >= lo - (tol_s + hold_s) * 1e9) & (t <= hi + tol_s * 1e9)).sum())
+        times = f"{t[0] / 1e9:.1f}..{t[-1] / 1e9:.1f} s"
+        if inside == 0:
+            raise BagError(f"{where}: topic {topic} (map {bag_map.path.name}: topics.{role}): "
+                           f"none of its {len(t)} messages ({times}) lies in the imported span "
+                           f"({span}): its clock differs from the {src} topic's; check "
+                           "sync.clock in the map")
+        if 2 * inside < len(t):
+            out.append(f"{topic}: only {inside} of {len(t)} messages ({times}) lie in the "
+                       f"imported span ({span}); the others are dropped")
     return out
 
 
@@ -507,7 +383,7 @@ def _goal(stream: B.Stream | None, bag_map: BagMap) -> tuple[float, float] | Non
 # --- writing -------------------------------------------------------------------------------------
 def _write_log(path: Path, *, meta: dict[str, Any], grid: NDArray[np.int64],
                pick: NDArray[np.int64], ranges: NDArray[np.float32], motion: M.Motion,
-               source: _Source, command: Any, goal: tuple[float, float] | None,
+               source: S.RangeSource, command: Any, goal: tuple[float, float] | None,
                bag_map: BagMap) -> dict[str, Any]:
     """One contract log over the grid frames `grid` (bag times); returns its summary."""
     t0 = int(grid[0])
@@ -533,7 +409,7 @@ def _write_log(path: Path, *, meta: dict[str, Any], grid: NDArray[np.int64],
         cam_intr = (0.0, 0.0, 0.0, 0.0)
         if depth_frames and source.intrinsics is not None:
             first = source.depth(pick[ok][:1])
-            _, cam_intr = fit_contract_camera(first, source.intrinsics)
+            _, cam_intr = S.fit_contract_camera(first, source.intrinsics)
             log.write(topics.CAMERA_INFO, _camera_info(0, cam_intr), 0)
         events = _merge_times(grid[ok], odom_t)
         cmd_iter = None
@@ -569,7 +445,7 @@ def _write_log(path: Path, *, meta: dict[str, Any], grid: NDArray[np.int64],
                     block = np.flatnonzero(ok)
                     block = block[block >= frame][:64]
                     assert source.intrinsics is not None
-                    imgs, _ = fit_contract_camera(source.depth(pick[block]), source.intrinsics)
+                    imgs, _ = S.fit_contract_camera(source.depth(pick[block]), source.intrinsics)
                     depth_cache.update({int(b): img for b, img in zip(block, imgs, strict=True)})
                 log.write(topics.DEPTH, messages.depth_image(depth_cache[frame], t), t)
                 if frame % C.FRAME_HZ == 0 and frame > 0:
@@ -590,7 +466,7 @@ def _write_log(path: Path, *, meta: dict[str, Any], grid: NDArray[np.int64],
         log.set_outcome(outcome)
     return {"frames": int(ok.sum()), "frames_skipped": int((~ok).sum()),
             "duration_s": duration_s, "path_length_m": outcome["path_length_m"],
-            "odom": int(len(odom_t))}
+            "odom": len(odom_t)}
 
 
 def _merge_times(a: NDArray[np.int64], b: NDArray[np.int64]) -> NDArray[np.int64]:
@@ -606,5 +482,4 @@ def _camera_info(t: int, intrinsics: tuple[float, float, float, float]) -> Any:
     return msg
 
 
-__all__ = ["ImportConfig", "ImportSummary", "decode_depth", "fit_contract_camera",
-           "import_bag", "import_bags", "scene_id_of"]
+__all__ = ["ImportConfig", "ImportSummary", "import_bag", "import_bags", "scene_id_of"]

@@ -29,7 +29,8 @@ class TopicsMap:
     """Source topic names; an empty string means the bag does not have that stream."""
 
     depth: str = ""
-    """sensor_msgs/Image, 16UC1 millimetres or 32FC1 metres."""
+    """sensor_msgs/Image (16UC1 millimetres or 32FC1 metres) or sensor_msgs/CompressedImage in
+    image_transport's compressedDepth format (16UC1 or 32FC1, PNG)."""
     camera_info: str = ""
     """sensor_msgs/CameraInfo of the depth camera ('' = `camera.intrinsics`)."""
     odometry: str = ""
@@ -52,6 +53,9 @@ class OdometryMap:
     """'topic' (nav_msgs/Odometry) or 'tf' (the /tf chain world_frame -> base_frame)."""
     world_frame: str = "odom"
     base_frame: str = "base_link"
+    child_frame: str = ""
+    """Frame the Odometry messages describe ('' = their child_frame_id, which must then be set:
+    an empty one is an error naming the topic, as for a sensor frame tf does not know)."""
     twist: str = "child"
     """Frame of the Odometry twist: 'child' (REP-105, the usual), 'world', or 'differentiate'
     (ignore it; body velocity from the pose sequence)."""
@@ -90,8 +94,9 @@ class SyncMap:
     """How streams at other rates meet the 20 Hz grid."""
 
     clock: str = "header"
-    """'header': message header stamps (the sensor's time; log time where a message has none or
-    a stamp of 0); 'log': the recorder's receive time."""
+    """'header': message header stamps (the sensor's time; log time where a message has none, a
+    stamp of 0, or stamps more than a year from the log times: simulation time, with a
+    warning); 'log': the recorder's receive time."""
     tolerance_s: float = 0.1
     """A grid frame takes the nearest message within this; a frame without one is skipped."""
     odom_tolerance_s: float = 0.1
@@ -195,6 +200,7 @@ def load_map(path: Path | str) -> BagMap:
     odom = OdometryMap(source=o.string("source", "topic", ODOM_SOURCES),
                        world_frame=o.string("world_frame", "odom"),
                        base_frame=o.string("base_frame", "base_link"),
+                       child_frame=o.string("child_frame", ""),
                        twist=o.string("twist", "child", TWIST_FRAMES))
     c = top.sub("camera", set(CameraMap.__dataclass_fields__))
     band = c.numbers("band_m", 2) or CameraMap.band_m
