@@ -1,0 +1,453 @@
+"""The bad-input corpus: every verb, `inspect` and `--from-bag`, fed what users really get wrong.
+
+Each case builds its input in a temporary folder (real logs recorded by `frtools record`, real
+datasets, real bags written with rosbags), runs the CLI in-process and checks one of three
+outcomes, never a fourth:
+- usage: exit 2, the usage line, and the option or argument named;
+- error: exit 1 (or 2 for a config or option that frtools itself rejects) and exactly one line on
+  stderr, `frtools: error: ...`, that names the file, topic or field;
+- recorded: exit 0 and the bad input skipped with its reason written where a user reads it back
+  (`dataset.json`, `metrics.json`), never used.
+No case may exit 70 (an internal error) or print a traceback.
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+from mcap.reader import make_reader
+from rosbags.rosbag2 import StoragePlugin
+from rosbags.rosbag2 import Writer as BagWriter
+
+from frtools import constants as C
+from frtools.cli import main
+from frtools.logs import LogWriter, topics
+from frtools.logs import messages as msgs
+from frtools.logs.reader import decode_metadata, decode_scans, read_log
+from frtools.logs.typestore import typestore
+
+
+# --- the outcomes -----------------------------------------------------------------------------
+@dataclass(frozen=True)
+class Usage:
+    """Exit 2 with the framework's usage line; `names` must appear in the message."""
+
+    names: tuple[str, ...]
+
+
+@dataclass(frozen=True)
+class Error:
+    """One `frtools: error:` line naming `names`; exit `code`."""
+
+    names: tuple[str, ...]
+    code: int = 1
+
+
+@dataclass(frozen=True)
+class Recorded:
+    """Exit 0, and `check` reads the recorded skip back from the outputs."""
+
+    check: Callable[[], None]
+
+
+Outcome = Usage | Error | Recorded
+
+
+@dataclass
+class Run:
+    code: int
+    out: str
+    err: str
+
+    @property
+    def err_lines(self) -> list[str]:
+        return [line for line in self.err.splitlines() if line.strip()]
+
+
+# --- inputs: real logs, a real dataset ---------------------------------------------------------
+@dataclass
+class Inputs:
+    """Logs and a dataset recorded once for the module; cases copy what they damage."""
+
+    root: Path
+    train_log: Path
+    val_log: Path
+    bench_log: Path
+    dataset: Path
+    store: Any = field(default_factory=typestore)
+
+
+def _cli(argv: list[str], capsys: pytest.CaptureFixture[str]) -> Run:
+    capsys.readouterr()
+    code = main([str(a) for a in argv])
+    captured = capsys.readouterr()
+    return Run(code, captured.out, captured.err)
+
+
+@pytest.fixture(scope="module")
+def inputs(tmp_path_factory: pytest.TempPathFactory) -> Inputs:
+    root = tmp_path_factory.mktemp("corpus")
+    common = ["--cohort", "demo", "--robot", "base", "--scenes", "0:1"]
+    for split in ("train", "val"):
+        assert main(["record", *common, "--split", split, "--out", str(root / split)]) == 0
+    assert main(["record", *common, "--split", "bench", "--controller", "planner",
+                 "--forecaster", "persistence", "--out", str(root / "bench")]) == 0
+    assert main(["build-dataset", "--train", str(root / "train"), "--val", str(root / "val"),
+                 "--out", str(root / "dataset")]) == 0
+    (log_train,), (log_val,), (log_bench,) = (sorted((root / s).glob("*.mcap"))
+                                              for s in ("train", "val", "bench"))
+    return Inputs(root, log_train, log_val, log_bench, root / "dataset")
+
+
+def copy_log(src: Path, dst: Path, *, run_meta: dict[str, Any] | None = None,
+             scan: Callable[[Any], Any] | None = None) -> Path:
+    """A copy of `src` written anew by the project's LogWriter, with `run_meta` fields replaced
+    and `scan` applied to every /frtools/ranges message (ROS 2 LaserScan dataclass in, out)."""
+    contents = read_log(src)
+    meta = {**decode_metadata(contents.metadata["frtools.run"]), **(run_meta or {})}
+    outcome = decode_metadata(contents.metadata["frtools.outcome"])
+    scene = contents.attachments.get("scene.json")
+    store = typestore()
+    dst.parent.mkdir(parents=True, exist_ok=True)
+    with src.open("rb") as f, LogWriter(dst, run_meta=meta,
+                                        scene_json=scene.decode() if scene else None) as log:
+        for schema, channel, message in make_reader(f).iter_messages():
+            assert schema is not None
+            data: bytes = message.data
+            if scan is not None and channel.topic == topics.RANGES:
+                msg = scan(store.deserialize_cdr(data, schema.name))
+                data = bytes(store.serialize_cdr(msg, schema.name))
+            log.write_raw(channel.topic, schema.name, data, message.log_time)
+        log.set_outcome(outcome)
+    return dst
+
+
+def _mcap_chunk_spans(path: Path) -> list[tuple[int, int]]:
+    """(start, end) byte offsets of each chunk's compressed records, from the summary."""
+    with path.open("rb") as f:
+        summary = make_reader(f).get_summary()
+    assert summary is not None and summary.chunk_indexes
+    return [(c.chunk_start_offset + c.chunk_length - c.compressed_size,
+             c.chunk_start_offset + c.chunk_length) for c in summary.chunk_indexes]
+
+
+SCAN_MAP = Path(__file__).resolve().parents[1] / "pipelines" / "import" / "laser_scan.toml"
+"""The shipped map for a LaserScan robot: /scan, /odom, /cmd_vel."""
+BAG_T0_NS = 1_700_000_000_000_000_000
+"""Log times of the corpus bags: epoch nanoseconds, as a recorder writes them."""
+
+
+def write_scan_bag(path: Path, *, duration_s: float = 3.0, stamp_offset_ns: int = 0,
+                   ranges_m: float = 3.0, child_frame: str = topics.FRAME_BASE,
+                   skip: tuple[str, ...] = ()) -> Path:
+    """A ROS 2 (mcap) bag of a robot driving at 0.5 m/s with a forward 90-ray laser at 20 Hz,
+    odometry at 50 Hz and commands at 20 Hz. Header stamps are log time + stamp_offset_ns."""
+    store = typestore()
+    rows: list[tuple[int, str, Any]] = []
+    for t in range(0, int(duration_s * 1e9), C.DT_NS):
+        rows.append((t, "/scan", msgs.laser_scan(np.full(C.J, ranges_m, np.float32),
+                                                 BAG_T0_NS + t + stamp_offset_ns)))
+        rows.append((t, "/cmd_vel", msgs.twist_stamped(BAG_T0_NS + t + stamp_offset_ns,
+                                                       vx=0.5, vy=0.0, wz=0.0)))
+    for t in range(0, int(duration_s * 1e9), 20_000_000):
+        odom = msgs.odometry(BAG_T0_NS + t + stamp_offset_ns, x=0.5 * t / 1e9, y=0.0, yaw=0.0,
+                             vx=0.5, vy=0.0, wz=0.0)
+        odom.child_frame_id = child_frame
+        rows.append((t, "/odom", odom))
+    rows.sort(key=lambda r: r[0])
+    with BagWriter(path, version=8, storage_plugin=StoragePlugin.MCAP) as writer:
+        conns: dict[str, Any] = {}
+        for t, topic, msg in rows:
+            if topic in skip:
+                continue
+            if topic not in conns:
+                conns[topic] = writer.add_connection(topic, msg.__msgtype__, typestore=store)
+            writer.write(conns[topic], BAG_T0_NS + t, store.serialize_cdr(msg, msg.__msgtype__))
+    return path
+
+
+def _from_bag(bag: Path, out: Path, map_path: Path = SCAN_MAP) -> list[Any]:
+    return ["record", "--from-bag", bag, "--map", map_path, "--out", out]
+
+
+def _imported_run_meta(out: Path) -> dict[str, Any]:
+    (log,) = sorted(out.glob("*.mcap"))
+    return decode_metadata(read_log(log).metadata["frtools.run"])
+
+
+# --- the cases --------------------------------------------------------------------------------
+CaseFn = Callable[[Inputs, Path], tuple[list[Any], Outcome]]
+CASES: dict[str, tuple[str, CaseFn]] = {}
+"""case name -> (the verb it feeds, the function that builds its input and expectation)"""
+
+
+def case(verb: str) -> Callable[[CaseFn], CaseFn]:
+    def register(fn: CaseFn) -> CaseFn:
+        CASES[fn.__name__.removeprefix("case_")] = (verb, fn)
+        return fn
+    return register
+
+
+# Usage errors: the CLI framework's usage line, exit 2, the option or argument named.
+@case("frtools")
+def case_no_verb(i: Inputs, tmp: Path) -> tuple[list[Any], Outcome]:
+    return [], Usage(("Usage: frtools", "COMMAND"))
+
+
+@case("frtools")
+def case_unknown_verb(i: Inputs, tmp: Path) -> tuple[list[Any], Outcome]:
+    return ["evaluate"], Usage(("No such command", "evaluate"))
+
+
+@case("inspect")
+def case_inspect_without_path(i: Inputs, tmp: Path) -> tuple[list[Any], Outcome]:
+    return ["inspect"], Usage(("Missing argument", "path"))
+
+
+@case("record")
+def case_unknown_option(i: Inputs, tmp: Path) -> tuple[list[Any], Outcome]:
+    return ["record", "--cohort", "demo", "--split", "train", "--colour"], Usage(("--colour",))
+
+
+@case("record")
+def case_workers_zero(i: Inputs, tmp: Path) -> tuple[list[Any], Outcome]:
+    return (["record", "--cohort", "demo", "--split", "train", "--out", tmp, "--workers", "0"],
+            Usage(("--workers",)))
+
+
+@case("record")
+def case_seed_not_a_number(i: Inputs, tmp: Path) -> tuple[list[Any], Outcome]:
+    return (["record", "--cohort", "demo", "--split", "train", "--out", tmp, "--seed", "abc"],
+            Usage(("--seed",)))
+
+
+@case("replay-eval")
+def case_bootstrap_negative(i: Inputs, tmp: Path) -> tuple[list[Any], Outcome]:
+    return (["replay-eval", i.bench_log.parent, "--out", tmp / "r", "--bootstrap", "-5"],
+            Usage(("--bootstrap",)))
+
+
+@case("train")
+def case_train_epochs_not_a_number(i: Inputs, tmp: Path) -> tuple[list[Any], Outcome]:
+    return ["train", i.dataset, "--out", tmp, "--epochs", "many"], Usage(("--epochs",))
+
+
+# Options frtools itself rejects: one line naming the option, exit 2.
+@case("record")
+def case_unknown_cohort(i: Inputs, tmp: Path) -> tuple[list[Any], Outcome]:
+    return (["record", "--cohort", "lunar", "--split", "train", "--out", tmp],
+            Error(("lunar",), code=2))
+
+
+@case("record")
+def case_unknown_split(i: Inputs, tmp: Path) -> tuple[list[Any], Outcome]:
+    return (["record", "--cohort", "demo", "--split", "holdout", "--out", tmp],
+            Error(("holdout",), code=2))
+
+
+@case("record")
+def case_scenes_not_a_range(i: Inputs, tmp: Path) -> tuple[list[Any], Outcome]:
+    return (["record", "--cohort", "demo", "--split", "train", "--out", tmp, "--scenes", "two"],
+            Error(("--scenes",), code=2))
+
+
+@case("record")
+def case_scenes_out_of_range(i: Inputs, tmp: Path) -> tuple[list[Any], Outcome]:
+    return (["record", "--cohort", "demo", "--split", "train", "--out", tmp,
+             "--scenes", "0:999"], Error(("999",), code=2))
+
+
+@case("record")
+def case_unknown_robot(i: Inputs, tmp: Path) -> tuple[list[Any], Outcome]:
+    return (["record", "--cohort", "demo", "--split", "train", "--out", tmp, "--robot", "spot"],
+            Error(("spot",), code=2))
+
+
+@case("record")
+def case_futureray_without_model(i: Inputs, tmp: Path) -> tuple[list[Any], Outcome]:
+    return (["record", "--cohort", "demo", "--split", "bench", "--out", tmp, "--controller",
+             "planner", "--forecaster", "futureray"], Error(("--model",), code=2))
+
+
+@case("record")
+def case_model_missing(i: Inputs, tmp: Path) -> tuple[list[Any], Outcome]:
+    return (["record", "--cohort", "demo", "--split", "bench", "--out", tmp, "--controller",
+             "planner", "--forecaster", "futureray", "--model", tmp / "best.pt"],
+            Error(("--model", "best.pt"), code=2))
+
+
+@case("from-bag")
+def case_from_bag_without_map(i: Inputs, tmp: Path) -> tuple[list[Any], Outcome]:
+    return ["record", "--from-bag", i.train_log, "--out", tmp / "runs"], Error(("--map",), 2)
+
+
+@case("replay-eval")
+def case_unknown_forecaster(i: Inputs, tmp: Path) -> tuple[list[Any], Outcome]:
+    return (["replay-eval", i.bench_log.parent, "--out", tmp / "r", "--forecasters",
+             "persistence,crystal_ball"], Error(("crystal_ball",), code=2))
+
+
+@case("train")
+def case_train_unknown_device(i: Inputs, tmp: Path) -> tuple[list[Any], Outcome]:
+    return ["train", i.dataset, "--out", tmp / "m", "--device", "tpu"], Error(("tpu",), code=2)
+
+
+@case("train")
+def case_train_unknown_model(i: Inputs, tmp: Path) -> tuple[list[Any], Outcome]:
+    return (["train", i.dataset, "--out", tmp / "m", "--model", "transformer"],
+            Error(("transformer",), code=2))
+
+
+# Files that are not what they claim: one line naming the file.
+@case("inspect")
+def case_inspect_missing_file(i: Inputs, tmp: Path) -> tuple[list[Any], Outcome]:
+    return ["inspect", tmp / "run.mcap"], Error(("run.mcap",))
+
+
+@case("inspect")
+def case_inspect_text_named_mcap(i: Inputs, tmp: Path) -> tuple[list[Any], Outcome]:
+    path = tmp / "notes.mcap"
+    path.write_text("not a log\n")
+    return ["inspect", path], Error(("notes.mcap",))
+
+
+@case("inspect")
+def case_inspect_unknown_kind(i: Inputs, tmp: Path) -> tuple[list[Any], Outcome]:
+    path = tmp / "run.bag.gz"
+    path.write_bytes(b"\x1f\x8b")
+    return ["inspect", path], Error(("run.bag.gz",), code=2)
+
+
+@case("build-dataset")
+def case_build_dataset_no_logs(i: Inputs, tmp: Path) -> tuple[list[Any], Outcome]:
+    (tmp / "empty").mkdir()
+    return (["build-dataset", "--train", tmp / "empty", "--val", i.val_log.parent, "--out",
+             tmp / "ds"], Error(("empty",)))
+
+
+@case("train")
+def case_train_missing_dataset(i: Inputs, tmp: Path) -> tuple[list[Any], Outcome]:
+    return ["train", tmp / "nowhere", "--out", tmp / "m"], Error(("nowhere",))
+
+
+@case("replay-eval")
+def case_replay_eval_no_logs(i: Inputs, tmp: Path) -> tuple[list[Any], Outcome]:
+    (tmp / "empty").mkdir()
+    return ["replay-eval", tmp / "empty", "--out", tmp / "r"], Error(("empty",))
+
+
+# Robot bags: named errors, and no mapped topic or reading lost without a word.
+@case("from-bag")
+def case_bag_missing(i: Inputs, tmp: Path) -> tuple[list[Any], Outcome]:
+    return _from_bag(tmp / "run.bag", tmp / "runs"), Error(("run.bag", "no such bag"))
+
+
+@case("from-bag")
+def case_bag_empty_folder(i: Inputs, tmp: Path) -> tuple[list[Any], Outcome]:
+    (tmp / "bag").mkdir()
+    return _from_bag(tmp / "bag", tmp / "runs"), Error(("bag", "not a ROS 1 bag or ROS 2 bag"))
+
+
+@case("from-bag")
+def case_bag_is_a_text_file(i: Inputs, tmp: Path) -> tuple[list[Any], Outcome]:
+    (tmp / "notes.bag").write_text("hello\n")
+    return _from_bag(tmp / "notes.bag", tmp / "runs"), Error(("notes.bag",))
+
+
+@case("from-bag")
+def case_map_not_toml(i: Inputs, tmp: Path) -> tuple[list[Any], Outcome]:
+    bad = tmp / "robot.toml"
+    bad.write_text('robot = "x"\n[topics\n')
+    bag = write_scan_bag(tmp / "bag")
+    return _from_bag(bag, tmp / "runs", bad), Error(("robot.toml", "TOML"), code=2)
+
+
+@case("from-bag")
+def case_map_unknown_field(i: Inputs, tmp: Path) -> tuple[list[Any], Outcome]:
+    bad = tmp / "robot.toml"
+    bad.write_text(SCAN_MAP.read_text() + "\nwheels = 4\n")
+    bag = write_scan_bag(tmp / "bag")
+    return _from_bag(bag, tmp / "runs", bad), Error(("robot.toml", "wheels"), code=2)
+
+
+@case("from-bag")
+def case_bag_without_the_scan_topic(i: Inputs, tmp: Path) -> tuple[list[Any], Outcome]:
+    bag = write_scan_bag(tmp / "bag", skip=("/scan",))
+    return _from_bag(bag, tmp / "deeper" / "runs"), Error(("/scan",))
+
+
+@case("from-bag")
+def case_bag_odometry_without_child_frame(i: Inputs, tmp: Path) -> tuple[list[Any], Outcome]:
+    bag = write_scan_bag(tmp / "bag", child_frame="")
+    return _from_bag(bag, tmp / "runs"), Error(("/odom", "child_frame_id"))
+
+
+@case("from-bag")
+def case_bag_out_is_a_file(i: Inputs, tmp: Path) -> tuple[list[Any], Outcome]:
+    bag = write_scan_bag(tmp / "bag")
+    (tmp / "runs").write_text("keep me\n")
+    return _from_bag(bag, tmp / "runs"), Error(("--out",), code=2)
+
+
+@case("from-bag")
+def case_bag_stamped_in_simulation_time(i: Inputs, tmp: Path) -> tuple[list[Any], Outcome]:
+    # Header stamps count from 0 (use_sim_time) while the log times are epoch time.
+    bag = write_scan_bag(tmp / "bag", stamp_offset_ns=-BAG_T0_NS + 300 * 10**9)
+
+    def check() -> None:
+        meta = _imported_run_meta(tmp / "runs")
+        warnings = " ".join(meta["import_warnings"])
+        assert "sync.clock" in warnings and "/cmd_vel" in warnings, warnings
+        assert "/cmd_vel" in meta["source_topics"].values()
+        commands = read_log(next((tmp / "runs").glob("*.mcap")), topics_wanted=[topics.CMD_VEL])
+        assert len(commands.messages[topics.CMD_VEL]) > 40   # 3 s at 20 Hz, none dropped
+    return _from_bag(bag, tmp / "runs"), Recorded(check)
+
+
+@case("from-bag")
+def case_bag_no_return_reported_as_range_max(i: Inputs, tmp: Path) -> tuple[list[Any], Outcome]:
+    bag = write_scan_bag(tmp / "bag", ranges_m=C.R_MAX)  # Stage: no return reads range_max
+
+    def check() -> None:
+        log = next((tmp / "runs").glob("*.mcap"))
+        scans = read_log(log, topics_wanted=[topics.RANGES]).messages[topics.RANGES]
+        ranges = decode_scans(scans)[1]
+        assert np.all(ranges == C.R_MAX)   # no return, not a 6 m obstacle ring
+    return _from_bag(bag, tmp / "runs"), Recorded(check)
+
+
+@pytest.mark.parametrize("name", sorted(CASES))
+def test_bad_input(name: str, inputs: Inputs, tmp_path: Path,
+                   capsys: pytest.CaptureFixture[str]) -> None:
+    argv, expected = CASES[name][1](inputs, tmp_path)
+    run = _cli(argv, capsys)
+    text = run.out + run.err
+    assert run.code != 70 and "Traceback" not in text and "internal error" not in text, text
+    if isinstance(expected, Usage):
+        assert run.code == 2, text
+        assert "Usage: frtools" in text, text
+        for name_ in expected.names:
+            assert name_ in text, (name_, text)
+    elif isinstance(expected, Error):
+        assert run.code == expected.code, text
+        assert len(run.err_lines) == 1, run.err
+        line = run.err_lines[0]
+        assert line.startswith("frtools: error: "), line
+        for name_ in expected.names:
+            assert str(name_) in line, (name_, line)
+    else:
+        assert run.code == 0, text
+        expected.check()
+
+
+def test_the_corpus_covers_every_verb_with_at_least_40_cases() -> None:
+    verbs = {verb for verb, _ in CASES.values()}
+    assert {"record", "build-dataset", "train", "replay-eval", "inspect", "from-bag"} <= verbs
+    assert len(CASES) >= 40
