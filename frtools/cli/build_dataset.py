@@ -9,6 +9,7 @@ import typer
 
 from frtools.cli import app
 from frtools.cli.options import Executor, OutDir, RayAddress, Seed, Workers
+from frtools.console import make_console
 
 
 @app.command("build-dataset")
@@ -38,7 +39,6 @@ def build_dataset_command(
     ray_address: RayAddress = None,
 ) -> None:
     """Turn MCAP logs into the Parquet sample tables and dataset.json of DESIGN.md section 5."""
-    from rich.console import Console
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
     from frtools.dataset.build import BuildOptions, build_dataset
@@ -48,7 +48,7 @@ def build_dataset_command(
                            tolerance_ms=tolerance_ms, skip_bad=skip_bad, workers=workers,
                            executor=executor, ray_address=ray_address)
     options.validate()
-    console = Console(stderr=True)
+    console = make_console(stderr=True)
     with Progress(TextColumn("logs"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
                   TextColumn("{task.description}"), console=console, transient=True,
                   disable=not console.is_terminal) as bar:

@@ -12,6 +12,7 @@ import typer
 
 from frtools.cli import app
 from frtools.cli.options import OutDir
+from frtools.console import make_console
 from frtools.errors import UsageError
 
 
@@ -67,7 +68,6 @@ def train_command(
 def _print_figures(metrics: dict[str, Any], *, best_epoch: int, epochs_run: int,
                    risk_threshold: float, out: Path) -> None:
     """The best epoch's validation figures beside the paper's (section 5)."""
-    from rich.console import Console
     from rich.table import Table
 
     from frtools.train.metrics import PAPER_FIGURES
@@ -98,4 +98,4 @@ def _print_figures(metrics: dict[str, Any], *, best_epoch: int, epochs_run: int,
     table.add_row("risk AUROC", "n/a" if auroc is None or math.isnan(auroc) else f"{auroc:.3f}",
                   "-", "-")
     table.add_row("risk threshold (static FP <= 1%)", f"{risk_threshold:.3f}", "-", "-")
-    Console(highlight=False).print(table)
+    make_console().print(table)

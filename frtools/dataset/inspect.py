@@ -14,6 +14,7 @@ import numpy as np
 import pyarrow.parquet as pq
 
 from frtools import constants as C
+from frtools.console import make_console
 from frtools.dataset.io import load_manifest
 from frtools.dataset.manifest import Manifest
 from frtools.errors import DatasetError
@@ -110,10 +111,9 @@ def _pct(x: float) -> str:
 
 def render_dataset_summary(summary: DatasetSummary) -> None:
     """Print the summary as rich tables on stdout."""
-    from rich.console import Console
     from rich.table import Table
 
-    console = Console()
+    console = make_console()
     m = summary.manifest
     opts = m.options
     console.print(f"[bold]{summary.path}[/bold]  schema_version {m.schema_version}  "

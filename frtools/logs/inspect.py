@@ -10,6 +10,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from frtools.console import make_console
 from frtools.logs import topics as T
 from frtools.logs.reader import read_log
 
@@ -128,10 +129,9 @@ def _fmt(value: Any) -> str:
 
 def render_log_summary(summary: LogSummary) -> None:
     """Print a summary with rich: topics, metadata, outcome and contract problems."""
-    from rich.console import Console
     from rich.table import Table
 
-    console = Console()
+    console = make_console()
     state = "[red]truncated[/]" if summary.truncated else "[green]complete[/]"
     console.print(f"[bold]{summary.path}[/]  {summary.size_bytes / 1e6:.2f} MB, {state}, "
                   f"{summary.duration_s:.2f} s of messages")
@@ -149,7 +149,7 @@ def render_log_summary(summary: LogSummary) -> None:
             continue
         meta = Table(title=title, title_justify="left", show_header=False)
         meta.add_column("key")
-        meta.add_column("value")
+        meta.add_column("value", overflow="fold")  # a sha256 folds, never cut short
         for key in sorted(values):
             meta.add_row(key, _fmt(values[key]))
         console.print(meta)

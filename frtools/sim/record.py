@@ -27,6 +27,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from frtools import constants as C
+from frtools.console import make_console
 from frtools.errors import FrtoolsError, LogError, SimError, UsageError
 from frtools.executor import ExecutorSpec, check_outputs, run_tasks
 from frtools.logs import messages as M
@@ -357,7 +358,6 @@ def _describe(record: SceneRecord) -> str:
 
 def record_cohort(config: RecordConfig, *, progress: bool = True) -> RecordSummary:
     """Record a range of a cohort's split into config.out_dir, with a progress bar."""
-    from rich.console import Console
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, \
         TimeElapsedColumn
 
@@ -377,7 +377,7 @@ def record_cohort(config: RecordConfig, *, progress: bool = True) -> RecordSumma
                 for key in keys}
     summary = RecordSummary(config=config)
     wall0 = time.perf_counter()
-    console = Console(stderr=True)
+    console = make_console(stderr=True)
     bar = Progress(TextColumn("[bold]record[/] {task.description}"), BarColumn(),
                    MofNCompleteColumn(), TimeElapsedColumn(), console=console,
                    disable=not progress, transient=False)

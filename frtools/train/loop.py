@@ -22,6 +22,7 @@ from typing import Any
 import torch
 
 from frtools import constants as C
+from frtools.console import make_console
 from frtools.errors import TrainError
 from frtools.models.predictor import FutureRayPredictor, PredictorConfig, count_parameters
 from frtools.seeding import derive_seed, seed_torch
@@ -144,13 +145,13 @@ def persistence_mae(data: SampleTensors) -> float:
     return float((data.future - data.history[:, -1:, :]).abs().mean())
 
 
-def _progress(enabled: bool) -> Any:
+def _progress(enabled: bool, console: Any) -> Any:
     from rich.progress import (BarColumn, MofNCompleteColumn, Progress, TextColumn,
                                TimeElapsedColumn, TimeRemainingColumn)
 
     return Progress(TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(),
                     TimeElapsedColumn(), TimeRemainingColumn(), disable=not enabled,
-                    transient=True)
+                    transient=True, console=console)
 
 
 def _epoch_line(record: dict[str, Any]) -> str:
@@ -196,9 +197,7 @@ def train_predictor(config: TrainConfig, *, on_epoch_end: EpochHook | None = Non
     out = Path(config.out)
     out.mkdir(parents=True, exist_ok=True)
     if console is None:
-        from rich.console import Console
-
-        console = Console(quiet=not config.progress, highlight=False)
+        console = make_console(quiet=not config.progress)
 
     # --- Seeding and device ---------------------------------------------------------------------
     if config.threads:
@@ -272,7 +271,7 @@ def train_predictor(config: TrainConfig, *, on_epoch_end: EpochHook | None = Non
     # --- Epoch loop -----------------------------------------------------------------------------
     epoch = start_epoch
     last_epoch = start_epoch if stopped else config.epochs
-    with _progress(config.progress) as progress:
+    with _progress(config.progress, console) as progress:
         for epoch in range(start_epoch + 1, last_epoch + 1):
             task = progress.add_task(f"epoch {epoch}/{config.epochs}",
                                      total=math.ceil(len(train) / config.batch_size))
