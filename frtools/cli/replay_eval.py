@@ -35,9 +35,11 @@ def replay_eval_command(
     forecasters: Annotated[str, typer.Option(
         "--forecasters", help="Comma-separated forecasters for the open-loop and planner "
         "replays.")] = "persistence,kalman,futureray,oracle",
-    reference: Annotated[str, typer.Option(
+    reference: Annotated[str | None, typer.Option(
         "--reference", help="Method that differences are taken against (a method key such as "
-        "planner-futureray, or a forecaster name); '' for none.")] = "futureray",
+        "planner-futureray, or a forecaster name); '' for none. A name the logs do not have "
+        "is an error. Default: the FutureRay method if the logs have one, else the "
+        "non-privileged method with the highest completion.", show_default=False)] = None,
     bootstrap: Annotated[int, typer.Option("--bootstrap", min=100,
                                            help="Paired bootstrap draws.")] = 50_000,
     tick: Annotated[list[str] | None, typer.Option(
@@ -58,7 +60,7 @@ def replay_eval_command(
         raise UsageError(f"--model {model}: no such file")
     config = ReplayEvalConfig(inputs=tuple(inputs), out=out, model=model,
                               forecasters=_forecaster_list(forecasters),
-                              reference=reference or None, bootstrap=bootstrap, seed=seed,
+                              reference=reference, bootstrap=bootstrap, seed=seed,
                               forecast_replay=not no_replay, workers=workers,
                               ticks=tuple(parse_tick(t) for t in tick or ()))
     result = run_replay_eval(config)

@@ -104,19 +104,27 @@ def episode_t0_ns(contents: LogContents, outcome: dict[str, Any],
                   run_meta: dict[str, Any]) -> int:
     """Log time of episode time 0.
 
-    An explicit `t0_ns` (outcome or run metadata) wins, then an imported robot log's
-    `time_offset_ns`; a simulation log (it has the scene attachment) is stamped in episode time
-    from 0, which the scene's obstacle trajectories are parameterised by; any other log starts
-    at its first message.
+    An explicit `t0_ns` (outcome or run metadata) wins; a simulation log (it has the scene
+    attachment) is stamped in episode time from 0, which the scene's obstacle trajectories are
+    parameterised by; any other log (robot logs) starts at its first message, whatever clock
+    its times are in. An imported log's `time_offset_ns` is not a log time: it is the bag time
+    of the log's time 0 (the importer has already subtracted it), so it is never subtracted
+    again here.
     """
     for source in (outcome, run_meta):
         if source.get("t0_ns") is not None:
             return int(source["t0_ns"])
-    if run_meta.get("time_offset_ns") is not None:
-        return int(run_meta["time_offset_ns"])
     if topics.SCENE_ATTACHMENT in contents.attachments:
         return 0
-    return contents.first_ns
+    return log_start_ns(contents)
+
+
+def log_start_ns(contents: LogContents) -> int:
+    """The first message time of the log (0 for a log without messages).
+
+    Channels without messages are left out: their times say nothing about the log's clock.
+    """
+    return min((c.first_ns for c in contents.channels.values() if c.count), default=0)
 
 
 def _odometry(contents: LogContents) -> tuple[NDArray[np.int64], NDArray[np.float64]]:

@@ -141,7 +141,9 @@ def plot_completion_speed(path: Path, *, methods: Sequence[str], labels: Sequenc
         ax.plot(x[front], y[front], ls="--", color="0.3", lw=1, zorder=2, label="Pareto frontier")
     ax.set_xlabel("mean path speed (m/s)")
     ax.set_ylabel("completion (%)")
-    lo, hi = np.nanmin(y) if len(y) else 0.0, np.nanmax(y) if len(y) else 100.0
+    # Robot logs have no completion flag (NaN): then the axis shows the whole 0-100 % range.
+    known = y[np.isfinite(y)]
+    lo, hi = (float(known.min()), float(known.max())) if known.size else (0.0, 100.0)
     ax.set_ylim(max(-5.0, lo - 10.0), min(105.0, hi + 10.0))
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.02, 1.0), frameon=False)
@@ -159,7 +161,8 @@ def plot_trajectories(path: Path, *, scenes: Sequence[Mapping[str, Any]],
     scenes: per panel {"scene_id", "scene_json" (or None), "start", "goal",
     "runs": {method: {"xy": (N, 2), "t_end": s, "outcome": str, "clearance_m": m}}}.
     Obstacle paths are drawn over [0, longest t_end], fading from early to late.
-    Returns {"scenes": {scene_id: {"runs": {method: (N, 2)}, "obstacle_paths": (M, T, 2)}}}.
+    Returns {"scenes": {scene_id: {"runs": {method: (N, 2)}, "obstacle_paths": (M, T, 2),
+    "notes": [the outcome line under the panel per method]}}, "legend": [method names]}.
     """
     from frtools.sim.scenes import Scene
 
@@ -209,15 +212,19 @@ def plot_trajectories(path: Path, *, scenes: Sequence[Mapping[str, Any]],
         ax.set_aspect("equal", adjustable="datalim")
         ax.set_title(panel["scene_id"], fontsize=9)
         ax.tick_params(labelsize=7)
-        notes = [f"{labels.get(m, m)[:14]:<14} {runs[m]['outcome']:<9} "
+        # Full method names, padded to the longest, so the columns line up and none is cut.
+        width = max((len(labels.get(m, m)) for m in methods if m in runs), default=0)
+        notes = [f"{labels.get(m, m):<{width}} {runs[m]['outcome']:<9} "
                  f"{float(runs[m]['t_end']):4.1f} s  d={float(runs[m]['clearance_m']):+.2f} m"
                  for m in methods if m in runs]
         ax.text(0.0, -0.08, "\n".join(notes), transform=ax.transAxes, fontsize=6,
                 va="top", family="monospace")
-        data["scenes"][panel["scene_id"]] = {"runs": panel_runs, "obstacle_paths": paths}
+        data["scenes"][panel["scene_id"]] = {"runs": panel_runs, "obstacle_paths": paths,
+                                             "notes": notes}
     handles, names = axes.flat[0].get_legend_handles_labels()
     if handles:
         fig.legend(handles, names, loc="upper center", ncol=min(len(names), 5), fontsize=8,
                    bbox_to_anchor=(0.5, 1.02))
+    data["legend"] = list(names)
     _save(fig, path)
     return data

@@ -35,7 +35,13 @@ from frtools.evaluate.forecast_replay import (
 )
 from frtools.evaluate.outcomes import EpisodeMetrics, PairedSet, episode_metrics, pair_methods
 from frtools.evaluate.planner_replay import PlannerReplay
-from frtools.evaluate.tables import Difference, MethodSummary, differences, resolve_reference
+from frtools.evaluate.tables import (
+    Difference,
+    MethodSummary,
+    default_reference,
+    differences,
+    resolve_reference,
+)
 from frtools.evaluate.tables import summarise as summarise_methods
 from frtools.logs import read_log
 
@@ -60,8 +66,9 @@ class ReplayEvalConfig:
     """FutureRay checkpoint (best.pt or best.onnx); needed for the futureray forecaster."""
     forecasters: tuple[str, ...] = DEFAULT_FORECASTERS
     """Forecasters for the open-loop and planner replays (futureray dropped without --model)."""
-    reference: str | None = "futureray"
-    """Method differences are taken against this method (key or forecaster name)."""
+    reference: str | None = None
+    """Method differences are taken against this method (key or forecaster name); an unknown
+    one is a UsageError. None (not given): `tables.default_reference`, silently; "": none."""
     bootstrap: int = DRAWS
     """Bootstrap draws."""
     seed: int = 0
@@ -332,10 +339,10 @@ def run_replay_eval(cfg: ReplayEvalConfig) -> ReplayEvalResult:
             notes.append(f"{err}: closed-loop tables left out")
     if paired is not None:
         summaries = summarise_methods(paired)
-        try:
+        if cfg.reference is None:
+            reference = default_reference(summaries)
+        elif cfg.reference:
             reference = resolve_reference(paired, cfg.reference)
-        except UsageError as err:
-            notes.append(f"{err}; differences left out")
         if reference is not None:
             diffs = differences(paired, reference=reference, draws=cfg.bootstrap, seed=cfg.seed)
     elif not run.episodes:

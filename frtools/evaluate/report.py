@@ -226,7 +226,9 @@ def report_markdown(result: ReplayEvalResult, figures: dict[str, Any]) -> str:
                   "S/C: completion/collision (%); d: mean minimum clearance (m, footprint "
                   "subtracted); vx: body-forward speed after 2 s (whole episode if shorter). "
                   "Bold: best among non-privileged methods, ties included.", "",
-                  table1_markdown(result.summaries), "", PRIVILEGED_NOTE, "",
+                  table1_markdown(result.summaries), "",
+                  *([PRIVILEGED_NOTE, ""] if any(s.privileged for s in result.summaries)
+                    else []),
                   "### All outcome columns", "",
                   table1_markdown(result.summaries, columns=METRICS), "",
                   "T/F: timeout/fall (%); path speed: distance over duration, failures "

@@ -75,13 +75,12 @@ def summarise(paired: PairedSet) -> list[MethodSummary]:
     return out
 
 
-def resolve_reference(paired: PairedSet, reference: str | None) -> str | None:
-    """The method key for `--reference` (a method key or a forecaster name); None if absent.
+def resolve_reference(paired: PairedSet, reference: str) -> str:
+    """The method key for `--reference` (a method key or a forecaster name).
 
-    Raises UsageError naming the choices if `reference` matches no method or several.
+    Raises UsageError naming --reference and the methods of the logs if `reference` matches
+    no method or several.
     """
-    if reference is None:
-        return None
     if reference in paired.methods:
         return reference
     hits = [m for m in paired.methods if m.rsplit("-", 1)[-1] == reference]
@@ -89,8 +88,30 @@ def resolve_reference(paired: PairedSet, reference: str | None) -> str | None:
         return hits[0]
     choices = ", ".join(paired.methods)
     if not hits:
-        raise UsageError(f"--reference {reference}: no such method in the logs ({choices})")
-    raise UsageError(f"--reference {reference}: ambiguous, matches {', '.join(hits)}")
+        raise UsageError(f"--reference {reference}: no such method in the logs (methods: "
+                         f"{choices})")
+    raise UsageError(f"--reference {reference}: ambiguous, matches {', '.join(hits)} "
+                     "(give the method key)")
+
+
+DEFAULT_REFERENCE = "futureray"
+"""The forecaster whose method differences are taken against when --reference is not given."""
+
+
+def default_reference(summaries: list[MethodSummary]) -> str | None:
+    """The reference when none was asked for: the FutureRay method if the logs have one, else
+    the non-privileged method with the highest completion (the first in method order on ties
+    or when no completion is known). None when there is no other method to compare with.
+    """
+    fair = [s for s in summaries if not s.privileged]
+    if len(summaries) < 2 or not fair:
+        return None
+    candidates = [s for s in fair if s.method.rsplit("-", 1)[-1] == DEFAULT_REFERENCE] or fair
+    known = [s for s in candidates if math.isfinite(s.means[ALL]["completion"])]
+    if not known:
+        return candidates[0].method
+    best = max(s.means[ALL]["completion"] for s in known)
+    return next(s.method for s in known if s.means[ALL]["completion"] == best)
 
 
 def differences(paired: PairedSet, *, reference: str, draws: int = DRAWS,

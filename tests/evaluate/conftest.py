@@ -35,23 +35,26 @@ def write_log(directory: Path, *, scene_id: str, forecaster: str | None = "persi
               controller: str = "planner", stratum: str = "static",
               outcome: dict[str, Any] | None = None, odom: tuple[np.ndarray, np.ndarray],
               ranges: np.ndarray | None = None, ranges_gt: np.ndarray | None = None,
-              scene_json: str | None = None, name: str | None = None) -> Path:
-    """Write one log: /odom at 50 Hz, optional /frtools/ranges(_gt) at 20 Hz from t = 0."""
+              scene_json: str | None = None, name: str | None = None, t0_ns: int = 0,
+              extra_meta: dict[str, Any] | None = None) -> Path:
+    """Write one log: /odom at 50 Hz, optional /frtools/ranges(_gt) at 20 Hz from log time
+    t0_ns (0, or a bag's epoch time as robot logs may carry); extra_meta adds to frtools.run."""
     path = directory / (name or topics.log_name(scene_id, controller, forecaster))
     run_meta = {"cohort": "test", "scene_id": scene_id, "stratum": stratum, "seed": 0,
-                "robot": "base", "controller": controller, "forecaster": forecaster or ""}
+                "robot": "base", "controller": controller, "forecaster": forecaster or "",
+                **(extra_meta or {})}
     with LogWriter(path, run_meta=run_meta, scene_json=scene_json) as log:
         t_s, state = odom
         events: list[tuple[int, str, Any]] = []
         for ti, s in zip(t_s, state, strict=True):
-            t_ns = int(round(ti * 1e9))
+            t_ns = t0_ns + int(round(ti * 1e9))
             events.append((t_ns, topics.ODOM, messages.odometry(
                 t_ns, x=s[0], y=s[1], yaw=s[2], vx=s[3], vy=s[4], wz=s[5])))
         for topic, field in ((topics.RANGES, ranges), (topics.RANGES_GT, ranges_gt)):
             if field is None:
                 continue
             for i, row in enumerate(field):
-                t_ns = i * C.DT_NS
+                t_ns = t0_ns + i * C.DT_NS
                 events.append((t_ns, topic, messages.laser_scan(row, t_ns)))
         for t_ns, topic, msg in sorted(events, key=lambda e: (e[0], e[1])):
             log.write(topic, msg, t_ns)

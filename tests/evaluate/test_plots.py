@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import warnings
 from pathlib import Path
 from typing import Any
 
@@ -60,6 +61,19 @@ def test_pareto_frontier_maximises_both_axes(tmp_path: Path) -> None:
     assert data["frontier"] == ["A"]
 
 
+def test_completion_speed_with_no_known_completion_warns_nothing(tmp_path: Path) -> None:
+    """Robot logs have no completion flag: every completion is NaN, and numpy stays quiet."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        data = plots.plot_completion_speed(
+            tmp_path / "p.png", methods=["teleop", "planner-kalman"], labels=["T", "K"],
+            completion_pct=[float("nan")] * 2, path_speed_mps=[0.4, 0.6],
+            privileged=[False, False])
+    _png(tmp_path / "p.png")
+    assert data["frontier"] == []
+    assert data["points"][1][:2] == ("K", 0.6)
+
+
 def test_trajectories_over_obstacle_paths(tmp_path: Path, logs: Any) -> None:
     scene = logs.crossing_scene()
     xy = np.stack([np.linspace(0, 4, 20), np.zeros(20)], axis=1)
@@ -69,11 +83,16 @@ def test_trajectories_over_obstacle_paths(tmp_path: Path, logs: Any) -> None:
                                          "clearance_m": 0.2},
                       "planner-persistence": {"xy": xy[:10], "t_end": 2.0,
                                               "outcome": "collided", "clearance_m": -0.1}}}
+    labels = {"planner-kalman": "Kalman rollout", "planner-persistence": "Reactive persistence"}
     data = plots.plot_trajectories(tmp_path / "t.png", scenes=[panel],
                                    methods=["planner-persistence", "planner-kalman"],
-                                   labels={"planner-kalman": "Kalman rollout"})
+                                   labels=labels)
     _png(tmp_path / "t.png")
     got = data["scenes"][scene.scene_id]
+    # Full method names in the legend and in the outcome lines, padded to line up.
+    assert data["legend"] == ["Reactive persistence", "Kalman rollout"]
+    assert got["notes"] == ["Reactive persistence collided   2.0 s  d=-0.10 m",
+                            "Kalman rollout       completed  4.0 s  d=+0.20 m"]
     np.testing.assert_array_equal(got["runs"]["planner-kalman"], xy)
     paths = got["obstacle_paths"]
     assert paths.shape == (2, 8, 2)  # two obstacles, eight exposures over [0, 4] s

@@ -44,8 +44,9 @@ def _bench(root: Path, logs: Any) -> Path:
 
 
 def _config(bench: Path, out: Path, **kw: Any) -> ReplayEvalConfig:
+    kw = {"reference": "kalman", **kw}
     return ReplayEvalConfig(inputs=(bench,), out=out, forecasters=("persistence", "oracle"),
-                            reference="kalman", bootstrap=2000, seed=5, **kw)
+                            bootstrap=2000, seed=5, **kw)
 
 
 def test_report_numbers_pairing_and_left_out_logs(tmp_path: Path, logs: Any) -> None:
@@ -79,7 +80,8 @@ def test_report_numbers_pairing_and_left_out_logs(tmp_path: Path, logs: Any) -> 
     assert set(doc["planner_replay"]["forecasters"]) == {"persistence", "oracle"}
     report = (out / "report.md").read_text()
     assert "Unpaired scenes" in report and "b-9" in report
-    assert "Oracle (privileged)" in report and "\u2020 privileged" in report
+    assert "Oracle (privileged)" in report  # in the forecast replay
+    assert "\u2020 privileged" not in report  # no privileged method in the closed-loop tables
     assert "| Reactive persistence | 33.3 | 66.7 |" in report
     assert "### Table II layout" in report and "S_HD" in report
     for name in ("episodes.csv", "methods.csv", "differences.csv", "forecast_replay.csv",
@@ -120,6 +122,41 @@ def test_cli_prints_the_headline_table(tmp_path: Path, logs: Any,
     assert "1 logs left out" in captured.err
     assert "unpaired: planner-kalman ran 1 scenes another method did not (b-9)" in captured.err
     assert (tmp_path / "r" / "report.md").exists()
+
+
+def test_privileged_footnote_only_with_a_privileged_method(tmp_path: Path, logs: Any) -> None:
+    bench = _bench(tmp_path, logs)
+    for scene_id in ("b-0", "b-1", "b-2"):
+        logs.write(bench, scene_id=scene_id, forecaster="oracle",
+                   odom=logs.odom(duration_s=DURATION_S, vx=1.0),
+                   outcome=logs.outcome(completed=True, t_end=DURATION_S))
+    result = run_replay_eval(_config(bench, tmp_path / "r", forecast_replay=False,
+                                     figures=False))
+    assert [s.privileged for s in result.summaries].count(True) == 1
+    report = (tmp_path / "r" / "report.md").read_text()
+    assert "| Oracle (privileged) \u2020 |" in report
+    assert report.count("\u2020 privileged: the oracle") == 1
+
+
+def test_default_reference_is_futureray_else_the_best_completion(tmp_path: Path,
+                                                                 logs: Any) -> None:
+    bench = _bench(tmp_path, logs)
+    result = run_replay_eval(_config(bench, tmp_path / "r", reference=None,
+                                     forecast_replay=False, figures=False))
+    assert result.reference == "planner-kalman"  # 66.7 % completion against 33.3 %
+    assert not [n for n in result.notes if "reference" in n]
+    for scene_id in ("b-0", "b-1", "b-2"):
+        logs.write(bench, scene_id=scene_id, forecaster="futureray",
+                   odom=logs.odom(duration_s=DURATION_S, vx=1.0),
+                   outcome=logs.outcome(timed_out=True, t_end=DURATION_S))
+    result = run_replay_eval(_config(bench, tmp_path / "r", reference=None,
+                                     forecast_replay=False, figures=False))
+    assert result.reference == "planner-futureray"  # the paper's reference, whatever it scored
+    assert {d.method for d in result.diffs} == {"planner-persistence", "planner-kalman"}
+    # '' asks for no differences at all.
+    result = run_replay_eval(_config(bench, tmp_path / "r", reference="",
+                                     forecast_replay=False, figures=False))
+    assert result.reference is None and result.diffs == []
 
 
 def test_cli_bad_input_messages(tmp_path: Path, logs: Any,
