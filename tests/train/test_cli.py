@@ -27,6 +27,10 @@ def test_a_short_run_prints_figures_beside_the_papers(tiny_dataset: Path, tmp_pa
     assert (out / "best.onnx").is_file() and (out / "last.pt").is_file()
     assert "0.225 m" in printed and "92.9%" in printed and "98.8%" in printed
     assert "MAE, center minimum" in printed
+    # Captured (not a terminal): plain text, and the epoch's validation line keeps its "(best)".
+    assert "\x1b[" not in printed
+    (best,) = [line for line in printed.splitlines() if "(best)" in line]
+    assert best.lstrip().startswith("val loss") and "center-min" in best
     # persistence's figures, from summary.json, sit beside the model's
     baseline = json.loads((out / "summary.json").read_text())["persistence"]
     assert "persistence" in printed and f"{baseline['val/mae_all']:.3f} m" in printed
