@@ -246,9 +246,11 @@ def report_markdown(result: ReplayEvalResult, figures: dict[str, Any]) -> str:
                       "Per stratum:", "", stratum_differences_markdown(result.diffs, p.labels),
                       "", "Every interval is also in differences.csv and metrics.json.", ""]
         if "fig5a_completion_speed.png" in figures:
+            frontier = (", ".join(figures["fig5a_completion_speed.png"]["frontier"])
+                        or "none (no method has both a known completion and a speed)")
             lines += ["### Completion against mean path speed (Figure 5(a))", "",
                       "Dashed: observed Pareto frontier (both axes maximised; privileged methods "
-                      f"excluded): {', '.join(figures['fig5a_completion_speed.png']['frontier'])}.",
+                      f"excluded): {frontier}.",
                       "", "![completion vs path speed](fig5a_completion_speed.png)", ""]
         unpaired = {m: s for m, s in p.unpaired.items() if s}
         if unpaired:

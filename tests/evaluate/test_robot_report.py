@@ -82,6 +82,7 @@ def test_robot_logs_give_a_report_without_numpy_warnings(tmp_path: Path, logs: A
     assert doc["figures"]["fig3a_heatmap_0.png"]["t_s"] == pytest.approx(CLOSE_S)
     report = (out / "report.md").read_text()
     assert re.findall(r"at t = (-?[\d.]+) s", report) == ["2.00"]
+    assert "Pareto frontier (both axes maximised; privileged methods excluded): none (" in report
 
 
 def test_default_reference_is_silent_and_a_missing_one_is_a_usage_error(
