@@ -226,7 +226,9 @@ def report_markdown(result: ReplayEvalResult, figures: dict[str, Any]) -> str:
                   "S/C: completion/collision (%); d: mean minimum clearance (m, footprint "
                   "subtracted); vx: body-forward speed after 2 s (whole episode if shorter). "
                   "Bold: best among non-privileged methods, ties included.", "",
-                  table1_markdown(result.summaries), "", PRIVILEGED_NOTE, "",
+                  table1_markdown(result.summaries), "",
+                  *([PRIVILEGED_NOTE, ""] if any(s.privileged for s in result.summaries)
+                    else []),
                   "### All outcome columns", "",
                   table1_markdown(result.summaries, columns=METRICS), "",
                   "T/F: timeout/fall (%); path speed: distance over duration, failures "
@@ -244,9 +246,11 @@ def report_markdown(result: ReplayEvalResult, figures: dict[str, Any]) -> str:
                       "Per stratum:", "", stratum_differences_markdown(result.diffs, p.labels),
                       "", "Every interval is also in differences.csv and metrics.json.", ""]
         if "fig5a_completion_speed.png" in figures:
+            frontier = (", ".join(figures["fig5a_completion_speed.png"]["frontier"])
+                        or "none (no method has both a known completion and a speed)")
             lines += ["### Completion against mean path speed (Figure 5(a))", "",
                       "Dashed: observed Pareto frontier (both axes maximised; privileged methods "
-                      f"excluded): {', '.join(figures['fig5a_completion_speed.png']['frontier'])}.",
+                      f"excluded): {frontier}.",
                       "", "![completion vs path speed](fig5a_completion_speed.png)", ""]
         unpaired = {m: s for m, s in p.unpaired.items() if s}
         if unpaired:
