@@ -16,8 +16,8 @@ setup: $(STAMP)
 $(STAMP): pyproject.toml constraints.txt
 	@echo "setup: the virtual environment $(VENV) (created if missing)"
 	@test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
-	@echo "setup: upgrading pip"
-	@$(BIN)/python -m pip install --quiet --upgrade pip
+	@echo "setup: pip, the tested release (constraints.txt pins every package installed)"
+	@$(BIN)/python -m pip install --quiet -c constraints.txt --upgrade pip
 	@echo "setup: installing torch 2.13.0, the tested build (the largest download)"
 	@$(BIN)/python -m pip install --quiet -c constraints.txt torch==2.13.0
 	@echo "setup: installing frtools and its dependencies (editable, with test and ray extras)"
