@@ -423,6 +423,13 @@ def case_bag_no_return_reported_as_range_max(i: Inputs, tmp: Path) -> tuple[list
     return _from_bag(bag, tmp / "runs"), Recorded(check)
 
 
+@case("replay-eval")
+def case_reference_not_in_the_logs(i: Inputs, tmp: Path) -> tuple[list[Any], Outcome]:
+    assert main(_from_bag(write_scan_bag(tmp / "bag"), tmp / "runs")) == 0
+    return (["replay-eval", tmp / "runs", "--out", tmp / "r", "--reference", "futureray"],
+            Error(("--reference futureray", "teleop"), code=2))
+
+
 @pytest.mark.parametrize("name", sorted(CASES))
 def test_bad_input(name: str, inputs: Inputs, tmp_path: Path,
                    capsys: pytest.CaptureFixture[str]) -> None:
