@@ -43,6 +43,9 @@ def train_command(
 
     if model not in MODELS:
         raise UsageError(f"--model {model!r}: must be one of {', '.join(MODELS)}")
+    existing = next((p for p in (out, *out.parents) if p.exists()), out)
+    if existing.exists() and not existing.is_dir():
+        raise UsageError(f"--out {out}: {existing} is a file, not a folder")
     cfg = build_config(dataset=dataset, out=out, model=model, toml_path=config, overrides={
         "epochs": epochs, "patience": patience, "batch_size": batch_size, "lr": lr,
         "device": device, "seed": seed, "resume": resume or None})

@@ -25,6 +25,7 @@ from frtools.dataset.manifest import (MANIFEST_NAME, LabelCounts, LogRecord, Man
 from frtools.dataset.samples import (PerceptionFrames, Samples, draw, extract_perception,
                                      extract_samples, odom_stream, scan_stream)
 from frtools.dataset.schema import PERCEPTION, SAMPLES
+from frtools.dataset.splits import check_filled, check_shared_logs
 from frtools.errors import DatasetError, LogError, UsageError
 from frtools.executor import ExecutorSpec, run_tasks
 from frtools.logs import topics
@@ -83,6 +84,9 @@ class BuildOptions:
         for name, folder in (("--train", self.train), ("--val", self.val)):
             if folder is not None and not folder.is_dir():
                 raise UsageError(f"{name} {folder}: not a folder")
+        existing = next((p for p in (self.out, *self.out.parents) if p.exists()), self.out)
+        if existing.exists() and not existing.is_dir():
+            raise UsageError(f"--out {self.out}: {existing} is a file, not a folder")
 
     @property
     def executor_spec(self) -> ExecutorSpec:
@@ -290,6 +294,7 @@ def _plan(options: BuildOptions) -> tuple[Path, list[LogTask], list[SkippedLog]]
         skipped += [SkippedLog(path=_relative(p, root), split=split,
                                reason="superseded by the complete log of the same name")
                     for p in superseded]
+    check_shared_logs(options, found)
     if options.val_fraction is not None:
         scenes: dict[str, str] = {}
         scene_of: dict[Path, str] = {}
@@ -411,6 +416,7 @@ def _write_all(options: BuildOptions, tmp: Path, root: Path, tasks: list[LogTask
         summary.strata = dict(sorted(summary.strata.items()))
     manifest.skipped_anchors = dict(sorted(manifest.skipped_anchors.items()))
     manifest.skipped_perception = dict(sorted(manifest.skipped_perception.items()))
+    check_filled(options, manifest, tasks)
 
 
 def _temp_dir(out: Path) -> Path:

@@ -11,12 +11,11 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import pyarrow.parquet as pq
 
 from frtools import constants as C
-from frtools.dataset.io import load_manifest
+from frtools.dataset.io import iter_part_batches, load_manifest
 from frtools.dataset.manifest import Manifest
-from frtools.errors import DatasetError
+from frtools.dataset.schema import SAMPLES
 
 
 @dataclass
@@ -75,7 +74,8 @@ class DatasetSummary:
 
 
 def inspect_dataset(path: Path | str) -> DatasetSummary:
-    """Summarise a dataset folder (DatasetError naming the file if it is not one)."""
+    """Summarise a dataset folder (DatasetError naming the file, and the field or column, if it
+    is not one or a part of it is damaged)."""
     root = Path(path)
     manifest = load_manifest(root)
     stats: dict[str, SplitStats] = {}
@@ -83,11 +83,9 @@ def inspect_dataset(path: Path | str) -> DatasetSummary:
     for name, split in manifest.splits.items():
         s = SplitStats()
         for part in split.parts:
-            file = root / part
-            if not file.is_file():
-                raise DatasetError(f"{file}: missing part of the dataset")
-            reader = pq.ParquetFile(file)
-            for batch in reader.iter_batches(columns=["history", "future", "context"]):
+            # Every column is read (one row group at a time), so that a damaged page in any
+            # of them is reported, not only in the three the statistics use.
+            for batch in iter_part_batches(root / part, schema=SAMPLES):
                 n = batch.num_rows
                 hist = batch.column("history").flatten().to_numpy().reshape(n, C.HISTORY, C.J)
                 fut = batch.column("future").flatten().to_numpy().reshape(n, C.K * C.J)

@@ -11,8 +11,9 @@ Reading returns one-chunk Arrow tables, so that `frtools.dataset.schema.as_numpy
 from __future__ import annotations
 
 import json
+from collections.abc import Iterator
 from concurrent.futures import Future, ThreadPoolExecutor
-from pathlib import Path
+from pathlib import Path, PurePosixPath
 from types import TracebackType
 from typing import TYPE_CHECKING, Any
 
@@ -183,25 +184,67 @@ def _encode(writer: pq.ParquetWriter, group: pa.Table, row_group_rows: int, fini
 
 # --- Reading -------------------------------------------------------------------------------------
 def read_manifest(dataset_dir: Path | str) -> dict[str, Any]:
-    """dataset.json as a dict; DatasetError naming the file if it is missing, unreadable or of
-    another schema version."""
-    path = Path(dataset_dir) / MANIFEST_NAME
+    """dataset.json as a dict, checked as far as the table readers use it: DatasetError naming
+    the file and the field if it is missing, unreadable, of another schema version, or its
+    `splits` do not list each split's parts (the full check is `load_manifest`)."""
+    root = Path(dataset_dir)
+    if not root.is_dir():
+        what = "no such folder" if not root.exists() else "not a folder"
+        raise DatasetError(f"{root}: {what}; a dataset is a folder holding {MANIFEST_NAME} "
+                           "(`frtools build-dataset` writes one)")
+    path = root / MANIFEST_NAME
     try:
         data = json.loads(path.read_text())
     except FileNotFoundError:
         raise DatasetError(f"{path}: missing; not a finished dataset") from None
-    except (OSError, json.JSONDecodeError) as err:
-        raise DatasetError(f"{path}: unreadable manifest ({err})") from err
-    version = data.get("schema_version") if isinstance(data, dict) else None
-    if version != C.SCHEMA_VERSION:
+    except (OSError, UnicodeDecodeError) as err:
+        raise DatasetError(f"{path}: unreadable manifest ({_cause(err)})") from err
+    except json.JSONDecodeError as err:
+        raise DatasetError(f"{path}: not valid JSON ({err})") from err
+    if not isinstance(data, dict):
+        raise DatasetError(f"{path}: not a manifest (a JSON {type(data).__name__}, "
+                           "expected an object)")
+    if "schema_version" not in data:
+        raise DatasetError(f"{path}: field 'schema_version' missing")
+    version = data["schema_version"]
+    if isinstance(version, bool) or version != C.SCHEMA_VERSION:
         raise DatasetError(f"{path}: schema_version {version!r}, this frtools reads "
                            f"{C.SCHEMA_VERSION}")
-    return data  # type: ignore[no-any-return]
+    check_split_entries(data, where=path)
+    return data
+
+
+def check_split_entries(data: dict[str, Any], *, where: Path) -> None:
+    """DatasetError naming `where` and the field unless data['splits'] maps each split to an
+    object whose `parts` and `perception_parts` are lists of paths inside the dataset."""
+    splits = data.get("splits")
+    if not isinstance(splits, dict):
+        problem = "missing" if splits is None else f"is a {type(splits).__name__}, expected " \
+                                                    "an object"
+        raise DatasetError(f"{where}: field 'splits' {problem}")
+    for split in SPLITS:
+        entry = splits.get(split)
+        if not isinstance(entry, dict):
+            problem = "missing" if entry is None else "is not an object"
+            raise DatasetError(f"{where}: field 'splits.{split}' {problem}")
+        for key in ("parts", "perception_parts"):
+            parts = entry.get(key)
+            name = f"splits.{split}.{key}"
+            if not isinstance(parts, list):
+                problem = "missing" if parts is None else "is not a list"
+                raise DatasetError(f"{where}: field '{name}' {problem}")
+            for i, part in enumerate(parts):
+                inside = isinstance(part, str) and part and not PurePosixPath(part).is_absolute() \
+                    and ".." not in PurePosixPath(part).parts
+                if not inside:
+                    raise DatasetError(f"{where}: field '{name}[{i}]' = {part!r} is not a "
+                                       "relative path inside the dataset folder")
 
 
 def load_manifest(dataset_dir: Path | str) -> Manifest:
-    """dataset.json as the typed Manifest."""
-    return Manifest.from_dict(read_manifest(dataset_dir))
+    """dataset.json as the typed Manifest (DatasetError naming the file and the field)."""
+    data = read_manifest(dataset_dir)
+    return Manifest.from_dict(data, where=str(Path(dataset_dir) / MANIFEST_NAME))
 
 
 def _split_entry(manifest: dict[str, Any], split: str, where: Path) -> dict[str, Any]:
@@ -226,12 +269,92 @@ def read_perception(dataset_dir: Path | str, split: str, *,
     return read_parts(root, entry["perception_parts"], schema=PERCEPTION, columns=columns)
 
 
+def _cause(err: BaseException) -> str:
+    """An exception as one line (Arrow's and Thrift's messages can span several)."""
+    text = " ".join(str(err).split())
+    return f"{type(err).__name__}: {text}" if text else type(err).__name__
+
+
+def open_part(path: Path, *, schema: pa.Schema) -> pq.ParquetFile:
+    """A Parquet part of a dataset, opened and its schema checked against the contract `schema`;
+    DatasetError naming the file and the cause if it is missing, empty, damaged or of another
+    layout. Close it after use (it is a context manager)."""
+    if not path.is_file():
+        raise DatasetError(f"{path}: missing part of the dataset")
+    if path.stat().st_size == 0:
+        raise DatasetError(f"{path}: empty file (0 bytes), not a Parquet part; rebuild the "
+                           "dataset")
+    try:
+        part = pq.ParquetFile(path)
+        found = part.schema_arrow
+    except (OSError, pa.ArrowException) as err:
+        raise DatasetError(f"{path}: damaged Parquet part ({_cause(err)}); rebuild the "
+                           "dataset") from err
+    try:
+        check_part_schema(path, found, schema)
+    except DatasetError:
+        part.close()
+        raise
+    return part
+
+
+def check_part_schema(path: Path, found: pa.Schema, schema: pa.Schema) -> None:
+    """DatasetError naming the file and the column unless `found` holds every column of the
+    contract `schema` with its type (fixed-size lists of its size) and its schema version."""
+    version = (found.metadata or {}).get(b"frtools.schema_version")
+    if version != str(C.SCHEMA_VERSION).encode():
+        shown = "missing" if version is None else version.decode(errors="replace")
+        raise DatasetError(f"{path}: table schema_version {shown}, this frtools reads "
+                           f"{C.SCHEMA_VERSION}")
+    table = (schema.metadata or {}).get(b"frtools.table", b"frtools").decode()
+    for want in schema:
+        if want.name not in found.names:
+            raise DatasetError(f"{path}: column '{want.name}' missing (not a {table} table)")
+        got = found.field(want.name).type
+        if pa.types.is_fixed_size_list(want.type) and pa.types.is_fixed_size_list(got) \
+                and got.value_type.equals(want.type.value_type):
+            if got.list_size != want.type.list_size:
+                raise DatasetError(f"{path}: column '{want.name}' holds lists of "
+                                   f"{got.list_size} values, expected {want.type.list_size}")
+        elif not got.equals(want.type):
+            raise DatasetError(f"{path}: column '{want.name}' has type {got}, expected "
+                               f"{want.type}")
+
+
+def _check_nulls(path: Path, data: pa.Table | pa.RecordBatch) -> None:
+    """DatasetError naming the file and column if a column holds nulls (the contract's columns
+    are never null; a null list would shift every row after it)."""
+    for name, column in zip(data.column_names, data.columns, strict=True):
+        if column.null_count:
+            raise DatasetError(f"{path}: column '{name}' holds {column.null_count} null "
+                               "value(s)")
+
+
+def iter_part_batches(path: Path, *, schema: pa.Schema,
+                      columns: list[str] | None = None) -> Iterator[pa.RecordBatch]:
+    """The row groups of one part as record batches of `columns` (default: all of `schema`),
+    checked like `read_parts`; DatasetError naming the file if it is damaged."""
+    with open_part(path, schema=schema) as part:
+        batches = part.iter_batches(columns=list(schema.names) if columns is None else columns)
+        while True:
+            try:
+                batch = next(batches)
+            except StopIteration:
+                return
+            except (OSError, pa.ArrowException) as err:
+                raise DatasetError(f"{path}: damaged Parquet part ({_cause(err)}); rebuild "
+                                   "the dataset") from err
+            _check_nulls(path, batch)
+            yield batch
+
+
 def read_parts(root: Path, parts: list[str], *, schema: pa.Schema,
                columns: list[str] | None = None) -> pa.Table:
     """Concatenate Parquet parts into a table whose columns are single chunks.
 
     Fixed-size-list columns are copied part by part into one preallocated buffer, so peak memory
-    is the table plus one part, and numpy views of the result need no further copy.
+    is the table plus one part, and numpy views of the result need no further copy. Every part
+    is checked against `schema` first (DatasetError naming the file and the column).
     """
     names = list(schema.names) if columns is None else list(columns)
     unknown = [n for n in names if n not in schema.names]
@@ -239,27 +362,26 @@ def read_parts(root: Path, parts: list[str], *, schema: pa.Schema,
         raise DatasetError(f"{root}: unknown column(s) {', '.join(unknown)}")
     fields = [schema.field(n) for n in names]
     files = [root / p for p in parts]
-    total = 0
+    rows: list[int] = []
     for path in files:
-        if not path.is_file():
-            raise DatasetError(f"{path}: missing part of the dataset")
-        meta = pq.read_metadata(path)
-        version = (meta.schema.to_arrow_schema().metadata or {}).get(b"frtools.schema_version")
-        if version != str(C.SCHEMA_VERSION).encode():
-            raise DatasetError(f"{path}: schema_version {version!r}, this frtools reads "
-                               f"{C.SCHEMA_VERSION}")
-        total += meta.num_rows
+        with open_part(path, schema=schema) as part:
+            rows.append(part.metadata.num_rows)
+    total = sum(rows)
     buffers: dict[str, np.ndarray[Any, Any]] = {
         f.name: np.empty(total * f.type.list_size, dtype=np.float32)
         for f in fields if pa.types.is_fixed_size_list(f.type)}
     others: dict[str, list[pa.Array]] = {f.name: [] for f in fields if f.name not in buffers}
     row = 0
-    for path in files:
+    for path, expected in zip(files, rows, strict=True):
         try:
             part = pq.read_table(path, columns=names)
         except (OSError, pa.ArrowException) as err:
-            raise DatasetError(f"{path}: unreadable part ({err})") from err
+            raise DatasetError(f"{path}: damaged Parquet part ({_cause(err)}); rebuild the "
+                               "dataset") from err
         n = part.num_rows
+        if n != expected:
+            raise DatasetError(f"{path}: {n} rows read, its footer says {expected}")
+        _check_nulls(path, part)
         for name, buf in buffers.items():
             at = row * schema.field(name).type.list_size
             for chunk in part.column(name).chunks:

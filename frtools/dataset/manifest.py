@@ -8,11 +8,13 @@ was skipped and why. It holds no wall-clock time, so the same build writes the s
 from __future__ import annotations
 
 import json
-from dataclasses import asdict, dataclass, field
-from typing import Any
+from dataclasses import asdict, dataclass, field, fields, is_dataclass
+from types import UnionType
+from typing import Any, Union, get_args, get_origin, get_type_hints
 
 from frtools import __version__
 from frtools import constants as C
+from frtools.errors import DatasetError
 
 MANIFEST_NAME = "dataset.json"
 SPLITS = ("train", "val")
@@ -128,24 +130,64 @@ class Manifest:
         return json.dumps(asdict(self), indent=2, sort_keys=True) + "\n"
 
     @classmethod
-    def from_dict(cls, data: dict[str, Any]) -> Manifest:
-        """Rebuild the typed manifest from its JSON form."""
-        def counts(d: dict[str, Any]) -> LabelCounts:
-            return LabelCounts(**d)
+    def from_dict(cls, data: dict[str, Any], *, where: str = MANIFEST_NAME) -> Manifest:
+        """Rebuild the typed manifest from its JSON form; DatasetError naming `where` and the
+        field (e.g. 'splits.train.labels.samples') that is missing or of the wrong type."""
+        return _decode(data, cls, field_name="", where=where)  # type: ignore[no-any-return]
 
-        def split(d: dict[str, Any]) -> SplitSummary:
-            return SplitSummary(**{**d, "labels": counts(d["labels"]),
-                                   "strata": {k: counts(v) for k, v in d["strata"].items()}})
 
-        def log(d: dict[str, Any]) -> LogRecord:
-            perception = d.get("perception")
-            return LogRecord(**{**d, "samples": TableCounts(**d["samples"]),
-                                "perception": None if perception is None
-                                else TableCounts(**perception)})
+def _decode(value: Any, kind: Any, *, field_name: str, where: str) -> Any:
+    """`value` (parsed JSON) as `kind`: a dataclass above, dict[str, X], list[X], X | None, or
+    a scalar. Every field is required except those that may be None; unknown keys are left."""
+    def bad(expected: str) -> DatasetError:
+        return DatasetError(f"{where}: field '{field_name}' is {type(value).__name__} "
+                            f"{value!r:.40}, expected {expected}")
 
-        return cls(**{**data, "splits": {k: split(v) for k, v in data["splits"].items()},
-                      "logs": [log(d) for d in data["logs"]],
-                      "skipped_logs": [SkippedLog(**d) for d in data["skipped_logs"]]})
+    def at(key: str | int) -> str:
+        if isinstance(key, int):
+            return f"{field_name}[{key}]"
+        return f"{field_name}.{key}" if field_name else key
+
+    if kind is Any:
+        return value
+    if is_dataclass(kind):
+        if not isinstance(value, dict):
+            raise bad("an object")
+        hints = get_type_hints(kind)
+        values: dict[str, Any] = {}
+        for f in fields(kind):
+            hint = hints[f.name]
+            if f.name not in value:
+                if type(None) in get_args(hint):
+                    values[f.name] = None
+                    continue
+                raise DatasetError(f"{where}: field '{at(f.name)}' missing")
+            values[f.name] = _decode(value[f.name], hint, field_name=at(f.name), where=where)
+        factory: Any = kind  # a dataclass type (is_dataclass narrows it to an instance)
+        return factory(**values)
+    origin, args = get_origin(kind), get_args(kind)
+    if origin is dict:
+        if not isinstance(value, dict):
+            raise bad("an object")
+        return {k: _decode(v, args[1], field_name=at(k), where=where) for k, v in value.items()}
+    if origin is list:
+        if not isinstance(value, list):
+            raise bad("a list")
+        return [_decode(v, args[0], field_name=at(i), where=where) for i, v in enumerate(value)]
+    if origin in (Union, UnionType):
+        if value is None and type(None) in args:
+            return None
+        (inner,) = (a for a in args if a is not type(None))
+        return _decode(value, inner, field_name=field_name, where=where)
+    if kind is float:
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            raise bad("a number")
+        return float(value)
+    if kind is int and (isinstance(value, bool) or not isinstance(value, int)):
+        raise bad("an integer")
+    if kind in (str, bool) and not isinstance(value, kind):
+        raise bad("a string" if kind is str else "true or false")
+    return value
 
 
 def new_manifest(*, options: dict[str, Any], runs_root: str) -> Manifest:

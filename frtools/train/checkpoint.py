@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import json
 import os
+import pickle
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -54,8 +55,7 @@ def read_tagged_checkpoint(path: Path, *, fmt: str, kind: str) -> dict[str, Any]
     try:
         data = torch.load(path, map_location="cpu", weights_only=True)
     except Exception as err:  # unpickling errors come in many types
-        raise ModelError(f"{path}: not a readable checkpoint ({type(err).__name__}: {err})") \
-            from err
+        raise ModelError(f"{path}: not a readable checkpoint ({_first_line(err)})") from err
     if not isinstance(data, dict) or data.get("format") != fmt:
         found = data.get("format") if isinstance(data, dict) else type(data).__name__
         raise ModelError(f"{path}: not an frtools {kind} checkpoint (format {found!r})")
@@ -64,6 +64,17 @@ def read_tagged_checkpoint(path: Path, *, fmt: str, kind: str) -> dict[str, Any]
         raise ModelError(f"{path}: checkpoint schema_version {version!r}, this frtools reads "
                          f"{C.SCHEMA_VERSION}; retrain with this version")
     return data
+
+
+def _first_line(err: BaseException) -> str:
+    """Why torch.load failed, on one line: torch's unpickling errors run to a dozen lines of
+    advice about weights_only that does not apply to a file that is not a checkpoint at all."""
+    if isinstance(err, pickle.UnpicklingError):
+        return f"{type(err).__name__}: not a torch.save file, or a damaged one"
+    if isinstance(err, EOFError):
+        return "EOFError: empty or cut-short file"
+    lines = str(err).strip().splitlines()
+    return f"{type(err).__name__}: {lines[0]}" if lines else type(err).__name__
 
 
 def model_from_checkpoint(data: dict[str, Any], *, where: str) -> FutureRayPredictor:

@@ -77,12 +77,9 @@ def read_manifest(dataset_dir: Path) -> dict[str, Any]:
 
 
 def read_split(dataset_dir: Path, split: str) -> pa.Table:
-    """One split's SAMPLES table, its columns checked against the SAMPLES schema."""
-    try:
-        table = dataset_io.read_split(Path(dataset_dir), split)
-    except KeyError as err:  # a manifest without the split's entry
-        raise DatasetError(f"{Path(dataset_dir) / MANIFEST}: no entry {err} for split "
-                           f"'{split}'") from err
+    """One split's SAMPLES table; each part is checked against the SAMPLES schema as it is read
+    (DatasetError naming the part file and the column), the whole table once more here."""
+    table = dataset_io.read_split(Path(dataset_dir), split)
     _check_schema(table.schema, f"{dataset_dir}/{split}")
     return table
 
@@ -108,7 +105,8 @@ def _check_schema(found: pa.Schema, where: str) -> None:
 def table_to_tensors(table: pa.Table, *, where: str) -> SampleTensors:
     """A SAMPLES table -> SampleTensors on the CPU (DatasetError on an empty table or NaNs)."""
     if table.num_rows == 0:
-        raise DatasetError(f"{where}: no samples")
+        raise DatasetError(f"{where}: no samples; rebuild the dataset with logs that fill this "
+                           "split (`frtools build-dataset`)")
     table = table.combine_chunks()
     arrays = {name: schema.as_numpy(table, name) for name in ("history", "context", "future")}
     for name, arr in arrays.items():
