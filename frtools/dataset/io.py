@@ -2,7 +2,8 @@
 
 Writing is deterministic: rows arrive in a fixed order, row groups have a fixed size (the last
 of a part excepted), compression is zstd at a fixed level, and nothing time-dependent goes into
-the file, so the same logs and options give byte-identical Parquet files.
+the file, so the same logs and options give byte-identical Parquet files. Every page carries a
+CRC32 that the readers verify, so a damaged part is an error, not silently different ranges.
 
 Reading returns one-chunk Arrow tables, so that `frtools.dataset.schema.as_numpy(table,
 "history")` is a zero-copy (N, 5, 90) float32 view.
@@ -134,6 +135,7 @@ class PartWriter:
                 write_statistics=["t_ns", *STRING_COLUMNS],
                 use_byte_stream_split=BYTE_STREAM_SPLIT.get(
                     (self.schema.metadata or {}).get(b"frtools.table", b"").decode(), False),
+                write_page_checksum=True,
             )
             self.parts.append(path.relative_to(self.relative_to).as_posix())
             self._part_rows = 0
@@ -188,10 +190,9 @@ def read_manifest(dataset_dir: Path | str) -> dict[str, Any]:
     the file and the field if it is missing, unreadable, of another schema version, or its
     `splits` do not list each split's parts (the full check is `load_manifest`)."""
     root = Path(dataset_dir)
-    if not root.is_dir():
-        what = "no such folder" if not root.exists() else "not a folder"
-        raise DatasetError(f"{root}: {what}; a dataset is a folder holding {MANIFEST_NAME} "
-                           "(`frtools build-dataset` writes one)")
+    if root.exists() and not root.is_dir():
+        raise DatasetError(f"{root}: a file, not a dataset folder (one holding "
+                           f"{MANIFEST_NAME}, as `frtools build-dataset` writes)")
     path = root / MANIFEST_NAME
     try:
         data = json.loads(path.read_text())
@@ -285,7 +286,7 @@ def open_part(path: Path, *, schema: pa.Schema) -> pq.ParquetFile:
         raise DatasetError(f"{path}: empty file (0 bytes), not a Parquet part; rebuild the "
                            "dataset")
     try:
-        part = pq.ParquetFile(path)
+        part = pq.ParquetFile(path, page_checksum_verification=True)
         found = part.schema_arrow
     except (OSError, pa.ArrowException) as err:
         raise DatasetError(f"{path}: damaged Parquet part ({_cause(err)}); rebuild the "
@@ -374,7 +375,7 @@ def read_parts(root: Path, parts: list[str], *, schema: pa.Schema,
     row = 0
     for path, expected in zip(files, rows, strict=True):
         try:
-            part = pq.read_table(path, columns=names)
+            part = pq.read_table(path, columns=names, page_checksum_verification=True)
         except (OSError, pa.ArrowException) as err:
             raise DatasetError(f"{path}: damaged Parquet part ({_cause(err)}); rebuild the "
                                "dataset") from err

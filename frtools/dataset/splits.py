@@ -36,13 +36,14 @@ def check_shared_logs(options: BuildOptions, found: list[tuple[str, Path]]) -> N
 
 def check_filled(options: BuildOptions, manifest: Manifest, tasks: list[LogTask]) -> None:
     """DatasetError naming the split, and what would fill it, when train (or a val that was
-    asked for with --val or --val-fraction) got no samples."""
+    asked for with --val or --val-fraction) got no rows: no samples, nor perception frames."""
     wanted = ["train"] + (["val"] if options.val is not None or options.val_fraction is not None
                           else [])
     for name in wanted:
-        if manifest.splits[name].labels.samples:
-            continue
-        head = f"{name} split is empty (0 samples)"
+        summary = manifest.splits[name]
+        if summary.labels.samples or summary.perception_frames:
+            continue  # a --perception build may fill a split with depth frames only
+        head = f"{name} split is empty (0 samples{', 0 perception frames' * options.perception})"
         rels = {task.rel for task in tasks if task.split == name}
         read = [r for r in manifest.logs if r.split == name]
         if read:
@@ -56,7 +57,7 @@ def check_filled(options: BuildOptions, manifest: Manifest, tasks: list[LogTask]
             raise DatasetError(
                 f"{head}: its {len(read)} log(s) gave no sample (anchors skipped: "
                 f"{top or 'none'}); a sample needs {need} consecutive clean frames "
-                f"({need * C.DT:g} s) of ranges and odometry: add more or longer logs (for "
+                f"({(need - 1) * C.DT:g} s) of ranges and odometry: add more or longer logs (for "
                 "imported bags, a longer --episode-s of `frtools record --from-bag`)")
         if options.val_fraction is not None and manifest.logs:
             scenes = {s: len({r.scene_id for r in manifest.logs if r.split == s})

@@ -104,7 +104,8 @@ def write_synthetic_dataset(out: Path, *, n_train: int, n_val: int, seed: int = 
     for split, columns in splits.items():
         (out / split).mkdir(parents=True, exist_ok=True)
         part = f"{split}/part-00000.parquet"
-        pq.write_table(samples_table(columns, scene_prefix=f"synthetic-{split}"), out / part)
+        pq.write_table(samples_table(columns, scene_prefix=f"synthetic-{split}"), out / part,
+                       write_page_checksum=True)  # as the dataset builder writes them
         entries[split] = {"samples": len(columns["history"]), "parts": [part],
                           "perception_parts": []}
     # The manifest fields that frtools.dataset.io's readers use; not a full build manifest.
