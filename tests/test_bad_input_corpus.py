@@ -343,6 +343,155 @@ def case_replay_eval_no_logs(i: Inputs, tmp: Path) -> tuple[list[Any], Outcome]:
     return ["replay-eval", tmp / "empty", "--out", tmp / "r"], Error(("empty",))
 
 
+# Datasets that are damaged or off the contract: one line naming the part file or the field.
+def _dataset_copy(i: Inputs, tmp: Path) -> Path:
+    return Path(shutil.copytree(i.dataset, tmp / "dataset"))
+
+
+def _manifest_edit(i: Inputs, tmp: Path, edit: Callable[[dict[str, Any]], None]) -> Path:
+    ds = _dataset_copy(i, tmp)
+    manifest = json.loads((ds / "dataset.json").read_text())
+    edit(manifest)
+    (ds / "dataset.json").write_text(json.dumps(manifest))
+    return ds
+
+
+def _part(ds: Path, split: str = "train") -> Path:
+    return sorted((ds / split).glob("part-*.parquet"))[0]
+
+
+@case("inspect")
+def case_inspect_part_not_parquet(i: Inputs, tmp: Path) -> tuple[list[Any], Outcome]:
+    ds = _dataset_copy(i, tmp)
+    part = _part(ds)
+    part.write_bytes(np.random.default_rng(0).bytes(part.stat().st_size))
+    return ["inspect", ds], Error((part.name, "damaged Parquet part"))
+
+
+@case("train")
+def case_train_part_cut_in_half(i: Inputs, tmp: Path) -> tuple[list[Any], Outcome]:
+    ds = _dataset_copy(i, tmp)
+    part = _part(ds)
+    part.write_bytes(part.read_bytes()[: part.stat().st_size // 2])
+    return ["train", ds, "--out", tmp / "m", "--epochs", "1"], Error((part.name, "damaged"))
+
+
+@case("train")
+def case_train_part_with_flipped_bytes(i: Inputs, tmp: Path) -> tuple[list[Any], Outcome]:
+    ds = _dataset_copy(i, tmp)
+    part = _part(ds, "val")
+    data = bytearray(part.read_bytes())
+    for k in range(8):   # inside the data pages, far from the footer
+        data[len(data) // 3 + k] ^= 0xFF
+    part.write_bytes(bytes(data))
+
+    return ["train", ds, "--out", tmp / "m", "--epochs", "1"], Error((part.name,))
+
+
+@case("inspect")
+def case_inspect_part_empty(i: Inputs, tmp: Path) -> tuple[list[Any], Outcome]:
+    ds = _dataset_copy(i, tmp)
+    _part(ds).write_bytes(b"")
+    return ["inspect", ds], Error((_part(ds).name, "0 bytes"))
+
+
+@case("inspect")
+def case_inspect_manifest_without_splits(i: Inputs, tmp: Path) -> tuple[list[Any], Outcome]:
+    ds = _manifest_edit(i, tmp, lambda m: m.pop("splits"))
+    return ["inspect", ds], Error(("dataset.json", "splits"))
+
+
+@case("train")
+def case_train_manifest_not_json(i: Inputs, tmp: Path) -> tuple[list[Any], Outcome]:
+    ds = _dataset_copy(i, tmp)
+    (ds / "dataset.json").write_text('{"schema_version": 1, "splits": ')
+    return ["train", ds, "--out", tmp / "m"], Error(("dataset.json", "not valid JSON"))
+
+
+@case("inspect")
+def case_inspect_manifest_other_schema_version(i: Inputs, tmp: Path) -> tuple[list[Any], Outcome]:
+    ds = _manifest_edit(i, tmp, lambda m: m.update(schema_version=7))
+    return ["inspect", ds], Error(("dataset.json", "schema_version"))
+
+
+@case("inspect")
+def case_inspect_part_path_outside(i: Inputs, tmp: Path) -> tuple[list[Any], Outcome]:
+    ds = _manifest_edit(i, tmp, lambda m: m["splits"]["train"].update(
+        parts=["../elsewhere.parquet"]))
+    return ["inspect", ds], Error(("dataset.json", "splits.train.parts[0]"))
+
+
+@case("train")
+def case_train_folder_without_manifest(i: Inputs, tmp: Path) -> tuple[list[Any], Outcome]:
+    (tmp / "folder").mkdir()
+    return ["train", tmp / "folder", "--out", tmp / "m"], Error(("dataset.json", "missing"))
+
+
+@case("train")
+def case_train_epochs_zero(i: Inputs, tmp: Path) -> tuple[list[Any], Outcome]:
+    return ["train", i.dataset, "--out", tmp / "m", "--epochs", "0"], Error(("epochs",), code=2)
+
+
+@case("train")
+def case_train_out_is_a_file(i: Inputs, tmp: Path) -> tuple[list[Any], Outcome]:
+    (tmp / "model.txt").write_text("keep me\n")
+    return ["train", i.dataset, "--out", tmp / "model.txt"], Error(("--out",), code=2)
+
+
+@case("build-dataset")
+def case_build_train_and_val_share_logs(i: Inputs, tmp: Path) -> tuple[list[Any], Outcome]:
+    return (["build-dataset", "--train", i.train_log.parent, "--val", i.train_log.parent,
+             "--out", tmp / "ds"], Error(("share 1 log", "scene-disjoint"), code=2))
+
+
+@case("build-dataset")
+def case_build_val_fraction_leaves_val_empty(i: Inputs, tmp: Path) -> tuple[list[Any], Outcome]:
+    return (["build-dataset", "--train", i.train_log.parent, "--val-fraction", "0.2",
+             "--out", tmp / "ds"], Error(("val split is empty", "--val-fraction")))
+
+
+@case("build-dataset")
+def case_build_val_fraction_above_one(i: Inputs, tmp: Path) -> tuple[list[Any], Outcome]:
+    return (["build-dataset", "--train", i.train_log.parent, "--val-fraction", "1.5",
+             "--out", tmp / "ds"], Error(("--val-fraction 1.5",), code=2))
+
+
+@case("build-dataset")
+def case_build_samples_per_log_zero(i: Inputs, tmp: Path) -> tuple[list[Any], Outcome]:
+    return (["build-dataset", "--train", i.train_log.parent, "--val", i.val_log.parent,
+             "--samples-per-log", "0", "--out", tmp / "ds"],
+            Error(("--samples-per-log 0",), code=2))
+
+
+@case("build-dataset")
+def case_build_train_is_a_file(i: Inputs, tmp: Path) -> tuple[list[Any], Outcome]:
+    return (["build-dataset", "--train", i.train_log, "--out", tmp / "ds"],
+            Error(("--train", "not a folder"), code=2))
+
+
+@case("build-dataset")
+def case_build_from_one_short_bag(i: Inputs, tmp: Path) -> tuple[list[Any], Outcome]:
+    # 0.6 s of robot data: fewer frames than one sample's history and horizon need.
+    assert main(_from_bag(write_scan_bag(tmp / "bag", duration_s=0.6), tmp / "runs")) == 0
+    return (["build-dataset", "--train", tmp / "runs", "--out", tmp / "ds"],
+            Error(("train split is empty",)))
+
+
+@case("replay-eval")
+def case_replay_model_not_a_checkpoint(i: Inputs, tmp: Path) -> tuple[list[Any], Outcome]:
+    (tmp / "best.pt").write_bytes(np.random.default_rng(1).bytes(500))
+    return (["replay-eval", i.bench_log.parent, "--out", tmp / "r", "--model", tmp / "best.pt"],
+            Error(("best.pt", "not a readable checkpoint")))
+
+
+@case("record")
+def case_record_model_not_a_checkpoint(i: Inputs, tmp: Path) -> tuple[list[Any], Outcome]:
+    (tmp / "best.pt").write_bytes(b"")
+    return (["record", "--cohort", "demo", "--split", "bench", "--robot", "base", "--scenes",
+             "0:1", "--controller", "planner", "--forecaster", "futureray", "--model",
+             tmp / "best.pt", "--out", tmp / "runs"], Error(("best.pt", "not a readable")))
+
+
 # Robot bags: named errors, and no mapped topic or reading lost without a word.
 @case("from-bag")
 def case_bag_missing(i: Inputs, tmp: Path) -> tuple[list[Any], Outcome]:
@@ -449,6 +598,8 @@ def test_bad_input(name: str, inputs: Inputs, tmp_path: Path,
         assert line.startswith("frtools: error: "), line
         for name_ in expected.names:
             assert str(name_) in line, (name_, line)
+        for out in ("m", "r", "ds"):   # a failed verb leaves no output that looks complete
+            assert not (tmp_path / out).exists(), out
     else:
         assert run.code == 0, text
         expected.check()

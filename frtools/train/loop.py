@@ -202,7 +202,6 @@ def train_predictor(config: TrainConfig, *, on_epoch_end: EpochHook | None = Non
     """
     config = config.validate()
     out = Path(config.out)
-    out.mkdir(parents=True, exist_ok=True)
     if console is None:
         console = make_console(quiet=not config.progress)
 
@@ -220,6 +219,7 @@ def train_predictor(config: TrainConfig, *, on_epoch_end: EpochHook | None = Non
     val = load_split(config.dataset, "val", device=device).with_target_minima(temperature)
     console.print(f"dataset {config.dataset}: {len(train)} train / {len(val)} val samples, "
                   f"manifest sha256 {dataset_sha[:12]}")
+    out.mkdir(parents=True, exist_ok=True)  # only once the data loaded: a bad dataset leaves none
     settings = LossSettings.from_config(config)
     baseline = evaluate(None, val, batch_size=config.eval_batch_size, settings=settings,
                         static_fp_rate=config.static_fp_rate)

@@ -312,7 +312,6 @@ def train_perception(config: Any, *, toml_path: Path | None = None) -> dict[str,
         config = from_train_config(config, toml_path=toml_path)
     config.validate()
     out = Path(config.out)
-    out.mkdir(parents=True, exist_ok=True)
 
     # --- Seeding and device -----------------------------------------------------------------
     if config.threads:
@@ -323,6 +322,7 @@ def train_perception(config: Any, *, toml_path: Path | None = None) -> dict[str,
     # --- Data (whole splits on the device) --------------------------------------------------
     train = read_perception_frames(config.dataset, "train")
     val = read_perception_frames(config.dataset, "val")
+    out.mkdir(parents=True, exist_ok=True)  # only once the data loaded: a bad dataset leaves none
 
     def on_device(array: np.ndarray) -> Tensor:
         with warnings.catch_warnings():
