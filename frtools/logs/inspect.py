@@ -1,7 +1,10 @@
 """`frtools inspect LOG`: what a log holds, and what in it breaks the log contract.
 
 Reads even a truncated file (a killed recorder's `.mcap.partial`): everything up to the last
-complete chunk is summarised and the truncation is reported as a problem.
+complete chunk is summarised and the truncation is reported as a problem. A damaged chunk (bad
+CRC, undecodable compressed data) is reported with its time range, and its messages are not
+counted. The rules that make a log unusable are frtools.logs.contract's, the same that
+build-dataset and replay-eval apply.
 """
 
 from __future__ import annotations
@@ -11,7 +14,8 @@ from pathlib import Path
 from typing import Any
 
 from frtools.logs import topics as T
-from frtools.logs.reader import read_log
+from frtools.logs.contract import CHECK_TOPICS, usability_problems
+from frtools.logs.reader import DamagedChunk, LogContents, read_log
 
 RATE_TOLERANCE = 0.2
 """A topic whose mean rate is off its nominal rate by more than this fraction is a problem."""
@@ -49,6 +53,10 @@ class LogSummary:
     attachments: list[str]
     problems: list[str] = field(default_factory=list)
     """Contract violations; empty for a good log."""
+    damaged: list[DamagedChunk] = field(default_factory=list)
+    """Chunks left out because their bytes are damaged."""
+    unusable: list[str] = field(default_factory=list)
+    """The problems for which build-dataset and replay-eval refuse the log."""
 
     @property
     def ok(self) -> bool:
@@ -58,7 +66,7 @@ class LogSummary:
 def inspect_log(path: Path | str) -> LogSummary:
     """Summarise a log and check it against the contract (LogError if it is not an MCAP file)."""
     path = Path(path)
-    log = read_log(path, topics_wanted=())
+    log = read_log(path, topics_wanted=CHECK_TOPICS)
     run_meta = log.run_meta() if T.META_RUN in log.metadata else None
     outcome = log.outcome()
     topics = [TopicSummary(topic=c.topic, typename=c.typename, count=c.count,
@@ -70,20 +78,22 @@ def inspect_log(path: Path | str) -> LogSummary:
     summary = LogSummary(path=path, size_bytes=path.stat().st_size, truncated=log.truncated,
                          truncation_reason=log.truncation_reason, duration_s=duration,
                          topics=topics, run_meta=run_meta, outcome=outcome,
-                         attachments=sorted(log.attachments))
-    summary.problems = contract_problems(summary, is_sim=T.SCENE_ATTACHMENT in log.attachments)
+                         attachments=sorted(log.attachments), damaged=list(log.damaged),
+                         unusable=usability_problems(log))
+    summary.problems = contract_problems(summary, log)
     return summary
 
 
-def contract_problems(summary: LogSummary, *, is_sim: bool) -> list[str]:
-    """Every way the log breaks DESIGN.md section 4, one line each."""
-    problems: list[str] = []
+def contract_problems(summary: LogSummary, log: LogContents) -> list[str]:
+    """Every way the log breaks the log contract, one line each: damage and truncation, then
+    what makes it unusable (`summary.unusable`), then rates, outcome and optional topics."""
+    problems = [chunk.describe() for chunk in summary.damaged]
     if summary.truncated:
         problems.append(f"truncated ({summary.truncation_reason}): readable up to "
                         f"{summary.duration_s:.2f} s")
+    problems += summary.unusable
     meta = summary.run_meta
-    if meta is None:
-        problems.append(f"no '{T.META_RUN}' metadata")
+    is_sim = T.SCENE_ATTACHMENT in log.attachments
     if summary.outcome is None:
         problems.append(f"no '{T.META_OUTCOME}' metadata (the run did not finish)")
     present = {t.topic: t for t in summary.topics}
@@ -96,11 +106,10 @@ def contract_problems(summary: LogSummary, *, is_sim: bool) -> list[str]:
         if spec.topic == T.CONTACT or (spec.topic in (T.DEPTH, T.CAMERA_INFO) and not depth_on):
             expected = False  # contacts are events; a run may be recorded without depth
         if info is None:
-            if expected:
-                problems.append(f"missing {'required ' if spec.required else ''}topic "
-                                f"{spec.topic} ({spec.typename})")
+            if expected and not spec.required:  # required topics: in summary.unusable
+                problems.append(f"missing topic {spec.topic} ({spec.typename})")
             continue
-        if info.typename != spec.typename:
+        if info.typename != spec.typename and not (spec.required or spec.topic in CHECK_TOPICS):
             problems.append(f"topic {spec.topic} has type {info.typename}, expected "
                             f"{spec.typename}")
         if spec.rate_hz is None or info.count < MIN_MESSAGES_FOR_RATE:
@@ -112,7 +121,7 @@ def contract_problems(summary: LogSummary, *, is_sim: bool) -> list[str]:
                             f"{'at least ' if spec.topic in AT_LEAST_RATE else ''}"
                             f"{spec.rate_hz:g} Hz")
     if is_sim and meta is not None:
-        for key in ("schema_version", "scene_id", "stratum", "seed", "robot", "controller"):
+        for key in ("seed", "robot", "controller"):  # the others: in summary.unusable
             if key not in meta:
                 problems.append(f"'{T.META_RUN}' has no field {key!r}")
     return problems
@@ -129,10 +138,13 @@ def _fmt(value: Any) -> str:
 def render_log_summary(summary: LogSummary) -> None:
     """Print a summary with rich: topics, metadata, outcome and contract problems."""
     from rich.console import Console
+    from rich.markup import escape
     from rich.table import Table
 
     console = Console()
     state = "[red]truncated[/]" if summary.truncated else "[green]complete[/]"
+    if summary.damaged:
+        state += f", [red]{len(summary.damaged)} damaged chunk(s)[/]"
     console.print(f"[bold]{summary.path}[/]  {summary.size_bytes / 1e6:.2f} MB, {state}, "
                   f"{summary.duration_s:.2f} s of messages")
     table = Table(title="topics", title_justify="left")
@@ -158,7 +170,12 @@ def render_log_summary(summary: LogSummary) -> None:
     if summary.problems:
         console.print(f"[bold red]contract problems ({len(summary.problems)}):[/]")
         for problem in summary.problems:
-            console.print(f"  [red]-[/] {problem}")
+            console.print(f"  [red]-[/] {escape(problem)}")
+        if summary.unusable:
+            console.print("[bold red]build-dataset and replay-eval refuse this log[/]")
+        elif summary.damaged:
+            console.print("[bold red]build-dataset leaves out the damaged time ranges; "
+                          "replay-eval refuses this log[/]")
     else:
         console.print("[bold green]contract: ok[/]")
 

@@ -2,7 +2,9 @@
 
 `read_log` maps the file and walks it record by record, so a log whose recorder was killed (no
 summary, a torn last chunk) is read up to its last complete chunk and reported as truncated
-instead of failing. The walk parses only what it needs (chunks, messages, channels, schemas,
+instead of failing. Every chunk is checked before its records are used: one whose compressed
+bytes do not decode, or whose decompressed records fail the chunk's CRC, is reported as damaged
+(`LogContents.damaged`, with its time range) and none of its messages are kept. The walk parses only what it needs (chunks, messages, channels, schemas,
 metadata, attachments) and skips message indexes, which makes it several times faster than
 mcap's StreamReader. Scans, odometry and images are decoded straight from the CDR bytes with
 numpy (one pass over all messages of a fixed layout); everything else goes through rosbags'
@@ -16,6 +18,7 @@ import json
 import mmap
 import os
 import struct
+import zlib
 from collections.abc import Iterable
 from concurrent.futures import ThreadPoolExecutor
 from io import BytesIO
@@ -56,6 +59,24 @@ class ChannelInfo:
         return (self.count - 1) / ((self.last_ns - self.first_ns) / 1e9)
 
 
+@dataclass(frozen=True)
+class DamagedChunk:
+    """A chunk whose bytes are not what was written (bit rot, a bad copy): left out whole."""
+
+    offset: int
+    """Byte offset of the chunk record in the file."""
+    start_ns: int
+    end_ns: int
+    """The chunk's message_start_time .. message_end_time (log time), from its header."""
+    reason: str
+
+    def describe(self) -> str:
+        """One line: where the chunk is, the log time it spans, and what is wrong with it."""
+        return (f"damaged chunk at byte {self.offset} ({self.start_ns / 1e9:.2f}.."
+                f"{self.end_ns / 1e9:.2f} s of log time): {self.reason}; its messages are "
+                "left out")
+
+
 @dataclass
 class LogContents:
     """A log read into memory: channels, metadata, attachments and the payloads asked for."""
@@ -71,6 +92,9 @@ class LogContents:
     """topic -> [(log_time_ns, cdr payload)] in file order, for the topics requested."""
     sha256: str = ""
     """Hex digest of the file's bytes as read (only with read_log(..., digest=True))."""
+    damaged: list[DamagedChunk] = field(default_factory=list)
+    """Chunks that fail their CRC or do not decompress, in file order; their messages are in
+    neither `messages` nor the channel counts."""
 
     @property
     def last_ns(self) -> int:
@@ -131,6 +155,9 @@ _RECORD_HEAD = struct.Struct("<BQ")
 _MESSAGE_HEAD = struct.Struct("<HIQ")
 _MESSAGE_HEAD_SIZE = 22  # channel u16, sequence u32, log_time u64, publish_time u64
 _CHUNK_HEAD = struct.Struct("<QQQII")  # start, end, uncompressed size, crc, compression length
+_FOOTER = struct.Struct("<QQI")  # summary_start, summary_offset_start, summary_crc
+Sink = dict[int, list[tuple[int, bytes]] | None]
+"""channel id -> the payload list its messages go to (None: not kept)."""
 
 
 def _decompress(compression: str, payload: bytes | memoryview, size: int) -> bytes:
@@ -147,14 +174,27 @@ def _decompress(compression: str, payload: bytes | memoryview, size: int) -> byt
     raise ValueError(f"unsupported chunk compression {compression!r}")
 
 
-def _walk(data: bytes | mmap.mmap, on_record: Any, sink: dict[int, list[tuple[int, bytes]] | None],
-          counts: dict[int, list[int]]) -> tuple[bool, str]:
+@dataclass
+class _WalkState:
+    """What the walk fills besides the sink: counts, damage, and messages of unknown channels."""
+
+    counts: dict[int, list[int]] = field(default_factory=dict)
+    """channel id -> [count, first log time, last log time]."""
+    damaged: list[DamagedChunk] = field(default_factory=list)
+    pending: dict[int, list[tuple[int, bytes]]] = field(default_factory=dict)
+    """Messages of channels not defined yet: their Channel record was in a damaged chunk. They
+    go to the sink when the summary's copy of the Channel record comes."""
+
+
+def _walk(data: bytes | mmap.mmap, on_record: Any, sink: Sink, state: _WalkState
+          ) -> tuple[bool, str]:
     """Walk the records of an MCAP file held in memory; returns (truncated, reason).
 
     Messages (inside chunks or not) are counted per channel and appended to their `sink` list;
     other records go to on_record(opcode, buffer, body_start, body_end). Message indexes and the
     summary's index records are skipped without parsing: the walk only needs the data section.
-    A record that runs past the end of the file ends the walk (the readable part ends there).
+    A record that runs past the end of the file ends the walk (the readable part ends there),
+    and so does a summary section that fails the footer's CRC (the data before it is whole).
     """
     pos, n = len(MCAP_MAGIC), len(data)
     try:
@@ -163,20 +203,50 @@ def _walk(data: bytes | mmap.mmap, on_record: Any, sink: dict[int, list[tuple[in
             end = pos + 9 + length
             if end > n:
                 return True, "the last record is cut off (file ends inside it)"
-            _walk_block(data, pos, end, on_record, sink, counts)
+            _walk_block(data, pos, end, on_record, sink, state)
             pos = end
-    except _Footer:
+    except _Footer as footer:
+        summary_start, _offsets, crc = _FOOTER.unpack_from(data, footer.body)
+        if crc and summary_start and summary_start <= footer.body and crc != zlib.crc32(
+                data[summary_start: footer.body + 16]):
+            return True, "the summary section fails its CRC check (damaged after the data)"
         return False, ""
     return True, "no footer"
 
 
-def _walk_block(buf: bytes | mmap.mmap, pos: int, stop: int, on_record: Any,
-                sink: dict[int, list[tuple[int, bytes]] | None],
-                counts: dict[int, list[int]]) -> None:
+def _open_chunk(buf: bytes | mmap.mmap, pos: int, body: int, end: int
+                ) -> tuple[bytes | None, DamagedChunk | None]:
+    """(decompressed records, None) of the chunk record at buf[pos:end], or (None, what is
+    wrong) if its compressed data does not decode or its records fail the chunk's CRC."""
+    start_ns, end_ns, size, crc, clen = _CHUNK_HEAD.unpack_from(buf, body)
+    try:
+        at = body + _CHUNK_HEAD.size
+        compression = bytes(buf[at: at + clen]).decode()
+        at += clen
+        rlen = struct.unpack_from("<Q", buf, at)[0]
+        if at + 8 + rlen > end:
+            raise ValueError(f"its records length {rlen} runs past the chunk")
+        with memoryview(buf) as view:
+            inner = _decompress(compression, view[at + 8: at + 8 + rlen], size)
+    except Exception as err:  # noqa: BLE001  any decoder's error means damaged bytes
+        return None, DamagedChunk(pos, start_ns, end_ns, "its compressed data does not decode "
+                                  f"({type(err).__name__}: {err})")
+    if len(inner) != size:
+        return None, DamagedChunk(pos, start_ns, end_ns, f"it decompresses to {len(inner)} "
+                                  f"bytes, its header says {size}")
+    if crc and zlib.crc32(inner) != crc:  # crc 0: the writer did not set one
+        return None, DamagedChunk(pos, start_ns, end_ns, "its records fail the chunk's CRC "
+                                  "check")
+    return inner, None
+
+
+def _walk_block(buf: bytes | mmap.mmap, pos: int, stop: int, on_record: Any, sink: Sink,
+                state: _WalkState) -> None:
     """The records in buf[pos:stop], descending into chunks. A plain function, not a closure:
     a recursive closure is a reference cycle that would keep the payloads alive until the
     cyclic garbage collector happens to run."""
     head, msg_head = _RECORD_HEAD.unpack_from, _MESSAGE_HEAD.unpack_from
+    counts = state.counts
     while pos < stop:
         op, length = head(buf, pos)
         body, end = pos + 9, pos + 9 + length
@@ -194,24 +264,30 @@ def _walk_block(buf: bytes | mmap.mmap, pos: int, stop: int, on_record: Any,
             target = sink.get(chan)
             if target is not None:
                 target.append((log_time, buf[body + _MESSAGE_HEAD_SIZE: end]))
+            elif chan not in sink:
+                state.pending.setdefault(chan, []).append(
+                    (log_time, buf[body + _MESSAGE_HEAD_SIZE: end]))
         elif op == _OP_CHUNK:
-            _start, _end, size, _crc, clen = _CHUNK_HEAD.unpack_from(buf, body)
-            at = body + _CHUNK_HEAD.size
-            compression = bytes(buf[at: at + clen]).decode()
-            at += clen
-            rlen = struct.unpack_from("<Q", buf, at)[0]
-            with memoryview(buf) as view:
-                inner = _decompress(compression, view[at + 8: at + 8 + rlen], size)
-            _walk_block(inner, 0, len(inner), on_record, sink, counts)
+            inner, damage = _open_chunk(buf, pos, body, end)
+            if inner is None:
+                assert damage is not None
+                state.damaged.append(damage)
+            else:
+                _walk_block(inner, 0, len(inner), on_record, sink, state)
         elif op == _OP_FOOTER:
-            raise _Footer
+            raise _Footer(body)
         else:
             on_record(op, buf, body, end)
         pos = end
 
 
 class _Footer(Exception):
-    """The footer record: the file is complete."""
+    """The footer record: the file is complete (if the summary's CRC agrees)."""
+
+    def __init__(self, body: int) -> None:
+        super().__init__(body)
+        self.body = body
+        """Offset of the footer's fields."""
 
 
 def read_log(path: Path | str, *, topics_wanted: Iterable[str] | None = (),
@@ -222,14 +298,14 @@ def read_log(path: Path | str, *, topics_wanted: Iterable[str] | None = (),
     go backwards); by default they are sorted by log time. `digest=True` also hashes the bytes
     read (sha256, in a thread alongside the parsing), so the file is read only once.
     Raises LogError naming the file if it is not an MCAP file at all; a torn end is not an error
-    (see `LogContents.truncated`).
+    (see `LogContents.truncated`), nor is a damaged chunk (see `LogContents.damaged`).
     """
     path = Path(path)
     keep_all = topics_wanted is None
     wanted = set() if topics_wanted is None else set(topics_wanted)
     schemas: dict[int, Schema] = {}
     chan_by_id: dict[int, Channel] = {}
-    counts: dict[int, list[int]] = {}
+    state = _WalkState()
     metadata: dict[str, dict[str, str]] = {}
     attachments: dict[str, bytes] = {}
     messages: dict[str, list[tuple[int, bytes]]] = {t: [] for t in wanted}
@@ -245,18 +321,25 @@ def read_log(path: Path | str, *, topics_wanted: Iterable[str] | None = (),
         raise LogError(f"{path}: cannot open ({err.strerror})") from err
     if data[: len(MCAP_MAGIC)] != MCAP_MAGIC:
         raise LogError(f"{path}: not an MCAP file")
-    sink: dict[int, list[tuple[int, bytes]] | None] = {}
-    """channel id -> the payload list its messages go to (None: not kept)."""
+    sink: Sink = {}
 
     def on_record(op: int, buf: bytes, body: int, end: int) -> None:
+        # The first definition of an id wins: the data section's copy comes from a chunk that
+        # passed its CRC; the summary's copy only fills in for one lost in a damaged chunk.
         if op == _OP_CHANNEL:
             ch = Channel.read(ReadDataStream(BytesIO(buf[body:end])))
+            if ch.id in chan_by_id:
+                return
             chan_by_id[ch.id] = ch
-            sink[ch.id] = (messages.setdefault(ch.topic, [])
-                           if keep_all or ch.topic in wanted else None)
+            target = (messages.setdefault(ch.topic, [])
+                      if keep_all or ch.topic in wanted else None)
+            sink[ch.id] = target
+            queued = state.pending.pop(ch.id, None)
+            if queued is not None and target is not None:
+                target.extend(queued)
         elif op == _OP_SCHEMA:
             schema = Schema.read(ReadDataStream(BytesIO(buf[body:end])))
-            schemas[schema.id] = schema
+            schemas.setdefault(schema.id, schema)
         elif op == _OP_METADATA:
             meta = Metadata.read(ReadDataStream(BytesIO(buf[body:end])))
             metadata[meta.name] = dict(meta.metadata)
@@ -269,7 +352,7 @@ def read_log(path: Path | str, *, topics_wanted: Iterable[str] | None = (),
         hasher = ThreadPoolExecutor(max_workers=1)
         hashed = hasher.submit(lambda: hashlib.sha256(data).hexdigest())
     try:
-        truncated, reason = _walk(data, on_record, sink, counts)
+        truncated, reason = _walk(data, on_record, sink, state)
     except Exception as err:  # noqa: BLE001  a torn record ends the readable part
         truncated, reason = True, f"{type(err).__name__} after the last complete record"
     finally:
@@ -281,7 +364,7 @@ def read_log(path: Path | str, *, topics_wanted: Iterable[str] | None = (),
     channels: dict[str, ChannelInfo] = {}
     for chan_id, ch in chan_by_id.items():
         schema = schemas.get(ch.schema_id)
-        n, first, last = counts.get(chan_id, [0, 0, 0])
+        n, first, last = state.counts.get(chan_id, [0, 0, 0])
         prev = channels.get(ch.topic)
         if prev is not None:  # the same topic on several channels: merge
             if n:
@@ -299,7 +382,7 @@ def read_log(path: Path | str, *, topics_wanted: Iterable[str] | None = (),
             msgs.sort(key=lambda m: m[0])
     return LogContents(path=path, channels=channels, metadata=metadata, attachments=attachments,
                        truncated=truncated, truncation_reason=reason, messages=messages,
-                       sha256=sha256)
+                       sha256=sha256, damaged=state.damaged)
 
 
 # --- CDR decoders --------------------------------------------------------------------------------
@@ -366,6 +449,28 @@ def _f_columns(rows: NDArray[np.uint8], offset: int, count: int, dtype: str) -> 
     """(N, count) values of `dtype` at a fixed byte offset of every row (a copy)."""
     size = np.dtype(dtype).itemsize
     return np.ascontiguousarray(rows[:, offset: offset + count * size]).view(dtype)
+
+
+def first_bad_scan(payloads: list[tuple[int, bytes]], *, bearings: int
+                   ) -> tuple[int, str] | None:
+    """(log time ns, what is wrong) of the first scan that does not decode or does not have
+    `bearings` rays, or None if every scan does. Scans of one layout are checked in one pass."""
+    rows = _stacked(payloads)
+    if rows is not None:
+        _stamp, pos = _header_end(payloads[0][1])
+        count_at = pos + 28
+        n = int(_U32.unpack_from(payloads[0][1], count_at)[0])
+        if n == bearings and count_at + 4 + 4 * n <= rows.shape[1] and (
+                rows[:, count_at: count_at + 4] == rows[0, count_at: count_at + 4]).all():
+            return None
+    for t_ns, data in payloads:
+        try:
+            rays = decode_scan(data).ranges.shape[0]
+        except (ValueError, struct.error) as err:
+            return t_ns, f"does not decode as a LaserScan ({err})"
+        if rays != bearings:
+            return t_ns, f"has {rays} rays, expected {bearings}"
+    return None
 
 
 def decode_scans(payloads: list[tuple[int, bytes]], *, bearings: int = C.J,

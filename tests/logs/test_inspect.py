@@ -56,10 +56,11 @@ def test_a_good_log_has_no_problems(tmp_path) -> None:
 def test_contract_problems_are_named(tmp_path) -> None:
     summary = inspect_log(_write(tmp_path / "bad.mcap", ranges_hz=10.0, odom=False,
                                  wrong_type=True, outcome=False))
+    assert summary.unusable == ["missing required topic /odom (nav_msgs/msg/Odometry)"]
     assert summary.problems == [
+        "missing required topic /odom (nav_msgs/msg/Odometry)",
         "no 'frtools.outcome' metadata (the run did not finish)",
         "topic /frtools/ranges runs at 10.00 Hz, contract 20 Hz",
-        "missing required topic /odom (nav_msgs/msg/Odometry)",
         "topic /cmd_vel has type sensor_msgs/msg/LaserScan, expected "
         "geometry_msgs/msg/TwistStamped",
     ]

@@ -1,0 +1,96 @@
+"""The log contract's hard rules, checked in one place for every verb.
+
+A log that breaks one of these cannot be used at all: `frtools inspect` lists the breaks,
+`build-dataset` refuses the log (or skips it with --skip-bad) and `replay-eval` leaves it out,
+all from `usability_problems`, so the three verbs always agree. The rules: `frtools.run` metadata
+of this schema version with a scene id and a known stratum, the required topics with their
+types, and scans with the contract's number of rays. Damaged chunks (`LogContents.damaged`) are
+reported beside them; whether the rest of such a log is used is each verb's choice
+(`check_log(..., allow_damaged=...)`).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+from frtools import constants as C
+from frtools.errors import LogError
+from frtools.logs import topics as T
+from frtools.logs.reader import LogContents, decode_metadata, first_bad_scan
+
+SCAN_RAYS: dict[str, int] = {T.RANGES: C.J, T.RANGES_GT: C.J, T.RANGES11_GT: C.J11}
+"""The scan topics and the number of rays each scan of them must have."""
+CHECK_TOPICS: tuple[str, ...] = tuple(SCAN_RAYS)
+"""Topics whose payloads `usability_problems` reads: every verb reads at least these."""
+LASER_SCAN = T.BY_TOPIC[T.RANGES].typename
+
+
+def run_meta_problems(meta: dict[str, Any]) -> list[str]:
+    """What makes decoded `frtools.run` metadata unusable, one line each (empty: usable)."""
+    problems: list[str] = []
+    version = meta.get("schema_version")
+    if version != C.SCHEMA_VERSION:
+        problems.append(f"{T.META_RUN}.schema_version {version!r} is unknown; this frtools "
+                        f"reads {C.SCHEMA_VERSION}")
+    scene_id, stratum = meta.get("scene_id"), meta.get("stratum")
+    if not isinstance(scene_id, str) or not scene_id:
+        problems.append(f"{T.META_RUN}.scene_id missing")
+    if stratum not in C.STRATA:
+        problems.append(f"{T.META_RUN}.stratum {stratum!r} is not one of "
+                        f"{', '.join(C.STRATA)}")
+    return problems
+
+
+def check_run_meta(path: Path, meta: dict[str, Any]) -> tuple[str, str]:
+    """(scene_id, stratum) of a log's decoded run metadata; LogError naming the file and the
+    field if it is unusable."""
+    problems = run_meta_problems(meta)
+    if problems:
+        raise LogError(f"{path}: {problems[0]}")
+    return str(meta["scene_id"]), str(meta["stratum"])
+
+
+def usability_problems(contents: LogContents) -> list[str]:
+    """Every hard rule the log breaks, one line each (empty: usable). `contents` must have
+    been read with at least CHECK_TOPICS."""
+    unread = [t for t in CHECK_TOPICS if t in contents.channels and t not in contents.messages]
+    if unread:  # a caller's mistake, not the log's: the check would silently pass
+        raise ValueError(f"read_log(...) without the payloads of {', '.join(unread)}")
+    problems: list[str] = []
+    raw = contents.metadata.get(T.META_RUN)
+    if raw is None:
+        problems.append(f"no '{T.META_RUN}' metadata; not an frtools log")
+    else:
+        problems += run_meta_problems(decode_metadata(raw))
+    typed = {spec.topic: spec.typename for spec in T.CONTRACT if spec.required}
+    typed.update({topic: LASER_SCAN for topic in SCAN_RAYS if topic in contents.channels})
+    for topic, typename in typed.items():
+        info = contents.channels.get(topic)
+        if info is None:
+            problems.append(f"missing required topic {topic} ({typename})")
+        elif info.typename != typename:
+            problems.append(f"topic {topic} has type {info.typename}, expected {typename}")
+        elif topic in SCAN_RAYS:
+            bad = first_bad_scan(contents.messages[topic], bearings=SCAN_RAYS[topic])
+            if bad is not None:
+                problems.append(f"topic {topic}: scan at t={bad[0]} ns {bad[1]}")
+    return problems
+
+
+def check_log(contents: LogContents, *, allow_damaged: bool) -> tuple[str, str]:
+    """(scene_id, stratum) of a usable log; else LogError naming the file and the first problem.
+
+    allow_damaged: a log with damaged chunks passes (the caller leaves out what they held);
+    otherwise the first damaged chunk, with its time range, is the error.
+    """
+    problems = usability_problems(contents)
+    if not allow_damaged:
+        problems = [chunk.describe() for chunk in contents.damaged] + problems
+    if problems:
+        raise LogError(f"{contents.path}: {problems[0]}")
+    return check_run_meta(contents.path, contents.run_meta())
+
+
+__all__ = ["CHECK_TOPICS", "SCAN_RAYS", "check_log", "check_run_meta", "run_meta_problems",
+           "usability_problems"]
