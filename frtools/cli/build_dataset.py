@@ -65,4 +65,5 @@ def build_dataset_command(
     typer.echo(f"{out}: train {train_s.labels.samples} samples from {train_s.logs} logs, "
                f"val {val_s.labels.samples} from {val_s.logs}; anchors skipped: {edge} at log "
                f"edges, {bad} for bad or missing data; {len(manifest.skipped_logs)} logs "
-               f"skipped, {len(manifest.truncated_logs)} truncated")
+               f"skipped, {len(manifest.truncated_logs)} truncated, "
+               f"{len(manifest.damaged_logs)} with damaged chunks (their time ranges left out)")

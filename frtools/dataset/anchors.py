@@ -29,6 +29,7 @@ NONMONOTONIC = 5
 TIME_GAP = 6
 BEFORE_START = 7
 AFTER_END = 8
+DAMAGED_CHUNK = 9
 
 REASONS: dict[int, str] = {
     NONFINITE: "nonfinite_value",
@@ -39,6 +40,7 @@ REASONS: dict[int, str] = {
     TIME_GAP: "time_gap",
     BEFORE_START: "before_log_start",
     AFTER_END: "after_log_end",
+    DAMAGED_CHUNK: "damaged_chunk",
 }
 """Code -> the name counted in the manifest (prefixed there by the topic it concerns)."""
 
@@ -56,6 +58,18 @@ def range_faults(ranges: NDArray[np.floating]) -> NDArray[np.int8]:
     code = np.where(out, OUT_OF_RANGE, OK)
     code = np.where(negative, NEGATIVE, code)
     return np.where(~finite, NONFINITE, code).astype(np.int8)  # type: ignore[no-any-return]
+
+
+def damage_faults(lo_ns: NDArray[np.int64], hi_ns: NDArray[np.int64],
+                  damaged_ns: NDArray[np.int64] | None) -> NDArray[np.int8]:
+    """(N,) DAMAGED_CHUNK where the window [lo_ns, hi_ns] (N,) overlaps a damaged chunk's time
+    range (D, 2) start, end ns, else OK: a message the window needs may have been in it."""
+    lo, hi = np.asarray(lo_ns, np.int64), np.asarray(hi_ns, np.int64)
+    if damaged_ns is None or len(damaged_ns) == 0:
+        return np.zeros(lo.shape, dtype=np.int8)
+    d = np.asarray(damaged_ns, dtype=np.int64).reshape(-1, 2)
+    hit = ((lo[:, None] <= d[None, :, 1]) & (hi[:, None] >= d[None, :, 0])).any(axis=1)
+    return np.where(hit, DAMAGED_CHUNK, OK).astype(np.int8)
 
 
 def finite_faults(values: NDArray[np.floating]) -> NDArray[np.int8]:

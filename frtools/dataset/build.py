@@ -15,6 +15,7 @@ from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 from mcap.records import Channel, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader
 
@@ -28,6 +29,7 @@ from frtools.dataset.schema import PERCEPTION, SAMPLES
 from frtools.errors import DatasetError, LogError, UsageError
 from frtools.executor import ExecutorSpec, run_tasks
 from frtools.logs import topics
+from frtools.logs.contract import CHECK_TOPICS, check_log, check_run_meta
 from frtools.logs.reader import MCAP_MAGIC, decode_metadata, read_log
 from frtools.logs.writer import PARTIAL_SUFFIX
 
@@ -150,21 +152,6 @@ def peek_run_meta(path: Path) -> dict[str, Any]:
     raise LogError(f"{path}: no '{topics.META_RUN}' metadata; not an frtools log")
 
 
-def check_run_meta(path: Path, meta: dict[str, Any]) -> tuple[str, str]:
-    """(scene_id, stratum) of a log's run metadata; LogError naming the field if unusable."""
-    version = meta.get("schema_version")
-    if version != C.SCHEMA_VERSION:
-        raise LogError(f"{path}: {topics.META_RUN}.schema_version {version!r} is unknown; "
-                       f"this frtools reads {C.SCHEMA_VERSION}")
-    scene_id, stratum = meta.get("scene_id"), meta.get("stratum")
-    if not isinstance(scene_id, str) or not scene_id:
-        raise LogError(f"{path}: {topics.META_RUN}.scene_id missing")
-    if stratum not in C.STRATA:
-        raise LogError(f"{path}: {topics.META_RUN}.stratum {stratum!r} is not one of "
-                       f"{', '.join(C.STRATA)}")
-    return scene_id, str(stratum)
-
-
 def assign_val_scenes(scenes: dict[str, str], fraction: float) -> set[str]:
     """Scene ids that go to val: per stratum the first round(fraction * n) scenes (at least one
     of a stratum with two or more) in a stable hash order of the scene id."""
@@ -205,21 +192,20 @@ def process_log(task: LogTask) -> LogResult:
 
 
 def _process(task: LogTask) -> LogResult:
-    wanted = [topics.RANGES, topics.RANGES_GT, topics.ODOM]
-    if task.perception:
-        wanted += [topics.DEPTH, topics.RANGES11_GT]
+    wanted = [*CHECK_TOPICS, topics.ODOM] + ([topics.DEPTH] if task.perception else [])
     contents = read_log(task.path, topics_wanted=wanted, sort_messages=False, digest=True)
-    scene_id, stratum = check_run_meta(task.path, contents.run_meta())
-    contents.require(topics.RANGES, LASER_SCAN)
-    contents.require(topics.ODOM, ODOMETRY)
+    # The shared contract check (inspect and replay-eval apply the same); a damaged chunk
+    # is no reason to refuse the log: the anchors near it are skipped below.
+    scene_id, stratum = check_log(contents, allow_damaged=True)
+    damaged_ns = np.array([(c.start_ns, c.end_ns) for c in contents.damaged],
+                          dtype=np.int64).reshape(-1, 2)
     has_gt = topics.RANGES_GT in contents.channels
-    if has_gt:
-        contents.require(topics.RANGES_GT, LASER_SCAN)
     observed = scan_stream(contents, topics.RANGES)
     labels = scan_stream(contents, topics.RANGES_GT) if has_gt else observed
     source = "geometry" if has_gt else "observed"
     samples = extract_samples(observed=observed, labels=labels, odom=odom_stream(contents),
-                              label_source=source, tolerance_ns=task.tolerance_ns)
+                              label_source=source, tolerance_ns=task.tolerance_ns,
+                              damaged_ns=damaged_ns)
     samples = samples.take(draw(len(samples), task.samples_per_log, seed=task.seed,
                                 log=task.rel, table="samples"))
     frames: PerceptionFrames | None = None
@@ -234,7 +220,8 @@ def _process(task: LogTask) -> LogResult:
         else:
             contents.require(topics.DEPTH, IMAGE)
             contents.require(topics.RANGES11_GT, LASER_SCAN)
-            frames = extract_perception(contents, ranges90=labels, tolerance_ns=task.tolerance_ns)
+            frames = extract_perception(contents, ranges90=labels, tolerance_ns=task.tolerance_ns,
+                                        damaged_ns=damaged_ns)
             frames = frames.take(draw(len(frames), task.samples_per_log, seed=task.seed,
                                       log=task.rel, table="perception"))
             perception = TableCounts(candidates=frames.candidates, valid=frames.valid,
@@ -246,7 +233,7 @@ def _process(task: LogTask) -> LogResult:
         truncation_reason=contents.truncation_reason,
         samples=TableCounts(candidates=samples.candidates, valid=samples.valid,
                             written=len(samples), skipped=samples.skipped),
-        perception=perception,
+        perception=perception, damaged_chunks=[c.describe() for c in contents.damaged],
     )
     return LogResult(task=task, record=record, samples=samples, frames=frames)
 
@@ -356,6 +343,8 @@ def _absorb(result: LogResult, *, options: BuildOptions, splits: dict[str, _Spli
     manifest.logs.append(record)
     if record.truncated:
         manifest.truncated_logs.append(record.path)
+    if record.damaged_chunks:
+        manifest.damaged_logs.append(record.path)
     _add(manifest.skipped_anchors, record.samples.skipped)
     if record.perception is not None:
         _add(manifest.skipped_perception, record.perception.skipped)

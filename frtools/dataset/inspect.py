@@ -111,6 +111,7 @@ def _pct(x: float) -> str:
 def render_dataset_summary(summary: DatasetSummary) -> None:
     """Print the summary as rich tables on stdout."""
     from rich.console import Console
+    from rich.markup import escape
     from rich.table import Table
 
     console = Console()
@@ -155,6 +156,10 @@ def render_dataset_summary(summary: DatasetSummary) -> None:
         console.print(skipped)
     for log in m.skipped_logs:
         console.print(f"[yellow]skipped log[/yellow] {log.path}: {log.reason}")
+    damaged = {r.path: r.damaged_chunks for r in m.logs if r.damaged_chunks}
+    for path in m.damaged_logs:
+        for chunk in damaged.get(path, []):
+            console.print(f"[red]damaged log[/red] {path}: {escape(chunk)}")
     for path in m.truncated_logs:
         console.print(f"[yellow]truncated log[/yellow] {path} (read up to its last complete "
                       "chunk)")

@@ -94,6 +94,9 @@ class LogRecord:
     truncation_reason: str
     samples: TableCounts
     perception: TableCounts | None = None
+    damaged_chunks: list[str] = field(default_factory=list)
+    """Chunks of the log left out as damaged (CRC, decompression), each with its time range;
+    the candidates whose windows overlap one are skipped as 'log:damaged_chunk'."""
 
 
 @dataclass
@@ -122,6 +125,8 @@ class Manifest:
     skipped_anchors: dict[str, int]
     """Totals over all logs of LogRecord.samples.skipped."""
     skipped_perception: dict[str, int]
+    damaged_logs: list[str] = field(default_factory=list)
+    """Paths of logs with damaged chunks (see LogRecord.damaged_chunks)."""
 
     def to_json(self) -> str:
         """Stable, indented JSON (sorted keys)."""

@@ -7,7 +7,9 @@ odometry puts every other 20 Hz frame 10 ms from either neighbour). Its labels a
 fields at t + k*DT, k = 1..10: from /frtools/ranges_gt when the log has it (geometry measured from
 the later pose, bearings relative to the later yaw, which is the paper's "later logged poses";
 no re-projection), else from the later observed fields (robot logs). A candidate that fails any
-of these is skipped and counted as "<topic>:<reason>";
+of these is skipped and counted as "<topic>:<reason>", and so is every candidate whose windows
+overlap the time range of a damaged chunk (counted as "log:damaged_chunk": a message it needs may
+have been in that chunk);
 `candidates == len(rows) + sum(skipped)` always holds.
 """
 
@@ -117,18 +119,27 @@ def odom_stream(contents: LogContents) -> A.Stream:
     return A.make_stream(topics.ODOM, t, state, A.finite_faults(state))
 
 
+DAMAGE_ROLE = "log"
+"""The prefix of the skip reason of candidates left out for a damaged chunk."""
+
+
 def extract_samples(*, observed: A.Stream, labels: A.Stream, odom: A.Stream, label_source: str,
-                    tolerance_ns: int) -> Samples:
-    """All valid anchors of one log. `labels` is the geometry stream, or `observed` itself."""
+                    tolerance_ns: int, damaged_ns: NDArray[np.int64] | None = None) -> Samples:
+    """All valid anchors of one log. `labels` is the geometry stream, or `observed` itself.
+    damaged_ns: (D, 2) start, end log times of the log's damaged chunks."""
     anchor_t = observed.t_ns
     n = len(anchor_t)
+    damage = A.damage_faults(
+        anchor_t + A.offsets_ns(A.HISTORY_STEPS)[0] - tolerance_ns,
+        anchor_t + A.offsets_ns(A.FUTURE_STEPS)[-1] + tolerance_ns, damaged_ns)
     hist_idx, hist_reason = A.match(observed, anchor_t[:, None] + A.offsets_ns(A.HISTORY_STEPS),
                                     tolerance_ns=tolerance_ns)
     odom_state, odom_reason = A.interpolate(odom, anchor_t, tolerance_ns=tolerance_ns,
                                             angle_columns=(2,))
     fut_idx, fut_reason = A.match(labels, anchor_t[:, None] + A.offsets_ns(A.FUTURE_STEPS),
                                   tolerance_ns=tolerance_ns)
-    valid, skipped = _count([(observed.topic, A.first_reason(hist_reason)),
+    valid, skipped = _count([(DAMAGE_ROLE, damage),
+                             (observed.topic, A.first_reason(hist_reason)),
                              (odom.topic, odom_reason.astype(np.int8)),
                              (labels.topic, A.first_reason(fut_reason))], n)
     rows = np.flatnonzero(valid)
@@ -147,9 +158,10 @@ def extract_samples(*, observed: A.Stream, labels: A.Stream, odom: A.Stream, lab
     )
 
 
-def extract_perception(contents: LogContents, *, ranges90: A.Stream, tolerance_ns: int
-                       ) -> PerceptionFrames:
-    """Every depth frame with the 11-ray and 90-ray geometry nearest to it in time."""
+def extract_perception(contents: LogContents, *, ranges90: A.Stream, tolerance_ns: int,
+                       damaged_ns: NDArray[np.int64] | None = None) -> PerceptionFrames:
+    """Every depth frame with the 11-ray and 90-ray geometry nearest to it in time (none near a
+    damaged chunk's time range, damaged_ns (D, 2) start, end ns)."""
     t_file, depth = decode_depth_images(contents.messages.get(topics.DEPTH, []),
                                         where=f"{contents.path}: {topics.DEPTH}")
     with np.errstate(invalid="ignore"):
@@ -160,8 +172,9 @@ def extract_perception(contents: LogContents, *, ranges90: A.Stream, tolerance_n
     n = len(frames)
     idx11, reason11 = A.match(r11, frames.t_ns, tolerance_ns=tolerance_ns)
     idx90, reason90 = A.match(ranges90, frames.t_ns, tolerance_ns=tolerance_ns)
-    valid, skipped = _count([(topics.DEPTH, frames.fault), (r11.topic, reason11),
-                             (ranges90.topic, reason90)], n)
+    damage = A.damage_faults(frames.t_ns - tolerance_ns, frames.t_ns + tolerance_ns, damaged_ns)
+    valid, skipped = _count([(DAMAGE_ROLE, damage), (topics.DEPTH, frames.fault),
+                             (r11.topic, reason11), (ranges90.topic, reason90)], n)
     rows = np.flatnonzero(valid)
     depth = frames.values if len(rows) == n else frames.values[rows]  # ~70 MB a log: no copy
     return PerceptionFrames(

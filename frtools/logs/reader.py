@@ -4,11 +4,11 @@
 summary, a torn last chunk) is read up to its last complete chunk and reported as truncated
 instead of failing. Every chunk is checked before its records are used: one whose compressed
 bytes do not decode, or whose decompressed records fail the chunk's CRC, is reported as damaged
-(`LogContents.damaged`, with its time range) and none of its messages are kept. The walk parses only what it needs (chunks, messages, channels, schemas,
-metadata, attachments) and skips message indexes, which makes it several times faster than
-mcap's StreamReader. Scans, odometry and images are decoded straight from the CDR bytes with
-numpy (one pass over all messages of a fixed layout); everything else goes through rosbags'
-deserialiser.
+(`LogContents.damaged`, with its time range) and none of its messages are kept. The walk
+parses only what it needs (chunks, messages, channels, schemas, metadata, attachments) and
+skips message indexes, which makes it several times faster than mcap's StreamReader. Scans,
+odometry and images are decoded straight from the CDR bytes with numpy (one pass over all
+messages of a fixed layout); everything else goes through rosbags' deserialiser.
 """
 
 from __future__ import annotations
@@ -21,8 +21,8 @@ import struct
 import zlib
 from collections.abc import Iterable
 from concurrent.futures import ThreadPoolExecutor
-from io import BytesIO
 from dataclasses import dataclass, field
+from io import BytesIO
 from pathlib import Path
 from typing import Any
 

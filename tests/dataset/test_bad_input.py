@@ -139,7 +139,7 @@ def test_missing_required_topic_names_file_and_topic(kit: Kit, logs_dir: Path,
     assert not (tmp_path / "ds").exists()
     manifest = kit.build(tmp_path / "ds", logs_dir, skip_bad=True)
     assert [(s.path, s.reason) for s in manifest.skipped_logs] == [
-        ("b__x.mcap", f"{bad}: missing required topic /odom")]
+        ("b__x.mcap", f"{bad}: missing required topic /odom (nav_msgs/msg/Odometry)")]
     assert [r.path for r in manifest.logs] == ["a__x.mcap"]
 
 

@@ -58,7 +58,7 @@ def test_build_then_inspect(kit: Kit, tmp_path: Path, capsys: pytest.CaptureFixt
     (["--train", "{tmp}/runs", "--out", "{tmp}/ds", "--tolerance-ms", "30"],
      "--tolerance-ms 30.0: must be in (0, 25) so that frames 50 ms apart stay distinct", 2),
     (["--train", "{tmp}/runs", "--out", "{tmp}/ds"],
-     "{tmp}/runs/b__x.mcap: missing required topic /odom", 1),
+     "{tmp}/runs/b__x.mcap: missing required topic /odom (nav_msgs/msg/Odometry)", 1),
 ])
 def test_errors_are_one_line(kit: Kit, tmp_path: Path, capsys: pytest.CaptureFixture[str],
                              args: list[str], message: str, code: int) -> None:
