@@ -22,9 +22,10 @@ from frtools.errors import EvalError, LogError
 from frtools.evaluate.episodes import episode_t0_ns
 from frtools.evaluate.forecast_replay import Anchors, LoggedDecisions
 from frtools.logs import read_log, topics
+from frtools.logs.contract import CHECK_TOPICS, check_log
 from frtools.logs.reader import LogContents, decode
 
-REPLAY_TOPICS = (topics.RANGES, topics.RANGES_GT, topics.ODOM, topics.PLANNER)
+REPLAY_TOPICS = (*CHECK_TOPICS, topics.ODOM, topics.PLANNER)
 TOLERANCE_NS = 10_000_000
 """A message within +-10 ms of a 20 Hz target time is that tick's message (build-dataset's
 default --tolerance-ms)."""
@@ -33,9 +34,11 @@ default --tolerance-ms)."""
 def anchors_from_contents(contents: LogContents, *, log_name: str | None = None) -> Anchors:
     """Every replayable anchor of a log read with REPLAY_TOPICS and sort_messages=False.
 
-    Raises LogError naming the file and topic if /frtools/ranges or /odom is missing.
+    Raises LogError naming the file (and topic) for a log that breaks the contract check, has a
+    damaged chunk, or has no /odom messages.
     """
     where = str(contents.path)
+    check_log(contents, allow_damaged=False)
     run = contents.run_meta()
     outcome = contents.outcome() or {}
     contents.require(topics.RANGES, "sensor_msgs/msg/LaserScan")

@@ -2,8 +2,9 @@
 
 A method is the log's `controller[-forecaster]` (its `frtools.run` metadata), so runs of several
 methods on the same scenes can share a folder and are paired by scene id. Logs that cannot be
-evaluated (no outcome metadata, a `.partial` file, not an frtools log) are skipped and reported,
-never silently mixed in.
+evaluated (no outcome metadata, a `.partial` file, not an frtools log, a damaged chunk, or any
+other break of frtools.logs.contract's rules, the same that inspect and build-dataset apply) are
+skipped and reported, never silently mixed in.
 """
 
 from __future__ import annotations
@@ -18,8 +19,11 @@ from numpy.typing import NDArray
 
 from frtools.errors import EvalError, LogError
 from frtools.logs import read_log, topics
+from frtools.logs.contract import CHECK_TOPICS, check_log
 from frtools.logs.reader import LogContents, decode_odometry
 
+CLOSED_LOOP_TOPICS = (topics.ODOM,)
+"""The topics the closed-loop metrics need (the forecast replay also needs /frtools/ranges)."""
 PRIVILEGED_FORECASTERS = frozenset({"oracle"})
 """Forecasters that read simulator state; marked privileged in every table and plot."""
 
@@ -129,12 +133,14 @@ def _odometry(contents: LogContents) -> tuple[NDArray[np.int64], NDArray[np.floa
 
 
 def episode_from_contents(contents: LogContents) -> Episode:
-    """An Episode from a log read with at least the /odom payloads.
+    """An Episode from a log read with at least the /odom and CHECK_TOPICS payloads.
 
-    Raises EvalError (naming the file and field) for a log without outcome metadata or without
+    Raises LogError (naming the file) for a log that breaks the contract check or has a damaged
+    chunk, EvalError (naming the file and field) for one without outcome metadata or without
     the run fields that methods are grouped by.
     """
     path = contents.path
+    check_log(contents, allow_damaged=False, needs=CLOSED_LOOP_TOPICS)
     run_meta = contents.run_meta()
     outcome = contents.outcome()
     if outcome is None:
@@ -164,7 +170,7 @@ def load_episode(path: Path | str) -> Episode:
     path = Path(path)
     if path.name.endswith(".partial"):
         raise EvalError(f"{path}: an unfinished log (.partial); left out")
-    contents = read_log(path, topics_wanted=[topics.ODOM])
+    contents = read_log(path, topics_wanted=[topics.ODOM, *CHECK_TOPICS])
     return episode_from_contents(contents)
 
 

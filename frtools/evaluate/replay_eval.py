@@ -25,7 +25,8 @@ from frtools import constants as C
 from frtools.errors import EvalError, LogError, SceneError, UsageError
 from frtools.evaluate.anchors import REPLAY_TOPICS, anchors_from_contents
 from frtools.evaluate.bootstrap import DRAWS
-from frtools.evaluate.episodes import Skipped, episode_from_contents, find_logs
+from frtools.evaluate.episodes import (CLOSED_LOOP_TOPICS, Skipped, episode_from_contents,
+                                       find_logs)
 from frtools.evaluate.forecast_replay import (
     Anchors,
     ForecastAccumulator,
@@ -38,6 +39,7 @@ from frtools.evaluate.planner_replay import PlannerReplay
 from frtools.evaluate.tables import Difference, MethodSummary, differences, resolve_reference
 from frtools.evaluate.tables import summarise as summarise_methods
 from frtools.logs import read_log
+from frtools.logs.contract import check_log
 
 DEFAULT_FORECASTERS = ("persistence", "kalman", "futureray", "oracle")
 HEATMAP_TICKS = 3
@@ -169,6 +171,9 @@ class _Run:
         start = time.perf_counter()
         try:
             contents = read_log(path, topics_wanted=REPLAY_TOPICS, sort_messages=False)
+            # Once for both parts: a log that breaks the contract or has a damaged chunk is
+            # left out of the closed-loop tables and the replays alike, with one reason.
+            check_log(contents, allow_damaged=False, needs=CLOSED_LOOP_TOPICS)
         except LogError as err:
             self.reasons.setdefault(path, []).append(str(err))
             return

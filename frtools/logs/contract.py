@@ -4,7 +4,8 @@ A log that breaks one of these cannot be used at all: `frtools inspect` lists th
 `build-dataset` refuses the log (or skips it with --skip-bad) and `replay-eval` leaves it out,
 all from `usability_problems`, so the three verbs always agree. The rules: `frtools.run` metadata
 of this schema version with a scene id and a known stratum, the required topics with their
-types, and scans with the contract's number of rays. Damaged chunks (`LogContents.damaged`) are
+types (a verb that needs fewer, like replay-eval's closed-loop metrics, says which), and scans
+with the contract's number of rays. Damaged chunks (`LogContents.damaged`) are
 reported beside them; whether the rest of such a log is used is each verb's choice
 (`check_log(..., allow_damaged=...)`).
 """
@@ -24,6 +25,8 @@ SCAN_RAYS: dict[str, int] = {T.RANGES: C.J, T.RANGES_GT: C.J, T.RANGES11_GT: C.J
 CHECK_TOPICS: tuple[str, ...] = tuple(SCAN_RAYS)
 """Topics whose payloads `usability_problems` reads: every verb reads at least these."""
 LASER_SCAN = T.BY_TOPIC[T.RANGES].typename
+REQUIRED_TOPICS: tuple[str, ...] = tuple(spec.topic for spec in T.CONTRACT if spec.required)
+"""Topics every log must have (/frtools/ranges, /odom)."""
 
 
 def run_meta_problems(meta: dict[str, Any]) -> list[str]:
@@ -51,9 +54,11 @@ def check_run_meta(path: Path, meta: dict[str, Any]) -> tuple[str, str]:
     return str(meta["scene_id"]), str(meta["stratum"])
 
 
-def usability_problems(contents: LogContents) -> list[str]:
+def usability_problems(contents: LogContents, *,
+                       needs: tuple[str, ...] = REQUIRED_TOPICS) -> list[str]:
     """Every hard rule the log breaks, one line each (empty: usable). `contents` must have
-    been read with at least CHECK_TOPICS."""
+    been read with at least CHECK_TOPICS. needs: the required topics whose absence is a
+    problem (the others, when present, must still have the contract's type)."""
     unread = [t for t in CHECK_TOPICS if t in contents.channels and t not in contents.messages]
     if unread:  # a caller's mistake, not the log's: the check would silently pass
         raise ValueError(f"read_log(...) without the payloads of {', '.join(unread)}")
@@ -63,12 +68,13 @@ def usability_problems(contents: LogContents) -> list[str]:
         problems.append(f"no '{T.META_RUN}' metadata; not an frtools log")
     else:
         problems += run_meta_problems(decode_metadata(raw))
-    typed = {spec.topic: spec.typename for spec in T.CONTRACT if spec.required}
+    typed = {topic: T.BY_TOPIC[topic].typename for topic in REQUIRED_TOPICS}
     typed.update({topic: LASER_SCAN for topic in SCAN_RAYS if topic in contents.channels})
     for topic, typename in typed.items():
         info = contents.channels.get(topic)
         if info is None:
-            problems.append(f"missing required topic {topic} ({typename})")
+            if topic in needs:
+                problems.append(f"missing required topic {topic} ({typename})")
         elif info.typename != typename:
             problems.append(f"topic {topic} has type {info.typename}, expected {typename}")
         elif topic in SCAN_RAYS:
@@ -78,13 +84,15 @@ def usability_problems(contents: LogContents) -> list[str]:
     return problems
 
 
-def check_log(contents: LogContents, *, allow_damaged: bool) -> tuple[str, str]:
+def check_log(contents: LogContents, *, allow_damaged: bool,
+              needs: tuple[str, ...] = REQUIRED_TOPICS) -> tuple[str, str]:
     """(scene_id, stratum) of a usable log; else LogError naming the file and the first problem.
 
     allow_damaged: a log with damaged chunks passes (the caller leaves out what they held);
-    otherwise the first damaged chunk, with its time range, is the error.
+    otherwise the first damaged chunk, with its time range, is the error. needs: as in
+    `usability_problems`.
     """
-    problems = usability_problems(contents)
+    problems = usability_problems(contents, needs=needs)
     if not allow_damaged:
         problems = [chunk.describe() for chunk in contents.damaged] + problems
     if problems:
@@ -92,5 +100,5 @@ def check_log(contents: LogContents, *, allow_damaged: bool) -> tuple[str, str]:
     return check_run_meta(contents.path, contents.run_meta())
 
 
-__all__ = ["CHECK_TOPICS", "SCAN_RAYS", "check_log", "check_run_meta", "run_meta_problems",
+__all__ = ["CHECK_TOPICS", "REQUIRED_TOPICS", "SCAN_RAYS", "check_log", "check_run_meta", "run_meta_problems",
            "usability_problems"]
