@@ -1,0 +1,145 @@
+"""Damaged logs (a flipped bit, 16 changed bytes, a damaged summary) and logs that break the
+contract's hard rules (45-ray scans, an unknown schema version, an unknown stratum): the reader
+leaves damaged chunks out and says so, and `frtools inspect` never calls such a log whole."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+from mcap.reader import make_reader
+
+from frtools.cli import main
+from frtools.logs import messages as M
+from frtools.logs import topics as T
+from frtools.logs.contract import CHECK_TOPICS, usability_problems
+from frtools.logs.inspect import inspect_log
+from frtools.logs.reader import read_log
+from frtools.logs.writer import LogWriter
+
+RUN_META = {"cohort": "test", "scene_id": "t-0", "stratum": "static", "seed": 0,
+            "robot": "base", "controller": "goal_seek"}
+
+
+def _write(path: Path, *, seconds: int = 4, rays: int = 90, meta: dict[str, Any] | None = None
+           ) -> Path:
+    """`seconds` s of 20 Hz ranges (varying values, 10 ms after the odometry ticks, so no two
+    messages share a time) and 50 Hz odometry: a chunk closes on the odometry of each second."""
+    bearings = np.linspace(-1.0, 1.0, rays)
+    with LogWriter(path, run_meta={**RUN_META, **(meta or {})}) as log:
+        events = [(k * 50_000_000 + 10_000_000, 0, k) for k in range(20 * seconds)]
+        events += [(k * 20_000_000, 1, k) for k in range(50 * seconds)]
+        for t, kind, k in sorted(events):
+            if kind == 0:
+                log.write(T.RANGES, M.laser_scan(np.full(rays, 1.0 + 0.01 * k), t,
+                                                 bearings_rad=bearings), t)
+            else:
+                log.write(T.ODOM, M.odometry(t, x=0.01 * k, y=0, yaw=0, vx=0.5, vy=0, wz=0), t)
+        log.set_outcome({"completed": True})
+    return path
+
+
+def _mcap_raises_on(path: Path) -> bool:
+    """Whether the mcap library's own CRC-validating reader refuses the file."""
+    try:
+        with open(path, "rb") as stream:
+            for _ in make_reader(stream, validate_crcs=True).iter_messages(log_time_order=False):
+                pass
+    except Exception:  # McapError for a CRC, zstandard.ZstdError for undecodable data
+        return True
+    return False
+
+
+@pytest.mark.parametrize(("mode", "reason"), [
+    ("bit", "its records fail the chunk's CRC check"),
+    ("bytes16", "its records fail the chunk's CRC check"),
+    ("frame", "its compressed data does not decode (ZstdError: "),
+])
+def test_a_damaged_chunk_is_reported_with_its_time_range_and_left_out(
+        tmp_path: Path, damage: Any, mode: str, reason: str) -> None:
+    good = _write(tmp_path / "good.mcap")
+    bad = tmp_path / "bad.mcap"
+    span = damage.chunk(good, 1, mode=mode, out=bad)
+    assert (span.start_ns, span.end_ns) == (1_010_000_000, 2_000_000_000)
+    assert _mcap_raises_on(bad) and not _mcap_raises_on(good)
+
+    whole = read_log(good, topics_wanted=None)
+    log = read_log(bad, topics_wanted=None)
+    assert whole.damaged == [] and not log.truncated
+    assert [(d.start_ns, d.end_ns, d.offset) for d in log.damaged] == [
+        (span.start_ns, span.end_ns, span.offset)]
+    assert f"(1.01..2.00 s of log time): {reason}" in log.damaged[0].describe()
+    # Nothing of the damaged second is used; everything else is exactly the undamaged read.
+    for topic, msgs in whole.messages.items():
+        outside = [m for m in msgs if not span.start_ns <= m[0] <= span.end_ns]
+        assert [(t, bytes(d)) for t, d in log.messages[topic]] == [(t, bytes(d))
+                                                                   for t, d in outside]
+        assert log.channels[topic].count == len(outside)
+    assert log.channels[T.RANGES].count == 60 and log.channels[T.ODOM].count == 150
+
+
+def test_a_damaged_first_chunk_keeps_the_later_chunks_readable(tmp_path: Path,
+                                                                damage: Any) -> None:
+    """The first chunk holds the Channel and Schema records: the summary's copies stand in."""
+    good = _write(tmp_path / "good.mcap")
+    span = damage.chunk(good, 0, out=tmp_path / "bad.mcap")
+    log = read_log(tmp_path / "bad.mcap", topics_wanted=[T.RANGES])
+    assert len(log.damaged) == 1 and log.damaged[0].start_ns == span.start_ns == 0
+    assert [t for t, _ in log.messages[T.RANGES]] == [k * 50_000_000 + 10_000_000
+                                                      for k in range(20, 80)]
+    assert log.channels[T.RANGES].typename == "sensor_msgs/msg/LaserScan"
+
+
+def test_inspect_never_calls_a_damaged_log_whole(tmp_path: Path, damage: Any,
+                                                 capsys: pytest.CaptureFixture[str]) -> None:
+    bad = tmp_path / "bad.mcap"
+    damage.chunk(_write(tmp_path / "good.mcap"), 2, mode="bytes16", out=bad)
+    summary = inspect_log(bad)
+    assert not summary.ok and summary.unusable == []
+    assert summary.problems[0].startswith("damaged chunk at byte ")
+    assert "(2.01..3.00 s of log time)" in summary.problems[0]
+    assert {t.topic: t.count for t in summary.topics} == {T.RANGES: 60, T.ODOM: 150}
+    assert main(["inspect", str(bad)]) == 0
+    out = capsys.readouterr().out
+    assert "1 damaged chunk(s)" in out and "2.01..3.00 s of log time" in out
+    assert "contract: ok" not in out and "replay-eval refuses this log" in out
+
+
+def test_a_damaged_summary_is_a_truncated_log_with_every_message(tmp_path: Path) -> None:
+    good = _write(tmp_path / "good.mcap")
+    data = bytearray(good.read_bytes())
+    summary_start = int.from_bytes(data[-8 - 20: -8 - 12], "little")  # footer's summary_start
+    data[summary_start + 40] ^= 0x01
+    bad = tmp_path / "bad.mcap"
+    bad.write_bytes(bytes(data))
+    whole, log = read_log(good, topics_wanted=None), read_log(bad, topics_wanted=None)
+    assert log.truncated and "summary section fails its CRC" in log.truncation_reason
+    assert log.damaged == [] and log.messages == whole.messages
+    assert inspect_log(bad).problems[0].startswith("truncated (the summary section fails")
+
+
+@pytest.mark.parametrize(("kw", "problem"), [
+    ({"rays": 45}, "topic /frtools/ranges: scan at t=10000000 ns has 45 rays, expected 90"),
+    ({"meta": {"schema_version": "999"}},
+     "frtools.run.schema_version 999 is unknown; this frtools reads 1"),
+    ({"meta": {"stratum": "lunar"}},
+     "frtools.run.stratum 'lunar' is not one of static, dynamic, high_dynamic, robot"),
+])
+def test_inspect_reports_what_the_other_verbs_refuse(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str], kw: dict[str, Any],
+        problem: str) -> None:
+    path = _write(tmp_path / "x.mcap", seconds=1, **kw)
+    summary = inspect_log(path)
+    assert summary.unusable == [problem] and problem in summary.problems
+    assert usability_problems(read_log(path, topics_wanted=CHECK_TOPICS)) == [problem]
+    assert main(["inspect", str(path)]) == 0
+    out = capsys.readouterr().out
+    assert "contract: ok" not in out and "build-dataset and replay-eval refuse this log" in out
+
+
+def test_the_check_needs_the_scan_payloads(tmp_path: Path) -> None:
+    log = read_log(_write(tmp_path / "x.mcap", seconds=1), topics_wanted=[T.ODOM])
+    with pytest.raises(ValueError, match="without the payloads of /frtools/ranges"):
+        usability_problems(log)
