@@ -1,0 +1,83 @@
+"""build-dataset on damaged logs (a chunk that fails its CRC) and on logs that break the
+contract's hard rules: the damaged second is left out and recorded, the others are refused."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+
+from frtools import constants as C
+from frtools.cli import main
+from frtools.dataset.io import read_manifest, read_split
+from frtools.errors import LogError
+
+Kit = type  # the `kit` fixture (tests/dataset/conftest.py)
+N = 100  # 5 s: one-second chunks
+
+
+def _frames(folder: Path) -> tuple[np.ndarray, np.ndarray]:
+    """(frame index of each row, its history (R, 5, 90)) of a built train split."""
+    table = read_split(folder, "train")
+    history = np.stack([np.stack(h) for h in table.column("history").to_pylist()])
+    return table.column("t_ns").to_numpy() // C.DT_NS, history
+
+
+@pytest.mark.parametrize("mode", ["bit", "bytes16"])
+def test_anchors_near_a_damaged_chunk_are_left_out_and_recorded(
+        kit: Kit, logs_dir: Path, tmp_path: Path, damage: Any, mode: str,
+        capsys: pytest.CaptureFixture[str]) -> None:
+    rng = np.random.default_rng(4)
+    obs = rng.uniform(0.5, 5.0, (N, C.J))
+    path = kit.write_log(logs_dir / "s__x.mcap", obs=obs, gt=kit.uniform(N, 3.0))
+    whole = kit.build(tmp_path / "whole", logs_dir)
+    span = damage.chunk(path, 2, mode=mode)  # log time 2.00 .. 3.00 s
+    assert (span.start_ns, span.end_ns) == (2 * 10**9, 3 * 10**9)
+
+    manifest = kit.build(tmp_path / "ds", logs_dir)
+    record = manifest.logs[0]
+    assert manifest.damaged_logs == ["s__x.mcap"] and manifest.skipped_logs == []
+    assert len(record.damaged_chunks) == 1
+    assert "(2.00..3.00 s of log time): its records fail the chunk's CRC check" in \
+        record.damaged_chunks[0]
+    # Frames 2.05 .. 3.00 s were in the chunk; anchors 1.50 .. 3.20 s have a window
+    # (t - 0.2 s .. t + 0.5 s, +-10 ms) that reaches into it.
+    assert record.samples.candidates == N - 20
+    assert record.samples.skipped == {"/frtools/ranges:before_log_start": 4,
+                                      "/frtools/ranges_gt:after_log_end": 10,
+                                      "log:damaged_chunk": 15}
+    frames, history = _frames(tmp_path / "ds")
+    assert frames.tolist() == [*range(4, 30), *range(65, 90)]
+    # The rows that remain are exactly the undamaged build's rows of those anchors.
+    whole_frames, whole_history = _frames(tmp_path / "whole")
+    assert whole.damaged_logs == [] and whole_frames.tolist() == list(range(4, 90))
+    np.testing.assert_array_equal(history, whole_history[np.isin(whole_frames, frames)])
+    assert read_manifest(tmp_path / "ds")["damaged_logs"] == ["s__x.mcap"]
+
+    assert main(["build-dataset", "--train", str(logs_dir), "--out", str(tmp_path / "cli")]) == 0
+    out = capsys.readouterr().out
+    assert "15 for bad or missing data" in out and "1 with damaged chunks" in out
+    assert main(["inspect", str(tmp_path / "cli")]) == 0
+    assert "damaged log s__x.mcap: damaged chunk at byte" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize(("log", "problem"), [
+    ({"obs": np.full((N, 45), 3.0, np.float32)},
+     "topic /frtools/ranges: scan at t=0 ns has 45 rays, expected 90"),
+    ({"meta": {"schema_version": "999"}},
+     "frtools.run.schema_version 999 is unknown; this frtools reads 1"),
+    ({"meta": {"stratum": "lunar"}},
+     "frtools.run.stratum 'lunar' is not one of static, dynamic, high_dynamic, robot"),
+])
+def test_logs_that_inspect_calls_unusable_are_refused(kit: Kit, logs_dir: Path, tmp_path: Path,
+                                                      log: dict[str, Any], problem: str) -> None:
+    kit.write_log(logs_dir / "a__x.mcap", obs=kit.uniform(N, 3.0))
+    bad = kit.write_log(logs_dir / "b__x.mcap", **{"obs": kit.uniform(N, 3.0), **log})
+    with pytest.raises(LogError, match=f"^{bad}: {problem}$".replace("(", r"\(")):
+        kit.build(tmp_path / "ds", logs_dir)
+    manifest = kit.build(tmp_path / "ds", logs_dir, skip_bad=True)
+    assert [(s.path, s.reason) for s in manifest.skipped_logs] == [("b__x.mcap",
+                                                                    f"{bad}: {problem}")]
+    assert [r.path for r in manifest.logs] == ["a__x.mcap"]
