@@ -30,7 +30,8 @@ from frtools.errors import DatasetError, LogError, UsageError
 from frtools.executor import ExecutorSpec, run_tasks
 from frtools.logs import topics
 from frtools.logs.contract import CHECK_TOPICS, check_log, check_run_meta
-from frtools.logs.reader import MCAP_MAGIC, decode_metadata, read_log
+from frtools.logs.reader import decode_metadata, read_log
+from frtools.logs.walk import MCAP_MAGIC
 from frtools.logs.writer import PARTIAL_SUFFIX
 
 LASER_SCAN = "sensor_msgs/msg/LaserScan"

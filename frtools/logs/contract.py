@@ -100,5 +100,5 @@ def check_log(contents: LogContents, *, allow_damaged: bool,
     return check_run_meta(contents.path, contents.run_meta())
 
 
-__all__ = ["CHECK_TOPICS", "REQUIRED_TOPICS", "SCAN_RAYS", "check_log", "check_run_meta", "run_meta_problems",
-           "usability_problems"]
+__all__ = ["CHECK_TOPICS", "REQUIRED_TOPICS", "SCAN_RAYS", "check_log", "check_run_meta",
+           "run_meta_problems", "usability_problems"]

@@ -15,7 +15,8 @@ from typing import Any
 
 from frtools.logs import topics as T
 from frtools.logs.contract import CHECK_TOPICS, usability_problems
-from frtools.logs.reader import DamagedChunk, LogContents, read_log
+from frtools.logs.reader import LogContents, read_log
+from frtools.logs.walk import DamagedChunk
 
 RATE_TOLERANCE = 0.2
 """A topic whose mean rate is off its nominal rate by more than this fraction is a problem."""

@@ -4,11 +4,10 @@
 summary, a torn last chunk) is read up to its last complete chunk and reported as truncated
 instead of failing. Every chunk is checked before its records are used: one whose compressed
 bytes do not decode, or whose decompressed records fail the chunk's CRC, is reported as damaged
-(`LogContents.damaged`, with its time range) and none of its messages are kept. The walk
-parses only what it needs (chunks, messages, channels, schemas, metadata, attachments) and
-skips message indexes, which makes it several times faster than mcap's StreamReader. Scans,
-odometry and images are decoded straight from the CDR bytes with numpy (one pass over all
-messages of a fixed layout); everything else goes through rosbags' deserialiser.
+(`LogContents.damaged`, with its time range) and none of its messages are kept (the walk itself
+is frtools.logs.walk). Scans, odometry and images are decoded straight from the CDR bytes with
+numpy (one pass over all messages of a fixed layout); everything else goes through rosbags'
+deserialiser.
 """
 
 from __future__ import annotations
@@ -18,7 +17,6 @@ import json
 import mmap
 import os
 import struct
-import zlib
 from collections.abc import Iterable
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
@@ -36,8 +34,17 @@ from frtools.errors import LogError
 from frtools.logs import topics
 from frtools.logs.messages import quaternion_yaw
 from frtools.logs.typestore import typestore
-
-MCAP_MAGIC = b"\x89MCAP0\r\n"
+from frtools.logs.walk import (
+    MCAP_MAGIC,
+    OP_ATTACHMENT,
+    OP_CHANNEL,
+    OP_METADATA,
+    OP_SCHEMA,
+    DamagedChunk,
+    Sink,
+    WalkState,
+    walk,
+)
 
 
 @dataclass(frozen=True)
@@ -57,24 +64,6 @@ class ChannelInfo:
         if self.count < 2 or self.last_ns <= self.first_ns:
             return 0.0
         return (self.count - 1) / ((self.last_ns - self.first_ns) / 1e9)
-
-
-@dataclass(frozen=True)
-class DamagedChunk:
-    """A chunk whose bytes are not what was written (bit rot, a bad copy): left out whole."""
-
-    offset: int
-    """Byte offset of the chunk record in the file."""
-    start_ns: int
-    end_ns: int
-    """The chunk's message_start_time .. message_end_time (log time), from its header."""
-    reason: str
-
-    def describe(self) -> str:
-        """One line: where the chunk is, the log time it spans, and what is wrong with it."""
-        return (f"damaged chunk at byte {self.offset} ({self.start_ns / 1e9:.2f}.."
-                f"{self.end_ns / 1e9:.2f} s of log time): {self.reason}; its messages are "
-                "left out")
 
 
 @dataclass
@@ -149,147 +138,6 @@ def decode_metadata(raw: dict[str, str]) -> dict[str, Any]:
     return out
 
 
-_OP_FOOTER, _OP_SCHEMA, _OP_CHANNEL, _OP_MESSAGE, _OP_CHUNK = 0x02, 0x03, 0x04, 0x05, 0x06
-_OP_ATTACHMENT, _OP_METADATA = 0x09, 0x0C
-_RECORD_HEAD = struct.Struct("<BQ")
-_MESSAGE_HEAD = struct.Struct("<HIQ")
-_MESSAGE_HEAD_SIZE = 22  # channel u16, sequence u32, log_time u64, publish_time u64
-_CHUNK_HEAD = struct.Struct("<QQQII")  # start, end, uncompressed size, crc, compression length
-_FOOTER = struct.Struct("<QQI")  # summary_start, summary_offset_start, summary_crc
-Sink = dict[int, list[tuple[int, bytes]] | None]
-"""channel id -> the payload list its messages go to (None: not kept)."""
-
-
-def _decompress(compression: str, payload: bytes | memoryview, size: int) -> bytes:
-    if compression == "zstd":
-        import zstandard
-
-        return zstandard.ZstdDecompressor().decompress(payload, max_output_size=size)
-    if compression == "lz4":
-        import lz4.frame
-
-        return lz4.frame.decompress(payload)  # type: ignore[no-any-return]
-    if compression == "":
-        return bytes(payload)
-    raise ValueError(f"unsupported chunk compression {compression!r}")
-
-
-@dataclass
-class _WalkState:
-    """What the walk fills besides the sink: counts, damage, and messages of unknown channels."""
-
-    counts: dict[int, list[int]] = field(default_factory=dict)
-    """channel id -> [count, first log time, last log time]."""
-    damaged: list[DamagedChunk] = field(default_factory=list)
-    pending: dict[int, list[tuple[int, bytes]]] = field(default_factory=dict)
-    """Messages of channels not defined yet: their Channel record was in a damaged chunk. They
-    go to the sink when the summary's copy of the Channel record comes."""
-
-
-def _walk(data: bytes | mmap.mmap, on_record: Any, sink: Sink, state: _WalkState
-          ) -> tuple[bool, str]:
-    """Walk the records of an MCAP file held in memory; returns (truncated, reason).
-
-    Messages (inside chunks or not) are counted per channel and appended to their `sink` list;
-    other records go to on_record(opcode, buffer, body_start, body_end). Message indexes and the
-    summary's index records are skipped without parsing: the walk only needs the data section.
-    A record that runs past the end of the file ends the walk (the readable part ends there),
-    and so does a summary section that fails the footer's CRC (the data before it is whole).
-    """
-    pos, n = len(MCAP_MAGIC), len(data)
-    try:
-        while pos + 9 <= n:
-            _op, length = _RECORD_HEAD.unpack_from(data, pos)
-            end = pos + 9 + length
-            if end > n:
-                return True, "the last record is cut off (file ends inside it)"
-            _walk_block(data, pos, end, on_record, sink, state)
-            pos = end
-    except _Footer as footer:
-        summary_start, _offsets, crc = _FOOTER.unpack_from(data, footer.body)
-        if crc and summary_start and summary_start <= footer.body and crc != zlib.crc32(
-                data[summary_start: footer.body + 16]):
-            return True, "the summary section fails its CRC check (damaged after the data)"
-        return False, ""
-    return True, "no footer"
-
-
-def _open_chunk(buf: bytes | mmap.mmap, pos: int, body: int, end: int
-                ) -> tuple[bytes | None, DamagedChunk | None]:
-    """(decompressed records, None) of the chunk record at buf[pos:end], or (None, what is
-    wrong) if its compressed data does not decode or its records fail the chunk's CRC."""
-    start_ns, end_ns, size, crc, clen = _CHUNK_HEAD.unpack_from(buf, body)
-    try:
-        at = body + _CHUNK_HEAD.size
-        compression = bytes(buf[at: at + clen]).decode()
-        at += clen
-        rlen = struct.unpack_from("<Q", buf, at)[0]
-        if at + 8 + rlen > end:
-            raise ValueError(f"its records length {rlen} runs past the chunk")
-        with memoryview(buf) as view:
-            inner = _decompress(compression, view[at + 8: at + 8 + rlen], size)
-    except Exception as err:  # noqa: BLE001  any decoder's error means damaged bytes
-        return None, DamagedChunk(pos, start_ns, end_ns, "its compressed data does not decode "
-                                  f"({type(err).__name__}: {err})")
-    if len(inner) != size:
-        return None, DamagedChunk(pos, start_ns, end_ns, f"it decompresses to {len(inner)} "
-                                  f"bytes, its header says {size}")
-    if crc and zlib.crc32(inner) != crc:  # crc 0: the writer did not set one
-        return None, DamagedChunk(pos, start_ns, end_ns, "its records fail the chunk's CRC "
-                                  "check")
-    return inner, None
-
-
-def _walk_block(buf: bytes | mmap.mmap, pos: int, stop: int, on_record: Any, sink: Sink,
-                state: _WalkState) -> None:
-    """The records in buf[pos:stop], descending into chunks. A plain function, not a closure:
-    a recursive closure is a reference cycle that would keep the payloads alive until the
-    cyclic garbage collector happens to run."""
-    head, msg_head = _RECORD_HEAD.unpack_from, _MESSAGE_HEAD.unpack_from
-    counts = state.counts
-    while pos < stop:
-        op, length = head(buf, pos)
-        body, end = pos + 9, pos + 9 + length
-        if op == _OP_MESSAGE:
-            chan, _seq, log_time = msg_head(buf, body)
-            c = counts.get(chan)
-            if c is None:
-                counts[chan] = [1, log_time, log_time]
-            else:
-                c[0] += 1
-                if log_time < c[1]:
-                    c[1] = log_time
-                if log_time > c[2]:
-                    c[2] = log_time
-            target = sink.get(chan)
-            if target is not None:
-                target.append((log_time, buf[body + _MESSAGE_HEAD_SIZE: end]))
-            elif chan not in sink:
-                state.pending.setdefault(chan, []).append(
-                    (log_time, buf[body + _MESSAGE_HEAD_SIZE: end]))
-        elif op == _OP_CHUNK:
-            inner, damage = _open_chunk(buf, pos, body, end)
-            if inner is None:
-                assert damage is not None
-                state.damaged.append(damage)
-            else:
-                _walk_block(inner, 0, len(inner), on_record, sink, state)
-        elif op == _OP_FOOTER:
-            raise _Footer(body)
-        else:
-            on_record(op, buf, body, end)
-        pos = end
-
-
-class _Footer(Exception):
-    """The footer record: the file is complete (if the summary's CRC agrees)."""
-
-    def __init__(self, body: int) -> None:
-        super().__init__(body)
-        self.body = body
-        """Offset of the footer's fields."""
-
-
 def read_log(path: Path | str, *, topics_wanted: Iterable[str] | None = (),
              sort_messages: bool = True, digest: bool = False) -> LogContents:
     """Read a log. `topics_wanted`: topics whose payloads to keep (None keeps all, () none).
@@ -305,7 +153,7 @@ def read_log(path: Path | str, *, topics_wanted: Iterable[str] | None = (),
     wanted = set() if topics_wanted is None else set(topics_wanted)
     schemas: dict[int, Schema] = {}
     chan_by_id: dict[int, Channel] = {}
-    state = _WalkState()
+    state = WalkState()
     metadata: dict[str, dict[str, str]] = {}
     attachments: dict[str, bytes] = {}
     messages: dict[str, list[tuple[int, bytes]]] = {t: [] for t in wanted}
@@ -326,7 +174,7 @@ def read_log(path: Path | str, *, topics_wanted: Iterable[str] | None = (),
     def on_record(op: int, buf: bytes, body: int, end: int) -> None:
         # The first definition of an id wins: the data section's copy comes from a chunk that
         # passed its CRC; the summary's copy only fills in for one lost in a damaged chunk.
-        if op == _OP_CHANNEL:
+        if op == OP_CHANNEL:
             ch = Channel.read(ReadDataStream(BytesIO(buf[body:end])))
             if ch.id in chan_by_id:
                 return
@@ -337,13 +185,13 @@ def read_log(path: Path | str, *, topics_wanted: Iterable[str] | None = (),
             queued = state.pending.pop(ch.id, None)
             if queued is not None and target is not None:
                 target.extend(queued)
-        elif op == _OP_SCHEMA:
+        elif op == OP_SCHEMA:
             schema = Schema.read(ReadDataStream(BytesIO(buf[body:end])))
             schemas.setdefault(schema.id, schema)
-        elif op == _OP_METADATA:
+        elif op == OP_METADATA:
             meta = Metadata.read(ReadDataStream(BytesIO(buf[body:end])))
             metadata[meta.name] = dict(meta.metadata)
-        elif op == _OP_ATTACHMENT:
+        elif op == OP_ATTACHMENT:
             att = Attachment.read(ReadDataStream(BytesIO(buf[body:end])))
             attachments[att.name] = bytes(att.data)
 
@@ -352,7 +200,7 @@ def read_log(path: Path | str, *, topics_wanted: Iterable[str] | None = (),
         hasher = ThreadPoolExecutor(max_workers=1)
         hashed = hasher.submit(lambda: hashlib.sha256(data).hexdigest())
     try:
-        truncated, reason = _walk(data, on_record, sink, state)
+        truncated, reason = walk(data, on_record, sink, state)
     except Exception as err:  # noqa: BLE001  a torn record ends the readable part
         truncated, reason = True, f"{type(err).__name__} after the last complete record"
     finally:
