@@ -2,9 +2,10 @@
 
 `read_log` maps the file and walks it record by record, so a log whose recorder was killed (no
 summary, a torn last chunk) is read up to its last complete chunk and reported as truncated
-instead of failing. The walk parses only what it needs (chunks, messages, channels, schemas,
-metadata, attachments) and skips message indexes, which makes it several times faster than
-mcap's StreamReader. Scans, odometry and images are decoded straight from the CDR bytes with
+instead of failing. Every chunk is checked before its records are used: one whose compressed
+bytes do not decode, or whose decompressed records fail the chunk's CRC, is reported as damaged
+(`LogContents.damaged`, with its time range) and none of its messages are kept (the walk itself
+is frtools.logs.walk). Scans, odometry and images are decoded straight from the CDR bytes with
 numpy (one pass over all messages of a fixed layout); everything else goes through rosbags'
 deserialiser.
 """
@@ -18,8 +19,8 @@ import os
 import struct
 from collections.abc import Iterable
 from concurrent.futures import ThreadPoolExecutor
-from io import BytesIO
 from dataclasses import dataclass, field
+from io import BytesIO
 from pathlib import Path
 from typing import Any
 
@@ -33,8 +34,17 @@ from frtools.errors import LogError
 from frtools.logs import topics
 from frtools.logs.messages import quaternion_yaw
 from frtools.logs.typestore import typestore
-
-MCAP_MAGIC = b"\x89MCAP0\r\n"
+from frtools.logs.walk import (
+    MCAP_MAGIC,
+    OP_ATTACHMENT,
+    OP_CHANNEL,
+    OP_METADATA,
+    OP_SCHEMA,
+    DamagedChunk,
+    Sink,
+    WalkState,
+    walk,
+)
 
 
 @dataclass(frozen=True)
@@ -71,6 +81,9 @@ class LogContents:
     """topic -> [(log_time_ns, cdr payload)] in file order, for the topics requested."""
     sha256: str = ""
     """Hex digest of the file's bytes as read (only with read_log(..., digest=True))."""
+    damaged: list[DamagedChunk] = field(default_factory=list)
+    """Chunks that fail their CRC or do not decompress, in file order; their messages are in
+    neither `messages` nor the channel counts."""
 
     @property
     def last_ns(self) -> int:
@@ -125,95 +138,6 @@ def decode_metadata(raw: dict[str, str]) -> dict[str, Any]:
     return out
 
 
-_OP_FOOTER, _OP_SCHEMA, _OP_CHANNEL, _OP_MESSAGE, _OP_CHUNK = 0x02, 0x03, 0x04, 0x05, 0x06
-_OP_ATTACHMENT, _OP_METADATA = 0x09, 0x0C
-_RECORD_HEAD = struct.Struct("<BQ")
-_MESSAGE_HEAD = struct.Struct("<HIQ")
-_MESSAGE_HEAD_SIZE = 22  # channel u16, sequence u32, log_time u64, publish_time u64
-_CHUNK_HEAD = struct.Struct("<QQQII")  # start, end, uncompressed size, crc, compression length
-
-
-def _decompress(compression: str, payload: bytes | memoryview, size: int) -> bytes:
-    if compression == "zstd":
-        import zstandard
-
-        return zstandard.ZstdDecompressor().decompress(payload, max_output_size=size)
-    if compression == "lz4":
-        import lz4.frame
-
-        return lz4.frame.decompress(payload)  # type: ignore[no-any-return]
-    if compression == "":
-        return bytes(payload)
-    raise ValueError(f"unsupported chunk compression {compression!r}")
-
-
-def _walk(data: bytes | mmap.mmap, on_record: Any, sink: dict[int, list[tuple[int, bytes]] | None],
-          counts: dict[int, list[int]]) -> tuple[bool, str]:
-    """Walk the records of an MCAP file held in memory; returns (truncated, reason).
-
-    Messages (inside chunks or not) are counted per channel and appended to their `sink` list;
-    other records go to on_record(opcode, buffer, body_start, body_end). Message indexes and the
-    summary's index records are skipped without parsing: the walk only needs the data section.
-    A record that runs past the end of the file ends the walk (the readable part ends there).
-    """
-    pos, n = len(MCAP_MAGIC), len(data)
-    try:
-        while pos + 9 <= n:
-            _op, length = _RECORD_HEAD.unpack_from(data, pos)
-            end = pos + 9 + length
-            if end > n:
-                return True, "the last record is cut off (file ends inside it)"
-            _walk_block(data, pos, end, on_record, sink, counts)
-            pos = end
-    except _Footer:
-        return False, ""
-    return True, "no footer"
-
-
-def _walk_block(buf: bytes | mmap.mmap, pos: int, stop: int, on_record: Any,
-                sink: dict[int, list[tuple[int, bytes]] | None],
-                counts: dict[int, list[int]]) -> None:
-    """The records in buf[pos:stop], descending into chunks. A plain function, not a closure:
-    a recursive closure is a reference cycle that would keep the payloads alive until the
-    cyclic garbage collector happens to run."""
-    head, msg_head = _RECORD_HEAD.unpack_from, _MESSAGE_HEAD.unpack_from
-    while pos < stop:
-        op, length = head(buf, pos)
-        body, end = pos + 9, pos + 9 + length
-        if op == _OP_MESSAGE:
-            chan, _seq, log_time = msg_head(buf, body)
-            c = counts.get(chan)
-            if c is None:
-                counts[chan] = [1, log_time, log_time]
-            else:
-                c[0] += 1
-                if log_time < c[1]:
-                    c[1] = log_time
-                if log_time > c[2]:
-                    c[2] = log_time
-            target = sink.get(chan)
-            if target is not None:
-                target.append((log_time, buf[body + _MESSAGE_HEAD_SIZE: end]))
-        elif op == _OP_CHUNK:
-            _start, _end, size, _crc, clen = _CHUNK_HEAD.unpack_from(buf, body)
-            at = body + _CHUNK_HEAD.size
-            compression = bytes(buf[at: at + clen]).decode()
-            at += clen
-            rlen = struct.unpack_from("<Q", buf, at)[0]
-            with memoryview(buf) as view:
-                inner = _decompress(compression, view[at + 8: at + 8 + rlen], size)
-            _walk_block(inner, 0, len(inner), on_record, sink, counts)
-        elif op == _OP_FOOTER:
-            raise _Footer
-        else:
-            on_record(op, buf, body, end)
-        pos = end
-
-
-class _Footer(Exception):
-    """The footer record: the file is complete."""
-
-
 def read_log(path: Path | str, *, topics_wanted: Iterable[str] | None = (),
              sort_messages: bool = True, digest: bool = False) -> LogContents:
     """Read a log. `topics_wanted`: topics whose payloads to keep (None keeps all, () none).
@@ -222,14 +146,14 @@ def read_log(path: Path | str, *, topics_wanted: Iterable[str] | None = (),
     go backwards); by default they are sorted by log time. `digest=True` also hashes the bytes
     read (sha256, in a thread alongside the parsing), so the file is read only once.
     Raises LogError naming the file if it is not an MCAP file at all; a torn end is not an error
-    (see `LogContents.truncated`).
+    (see `LogContents.truncated`), nor is a damaged chunk (see `LogContents.damaged`).
     """
     path = Path(path)
     keep_all = topics_wanted is None
     wanted = set() if topics_wanted is None else set(topics_wanted)
     schemas: dict[int, Schema] = {}
     chan_by_id: dict[int, Channel] = {}
-    counts: dict[int, list[int]] = {}
+    state = WalkState()
     metadata: dict[str, dict[str, str]] = {}
     attachments: dict[str, bytes] = {}
     messages: dict[str, list[tuple[int, bytes]]] = {t: [] for t in wanted}
@@ -245,22 +169,29 @@ def read_log(path: Path | str, *, topics_wanted: Iterable[str] | None = (),
         raise LogError(f"{path}: cannot open ({err.strerror})") from err
     if data[: len(MCAP_MAGIC)] != MCAP_MAGIC:
         raise LogError(f"{path}: not an MCAP file")
-    sink: dict[int, list[tuple[int, bytes]] | None] = {}
-    """channel id -> the payload list its messages go to (None: not kept)."""
+    sink: Sink = {}
 
     def on_record(op: int, buf: bytes, body: int, end: int) -> None:
-        if op == _OP_CHANNEL:
+        # The first definition of an id wins: the data section's copy comes from a chunk that
+        # passed its CRC; the summary's copy only fills in for one lost in a damaged chunk.
+        if op == OP_CHANNEL:
             ch = Channel.read(ReadDataStream(BytesIO(buf[body:end])))
+            if ch.id in chan_by_id:
+                return
             chan_by_id[ch.id] = ch
-            sink[ch.id] = (messages.setdefault(ch.topic, [])
-                           if keep_all or ch.topic in wanted else None)
-        elif op == _OP_SCHEMA:
+            target = (messages.setdefault(ch.topic, [])
+                      if keep_all or ch.topic in wanted else None)
+            sink[ch.id] = target
+            queued = state.pending.pop(ch.id, None)
+            if queued is not None and target is not None:
+                target.extend(queued)
+        elif op == OP_SCHEMA:
             schema = Schema.read(ReadDataStream(BytesIO(buf[body:end])))
-            schemas[schema.id] = schema
-        elif op == _OP_METADATA:
+            schemas.setdefault(schema.id, schema)
+        elif op == OP_METADATA:
             meta = Metadata.read(ReadDataStream(BytesIO(buf[body:end])))
             metadata[meta.name] = dict(meta.metadata)
-        elif op == _OP_ATTACHMENT:
+        elif op == OP_ATTACHMENT:
             att = Attachment.read(ReadDataStream(BytesIO(buf[body:end])))
             attachments[att.name] = bytes(att.data)
 
@@ -269,7 +200,7 @@ def read_log(path: Path | str, *, topics_wanted: Iterable[str] | None = (),
         hasher = ThreadPoolExecutor(max_workers=1)
         hashed = hasher.submit(lambda: hashlib.sha256(data).hexdigest())
     try:
-        truncated, reason = _walk(data, on_record, sink, counts)
+        truncated, reason = walk(data, on_record, sink, state)
     except Exception as err:  # noqa: BLE001  a torn record ends the readable part
         truncated, reason = True, f"{type(err).__name__} after the last complete record"
     finally:
@@ -281,7 +212,7 @@ def read_log(path: Path | str, *, topics_wanted: Iterable[str] | None = (),
     channels: dict[str, ChannelInfo] = {}
     for chan_id, ch in chan_by_id.items():
         schema = schemas.get(ch.schema_id)
-        n, first, last = counts.get(chan_id, [0, 0, 0])
+        n, first, last = state.counts.get(chan_id, [0, 0, 0])
         prev = channels.get(ch.topic)
         if prev is not None:  # the same topic on several channels: merge
             if n:
@@ -299,7 +230,7 @@ def read_log(path: Path | str, *, topics_wanted: Iterable[str] | None = (),
             msgs.sort(key=lambda m: m[0])
     return LogContents(path=path, channels=channels, metadata=metadata, attachments=attachments,
                        truncated=truncated, truncation_reason=reason, messages=messages,
-                       sha256=sha256)
+                       sha256=sha256, damaged=state.damaged)
 
 
 # --- CDR decoders --------------------------------------------------------------------------------
@@ -366,6 +297,28 @@ def _f_columns(rows: NDArray[np.uint8], offset: int, count: int, dtype: str) -> 
     """(N, count) values of `dtype` at a fixed byte offset of every row (a copy)."""
     size = np.dtype(dtype).itemsize
     return np.ascontiguousarray(rows[:, offset: offset + count * size]).view(dtype)
+
+
+def first_bad_scan(payloads: list[tuple[int, bytes]], *, bearings: int
+                   ) -> tuple[int, str] | None:
+    """(log time ns, what is wrong) of the first scan that does not decode or does not have
+    `bearings` rays, or None if every scan does. Scans of one layout are checked in one pass."""
+    rows = _stacked(payloads)
+    if rows is not None:
+        _stamp, pos = _header_end(payloads[0][1])
+        count_at = pos + 28
+        n = int(_U32.unpack_from(payloads[0][1], count_at)[0])
+        if n == bearings and count_at + 4 + 4 * n <= rows.shape[1] and (
+                rows[:, count_at: count_at + 4] == rows[0, count_at: count_at + 4]).all():
+            return None
+    for t_ns, data in payloads:
+        try:
+            rays = decode_scan(data).ranges.shape[0]
+        except (ValueError, struct.error) as err:
+            return t_ns, f"does not decode as a LaserScan ({err})"
+        if rays != bearings:
+            return t_ns, f"has {rays} rays, expected {bearings}"
+    return None
 
 
 def decode_scans(payloads: list[tuple[int, bytes]], *, bearings: int = C.J,
