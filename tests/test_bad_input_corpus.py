@@ -16,7 +16,7 @@ from __future__ import annotations
 import json
 import shutil
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -81,7 +81,8 @@ class Inputs:
     val_log: Path
     bench_log: Path
     dataset: Path
-    store: Any = field(default_factory=typestore)
+    damage: Any = None
+    """The `damage` fixture (tests/conftest.py): flips bytes inside a log's chunks."""
 
 
 def _cli(argv: list[str], capsys: pytest.CaptureFixture[str]) -> Run:
@@ -127,15 +128,6 @@ def copy_log(src: Path, dst: Path, *, run_meta: dict[str, Any] | None = None,
             log.write_raw(channel.topic, schema.name, data, message.log_time)
         log.set_outcome(outcome)
     return dst
-
-
-def _mcap_chunk_spans(path: Path) -> list[tuple[int, int]]:
-    """(start, end) byte offsets of each chunk's compressed records, from the summary."""
-    with path.open("rb") as f:
-        summary = make_reader(f).get_summary()
-    assert summary is not None and summary.chunk_indexes
-    return [(c.chunk_start_offset + c.chunk_length - c.compressed_size,
-             c.chunk_start_offset + c.chunk_length) for c in summary.chunk_indexes]
 
 
 SCAN_MAP = Path(__file__).resolve().parents[1] / "pipelines" / "import" / "laser_scan.toml"
@@ -343,6 +335,102 @@ def case_replay_eval_no_logs(i: Inputs, tmp: Path) -> tuple[list[Any], Outcome]:
     return ["replay-eval", tmp / "empty", "--out", tmp / "r"], Error(("empty",))
 
 
+# Logs that are damaged or off the contract: every verb refuses them or leaves out what is bad,
+# and says so; none uses a damaged chunk's messages.
+def _damaged(i: Inputs, src: Path, dst: Path, mode: str) -> Path:
+    """A copy of `src` at `dst` with chunk 2 of its 1 s chunks damaged ('bit' or 'bytes16')."""
+    dst.parent.mkdir(parents=True, exist_ok=True)
+    shutil.copy(src, dst)
+    i.damage.chunk(dst, 2, mode=mode)
+    return dst
+
+
+OFF_CONTRACT: dict[str, tuple[dict[str, Any], tuple[str, ...]]] = {
+    "45_rays": ({"scan": lambda m: replace_ranges(m, m.ranges[::2])}, ("/frtools/ranges", "45 rays")),
+    "schema_999": ({"run_meta": {"schema_version": "999"}}, ("schema_version 999",)),
+    "stratum_lunar": ({"run_meta": {"stratum": "lunar"}}, ("stratum 'lunar'",)),
+}
+"""Logs that break the contract: copy_log's changes, and the words every verb's message holds."""
+
+
+def replace_ranges(msg: Any, ranges: Any) -> Any:
+    msg.ranges = np.ascontiguousarray(ranges, dtype=np.float32)
+    msg.angle_increment *= 2
+    return msg
+
+
+def _off_contract(i: Inputs, src: Path, dst: Path, kind: str) -> Path:
+    return copy_log(src, dst, **OFF_CONTRACT[kind][0])
+
+
+def _bench_with(i: Inputs, tmp: Path, make: Callable[[Path], Path]) -> Path:
+    """A bench folder holding the good bench log and a bad copy of it under another name."""
+    bench = tmp / "bench"
+    bench.mkdir()
+    shutil.copy(i.bench_log, bench / i.bench_log.name)
+    make(bench / i.bench_log.name.replace("__", "-copy__"))
+    return bench
+
+
+def _metrics_skip(out: Path, *words: str) -> None:
+    skipped = json.loads((out / "metrics.json").read_text())["skipped"]
+    assert len(skipped) == 1 and "copy" in skipped[0]["log"], skipped
+    for word in words:
+        assert word in skipped[0]["reason"], (word, skipped)
+    tables = [line for line in (out / "report.md").read_text().splitlines() if "|" in line]
+    assert tables and not any("lunar" in line for line in tables)   # no 'lunar' column
+
+
+for _mode in ("bit", "bytes16"):
+    def _inspect_damaged(i: Inputs, tmp: Path, mode: str = _mode) -> tuple[list[Any], Outcome]:
+        bad = _damaged(i, i.train_log, tmp / "run.mcap", mode)
+        return ["inspect", bad], Error(("run.mcap", "damaged chunk", "s of log time"))
+
+    def _build_damaged(i: Inputs, tmp: Path, mode: str = _mode) -> tuple[list[Any], Outcome]:
+        bad = _damaged(i, i.train_log, tmp / "train" / i.train_log.name, mode)
+
+        def check() -> None:
+            manifest = json.loads((tmp / "ds" / "dataset.json").read_text())
+            (record,) = manifest["logs"][:1]
+            (damaged,) = manifest["damaged_logs"]
+            assert record["damaged_chunks"] and damaged.endswith(bad.name)
+            assert record["samples"]["skipped"]["log:damaged_chunk"] > 0
+        return (["build-dataset", "--train", bad.parent, "--val", i.val_log.parent, "--out",
+                 tmp / "ds"], Recorded(check))
+
+    def _replay_damaged(i: Inputs, tmp: Path, mode: str = _mode) -> tuple[list[Any], Outcome]:
+        bench = _bench_with(i, tmp, lambda dst: _damaged(i, i.bench_log, dst, mode))
+        return (["replay-eval", bench, "--out", tmp / "r", "--bootstrap", "100"],
+                Recorded(lambda: _metrics_skip(tmp / "r", "damaged chunk")))
+
+    for _verb, _fn in (("inspect", _inspect_damaged), ("build-dataset", _build_damaged),
+                       ("replay-eval", _replay_damaged)):
+        _fn.__name__ = f"case_{_verb.replace('-', '_')}_chunk_damaged_{_mode}"
+        case(_verb)(_fn)
+
+for _kind, (_changes, _words) in OFF_CONTRACT.items():
+    def _inspect_off(i: Inputs, tmp: Path, kind: str = _kind,
+                     words: tuple[str, ...] = _words) -> tuple[list[Any], Outcome]:
+        return ["inspect", _off_contract(i, i.train_log, tmp / "run.mcap", kind)], Error(words)
+
+    def _build_off(i: Inputs, tmp: Path, kind: str = _kind,
+                   words: tuple[str, ...] = _words) -> tuple[list[Any], Outcome]:
+        bad = _off_contract(i, i.train_log, tmp / "train" / i.train_log.name, kind)
+        return (["build-dataset", "--train", bad.parent, "--val", i.val_log.parent, "--out",
+                 tmp / "ds"], Error((bad.name, *words)))
+
+    def _replay_off(i: Inputs, tmp: Path, kind: str = _kind,
+                    words: tuple[str, ...] = _words) -> tuple[list[Any], Outcome]:
+        bench = _bench_with(i, tmp, lambda dst: _off_contract(i, i.bench_log, dst, kind))
+        return (["replay-eval", bench, "--out", tmp / "r", "--bootstrap", "100"],
+                Recorded(lambda: _metrics_skip(tmp / "r", *words)))
+
+    for _verb, _fn in (("inspect", _inspect_off), ("build-dataset", _build_off),
+                       ("replay-eval", _replay_off)):
+        _fn.__name__ = f"case_{_verb.replace('-', '_')}_{_kind}"
+        case(_verb)(_fn)
+
+
 # Datasets that are damaged or off the contract: one line naming the part file or the field.
 def _dataset_copy(i: Inputs, tmp: Path) -> Path:
     return Path(shutil.copytree(i.dataset, tmp / "dataset"))
@@ -472,9 +560,16 @@ def case_build_train_is_a_file(i: Inputs, tmp: Path) -> tuple[list[Any], Outcome
 @case("build-dataset")
 def case_build_from_one_short_bag(i: Inputs, tmp: Path) -> tuple[list[Any], Outcome]:
     # 0.6 s of robot data: fewer frames than one sample's history and horizon need.
-    assert main(_from_bag(write_scan_bag(tmp / "bag", duration_s=0.6), tmp / "runs")) == 0
-    return (["build-dataset", "--train", tmp / "runs", "--out", tmp / "ds"],
+    assert main(_from_bag(write_scan_bag(tmp / "bag", duration_s=0.6), tmp / "imported")) == 0
+    return (["build-dataset", "--train", tmp / "imported", "--out", tmp / "ds"],
             Error(("train split is empty",)))
+
+
+@case("build-dataset")
+def case_build_val_fraction_of_one_bag(i: Inputs, tmp: Path) -> tuple[list[Any], Outcome]:
+    assert main(_from_bag(write_scan_bag(tmp / "bag"), tmp / "imported")) == 0
+    return (["build-dataset", "--train", tmp / "imported", "--val-fraction", "0.2", "--out",
+             tmp / "ds"], Error(("val split is empty", "--episode-s")))
 
 
 @case("replay-eval")
@@ -541,8 +636,8 @@ def case_bag_odometry_without_child_frame(i: Inputs, tmp: Path) -> tuple[list[An
 @case("from-bag")
 def case_bag_out_is_a_file(i: Inputs, tmp: Path) -> tuple[list[Any], Outcome]:
     bag = write_scan_bag(tmp / "bag")
-    (tmp / "runs").write_text("keep me\n")
-    return _from_bag(bag, tmp / "runs"), Error(("--out",), code=2)
+    (tmp / "runs.txt").write_text("keep me\n")
+    return _from_bag(bag, tmp / "runs.txt"), Error(("--out",), code=2)
 
 
 @case("from-bag")
@@ -580,9 +675,9 @@ def case_reference_not_in_the_logs(i: Inputs, tmp: Path) -> tuple[list[Any], Out
 
 
 @pytest.mark.parametrize("name", sorted(CASES))
-def test_bad_input(name: str, inputs: Inputs, tmp_path: Path,
+def test_bad_input(name: str, inputs: Inputs, tmp_path: Path, damage: Any,
                    capsys: pytest.CaptureFixture[str]) -> None:
-    argv, expected = CASES[name][1](inputs, tmp_path)
+    argv, expected = CASES[name][1](replace(inputs, damage=damage), tmp_path)
     run = _cli(argv, capsys)
     text = run.out + run.err
     assert run.code != 70 and "Traceback" not in text and "internal error" not in text, text
@@ -598,7 +693,7 @@ def test_bad_input(name: str, inputs: Inputs, tmp_path: Path,
         assert line.startswith("frtools: error: "), line
         for name_ in expected.names:
             assert str(name_) in line, (name_, line)
-        for out in ("m", "r", "ds"):   # a failed verb leaves no output that looks complete
+        for out in ("m", "r", "ds", "runs", "deeper"):   # a failed verb leaves no output
             assert not (tmp_path / out).exists(), out
     else:
         assert run.code == 0, text

@@ -101,8 +101,9 @@ def test_inspect_never_calls_a_damaged_log_whole(tmp_path: Path, damage: Any,
     assert summary.problems[0].startswith("damaged chunk at byte ")
     assert "(2.01..3.00 s of log time)" in summary.problems[0]
     assert {t.topic: t.count for t in summary.topics} == {T.RANGES: 60, T.ODOM: 150}
-    assert main(["inspect", str(bad)]) == 0
-    out = capsys.readouterr().out
+    assert main(["inspect", str(bad)]) == 1
+    out, err = capsys.readouterr()
+    assert err.count("\n") == 1 and err.startswith(f"frtools: error: {bad}: damaged chunk at")
     assert "1 damaged chunk(s)" in out and "2.01..3.00 s of log time" in out
     assert "contract: ok" not in out and "replay-eval refuses this log" in out
 
@@ -134,8 +135,9 @@ def test_inspect_reports_what_the_other_verbs_refuse(
     summary = inspect_log(path)
     assert summary.unusable == [problem] and problem in summary.problems
     assert usability_problems(read_log(path, topics_wanted=CHECK_TOPICS)) == [problem]
-    assert main(["inspect", str(path)]) == 0
-    out = capsys.readouterr().out
+    assert main(["inspect", str(path)]) == 1
+    out, err = capsys.readouterr()
+    assert err == f"frtools: error: {path}: {problem}\n"
     assert "contract: ok" not in out and "build-dataset and replay-eval refuse this log" in out
 
 

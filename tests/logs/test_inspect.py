@@ -68,10 +68,11 @@ def test_contract_problems_are_named(tmp_path) -> None:
 
 def test_inspect_command_prints_topics_and_problems(tmp_path, capsys) -> None:
     path = _write(tmp_path / "bad.mcap", odom=False)
-    assert main(["inspect", str(path)]) == 0
-    out = capsys.readouterr().out
+    assert main(["inspect", str(path)]) == 1   # the other verbs refuse a log without /odom
+    out, err = capsys.readouterr()
     assert "/frtools/ranges" in out and "frtools.run" in out
     assert "missing required topic /odom" in out
+    assert err.startswith(f"frtools: error: {path}: missing required topic /odom")
 
 
 def test_a_non_mcap_file_is_one_line_error(tmp_path, capsys) -> None:
