@@ -669,8 +669,8 @@ def case_bag_no_return_reported_as_range_max(i: Inputs, tmp: Path) -> tuple[list
 
 @case("replay-eval")
 def case_reference_not_in_the_logs(i: Inputs, tmp: Path) -> tuple[list[Any], Outcome]:
-    assert main(_from_bag(write_scan_bag(tmp / "bag"), tmp / "runs")) == 0
-    return (["replay-eval", tmp / "runs", "--out", tmp / "r", "--reference", "futureray"],
+    assert main(_from_bag(write_scan_bag(tmp / "bag"), tmp / "imported")) == 0
+    return (["replay-eval", tmp / "imported", "--out", tmp / "r", "--reference", "futureray"],
             Error(("--reference futureray", "teleop"), code=2))
 
 
