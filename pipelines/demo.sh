@@ -11,7 +11,9 @@ ROBOT=${ROBOT:-go2}
 SEED=${SEED:-0}
 EPOCHS=${EPOCHS:-12}
 
-step() { printf '\n\033[1m== %s\033[0m\n' "$*"; }
+# Bold step headers on a terminal; plain text in a pipe or a log file (and with NO_COLOR).
+if [ -t 1 ] && [ -z "${NO_COLOR:-}" ]; then BOLD=$'\033[1m' PLAIN=$'\033[0m'; else BOLD='' PLAIN=''; fi
+step() { printf '\n%s== %s%s\n' "$BOLD" "$*" "$PLAIN"; }
 
 # The demo's outputs are regenerated from scratch each time.
 rm -rf runs/demo datasets/demo models/demo reports/demo

@@ -73,7 +73,9 @@ PERTURB=()
 PERCEPTION=()
 [ "$(cfg build_dataset.perception)" = true ] && PERCEPTION=(--perception)
 
-step() { printf '\n\033[1m== %s\033[0m\n' "$*"; }
+# Bold step headers on a terminal; plain text in a pipe or a log file (and with NO_COLOR).
+if [ -t 1 ] && [ -z "${NO_COLOR:-}" ]; then BOLD=$'\033[1m' PLAIN=$'\033[0m'; else BOLD='' PLAIN=''; fi
+step() { printf '\n%s== %s%s\n' "$BOLD" "$*" "$PLAIN"; }
 # run STEP CMD...: print the command, run it (unless --dry-run), append its wall time.
 run() {
   local name=$1; shift
