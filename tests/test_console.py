@@ -27,6 +27,7 @@ def _robot_like_log(path: Path) -> Path:
         for k in range(5):
             t = k * 50_000_000
             log.write(T.RANGES, M.laser_scan(np.full(90, 3.0), t), t)
+            log.write(T.ODOM, M.odometry(t, x=0.0, y=0.0, yaw=0.0, vx=0.0, vy=0.0, wz=0.0), t)
         log.set_outcome({"completed": True})
     return path
 

@@ -117,7 +117,7 @@ def test_val_logs_all_skipped_leave_val_empty(
     assert code == 1
     assert _error(capsys) == ("frtools: error: val split is empty (0 samples): every one of its "
                               f"logs was skipped (--skip-bad); the first: {bad}: missing "
-                              "required topic /odom\n")
+                              "required topic /odom (nav_msgs/msg/Odometry)\n")
     _nothing_left(tmp_path)
 
 
