@@ -299,18 +299,26 @@ def _f_columns(rows: NDArray[np.uint8], offset: int, count: int, dtype: str) -> 
     return np.ascontiguousarray(rows[:, offset: offset + count * size]).view(dtype)
 
 
+def _ranges_offset(payloads: list[tuple[int, bytes]], rows: NDArray[np.uint8], *,
+                   bearings: int) -> int | None:
+    """Byte offset of the ranges array when every scan (stacked as `rows`, one layout) holds
+    exactly `bearings` rays, else None (then each scan is decoded on its own)."""
+    _stamp, pos = _header_end(payloads[0][1])
+    count_at = pos + 28
+    n = int(_U32.unpack_from(payloads[0][1], count_at)[0])
+    if n == bearings and count_at + 4 + 4 * n <= rows.shape[1] and (
+            rows[:, count_at: count_at + 4] == rows[0, count_at: count_at + 4]).all():
+        return count_at + 4
+    return None
+
+
 def first_bad_scan(payloads: list[tuple[int, bytes]], *, bearings: int
                    ) -> tuple[int, str] | None:
     """(log time ns, what is wrong) of the first scan that does not decode or does not have
     `bearings` rays, or None if every scan does. Scans of one layout are checked in one pass."""
     rows = _stacked(payloads)
-    if rows is not None:
-        _stamp, pos = _header_end(payloads[0][1])
-        count_at = pos + 28
-        n = int(_U32.unpack_from(payloads[0][1], count_at)[0])
-        if n == bearings and count_at + 4 + 4 * n <= rows.shape[1] and (
-                rows[:, count_at: count_at + 4] == rows[0, count_at: count_at + 4]).all():
-            return None
+    if rows is not None and _ranges_offset(payloads, rows, bearings=bearings) is not None:
+        return None
     for t_ns, data in payloads:
         try:
             rays = decode_scan(data).ranges.shape[0]
@@ -329,13 +337,9 @@ def decode_scans(payloads: list[tuple[int, bytes]], *, bearings: int = C.J,
     """
     t = np.fromiter((t_ns for t_ns, _ in payloads), dtype=np.int64, count=len(payloads))
     rows = _stacked(payloads)
-    if rows is not None:
-        _stamp, pos = _header_end(payloads[0][1])
-        count_at = pos + 28
-        n = int(_U32.unpack_from(payloads[0][1], count_at)[0])
-        if n == bearings and count_at + 4 + 4 * n <= rows.shape[1] and (
-                rows[:, count_at: count_at + 4] == rows[0, count_at: count_at + 4]).all():
-            return t, _f_columns(rows, count_at + 4, n, "<f4").astype(np.float32, copy=False)
+    at = None if rows is None else _ranges_offset(payloads, rows, bearings=bearings)
+    if rows is not None and at is not None:
+        return t, _f_columns(rows, at, bearings, "<f4").astype(np.float32, copy=False)
     out = np.empty((len(payloads), bearings), dtype=np.float32)
     for i, (t_ns, data) in enumerate(payloads):
         scan = decode_scan(data)
