@@ -60,6 +60,12 @@ class Recorded:
 Outcome = Usage | Error | Recorded
 
 
+def _listing(root: Path) -> set[tuple[str, int]]:
+    """Every path under `root` (hidden ones too) with its size (0 for folders)."""
+    return {(str(p.relative_to(root)), p.stat().st_size if p.is_file() else 0)
+            for p in root.rglob("*")}
+
+
 @dataclass
 class Run:
     code: int
@@ -678,6 +684,7 @@ def case_reference_not_in_the_logs(i: Inputs, tmp: Path) -> tuple[list[Any], Out
 def test_bad_input(name: str, inputs: Inputs, tmp_path: Path, damage: Any,
                    capsys: pytest.CaptureFixture[str]) -> None:
     argv, expected = CASES[name][1](replace(inputs, damage=damage), tmp_path)
+    before = _listing(tmp_path)
     run = _cli(argv, capsys)
     text = run.out + run.err
     assert run.code != 70 and "Traceback" not in text and "internal error" not in text, text
@@ -693,8 +700,8 @@ def test_bad_input(name: str, inputs: Inputs, tmp_path: Path, damage: Any,
         assert line.startswith("frtools: error: "), line
         for name_ in expected.names:
             assert str(name_) in line, (name_, line)
-        for out in ("m", "r", "ds", "runs", "deeper"):   # a failed verb leaves no output
-            assert not (tmp_path / out).exists(), out
+        # A failed verb leaves nothing behind: no output folder, no temporary, no parent made.
+        assert _listing(tmp_path) == before, sorted(_listing(tmp_path) ^ before)
     else:
         assert run.code == 0, text
         expected.check()
