@@ -51,7 +51,8 @@ def _recorded(scene, robot: str, out: Path) -> tuple[float, float]:
 
 def _depth_frame_ms() -> float:
     """Best time of one 160 x 90 depth frame with 30 cylinders in view, 1.5-6 m ahead: a
-    load indicator for this run (DESIGN.md 10 quotes 1.7 ms for a 30-obstacle scene)."""
+    load indicator for this run (1.7 ms was measured for a 30-obstacle scene on a quiet
+    2-core machine)."""
     import numpy as np
 
     from frtools.sim.scenes import Obstacle, Scene
@@ -78,7 +79,7 @@ def _depth_frame_ms() -> float:
 def main() -> int:
     report: dict[str, object] = {"threads": 1, "repeats": REPEATS}
     depth_ms = _depth_frame_ms()
-    # The floor of DESIGN.md section 10 was 1.7 ms on a quiet machine; a slower frame here
+    # The floor measured on a quiet 2-core machine was 1.7 ms; a slower frame here
     # means the machine is loaded, and the real-time factors are low by about that much.
     report["depth_frame_ms"] = round(depth_ms, 3)
     report["depth_floor_slowdown_vs_1.7ms"] = round(depth_ms / 1.7, 2)

@@ -6,8 +6,8 @@ in-memory tensors; frtools' loop (frtools.train.loop.train_epoch) gathers each m
 the whole 81,400-sample table by a seeded permutation, as training does. The two are measured
 in interleaved blocks of batches, so that load from other processes hits both alike (wall-time
 ratio of the sums, median of the per-block ratios, and the process CPU-time ratio); seconds per
-epoch are extrapolated from the measured batches (DESIGN.md section 10: ~21 ms per batch,
-~7 s per epoch here). Goal: ratio at most 1.15.
+epoch are extrapolated from the measured batches (the floor measured on a quiet 2-core machine:
+~21 ms per batch, ~7 s per epoch). Goal: ratio at most 1.15.
 
     .venv/bin/python benchmarks/train.py [--blocks 12] [--block-batches 4] [--threads 2]
 """
@@ -56,7 +56,7 @@ def main() -> None:
     parser.add_argument("--blocks", type=int, default=12)
     parser.add_argument("--block-batches", type=int, default=4)
     parser.add_argument("--threads", type=int, default=THREADS,
-                        help="torch threads for both sides (the DESIGN floor is for 2)")
+                        help="torch threads for both sides (the 21 ms floor is for 2)")
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
     torch.manual_seed(0)

@@ -1,4 +1,5 @@
-"""Labels and context on logs with hand-chosen motion (paper section 4; DESIGN.md sections 2-3)."""
+"""Labels and context on logs with hand-chosen motion (paper section 4; docs/format.md,
+sections 2-3)."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-# The forecast the planner used at one 20 Hz tick (DESIGN.md section 4).
+# The forecast the planner used at one 20 Hz tick (docs/format.md, section 4.4).
 std_msgs/Header header
 # persistence, kalman, futureray or oracle (oracle is privileged: diagnostics only)
 string forecaster
