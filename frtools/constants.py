@@ -1,4 +1,4 @@
-"""The numbers every part of frtools shares (DESIGN.md section 1; paper sections 3-4).
+"""The numbers every part of frtools shares (docs/format.md, section 1; paper sections 3-4).
 
 Import from here; never restate one of these values elsewhere.
 """

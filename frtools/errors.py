@@ -32,7 +32,7 @@ class SimError(FrtoolsError):
 
 
 class LogError(FrtoolsError):
-    """A log file that cannot be read, or breaks the log contract (DESIGN.md section 4)."""
+    """A log file that cannot be read, or breaks the log contract (docs/format.md, section 4)."""
 
 
 class DatasetError(FrtoolsError):

@@ -1,4 +1,4 @@
-"""Context features a_t (eq. aux) and the analytic labels (DESIGN.md sections 2-3).
+"""Context features a_t (eq. aux) and the analytic labels (docs/format.md, sections 2-3).
 
 These are the only definitions: the dataset builder, the trainer's checks, the forecasters and
 replay-eval all call them. Everything is vectorised over any leading batch dimensions.

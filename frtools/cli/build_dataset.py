@@ -38,7 +38,7 @@ def build_dataset_command(
     executor: Executor = "local",
     ray_address: RayAddress = None,
 ) -> None:
-    """Turn MCAP logs into the Parquet sample tables and dataset.json of DESIGN.md section 5."""
+    """Turn MCAP logs into Parquet sample tables and dataset.json (docs/format.md, section 5)."""
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
     from frtools.dataset.build import BuildOptions, build_dataset

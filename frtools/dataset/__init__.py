@@ -1,4 +1,4 @@
-"""Logs to Parquet sample tables (DESIGN.md section 5): the readers every later stage uses.
+"""Logs to Parquet sample tables (docs/format.md, section 5): the readers every later stage uses.
 
 Building lives in `frtools.dataset.build` (build_dataset, BuildOptions), the summary in
 `frtools.dataset.inspect`; both are left out of this namespace so that reading a dataset does not

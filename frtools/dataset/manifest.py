@@ -1,4 +1,4 @@
-"""dataset.json: the typed manifest of a dataset folder (DESIGN.md section 5).
+"""dataset.json: the typed manifest of a dataset folder (docs/format.md, section 5.5).
 
 It carries the schema version, the constants the labels were computed with, the build options,
 per-split and per-stratum counts with label rates, every source log with its sha256, and what

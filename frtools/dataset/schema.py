@@ -1,4 +1,4 @@
-"""Arrow schemas of the sample and perception tables (DESIGN.md section 5).
+"""Arrow schemas of the sample and perception tables (docs/format.md, section 5).
 
 Fixed-size lists of float32 load into numpy and torch without copies; `as_numpy` shows how.
 """

@@ -1,5 +1,5 @@
 """Open-loop forecast replay: every forecaster over each log's recorded histories, scored against
-the later logged geometry (paper section 4 validation metrics; DESIGN.md section 9).
+the later logged geometry (paper section 4 validation metrics; docs/format.md, section 8).
 
 Anchors are the 20 Hz ticks of `/frtools/ranges` that have a full history (t-0.20 ... t) and a
 full horizon (t+0.05 ... t+0.50). The label is the 90-ray field at each later tick: the geometry

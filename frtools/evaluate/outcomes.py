@@ -1,4 +1,4 @@
-"""Closed-loop outcomes from logs (DESIGN.md section 9; paper section 6).
+"""Closed-loop outcomes from logs (docs/format.md, section 8; paper section 6).
 
 Per episode: completion, collision, fall and timeout flags (from `frtools.outcome`; they may
 overlap), minimum clearance (closest distance from the robot root to an obstacle surface over the

@@ -1,4 +1,4 @@
-"""MCAP logs of the contract (DESIGN.md section 4): writing, reading, decoding, checking."""
+"""MCAP logs of the contract (docs/format.md, section 4): writing, reading, decoding, checking."""
 
 from __future__ import annotations
 

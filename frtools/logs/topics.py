@@ -1,4 +1,4 @@
-"""The log contract's topics (DESIGN.md section 4): one table that the writer, the reader's
+"""The log contract's topics (docs/format.md, section 4): one table that the writer, the reader's
 contract check and `frtools inspect` all use."""
 
 from __future__ import annotations

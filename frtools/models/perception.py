@@ -34,7 +34,7 @@ obstacle's footprint (range 0) would otherwise give -inf."""
 
 def fill_no_return(depth_m: Tensor) -> Tensor:
     """(..., H, W) metres with 0 / non-finite (no return) replaced by DEPTH_MAX, then clipped
-    to [DEPTH_MIN, DEPTH_MAX] (DESIGN.md section 1)."""
+    to [DEPTH_MIN, DEPTH_MAX] (docs/format.md, section 1)."""
     no_return = (depth_m <= 0) | ~torch.isfinite(depth_m)
     depth = torch.where(no_return, torch.full_like(depth_m, C.DEPTH_MAX), depth_m)
     return depth.clamp(C.DEPTH_MIN, C.DEPTH_MAX)

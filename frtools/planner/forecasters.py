@@ -1,4 +1,4 @@
-"""The four forecasters the planner compares (DESIGN.md section 8), behind one interface.
+"""The four forecasters the planner compares (docs/format.md, section 10), behind one interface.
 
 `forecast(history (B, 5, 90), context (B, 6), current (B, 90), privileged=None, poses=None)
  -> (ranges (B, 10, 90) float32 metres in (0, 6], risk (B,) float32 in [0, 1])`

@@ -1,4 +1,4 @@
-"""`frtools record --from-bag`: robot bags become contract logs (DESIGN.md section 4).
+"""`frtools record --from-bag`: robot bags become contract logs (docs/format.md, section 4).
 
 Per bag (one log, or one per episode when `episode_s` cuts it):
 

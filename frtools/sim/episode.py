@@ -36,7 +36,7 @@ from frtools.sim.world import ContactEvent, World, build_world
 
 CONTROL_DT_NS = round(CONTROL_DT * 1e9)
 VX_AFTER_S = 2.0
-"""Body-forward speed is averaged after this time (DESIGN.md section 9)."""
+"""Body-forward speed is averaged after this time (docs/format.md, section 8)."""
 
 
 @dataclass(frozen=True)
@@ -211,7 +211,7 @@ def run_episode(*, scene: Scene, robot: Locomotion, controller: Controller, seed
 
 def _outcome(scene: Scene, world: World, t_ns: NDArray[np.int64], state: NDArray[np.float64],
              *, completed: bool, timed_out: bool) -> dict[str, Any]:
-    """frtools.outcome: flags and the numbers replay-eval needs (DESIGN.md section 9)."""
+    """frtools.outcome: flags and the numbers replay-eval needs (docs/format.md, section 4.6)."""
     monitor = world.monitor
     t_s = t_ns * 1e-9
     xy = state[:, :2]

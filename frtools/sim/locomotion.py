@@ -22,7 +22,7 @@ ROOT_BODY = "base_link"
 
 
 class Locomotion(Protocol):
-    """A robot behind the fixed velocity-command interface (DESIGN.md section 7)."""
+    """A robot behind the fixed velocity-command interface (docs/format.md, section 7)."""
 
     name: str
     """'go2' or 'base' (written into the run metadata)."""

@@ -1,4 +1,4 @@
-"""Recording simulation runs into contract logs (DESIGN.md section 4).
+"""Recording simulation runs into contract logs (docs/format.md, section 4).
 
 `record_scene` runs one episode (episode.py) and writes every topic it produces into one MCAP
 file named `<scene_id>__<controller>[-<forecaster>].mcap`, with the `frtools.run` metadata at the

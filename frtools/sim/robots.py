@@ -1,6 +1,6 @@
 """Robots behind the Locomotion interface: `make_robot('go2' | 'base')`.
 
-`base` (DESIGN.md section 7) is a rigid cylinder with the 0.35 m footprint on planar joints
+`base` (docs/format.md, section 7) is a rigid cylinder with the 0.35 m footprint on planar joints
 (slide x, slide y, hinge yaw; no vertical freedom, so it cannot fall). Velocity servos give the
 shaped reference velocity: the body-frame command through a first-order lag (BASE_LAG_S) with
 acceleration limits (planar norm and yaw), followed by stiff servos.

@@ -1,4 +1,4 @@
-"""Procedural scenes (DESIGN.md section 6): a scene is a pure function of (cohort, split, index).
+"""Procedural scenes (docs/format.md, section 6): a pure function of (cohort, split, index).
 
 Families: `static_sparse` and `slalom` (stratum static), `crossing` (dynamic) and `high_dynamic`.
 Obstacles are cylinders and boxes (walls are boxes) that follow open-loop trajectories made of

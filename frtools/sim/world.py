@@ -7,7 +7,7 @@ ground); they are moved along their open-loop trajectories after every physics s
 
 Contacts are checked after every substep (ContactMonitor): any positive normal force between a
 robot geom and an obstacle geom is a collision; the robot's base geoms touching the ground is a
-fall (DESIGN.md section 9).
+fall (docs/format.md, section 8).
 """
 
 from __future__ import annotations

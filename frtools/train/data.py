@@ -1,4 +1,4 @@
-"""Sample tables into tensors, once per run (DESIGN.md section 5).
+"""Sample tables into tensors, once per run (docs/format.md, section 5).
 
 The whole split is loaded into contiguous tensors (on the training device) and minibatches are
 gathered by index: there is no per-sample Python work in the training loop.

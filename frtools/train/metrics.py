@@ -1,4 +1,4 @@
-"""Validation figures of the predictor (paper section 5; DESIGN.md section 9).
+"""Validation figures of the predictor (paper section 5; docs/format.md, section 8).
 
 - val/mae_all: mean |R_hat - R| over every forecast entry, metres;
 - val/mae_first3: the same over the first three steps;

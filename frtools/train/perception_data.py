@@ -1,6 +1,6 @@
 """Perception frames for training: reading the perception table and label-consistent augmentation.
 
-The table is DESIGN.md section 5's `perception/{train,val}/part-*.parquet` (PERCEPTION schema).
+The table is `perception/{train,val}/part-*.parquet` (PERCEPTION schema; docs/format.md 5.3).
 Augmentations run batched in torch on the training device, drawn from one seeded generator, and
 each keeps the depth image and its range targets consistent:
 

@@ -4,7 +4,7 @@ Each sample is its own small world, analytic and seeded: the robot drives straig
 vx from the origin (yaw 0) towards a wall across its path, and one cylinder either stands still
 (stratum static) or moves towards the robot (stratum dynamic). Range fields come from planar
 ray casts at the 20 Hz frame times t - 0.20 ... t (history) and t + 0.05 ... t + 0.50 (future,
-from the later robot position, as DESIGN.md section 3 says); context and labels come from
+from the later robot position, as docs/format.md section 3 says); context and labels come from
 frtools.features, and the table has the SAMPLES schema. Not a substitute for recorded data.
 """
 
