@@ -25,6 +25,7 @@ SCAN_RAYS: dict[str, int] = {T.RANGES: C.J, T.RANGES_GT: C.J, T.RANGES11_GT: C.J
 CHECK_TOPICS: tuple[str, ...] = tuple(SCAN_RAYS)
 """Topics whose payloads `usability_problems` reads: every verb reads at least these."""
 LASER_SCAN = T.BY_TOPIC[T.RANGES].typename
+"""The type of every scan topic."""
 REQUIRED_TOPICS: tuple[str, ...] = tuple(spec.topic for spec in T.CONTRACT if spec.required)
 """Topics every log must have (/frtools/ranges, /odom)."""
 
@@ -59,15 +60,25 @@ def usability_problems(contents: LogContents, *,
     """Every hard rule the log breaks, one line each (empty: usable). `contents` must have
     been read with at least CHECK_TOPICS. needs: the required topics whose absence is a
     problem (the others, when present, must still have the contract's type)."""
+    return _problems(contents, needs=needs, meta=_run_meta_or_none(contents))
+
+
+def _run_meta_or_none(contents: LogContents) -> dict[str, Any] | None:
+    raw = contents.metadata.get(T.META_RUN)
+    return None if raw is None else decode_metadata(raw)
+
+
+def _problems(contents: LogContents, *, needs: tuple[str, ...],
+              meta: dict[str, Any] | None) -> list[str]:
+    """`usability_problems` with the run metadata already decoded (None: the log has none)."""
     unread = [t for t in CHECK_TOPICS if t in contents.channels and t not in contents.messages]
     if unread:  # a caller's mistake, not the log's: the check would silently pass
         raise ValueError(f"read_log(...) without the payloads of {', '.join(unread)}")
     problems: list[str] = []
-    raw = contents.metadata.get(T.META_RUN)
-    if raw is None:
+    if meta is None:
         problems.append(f"no '{T.META_RUN}' metadata; not an frtools log")
     else:
-        problems += run_meta_problems(decode_metadata(raw))
+        problems += run_meta_problems(meta)
     typed = {topic: T.BY_TOPIC[topic].typename for topic in REQUIRED_TOPICS}
     typed.update({topic: LASER_SCAN for topic in SCAN_RAYS if topic in contents.channels})
     for topic, typename in typed.items():
@@ -92,13 +103,15 @@ def check_log(contents: LogContents, *, allow_damaged: bool,
     otherwise the first damaged chunk, with its time range, is the error. needs: as in
     `usability_problems`.
     """
-    problems = usability_problems(contents, needs=needs)
+    meta = _run_meta_or_none(contents)  # decoded once, for the check and the result
+    problems = _problems(contents, needs=needs, meta=meta)
     if not allow_damaged:
         problems = [chunk.describe() for chunk in contents.damaged] + problems
     if problems:
         raise LogError(f"{contents.path}: {problems[0]}")
-    return check_run_meta(contents.path, contents.run_meta())
+    assert meta is not None  # its absence is a problem
+    return str(meta["scene_id"]), str(meta["stratum"])
 
 
-__all__ = ["CHECK_TOPICS", "REQUIRED_TOPICS", "SCAN_RAYS", "check_log", "check_run_meta",
-           "run_meta_problems", "usability_problems"]
+__all__ = ["CHECK_TOPICS", "LASER_SCAN", "REQUIRED_TOPICS", "SCAN_RAYS", "check_log",
+           "check_run_meta", "run_meta_problems", "usability_problems"]

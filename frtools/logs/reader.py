@@ -43,6 +43,7 @@ from frtools.logs.walk import (
     DamagedChunk,
     Sink,
     WalkState,
+    summary_topics,
     walk,
 )
 
@@ -88,12 +89,14 @@ class LogContents:
     @property
     def last_ns(self) -> int:
         """The last message time in the file (0 if it has no message)."""
-        return max((c.last_ns for c in self.channels.values()), default=0)
+        return max((c.last_ns for c in self.channels.values() if c.count), default=0)
 
     @property
     def first_ns(self) -> int:
-        """The first message time in the file (0 if it has no message)."""
-        return min((c.first_ns for c in self.channels.values()), default=0)
+        """The first message time in the file (0 if it has no message). Channels without
+        messages (none written, or all in damaged chunks) are left out: their times are 0, not
+        times of the log's clock."""
+        return min((c.first_ns for c in self.channels.values() if c.count), default=0)
 
     def run_meta(self) -> dict[str, Any]:
         """`frtools.run` metadata with JSON values decoded (raises LogError if absent)."""
@@ -170,6 +173,11 @@ def read_log(path: Path | str, *, topics_wanted: Iterable[str] | None = (),
     if data[: len(MCAP_MAGIC)] != MCAP_MAGIC:
         raise LogError(f"{path}: not an MCAP file")
     sink: Sink = {}
+    # Messages whose Channel record was in a damaged chunk wait for the summary's copy; only
+    # those of topics asked for, and only if the summary defines them, are kept meanwhile.
+    known = summary_topics(data)
+    if known is not None:
+        state.buffered = {chan for chan, topic in known.items() if keep_all or topic in wanted}
 
     def on_record(op: int, buf: bytes, body: int, end: int) -> None:
         # The first definition of an id wins: the data section's copy comes from a chunk that
@@ -302,9 +310,15 @@ def _f_columns(rows: NDArray[np.uint8], offset: int, count: int, dtype: str) -> 
 def _ranges_offset(payloads: list[tuple[int, bytes]], rows: NDArray[np.uint8], *,
                    bearings: int) -> int | None:
     """Byte offset of the ranges array when every scan (stacked as `rows`, one layout) holds
-    exactly `bearings` rays, else None (then each scan is decoded on its own)."""
-    _stamp, pos = _header_end(payloads[0][1])
+    exactly `bearings` rays, else None (then each scan is decoded on its own, and one too short
+    to hold a LaserScan is reported there)."""
+    try:
+        _stamp, pos = _header_end(payloads[0][1])
+    except (ValueError, struct.error):
+        return None
     count_at = pos + 28
+    if count_at + 4 > rows.shape[1]:
+        return None
     n = int(_U32.unpack_from(payloads[0][1], count_at)[0])
     if n == bearings and count_at + 4 + 4 * n <= rows.shape[1] and (
             rows[:, count_at: count_at + 4] == rows[0, count_at: count_at + 4]).all():
@@ -333,7 +347,7 @@ def decode_scans(payloads: list[tuple[int, bytes]], *, bearings: int = C.J,
                  where: str = "") -> tuple[NDArray[np.int64], NDArray[np.float32]]:
     """(t_ns (N,), ranges (N, bearings) float32 metres) of a scan topic, by log time.
 
-    Raises LogError (naming `where`) if a scan has another number of rays.
+    Raises LogError (naming `where`) if a scan does not decode or has another number of rays.
     """
     t = np.fromiter((t_ns for t_ns, _ in payloads), dtype=np.int64, count=len(payloads))
     rows = _stacked(payloads)
@@ -342,7 +356,11 @@ def decode_scans(payloads: list[tuple[int, bytes]], *, bearings: int = C.J,
         return t, _f_columns(rows, at, bearings, "<f4").astype(np.float32, copy=False)
     out = np.empty((len(payloads), bearings), dtype=np.float32)
     for i, (t_ns, data) in enumerate(payloads):
-        scan = decode_scan(data)
+        try:
+            scan = decode_scan(data)
+        except (ValueError, struct.error) as err:
+            raise LogError(f"{where}: scan at t={t_ns} ns does not decode as a LaserScan "
+                           f"({err})") from err
         if scan.ranges.shape[0] != bearings:
             raise LogError(f"{where}: scan at t={t_ns} ns has {scan.ranges.shape[0]} rays, "
                            f"expected {bearings}")

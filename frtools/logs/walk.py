@@ -43,6 +43,7 @@ _MESSAGE_HEAD = struct.Struct("<HIQ")
 _MESSAGE_HEAD_SIZE = 22  # channel u16, sequence u32, log_time u64, publish_time u64
 _CHUNK_HEAD = struct.Struct("<QQQII")  # start, end, uncompressed size, crc, compression length
 _FOOTER = struct.Struct("<QQI")  # summary_start, summary_offset_start, summary_crc
+_CHANNEL_HEAD = struct.Struct("<HHI")  # id, schema id, topic length (the topic follows)
 Sink = dict[int, list[tuple[int, bytes]] | None]
 """channel id -> the payload list its messages go to (None: not kept)."""
 
@@ -71,6 +72,10 @@ class WalkState:
     pending: dict[int, list[tuple[int, bytes]]] = field(default_factory=dict)
     """Messages of channels not defined yet: their Channel record was in a damaged chunk. They
     go to the sink when the summary's copy of the Channel record comes."""
+    buffered: set[int] | None = None
+    """The channel ids whose messages go to `pending` while undefined (None: every id). A copy
+    of every payload of a channel that no record will define, or of a topic not asked for,
+    would only be thrown away at the end."""
 
 
 def walk(data: bytes | mmap.mmap, on_record: Any, sink: Sink, state: WalkState
@@ -99,6 +104,39 @@ def walk(data: bytes | mmap.mmap, on_record: Any, sink: Sink, state: WalkState
             return True, "the summary section fails its CRC check (damaged after the data)"
         return False, ""
     return True, "no footer"
+
+
+def summary_topics(data: bytes | mmap.mmap) -> dict[int, str] | None:
+    """channel id -> topic of the Channel records in the file's summary section, read before
+    the walk (a damaged chunk's channels are defined only there); {} for a file without a
+    summary (no footer: a `.partial` log, or none written); None when the summary cannot be
+    trusted (it fails its CRC or does not parse)."""
+    n = len(data)
+    footer_at = n - len(MCAP_MAGIC) - 9 - _FOOTER.size
+    if footer_at < len(MCAP_MAGIC) or data[n - len(MCAP_MAGIC):] != MCAP_MAGIC:
+        return {}
+    op, length = _RECORD_HEAD.unpack_from(data, footer_at)
+    if op != OP_FOOTER or length != _FOOTER.size:
+        return {}
+    start, _offsets, crc = _FOOTER.unpack_from(data, footer_at + 9)
+    if not start:
+        return {}
+    if not len(MCAP_MAGIC) <= start <= footer_at or (
+            crc and crc != zlib.crc32(data[start: footer_at + 9 + 16])):
+        return None
+    topics: dict[int, str] = {}
+    pos = start
+    try:
+        while pos < footer_at:
+            op, length = _RECORD_HEAD.unpack_from(data, pos)
+            if op == OP_CHANNEL:
+                chan, _schema, tlen = _CHANNEL_HEAD.unpack_from(data, pos + 9)
+                at = pos + 9 + _CHANNEL_HEAD.size
+                topics[chan] = bytes(data[at: at + tlen]).decode()
+            pos += 9 + length
+    except (struct.error, UnicodeDecodeError):
+        return None
+    return topics if pos == footer_at else None
 
 
 def _open_chunk(buf: bytes | mmap.mmap, pos: int, body: int, end: int
@@ -151,7 +189,7 @@ def _walk_block(buf: bytes | mmap.mmap, pos: int, stop: int, on_record: Any, sin
             target = sink.get(chan)
             if target is not None:
                 target.append((log_time, buf[body + _MESSAGE_HEAD_SIZE: end]))
-            elif chan not in sink:
+            elif chan not in sink and (state.buffered is None or chan in state.buffered):
                 state.pending.setdefault(chan, []).append(
                     (log_time, buf[body + _MESSAGE_HEAD_SIZE: end]))
         elif op == OP_CHUNK:
@@ -178,4 +216,4 @@ class _Footer(Exception):
 
 
 __all__ = ["MCAP_MAGIC", "OP_ATTACHMENT", "OP_CHANNEL", "OP_METADATA", "OP_SCHEMA",
-           "DamagedChunk", "Sink", "WalkState", "walk"]
+           "DamagedChunk", "Sink", "WalkState", "summary_topics", "walk"]

@@ -4,6 +4,8 @@ leaves damaged chunks out and says so, and `frtools inspect` never calls such a 
 
 from __future__ import annotations
 
+import struct
+import tracemalloc
 from pathlib import Path
 from typing import Any
 
@@ -17,6 +19,7 @@ from frtools.logs import topics as T
 from frtools.logs.contract import CHECK_TOPICS, usability_problems
 from frtools.logs.inspect import inspect_log
 from frtools.logs.reader import read_log
+from frtools.logs.walk import summary_topics
 from frtools.logs.writer import LogWriter
 
 RUN_META = {"cohort": "test", "scene_id": "t-0", "stratum": "static", "seed": 0,
@@ -145,3 +148,119 @@ def test_the_check_needs_the_scan_payloads(tmp_path: Path) -> None:
     log = read_log(_write(tmp_path / "x.mcap", seconds=1), topics_wanted=[T.ODOM])
     with pytest.raises(ValueError, match="without the payloads of /frtools/ranges"):
         usability_problems(log)
+
+
+def _short_scan(t_ns: int) -> bytes:
+    """A 20-byte little-endian CDR payload: a header (stamp, frame id 'map') and nothing else."""
+    return b"\x00\x01\x00\x00" + struct.pack("<iII", 0, t_ns, 4) + b"map\x00"
+
+
+def test_a_scan_too_short_to_decode_is_a_one_line_problem(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """Every /frtools/ranges message one 20-byte payload: the fast path must not read past it."""
+    path = tmp_path / "short.mcap"
+    with LogWriter(path, run_meta=RUN_META) as log:
+        for k in range(20):
+            t = k * 50_000_000
+            log.write_raw(T.RANGES, "sensor_msgs/msg/LaserScan", _short_scan(t), t)
+            log.write(T.ODOM, M.odometry(t, x=0.0, y=0, yaw=0, vx=0, vy=0, wz=0), t)
+        log.set_outcome({"completed": True})
+    problem = "topic /frtools/ranges: scan at t=0 ns does not decode as a LaserScan ("
+    summary = inspect_log(path)
+    assert len(summary.unusable) == 1 and summary.unusable[0].startswith(problem)
+    assert "actual buffer size is 20" in summary.unusable[0]
+    assert main(["inspect", str(path)]) == 1
+    err = capsys.readouterr().err
+    assert err.startswith(f"frtools: error: {path}: {problem}") and err.count("\n") == 1
+
+
+def test_a_channel_emptied_by_damage_does_not_stretch_the_log(tmp_path: Path,
+                                                              damage: Any) -> None:
+    """A topic whose only message was in a damaged chunk keeps its channel (the summary defines
+    it) with no messages: the log's span is that of the messages that remain."""
+    path = tmp_path / "late.mcap"
+    t0 = 100 * 10**9  # a robot clock: the log does not start at 0
+    with LogWriter(path, run_meta=RUN_META) as log:
+        log.write(T.CMD_VEL, M.twist_stamped(t0, vx=0, vy=0, wz=0), t0)
+        for k in range(4 * 20):
+            t = t0 + k * 50_000_000
+            log.write(T.RANGES, M.laser_scan(np.full(90, 2.0), t), t)
+            log.write(T.ODOM, M.odometry(t, x=0.0, y=0, yaw=0, vx=0, vy=0, wz=0), t)
+        log.set_outcome({"completed": True})
+    damage.chunk(path, 0)  # t0 .. t0 + 1 s (its last scan), the /cmd_vel message with it
+    log = read_log(path, topics_wanted=CHECK_TOPICS)
+    assert log.channels[T.CMD_VEL].count == 0
+    assert log.first_ns == t0 + 1_000_000_000 and log.last_ns == t0 + 3_950_000_000
+    assert inspect_log(path).duration_s == pytest.approx(2.95)
+
+
+def _with_depth(path: Path, *, seconds: int) -> Path:
+    """`seconds` s of 20 Hz ranges and depth images (28.8 kB each) and 50 Hz odometry."""
+    rng = np.random.default_rng(0)
+    with LogWriter(path, run_meta=RUN_META) as log:
+        for k in range(20 * seconds):
+            t = k * 50_000_000
+            log.write(T.DEPTH, M.depth_image(rng.uniform(0.5, 5.0, (90, 160)), t), t)
+            log.write(T.RANGES, M.laser_scan(np.full(90, 2.0), t), t)
+            for j in range(2 + k % 2):
+                t_odom = t + j * 20_000_000
+                log.write(T.ODOM, M.odometry(t_odom, x=0.0, y=0, yaw=0, vx=0, vy=0, wz=0),
+                          t_odom)
+        log.set_outcome({"completed": True})
+    return path
+
+
+def _peak_bytes(path: Path) -> tuple[Any, int]:
+    """(read_log(path, CHECK_TOPICS), the peak of Python memory while it ran)."""
+    tracemalloc.start()
+    try:
+        log = read_log(path, topics_wanted=CHECK_TOPICS)
+        return log, tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+
+
+def test_messages_of_undefined_channels_are_kept_only_if_asked_for(tmp_path: Path,
+                                                                    damage: Any) -> None:
+    """A damaged first chunk takes every Channel record with it. Only the payloads of a topic
+    asked for, and only when a summary will define its channel, wait for it: not 5 s of depth
+    images (2.9 MB) that a scan-only read throws away, nor any of a `.partial` without one."""
+    depth_bytes = 99 * 28_800  # in the chunks after the damaged one
+    whole = _with_depth(tmp_path / "whole.mcap", seconds=6)
+    damage.chunk(whole, 0)
+    assert summary_topics(whole.read_bytes()) is not None
+    log, peak = _peak_bytes(whole)
+    assert [t for t, _ in log.messages[T.RANGES]] == [k * 50_000_000 for k in range(20, 120)]
+    assert T.DEPTH not in log.messages and log.channels[T.DEPTH].count == 99
+    assert peak < depth_bytes / 2
+
+    # A killed recorder's file: the data section only, no summary to define the channels.
+    data = whole.read_bytes()
+    last = damage.chunks(whole)[-1]
+    end = last.data_at + last.data_len
+    partial = tmp_path / "cut.mcap.partial"
+    partial.write_bytes(data[:end])
+    assert summary_topics(partial.read_bytes()) == {}
+    log, peak = _peak_bytes(partial)
+    assert log.truncated and log.channels == {} and log.messages[T.RANGES] == []
+    assert peak < depth_bytes / 2
+
+
+def test_the_check_decodes_the_run_metadata_once(tmp_path: Path,
+                                                 monkeypatch: pytest.MonkeyPatch) -> None:
+    """check_log's (scene_id, stratum) come from the metadata it checked, not a second decode."""
+    import frtools.logs.contract as contract
+    import frtools.logs.reader as reader
+
+    log = read_log(_write(tmp_path / "x.mcap", seconds=1), topics_wanted=CHECK_TOPICS)
+    calls: list[str] = []
+    real = reader.decode_metadata
+
+    def counted(raw: dict[str, str]) -> dict[str, Any]:
+        calls.append(raw.get("scene_id", ""))
+        return real(raw)
+
+    monkeypatch.setattr(contract, "decode_metadata", counted)
+    monkeypatch.setattr(reader, "decode_metadata", counted)
+    assert contract.check_log(log, allow_damaged=False) == ("t-0", "static")
+    assert calls == ["t-0"]
