@@ -3,7 +3,8 @@
 The phases: find the logs of each split (or split one pool by scene), turn each log into rows
 in a worker (one log in memory per worker), write the rows in a fixed order into a temporary
 folder next to the output, write the manifest last, and rename the folder into place. A build
-that fails or is killed leaves no folder under the output name.
+that fails or is killed leaves no folder under the output name, and a failed one removes the
+parent folders it created.
 """
 
 from __future__ import annotations
@@ -21,8 +22,8 @@ from mcap.stream_reader import StreamReader
 
 from frtools import constants as C
 from frtools.dataset import io
-from frtools.dataset.manifest import (MANIFEST_NAME, LabelCounts, LogRecord, Manifest,
-                                      SkippedLog, TableCounts, new_manifest)
+from frtools.dataset.manifest import (MANIFEST_NAME, SUPERSEDED, LabelCounts, LogRecord,
+                                      Manifest, SkippedLog, TableCounts, new_manifest)
 from frtools.dataset.samples import (PerceptionFrames, Samples, draw, extract_perception,
                                      extract_samples, odom_stream, scan_stream)
 from frtools.dataset.schema import PERCEPTION, SAMPLES
@@ -35,9 +36,6 @@ from frtools.logs.reader import decode_metadata, read_log
 from frtools.logs.walk import MCAP_MAGIC
 from frtools.logs.writer import PARTIAL_SUFFIX
 
-LASER_SCAN = "sensor_msgs/msg/LaserScan"
-ODOMETRY = "nav_msgs/msg/Odometry"
-IMAGE = "sensor_msgs/msg/Image"
 VAL_SPLIT_SALT = "frtools.val-split"
 """Scenes are ranked by derive_seed(VAL_SPLIT_SALT, scene_id): stable, seed-independent."""
 
@@ -223,8 +221,8 @@ def _process(task: LogTask) -> LogResult:
             perception = TableCounts(candidates=n_depth,
                                      skipped={f"{missing[0]}:missing_topic": n_depth})
         else:
-            contents.require(topics.DEPTH, IMAGE)
-            contents.require(topics.RANGES11_GT, LASER_SCAN)
+            # /frtools/ranges11_gt's type and rays were checked with the other scan topics.
+            contents.require(topics.DEPTH, topics.BY_TOPIC[topics.DEPTH].typename)
             frames = extract_perception(contents, ranges90=labels, tolerance_ns=task.tolerance_ns,
                                         damaged_ns=damaged_ns)
             frames = frames.take(draw(len(frames), task.samples_per_log, seed=task.seed,
@@ -279,8 +277,7 @@ def _plan(options: BuildOptions) -> tuple[Path, list[LogTask], list[SkippedLog]]
         if not logs:
             raise DatasetError(f"{folder}: no logs (*.mcap) found")
         found += [(split, p) for p in logs]
-        skipped += [SkippedLog(path=_relative(p, root), split=split,
-                               reason="superseded by the complete log of the same name")
+        skipped += [SkippedLog(path=_relative(p, root), split=split, reason=SUPERSEDED)
                     for p in superseded]
     check_shared_logs(options, found)
     if options.val_fraction is not None:
@@ -406,7 +403,7 @@ def _write_all(options: BuildOptions, tmp: Path, root: Path, tasks: list[LogTask
         summary.strata = dict(sorted(summary.strata.items()))
     manifest.skipped_anchors = dict(sorted(manifest.skipped_anchors.items()))
     manifest.skipped_perception = dict(sorted(manifest.skipped_perception.items()))
-    check_filled(options, manifest, tasks)
+    check_filled(options, manifest)
 
 
 def _temp_dir(out: Path) -> Path:
@@ -425,6 +422,15 @@ def _temp_dir(out: Path) -> Path:
     shutil.rmtree(tmp, ignore_errors=True)
     tmp.mkdir()
     return tmp
+
+
+def _remove_empty(folders: list[Path]) -> None:
+    """Remove the parent folders a failed build made, deepest first, while they are empty."""
+    for folder in folders:
+        try:
+            folder.rmdir()
+        except OSError:
+            return  # not empty (or not ours to remove): neither are the folders above it
 
 
 def _replace(tmp: Path, out: Path) -> None:
@@ -453,6 +459,8 @@ def build_dataset(options: BuildOptions, *, progress: ProgressFn | None = None) 
     root, tasks, skipped = _plan(options)
     manifest = new_manifest(options=options.recorded(), runs_root=str(root))
     manifest.skipped_logs.extend(skipped)
+    parent = out.resolve().parent
+    made = [d for d in (parent, *parent.parents) if not d.exists()]  # removed if the build fails
     tmp = _temp_dir(out)
     try:
         _write_all(options, tmp, root, tasks, manifest, progress)
@@ -463,4 +471,6 @@ def build_dataset(options: BuildOptions, *, progress: ProgressFn | None = None) 
     finally:
         if tmp.exists():
             shutil.rmtree(tmp, ignore_errors=True)
+        if not out.exists():
+            _remove_empty(made)
     return manifest

@@ -363,19 +363,21 @@ def read_parts(root: Path, parts: list[str], *, schema: pa.Schema,
         raise DatasetError(f"{root}: unknown column(s) {', '.join(unknown)}")
     fields = [schema.field(n) for n in names]
     files = [root / p for p in parts]
-    rows: list[int] = []
+    footers: list[pq.FileMetaData] = []
     for path in files:
         with open_part(path, schema=schema) as part:
-            rows.append(part.metadata.num_rows)
+            footers.append(part.metadata)  # read once: the second pass reuses it
+    rows = [footer.num_rows for footer in footers]
     total = sum(rows)
     buffers: dict[str, np.ndarray[Any, Any]] = {
         f.name: np.empty(total * f.type.list_size, dtype=np.float32)
         for f in fields if pa.types.is_fixed_size_list(f.type)}
     others: dict[str, list[pa.Array]] = {f.name: [] for f in fields if f.name not in buffers}
     row = 0
-    for path, expected in zip(files, rows, strict=True):
+    for path, footer, expected in zip(files, footers, rows, strict=True):
         try:
-            part = pq.read_table(path, columns=names, page_checksum_verification=True)
+            with pq.ParquetFile(path, metadata=footer, page_checksum_verification=True) as file:
+                part = file.read(columns=names)
         except (OSError, pa.ArrowException) as err:
             raise DatasetError(f"{path}: damaged Parquet part ({_cause(err)}); rebuild the "
                                "dataset") from err

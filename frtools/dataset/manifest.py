@@ -8,7 +8,7 @@ was skipped and why. It holds no wall-clock time, so the same build writes the s
 from __future__ import annotations
 
 import json
-from dataclasses import asdict, dataclass, field, fields, is_dataclass
+from dataclasses import MISSING, asdict, dataclass, field, fields, is_dataclass
 from types import UnionType
 from typing import Any, Union, get_args, get_origin, get_type_hints
 
@@ -101,6 +101,11 @@ class LogRecord:
     the candidates whose windows overlap one are skipped as 'log:damaged_chunk'."""
 
 
+SUPERSEDED = "superseded by the complete log of the same name"
+"""`SkippedLog.reason` of a `.mcap.partial` left out because its complete log is there too (the
+reason of a log skipped for bad data starts with the log's path instead)."""
+
+
 @dataclass
 class SkippedLog:
     """A log left out entirely (only with --skip-bad, or a superseded partial file)."""
@@ -108,6 +113,7 @@ class SkippedLog:
     path: str
     split: str
     reason: str
+    """Why: SUPERSEDED, or the error that --skip-bad skipped (it names the file)."""
 
 
 @dataclass
@@ -137,13 +143,16 @@ class Manifest:
     @classmethod
     def from_dict(cls, data: dict[str, Any], *, where: str = MANIFEST_NAME) -> Manifest:
         """Rebuild the typed manifest from its JSON form; DatasetError naming `where` and the
-        field (e.g. 'splits.train.labels.samples') that is missing or of the wrong type."""
+        field (e.g. 'splits.train.labels.samples') that is of the wrong type, or missing while
+        it has no default (fields added later, like `damaged_logs`, have one)."""
         return _decode(data, cls, field_name="", where=where)  # type: ignore[no-any-return]
 
 
 def _decode(value: Any, kind: Any, *, field_name: str, where: str) -> Any:
     """`value` (parsed JSON) as `kind`: a dataclass above, dict[str, X], list[X], X | None, or
-    a scalar. Every field is required except those that may be None; unknown keys are left."""
+    a scalar. A missing field takes its default (a dataset.json written before the field was
+    added still reads), or None if it may be None; a field with neither is required. Unknown
+    keys are left."""
     def bad(expected: str) -> DatasetError:
         return DatasetError(f"{where}: field '{field_name}' is {type(value).__name__} "
                             f"{value!r:.40}, expected {expected}")
@@ -163,6 +172,8 @@ def _decode(value: Any, kind: Any, *, field_name: str, where: str) -> Any:
         for f in fields(kind):
             hint = hints[f.name]
             if f.name not in value:
+                if f.default is not MISSING or f.default_factory is not MISSING:
+                    continue  # the constructor fills it in
                 if type(None) in get_args(hint):
                     values[f.name] = None
                     continue

@@ -11,11 +11,11 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from frtools import constants as C
-from frtools.dataset.manifest import Manifest
+from frtools.dataset.manifest import SUPERSEDED, Manifest
 from frtools.errors import DatasetError, UsageError
 
 if TYPE_CHECKING:  # build imports this module
-    from frtools.dataset.build import BuildOptions, LogTask
+    from frtools.dataset.build import BuildOptions
 
 
 def check_shared_logs(options: BuildOptions, found: list[tuple[str, Path]]) -> None:
@@ -34,7 +34,7 @@ def check_shared_logs(options: BuildOptions, found: list[tuple[str, Path]]) -> N
                          "pool with --val-fraction")
 
 
-def check_filled(options: BuildOptions, manifest: Manifest, tasks: list[LogTask]) -> None:
+def check_filled(options: BuildOptions, manifest: Manifest) -> None:
     """DatasetError naming the split, and what would fill it, when train (or a val that was
     asked for with --val or --val-fraction) got no rows: no samples, nor perception frames."""
     wanted = ["train"] + (["val"] if options.val is not None or options.val_fraction is not None
@@ -44,7 +44,6 @@ def check_filled(options: BuildOptions, manifest: Manifest, tasks: list[LogTask]
         if summary.labels.samples or summary.perception_frames:
             continue  # a --perception build may fill a split with depth frames only
         head = f"{name} split is empty (0 samples{', 0 perception frames' * options.perception})"
-        rels = {task.rel for task in tasks if task.split == name}
         read = [r for r in manifest.logs if r.split == name]
         if read:
             reasons: dict[str, int] = {}
@@ -69,9 +68,13 @@ def check_filled(options: BuildOptions, manifest: Manifest, tasks: list[LogTask]
                 "scenes (for imported bags, a lower --episode-s of `frtools record --from-bag` "
                 "cuts each bag into more episodes), change --val-fraction, or give --val a "
                 "folder of validation logs")
-        left_out = [s for s in manifest.skipped_logs if (s.path in rels or not rels)
-                    and not s.reason.startswith("superseded")]
-        first = f"; the first: {left_out[0].reason}" if left_out else ""
-        raise DatasetError(f"{head}: every one of its logs was skipped (--skip-bad){first}")
+        left_out = [s for s in manifest.skipped_logs if s.split == name
+                    and s.reason != SUPERSEDED]
+        if left_out:
+            raise DatasetError(f"{head}: every one of its logs was skipped (--skip-bad); the "
+                               f"first: {left_out[0].reason}")
+        how = (f" (--val-fraction {options.val_fraction} gave every scene to val)"
+               if options.val_fraction is not None and name == "train" else "")
+        raise DatasetError(f"{head}: no log went to it{how}")
 
 __all__ = ["check_filled", "check_shared_logs"]

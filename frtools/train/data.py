@@ -16,7 +16,6 @@ import numpy as np
 import pyarrow as pa
 import torch
 
-from frtools import constants as C
 from frtools.dataset import io as dataset_io
 from frtools.dataset import schema
 from frtools.errors import DatasetError
@@ -78,28 +77,8 @@ def read_manifest(dataset_dir: Path) -> dict[str, Any]:
 
 def read_split(dataset_dir: Path, split: str) -> pa.Table:
     """One split's SAMPLES table; each part is checked against the SAMPLES schema as it is read
-    (DatasetError naming the part file and the column), the whole table once more here."""
-    table = dataset_io.read_split(Path(dataset_dir), split)
-    _check_schema(table.schema, f"{dataset_dir}/{split}")
-    return table
-
-
-def _check_schema(found: pa.Schema, where: str) -> None:
-    """DatasetError naming `where` and the column when `found` is not the SAMPLES schema."""
-    meta = found.metadata or {}
-    version = meta.get(b"frtools.schema_version")
-    want = str(C.SCHEMA_VERSION).encode()
-    if version != want:
-        shown = version.decode() if version else "missing"
-        raise DatasetError(f"{where}: table schema_version {shown}, this frtools reads "
-                           f"{C.SCHEMA_VERSION} (a SAMPLES table from `frtools build-dataset`)")
-    for field in schema.SAMPLES:
-        if field.name not in found.names:
-            raise DatasetError(f"{where}: column '{field.name}' missing (not a SAMPLES table)")
-        got = found.field(field.name).type
-        if not got.equals(field.type):
-            raise DatasetError(f"{where}: column '{field.name}' has type {got}, "
-                               f"expected {field.type}")
+    (DatasetError naming the part file and the column)."""
+    return dataset_io.read_split(Path(dataset_dir), split)
 
 
 def table_to_tensors(table: pa.Table, *, where: str) -> SampleTensors:

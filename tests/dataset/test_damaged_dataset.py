@@ -203,3 +203,22 @@ def test_dataset_path_that_is_a_file(tmp_path: Path) -> None:
     file.write_text("not a folder")
     with pytest.raises(DatasetError, match=f"^{file}: a file, not a dataset folder"):
         read_split(file, "train")
+
+
+def test_a_manifest_from_before_damage_was_recorded_still_reads(
+        dataset: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """dataset.json of the same schema version, written before `damaged_logs` and
+    `damaged_chunks` existed: those fields take their defaults (nothing was damaged)."""
+    manifest = dataset / "dataset.json"
+    data = json.loads(manifest.read_text())
+    del data["damaged_logs"]
+    for record in data["logs"]:
+        del record["damaged_chunks"]
+    manifest.write_text(json.dumps(data))
+    loaded = load_manifest(dataset)
+    assert loaded.damaged_logs == []
+    assert [(r.path, r.damaged_chunks) for r in loaded.logs] == [("s__x.mcap", [])]
+    assert loaded.splits["train"].labels.samples == len(read_split(dataset, "train")) > 0
+    assert main(["inspect", str(dataset)]) == 0
+    out, err = capsys.readouterr()
+    assert err == "" and "damaged log" not in out

@@ -3,6 +3,7 @@ contract's hard rules: the damaged second is left out and recorded, the others a
 
 from __future__ import annotations
 
+import struct
 from pathlib import Path
 from typing import Any
 
@@ -13,6 +14,8 @@ from frtools import constants as C
 from frtools.cli import main
 from frtools.dataset.io import read_manifest, read_split
 from frtools.errors import LogError
+from frtools.logs import LogWriter, topics
+from frtools.logs.reader import read_log
 
 Kit = type  # the `kit` fixture (tests/dataset/conftest.py)
 N = 100  # 5 s: one-second chunks
@@ -81,3 +84,63 @@ def test_logs_that_inspect_calls_unusable_are_refused(kit: Kit, logs_dir: Path, 
     assert [(s.path, s.reason) for s in manifest.skipped_logs] == [("b__x.mcap",
                                                                     f"{bad}: {problem}")]
     assert [r.path for r in manifest.logs] == ["a__x.mcap"]
+
+
+def _short_scans(path: Path, kit: Kit) -> Path:
+    """A good log, then the same log with every /frtools/ranges message replaced by a 20-byte
+    CDR payload (header and frame id only, no scan fields)."""
+    good = kit.write_log(path.with_name("good.mcap"), obs=kit.uniform(N, 3.0))
+    log = read_log(good, topics_wanted=None)
+    with LogWriter(path, run_meta=log.run_meta()) as out:
+        for topic, payloads in sorted(log.messages.items()):
+            typename = log.channels[topic].typename
+            for t_ns, data in payloads:
+                if topic == topics.RANGES:
+                    stamp = struct.pack("<iII", t_ns // 10**9, t_ns % 10**9, 4)
+                    data = b"\x00\x01\x00\x00" + stamp + b"map\x00"
+                out.write_raw(topic, typename, data, t_ns)
+    good.unlink()
+    return path
+
+
+SHORT = "topic /frtools/ranges: scan at t=0 ns does not decode as a LaserScan (unpack_from"
+
+
+def test_a_scan_too_short_to_decode_is_refused_or_skipped(
+        kit: Kit, logs_dir: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    kit.write_log(logs_dir / "a__x.mcap", obs=kit.uniform(N, 3.0))
+    bad = _short_scans(logs_dir / "b__x.mcap", kit)
+    with pytest.raises(LogError) as caught:
+        kit.build(tmp_path / "ds", logs_dir)
+    assert str(caught.value).startswith(f"{bad}: {SHORT}")
+    manifest = kit.build(tmp_path / "ds", logs_dir, skip_bad=True)
+    assert [r.path for r in manifest.logs] == ["a__x.mcap"]
+    assert [s.path for s in manifest.skipped_logs] == ["b__x.mcap"]
+    assert manifest.skipped_logs[0].reason.startswith(f"{bad}: {SHORT}")
+    assert read_manifest(tmp_path / "ds")["skipped_logs"][0]["path"] == "b__x.mcap"
+    assert main(["build-dataset", "--train", str(logs_dir), "--out", str(tmp_path / "cli")]) == 1
+    err = capsys.readouterr().err
+    assert err.startswith(f"frtools: error: {bad}: {SHORT}") and err.count("\n") == 1
+
+
+def test_a_failed_build_leaves_no_new_parent_folders(
+        kit: Kit, logs_dir: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    bad = kit.write_log(logs_dir / "b__x.mcap", obs=kit.uniform(N, 3.0),
+                        skip_topics=("/odom",))
+    out = tmp_path / "new" / "deep" / "ds"
+    with pytest.raises(LogError, match=f"^{bad}: missing required topic /odom"):
+        kit.build(out, logs_dir)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["runs"]
+    assert main(["build-dataset", "--train", str(logs_dir), "--out", str(out)]) == 1
+    assert capsys.readouterr().err == (f"frtools: error: {bad}: missing required topic /odom "
+                                       "(nav_msgs/msg/Odometry)\n")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["runs"]
+    # A folder that already existed stays, with what was in it; only the new ones go.
+    (tmp_path / "kept").mkdir()
+    (tmp_path / "kept" / "notes.txt").write_text("mine")
+    assert main(["build-dataset", "--train", str(logs_dir), "--out",
+                 str(tmp_path / "kept" / "a" / "ds")]) == 1
+    assert [p.name for p in (tmp_path / "kept").iterdir()] == ["notes.txt"]
+    kit.write_log(logs_dir / "a__x.mcap", obs=kit.uniform(N, 3.0))
+    assert kit.build(out, logs_dir, skip_bad=True).logs[0].path == "a__x.mcap"
+    assert (out / "dataset.json").is_file()

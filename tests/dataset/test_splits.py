@@ -121,6 +121,35 @@ def test_val_logs_all_skipped_leave_val_empty(
     _nothing_left(tmp_path)
 
 
+def test_an_empty_split_quotes_only_its_own_skipped_logs(
+        kit: Kit, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """--val-fraction 0.6 gives the only scene to val, whose log is then skipped: train got no
+    log at all, and says so instead of quoting val's skipped log as one of its own."""
+    kit.write_log(tmp_path / "runs/only__x.mcap", obs=kit.uniform(N, 3.0),
+                  skip_topics=("/odom",))
+    code = main(["build-dataset", "--train", str(tmp_path / "runs"), "--val-fraction", "0.6",
+                 "--skip-bad", "--out", str(tmp_path / "ds")])
+    assert code == 1
+    assert _error(capsys) == ("frtools: error: train split is empty (0 samples): no log went "
+                              "to it (--val-fraction 0.6 gave every scene to val)\n")
+    _nothing_left(tmp_path)
+
+
+def test_a_superseded_partial_is_not_quoted_as_a_skipped_log(
+        kit: Kit, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """A `.partial` next to its complete log is recorded as superseded, not as a bad log."""
+    bad = kit.write_log(tmp_path / "runs/a__x.mcap", obs=kit.uniform(N, 3.0),
+                        skip_topics=("/odom",))
+    (tmp_path / "runs/a__x.mcap.partial").write_bytes(bad.read_bytes()[:4000])
+    code = main(["build-dataset", "--train", str(tmp_path / "runs"), "--skip-bad", "--out",
+                 str(tmp_path / "ds")])
+    assert code == 1
+    assert _error(capsys) == ("frtools: error: train split is empty (0 samples): every one of "
+                              f"its logs was skipped (--skip-bad); the first: {bad}: missing "
+                              "required topic /odom (nav_msgs/msg/Odometry)\n")
+    _nothing_left(tmp_path)
+
+
 def test_a_build_without_val_may_leave_val_empty(kit: Kit, tmp_path: Path) -> None:
     kit.write_log(tmp_path / "runs/a__x.mcap", obs=kit.uniform(N, 3.0))
     manifest = kit.build(tmp_path / "ds", tmp_path / "runs")
