@@ -22,7 +22,7 @@ from frtools.errors import EvalError, LogError
 from frtools.evaluate.episodes import episode_t0_ns
 from frtools.evaluate.forecast_replay import Anchors, LoggedDecisions
 from frtools.logs import read_log, topics
-from frtools.logs.contract import CHECK_TOPICS, check_log
+from frtools.logs.contract import CHECK_TOPICS, LASER_SCAN, check_log
 from frtools.logs.reader import LogContents, decode
 
 REPLAY_TOPICS = (*CHECK_TOPICS, topics.ODOM, topics.PLANNER)
@@ -31,18 +31,23 @@ TOLERANCE_NS = 10_000_000
 default --tolerance-ms)."""
 
 
-def anchors_from_contents(contents: LogContents, *, log_name: str | None = None) -> Anchors:
+def anchors_from_contents(contents: LogContents, *, log_name: str | None = None,
+                          checked: bool = False) -> Anchors:
     """Every replayable anchor of a log read with REPLAY_TOPICS and sort_messages=False.
 
     Raises LogError naming the file (and topic) for a log that breaks the contract check, has a
-    damaged chunk, or has no /odom messages.
+    damaged chunk, or has no /odom messages. checked: the caller has already applied
+    `check_log(contents, allow_damaged=False, needs=...)` with any `needs` (replay-eval's
+    closed-loop one: only /frtools/ranges' presence is left to check here).
     """
     where = str(contents.path)
-    check_log(contents, allow_damaged=False)
+    if not checked:
+        check_log(contents, allow_damaged=False)
+    elif topics.RANGES not in contents.channels:  # the one rule a narrower `needs` skips
+        raise LogError(f"{where}: missing required topic {topics.RANGES} ({LASER_SCAN})")
     run = contents.run_meta()
     outcome = contents.outcome() or {}
-    contents.require(topics.RANGES, "sensor_msgs/msg/LaserScan")
-    if not contents.require(topics.ODOM, "nav_msgs/msg/Odometry"):
+    if not contents.require(topics.ODOM):  # its type was checked with the contract's rules
         raise LogError(f"{where}: topic {topics.ODOM} has no messages")
     observed = S.scan_stream(contents, topics.RANGES)
     if contents.messages.get(topics.RANGES_GT):

@@ -120,15 +120,7 @@ def episode_t0_ns(contents: LogContents, outcome: dict[str, Any],
             return int(source["t0_ns"])
     if topics.SCENE_ATTACHMENT in contents.attachments:
         return 0
-    return log_start_ns(contents)
-
-
-def log_start_ns(contents: LogContents) -> int:
-    """The first message time of the log (0 for a log without messages).
-
-    Channels without messages are left out: their times say nothing about the log's clock.
-    """
-    return min((c.first_ns for c in contents.channels.values() if c.count), default=0)
+    return contents.first_ns
 
 
 def _odometry(contents: LogContents) -> tuple[NDArray[np.int64], NDArray[np.float64]]:
@@ -140,15 +132,18 @@ def _odometry(contents: LogContents) -> tuple[NDArray[np.int64], NDArray[np.floa
     return t_ns[order], state[order]
 
 
-def episode_from_contents(contents: LogContents) -> Episode:
+def episode_from_contents(contents: LogContents, *, checked: bool = False) -> Episode:
     """An Episode from a log read with at least the /odom and CHECK_TOPICS payloads.
 
     Raises LogError (naming the file) for a log that breaks the contract check or has a damaged
     chunk, EvalError (naming the file and field) for one without outcome metadata or without
-    the run fields that methods are grouped by.
+    the run fields that methods are grouped by. checked: the caller has already applied
+    `check_log(contents, allow_damaged=False, needs=CLOSED_LOOP_TOPICS)` (replay-eval checks
+    each log once for all its parts), so it is not run again.
     """
     path = contents.path
-    check_log(contents, allow_damaged=False, needs=CLOSED_LOOP_TOPICS)
+    if not checked:
+        check_log(contents, allow_damaged=False, needs=CLOSED_LOOP_TOPICS)
     run_meta = contents.run_meta()
     outcome = contents.outcome()
     if outcome is None:

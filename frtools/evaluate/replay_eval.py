@@ -178,15 +178,16 @@ class _Run:
         start = time.perf_counter()
         try:
             contents = read_log(path, topics_wanted=REPLAY_TOPICS, sort_messages=False)
-            # Once for both parts: a log that breaks the contract or has a damaged chunk is
-            # left out of the closed-loop tables and the replays alike, with one reason.
+            # Once for both parts (each is told so): a log that breaks the contract or has a
+            # damaged chunk is left out of the closed-loop tables and the replays alike, with
+            # one reason.
             check_log(contents, allow_damaged=False, needs=CLOSED_LOOP_TOPICS)
         except LogError as err:
             self.reasons.setdefault(path, []).append(str(err))
             return
         self.read_s += time.perf_counter() - start
         try:
-            episode = episode_from_contents(contents)
+            episode = episode_from_contents(contents, checked=True)
             metrics = episode_metrics(episode)
             self.episodes.append(metrics)
             self._trajectory(episode.scene_id, episode, metrics)
@@ -196,7 +197,7 @@ class _Run:
             return
         start = time.perf_counter()
         try:
-            anchors = anchors_from_contents(contents, log_name=str(path))
+            anchors = anchors_from_contents(contents, log_name=str(path), checked=True)
         except (LogError, ValueError) as err:
             self.reasons.setdefault(path, []).append(f"forecast replay: {err}")
             return

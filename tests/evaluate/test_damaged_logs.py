@@ -4,6 +4,7 @@ rules inspect and build-dataset apply), each with its reason in metrics.json."""
 from __future__ import annotations
 
 import json
+import struct
 from pathlib import Path
 from typing import Any
 
@@ -22,8 +23,10 @@ SECONDS = 3.0
 
 
 def _log(folder: Path, logs: Any, *, scene_id: str, forecaster: str, stratum: str = "static",
-         rays: int = C.J, meta: dict[str, Any] | None = None) -> Path:
-    """A finished 3 s run with 20 Hz ranges of `rays` rays and 50 Hz odometry."""
+         rays: int = C.J, meta: dict[str, Any] | None = None, short_scans: bool = False
+         ) -> Path:
+    """A finished 3 s run with 20 Hz ranges of `rays` rays and 50 Hz odometry; short_scans:
+    every scan a 20-byte CDR payload (header and frame id, no scan fields)."""
     path = folder / topics.log_name(scene_id, "planner", forecaster)
     t_s, state = logs.odom(duration_s=SECONDS, vx=1.0)
     events: list[tuple[int, str, Any]] = [
@@ -37,9 +40,17 @@ def _log(folder: Path, logs: Any, *, scene_id: str, forecaster: str, stratum: st
                 "robot": "base", "controller": "planner", "forecaster": forecaster, **(meta or {})}
     with LogWriter(path, run_meta=run_meta) as log:
         for t_ns, topic, msg in sorted(events, key=lambda e: (e[0], e[1])):
-            log.write(topic, msg, t_ns)
+            if short_scans and topic == topics.RANGES:
+                stamp = struct.pack("<iII", t_ns // 10**9, t_ns % 10**9, 4)
+                log.write_raw(topic, "sensor_msgs/msg/LaserScan",
+                              b"\x00\x01\x00\x00" + stamp + b"map\x00", t_ns)
+            else:
+                log.write(topic, msg, t_ns)
         log.set_outcome(logs.outcome(completed=True, t_end=SECONDS))
     return path
+
+
+SHORT = "topic /frtools/ranges: scan at t=0 ns does not decode as a LaserScan (unpack_from"
 
 
 @pytest.fixture
@@ -65,6 +76,8 @@ def bench(tmp_path: Path, logs: Any, damage: Any) -> tuple[Path, dict[str, str]]
     for name, (kw, problem) in cases.items():
         path = _log(folder, logs, scene_id=f"x-{name}", forecaster="kalman", **kw)
         bad[path.name] = f"{path}: {problem}"
+    path = _log(folder, logs, scene_id="x-short", forecaster="kalman", short_scans=True)
+    bad[path.name] = f"{path}: {SHORT}"  # then struct's words, whose numbers say it is short
     return folder, bad
 
 
@@ -75,6 +88,8 @@ def _agree(reasons: dict[str, str], bad: dict[str, str]) -> None:
         if name.startswith("d-"):
             assert reason.endswith("; its messages are left out")
             assert "CRC check" in reason if "-bit_" in name else "does not decode" in reason
+        elif name.startswith("x-short"):
+            assert reason.endswith("(actual buffer size is 20))"), reason
         else:
             assert reason == bad[name]
 
@@ -108,4 +123,49 @@ def test_replay_eval_leaves_them_out_with_their_reasons(
     assert main(["replay-eval", str(folder), "--out", str(tmp_path / "cli"), "--forecasters",
                  "persistence", "--reference", "kalman", "--bootstrap", "200",
                  "--no-replay"]) == 0
-    assert "5 logs left out" in capsys.readouterr().err
+    assert "6 logs left out" in capsys.readouterr().err
+
+
+def test_replay_eval_checks_each_log_once(tmp_path: Path, logs: Any,
+                                         monkeypatch: pytest.MonkeyPatch) -> None:
+    """One contract check per log serves the closed-loop metrics and the replays: each scan
+    topic is stacked and checked once, not once per part."""
+    import frtools.logs.contract as contract
+
+    folder = tmp_path / "one"
+    folder.mkdir()
+    _log(folder, logs, scene_id="g-0", forecaster="kalman")
+    checked: list[int] = []
+    real = contract.first_bad_scan
+
+    def counted(payloads: list[tuple[int, bytes]], *, bearings: int) -> Any:
+        checked.append(len(payloads))
+        return real(payloads, bearings=bearings)
+
+    monkeypatch.setattr(contract, "first_bad_scan", counted)
+    result = run_replay_eval(ReplayEvalConfig(
+        inputs=(folder,), out=tmp_path / "report", forecasters=("persistence",),
+        reference="", bootstrap=10, figures=False))
+    assert [e.method for e in result.episodes] == ["planner-kalman"] and result.skipped == []
+    assert result.forecasts is not None
+    assert checked == [61]  # the one scan topic, its 61 scans
+
+
+def test_a_log_without_scans_is_left_out_of_the_replays_only(tmp_path: Path,
+                                                             logs: Any) -> None:
+    """The closed-loop metrics need only /odom; the replays also need /frtools/ranges, which
+    the one check (with the closed-loop topics) leaves to them."""
+    folder = tmp_path / "two"
+    folder.mkdir()
+    _log(folder, logs, scene_id="g-0", forecaster="kalman")
+    bare = logs.write(folder, scene_id="g-0", forecaster="persistence",
+                      odom=logs.odom(duration_s=SECONDS, vx=1.0),
+                      outcome=logs.outcome(completed=True, t_end=SECONDS))
+    result = run_replay_eval(ReplayEvalConfig(
+        inputs=(folder,), out=tmp_path / "report", forecasters=("persistence",),
+        reference="", bootstrap=10, figures=False))
+    assert sorted(e.method for e in result.episodes) == ["planner-kalman",
+                                                         "planner-persistence"]
+    assert [(s.path, s.reason) for s in result.skipped] == [
+        (bare, f"forecast replay: {bare}: missing required topic /frtools/ranges "
+               "(sensor_msgs/msg/LaserScan)")]
