@@ -11,6 +11,7 @@ import typer
 from frtools.cli import app
 from frtools.cli.options import OutDir, Seed, Workers
 from frtools.errors import UsageError
+from frtools.paths import check_out_dir
 
 
 def _forecaster_list(text: str) -> tuple[str, ...]:
@@ -56,6 +57,7 @@ def replay_eval_command(
     from frtools.evaluate.replay_eval import ReplayEvalConfig, parse_tick, run_replay_eval
     from frtools.evaluate.tables import table1_text
 
+    check_out_dir(out)
     if model is not None and not model.exists():
         raise UsageError(f"--model {model}: no such file")
     config = ReplayEvalConfig(inputs=tuple(inputs), out=out, model=model,

@@ -14,6 +14,7 @@ from frtools.cli import app
 from frtools.cli.options import OutDir
 from frtools.console import make_console
 from frtools.errors import UsageError
+from frtools.paths import check_out_dir
 
 
 @app.command("train")
@@ -44,9 +45,7 @@ def train_command(
 
     if model not in MODELS:
         raise UsageError(f"--model {model!r}: must be one of {', '.join(MODELS)}")
-    existing = next((p for p in (out, *out.parents) if p.exists()), out)
-    if existing.exists() and not existing.is_dir():
-        raise UsageError(f"--out {out}: {existing} is a file, not a folder")
+    check_out_dir(out)
     cfg = build_config(dataset=dataset, out=out, model=model, toml_path=config, overrides={
         "epochs": epochs, "patience": patience, "batch_size": batch_size, "lr": lr,
         "device": device, "seed": seed, "resume": resume or None})

@@ -34,6 +34,7 @@ from frtools.logs.contract import CHECK_TOPICS, check_log, check_run_meta
 from frtools.logs.reader import decode_metadata, read_log
 from frtools.logs.walk import MCAP_MAGIC
 from frtools.logs.writer import PARTIAL_SUFFIX
+from frtools.paths import check_out_dir
 
 LASER_SCAN = "sensor_msgs/msg/LaserScan"
 ODOMETRY = "nav_msgs/msg/Odometry"
@@ -87,9 +88,7 @@ class BuildOptions:
         for name, folder in (("--train", self.train), ("--val", self.val)):
             if folder is not None and not folder.is_dir():
                 raise UsageError(f"{name} {folder}: not a folder")
-        existing = next((p for p in (self.out, *self.out.parents) if p.exists()), self.out)
-        if existing.exists() and not existing.is_dir():
-            raise UsageError(f"--out {self.out}: {existing} is a file, not a folder")
+        check_out_dir(self.out)
 
     @property
     def executor_spec(self) -> ExecutorSpec:

@@ -42,6 +42,7 @@ from frtools import constants as C
 from frtools.errors import BagError, UsageError
 from frtools.logs import messages, topics
 from frtools.logs.writer import LogWriter
+from frtools.paths import check_out_dir
 from frtools.robot import bag as B
 from frtools.robot import motion as M
 from frtools.robot import sources as S
@@ -125,6 +126,7 @@ def import_bags(config: ImportConfig) -> ImportSummary:
     """Import every bag; all logs appear in `out_dir` together, or none (BagError, ConfigError)."""
     if not config.bags:
         raise UsageError("--from-bag needs at least one bag")
+    check_out_dir(config.out_dir)
     bag_map = load_map(config.map_path)
     episode_s = bag_map.episode_s if config.episode_s is None else config.episode_s
     perception = None
@@ -140,8 +142,6 @@ def import_bags(config: ImportConfig) -> ImportSummary:
     if dupes:
         raise UsageError(f"several bags would become scene {dupes[0]}; rename one")
     out = config.out_dir
-    if out.exists() and not out.is_dir():
-        raise UsageError(f"--out {out}: exists and is not a folder")
     # Staged beside the output folder (same file system, so the final moves are renames), not
     # inside it: a killed import must not leave .partial logs where build-dataset looks. The
     # output folder itself (and any missing parent) is made only once every bag has imported.

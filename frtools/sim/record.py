@@ -15,7 +15,6 @@ rosbags CDR encoding, at a fraction of its cost.
 from __future__ import annotations
 
 import functools
-import os
 import struct
 import time
 from collections.abc import Sequence
@@ -34,6 +33,7 @@ from frtools.logs import messages as M
 from frtools.logs import topics as T
 from frtools.logs.typestore import typestore
 from frtools.logs.writer import LogWriter
+from frtools.paths import check_out_dir
 from frtools.sim.control import Controller
 from frtools.sim.controllers import make_controller
 from frtools.sim.episode import EpisodeOptions, Frame, run_episode
@@ -314,18 +314,6 @@ def scene_range(config: RecordConfig) -> range:
     return range(start, stop)
 
 
-def _check_out_dir(out_dir: Path) -> None:
-    """UsageError naming the folder if logs cannot be written there."""
-    try:
-        out_dir.mkdir(parents=True, exist_ok=True)
-        probe = out_dir / f".frtools-write-test-{os.getpid()}"
-        probe.write_bytes(b"")
-        probe.unlink()
-    except OSError as err:
-        raise UsageError(f"--out {out_dir}: cannot write logs there "
-                         f"({err.strerror or type(err).__name__})") from err
-
-
 def _record_index(config: RecordConfig, index: int) -> SceneRecord:
     """Record one index of the config's split (runs in a worker process)."""
     scene = make_scene(config.cohort, config.split, index, robot=config.robot)
@@ -361,6 +349,7 @@ def record_cohort(config: RecordConfig, *, progress: bool = True) -> RecordSumma
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, \
         TimeElapsedColumn
 
+    check_out_dir(config.out_dir)
     indices = scene_range(config)
     spec = ExecutorSpec(kind=config.executor, workers=min(config.workers, len(indices)),
                         ray_address=config.ray_address)
@@ -369,7 +358,7 @@ def record_cohort(config: RecordConfig, *, progress: bool = True) -> RecordSumma
     ctrl = make_controller(config.controller, forecaster=config.forecaster,
                            model_path=config.model_path, perturb=config.perturb)
     make_range_source(config.ranges)
-    _check_out_dir(config.out_dir)
+    config.out_dir.mkdir(parents=True, exist_ok=True)
     # Tasks are keyed by scene id; each writes only its own log, under a temporary name.
     keys = [make_scene(config.cohort, config.split, i, robot=config.robot).scene_id
             for i in indices]

@@ -139,8 +139,10 @@ def test_failed_import_makes_no_out_folder_and_leaves_an_existing_one_as_it_was(
     assert sorted(p.name for p in tmp_path.iterdir()) == ["map.toml", "no_scan", "old_runs"]
     a_file = tmp_path / "runs.txt"
     a_file.write_text("keep")
-    with pytest.raises(UsageError, match=r"--out .*runs\.txt: exists and is not a folder"):
-        import_bags(ImportConfig(bags=(bad,), map_path=m, out_dir=a_file))
+    for out in (a_file, a_file / "runs"):  # under a file: once mkdir's FileExistsError (exit 70)
+        with pytest.raises(UsageError) as err:
+            import_bags(ImportConfig(bags=(bad,), map_path=m, out_dir=out))
+        assert str(err.value) == f"--out {out}: {a_file} is a file, not a folder"
     assert a_file.read_text() == "keep"
 
 

@@ -66,5 +66,5 @@ def test_unwritable_output_folder(tmp_path) -> None:
     assert proc.returncode == 2
     lines = proc.stderr.strip().splitlines()
     assert len(lines) == 1 and "Traceback" not in proc.stderr
-    assert lines[0].startswith(f"frtools: error: --out {blocker / 'runs'}: cannot write logs")
+    assert lines == [f"frtools: error: --out {blocker / 'runs'}: {blocker} is a file, not a folder"]
     assert not list(Path(tmp_path).glob("**/*.mcap*"))
