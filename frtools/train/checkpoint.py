@@ -11,6 +11,7 @@ from __future__ import annotations
 import json
 import os
 import pickle
+import re
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -24,6 +25,14 @@ from frtools.errors import ModelError
 from frtools.models.predictor import FutureRayPredictor, PredictorConfig
 
 FORMAT = "frtools.predictor"
+
+_WEIGHTS_ONLY = "Weights only load failed"
+"""How torch.load(weights_only=True) starts its message for a file holding other objects."""
+_ANSI = re.compile(r"\x1b\[[0-9;]*m")
+_REFUSED = re.compile(
+    r"WeightsUnpickler error: (Unsupported (?:global|class)\b[^\n]*?)(?:\. |\.?$)", re.MULTILINE)
+"""The object weights_only refused ('Unsupported global: GLOBAL numpy...' in torch 2.4 and
+later, 'Unsupported class numpy...' before)."""
 
 
 def save_checkpoint(path: Path, payload: dict[str, Any]) -> Path:
@@ -68,7 +77,18 @@ def read_tagged_checkpoint(path: Path, *, fmt: str, kind: str) -> dict[str, Any]
 
 def _first_line(err: BaseException) -> str:
     """Why torch.load failed, on one line: torch's unpickling errors run to a dozen lines of
-    advice about weights_only that does not apply to a file that is not a checkpoint at all."""
+    advice about weights_only that does not apply to a file that is not a checkpoint at all.
+
+    A torch.save file that holds more than tensors and plain values (a numpy array, a class)
+    is refused by weights_only with "Weights only load failed ... Unsupported global": that is
+    said, with the object refused, since the file is neither garbage nor damaged. (Garbage gets
+    "Weights only load failed" too, but for an unsupported pickle opcode.)
+    """
+    text = _ANSI.sub("", str(err))
+    refused = _REFUSED.search(text)
+    if isinstance(err, pickle.UnpicklingError) and text.lstrip().startswith(_WEIGHTS_ONLY) \
+            and refused:
+        return f"{type(err).__name__}: {_WEIGHTS_ONLY} ({refused.group(1)})"
     if isinstance(err, pickle.UnpicklingError):
         return f"{type(err).__name__}: not a torch.save file, or a damaged one"
     if isinstance(err, EOFError):

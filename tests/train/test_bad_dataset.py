@@ -112,6 +112,19 @@ def test_checkpoint_that_is_not_one_is_one_line(tmp_path: Path, content: bytes,
     assert str(caught.value) == f"{path}: not a readable checkpoint ({words})"
 
 
+def test_checkpoint_holding_a_numpy_array_says_what_weights_only_refused(tmp_path: Path) -> None:
+    # A valid torch.save file, not garbage: once reported as "not a torch.save file".
+    path = save_checkpoint(tmp_path / "best.pt", {"format": FORMAT, "norm": np.zeros(3)})
+    with pytest.raises(ModelError) as caught:
+        read_checkpoint(path)
+    message = str(caught.value)
+    assert message.startswith(f"{path}: not a readable checkpoint (UnpicklingError: Weights only "
+                              "load failed (Unsupported global: GLOBAL numpy.")
+    assert message.endswith("._reconstruct was not an allowed global by default))")
+    assert "\n" not in message
+    assert "\x1b" not in message
+
+
 def test_cut_checkpoint_is_one_line(tmp_path: Path) -> None:
     path = save_checkpoint(tmp_path / "best.pt", {"format": FORMAT, "w": torch.zeros(1000)})
     path.write_bytes(path.read_bytes()[:2000])
