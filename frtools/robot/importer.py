@@ -18,7 +18,8 @@ Per bag (one log, or one per episode when `episode_s` cuts it):
 5. warnings (a topic read at log time because its stamps were on another clock, a mapped topic
    most of whose messages lie outside the span, a world-frame twist) are printed and written
    into the run metadata as `import_warnings`; a mapped topic none of whose messages lies in
-   the span is a BagError.
+   the span is a BagError, or for the optional command topic a warning, the log then having
+   no /cmd_vel.
 
 All logs of one call are written into a temporary folder beside the output folder and moved into
 place only when every bag has imported: a bad bag leaves nothing behind.
@@ -232,7 +233,10 @@ def import_bag(path: Path, *, scene_id: str, bag_map: BagMap, out_dir: Path,
             source = S.depth_source(bag, streams, roles, bag_map=bag_map, tree=tree,
                                    where=where)
         grid, pick = _grid(source.t_ns, motion.t_ns, bag_map=bag_map, where=where)
-        notes += _coverage(streams, roles, motion, grid, bag_map=bag_map, where=where)
+        coverage, dropped = _coverage(streams, roles, motion, grid, bag_map=bag_map,
+                                      where=where)
+        notes += coverage
+        roles = {role: topic for role, topic in roles.items() if role not in dropped}
         if perception is not None and source.kind == "depth":
             ranges = S.perception_ranges(source, pick, perception)
             ranges_source = "perception"
@@ -333,9 +337,11 @@ def _grid(source_t: NDArray[np.int64], odom_t: NDArray[np.int64], *, bag_map: Ba
 
 
 def _coverage(streams: dict[str, B.Stream], roles: dict[str, str], motion: M.Motion,
-              grid: NDArray[np.int64], *, bag_map: BagMap, where: str) -> list[str]:
+              grid: NDArray[np.int64], *, bag_map: BagMap, where: str
+              ) -> tuple[list[str], set[str]]:
     """No mapped stream is dropped silently: a warning for a topic most of whose messages lie
-    outside the imported span, a BagError for one with none inside (another clock)."""
+    outside the imported span; for one with none inside (another clock) a BagError, or, for the
+    optional command topic, a warning and its role in the returned set (to be left out)."""
     sync = bag_map.sync
     src = "scan" if bag_map.range_source == "scan" else "depth"
     checks = [(src, roles[src], streams[roles[src]].t_ns, sync.tolerance_s, 0.0)]
@@ -346,19 +352,26 @@ def _coverage(streams: dict[str, B.Stream], roles: dict[str, str], motion: M.Mot
                        sync.command_hold_s))
     lo, hi = int(grid[0]), int(grid[-1])
     span = f"{lo / 1e9:.1f}..{hi / 1e9:.1f} s"
-    out = []
+    out: list[str] = []
+    dropped: set[str] = set()
     for role, topic, t, tol_s, hold_s in checks:
         inside = int(((t >= lo - (tol_s + hold_s) * 1e9) & (t <= hi + tol_s * 1e9)).sum())
         times = f"{t[0] / 1e9:.1f}..{t[-1] / 1e9:.1f} s"
-        if inside == 0:
+        none_inside = (f"none of its {len(t)} messages ({times}) lies in the imported span "
+                       f"({span})")
+        if inside == 0 and role == "command":
+            out.append(f"{topic}: {none_inside}, so the log has no commands (map "
+                       f"{bag_map.path.name}: topics.command); if its clock differs from the "
+                       f"{src} topic's, check sync.clock in the map")
+            dropped.add(role)
+        elif inside == 0:
             raise BagError(f"{where}: topic {topic} (map {bag_map.path.name}: topics.{role}): "
-                           f"none of its {len(t)} messages ({times}) lies in the imported span "
-                           f"({span}): its clock differs from the {src} topic's; check "
+                           f"{none_inside}: its clock differs from the {src} topic's; check "
                            "sync.clock in the map")
-        if 2 * inside < len(t):
+        elif 2 * inside < len(t):
             out.append(f"{topic}: only {inside} of {len(t)} messages ({times}) lie in the "
                        f"imported span ({span}); the others are dropped")
-    return out
+    return out, dropped
 
 
 # --- commands and goal ---------------------------------------------------------------------------

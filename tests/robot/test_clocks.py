@@ -11,7 +11,6 @@ import numpy as np
 import pytest
 
 from frtools.cli import main
-from frtools.errors import BagError
 from frtools.logs import messages as msgs
 from frtools.logs import read_log, topics
 from frtools.logs.reader import decode, decode_scans
@@ -115,10 +114,12 @@ def test_sim_time_on_the_tf_chain_odometry(tmp_path: Path, synth: Any) -> None:
     assert [w.split(":")[0] for w in entry["warnings"]] == ["/tf odom -> base_link"]
 
 
-def test_command_topic_none_of_whose_messages_meets_the_span(tmp_path: Path,
-                                                             synth: Any) -> None:
+def test_command_topic_none_of_whose_messages_meets_the_span(tmp_path: Path, synth: Any,
+                                                             capsys: pytest.CaptureFixture[str]
+                                                             ) -> None:
     """Commands stamped an hour off (a clock in another time zone): not a year, so no
-    fallback, and none of them lies in the span: a one-line error naming the topic."""
+    fallback, and none of them lies in the span. The command topic is optional, so the bag
+    still imports (once a BagError): without /cmd_vel, with a printed and recorded warning."""
     spec = synth.BagSpec()
     for i in range(25):
         t = synth.T0_NS + i * 100_000_000
@@ -127,14 +128,20 @@ def test_command_topic_none_of_whose_messages_meets_the_span(tmp_path: Path,
                                          frame="base_link"), t)
         spec.add("/cmd_vel", msgs.twist_stamped(t + 3600 * 10**9, vx=0.3, vy=0, wz=0), t)
     bag = synth.write_bag(tmp_path / "tz", spec, "sqlite3")
-    with pytest.raises(BagError) as err:
-        _import(tmp_path, bag, SCAN_CMD_MAP, synth)
-    text = str(err.value)
-    assert text.startswith(f"{bag}: topic /cmd_vel (map map.toml: topics.command): none of its "
-                           "25 messages")
-    assert "check sync.clock in the map" in text
-    assert "\n" not in text
-    assert not (tmp_path / "runs").exists()
+    m = synth.write_map(tmp_path / "map.toml", SCAN_CMD_MAP)
+    assert main(["record", "--from-bag", str(bag), "--map", str(m), "--out",
+                 str(tmp_path / "runs")]) == 0
+    printed = capsys.readouterr().out
+    log_path = tmp_path / "runs" / "tz__robot.mcap"
+    meta = read_log(log_path, topics_wanted=()).run_meta()
+    [warning] = meta["import_warnings"]
+    assert warning.startswith("/cmd_vel: none of its 25 messages (")
+    assert "so the log has no commands (map map.toml: topics.command)" in warning
+    assert "check sync.clock in the map" in warning
+    assert f"  warning: {warning}" in printed.splitlines()
+    assert "command" not in meta["source_topics"]
+    assert _commands(log_path) == []
+    assert len(read_log(log_path, topics_wanted=[topics.RANGES]).messages[topics.RANGES]) == 49
 
 
 def test_most_of_a_topic_outside_the_span_is_a_recorded_warning(tmp_path: Path,
