@@ -28,6 +28,10 @@ def train_command(
         "--batch-size", help="Minibatch size [256; perception 128].")] = None,
     lr: Annotated[float | None, typer.Option(
         "--lr", help="Adam learning rate [2e-4; perception 1e-3].")] = None,
+    lr_schedule: Annotated[str | None, typer.Option(
+        "--lr-schedule", help="constant (the paper) or cosine: each epoch's rate annealed "
+        "from --lr towards 0 by the last epoch; metrics.jsonl records it as lr \\[constant].")]
+    = None,
     device: Annotated[str | None, typer.Option(
         "--device", help="auto (cuda when available), cpu or cuda \\[auto].")] = None,
     seed: Annotated[int | None, typer.Option(
@@ -48,7 +52,7 @@ def train_command(
     check_out_dir(out)
     cfg = build_config(dataset=dataset, out=out, model=model, toml_path=config, overrides={
         "epochs": epochs, "patience": patience, "batch_size": batch_size, "lr": lr,
-        "device": device, "seed": seed, "resume": resume or None})
+        "lr_schedule": lr_schedule, "device": device, "seed": seed, "resume": resume or None})
     if model == "perception":
         try:
             from frtools.train.perception import train_perception

@@ -7,6 +7,7 @@ Precedence: the dataclass defaults (the paper's values) < a TOML file's `[train]
 from __future__ import annotations
 
 import json
+import math
 import tomllib
 from dataclasses import asdict, dataclass, fields, replace
 from pathlib import Path
@@ -45,7 +46,8 @@ class TrainConfig:
     """Adam learning rate (paper: 2e-4 for FutureRay)."""
     lr_schedule: str = "constant"
     """constant (the paper) or cosine: the rate of epoch e is lr * (1 + cos(pi (e-1) / epochs)) / 2,
-    annealed towards 0 by the last epoch, so a run ends converged rather than mid-oscillation."""
+    annealed towards 0 by the last epoch, so a run ends converged rather than mid-oscillation.
+    Both trainers (predictor and perception) follow it; metrics.jsonl records each epoch's."""
     device: str = "auto"
     """auto (cuda when available), cpu or cuda."""
     seed: int = 0
@@ -143,6 +145,14 @@ class TrainConfig:
         return cls(**values)
 
 
+def scheduled_lr(lr: float, *, schedule: str, epoch: int, epochs: int) -> float:
+    """The learning rate of 1-based `epoch` of `epochs` under `schedule` (LR_SCHEDULES):
+    constant is `lr` throughout; cosine is lr * (1 + cos(pi (epoch-1) / epochs)) / 2."""
+    if schedule == "cosine":
+        return lr * 0.5 * (1.0 + math.cos(math.pi * (epoch - 1) / epochs))
+    return lr
+
+
 def read_toml(path: Path) -> dict[str, Any]:
     """The `[train]` table of a TOML file (or the whole file if it has no such table)."""
     try:
@@ -183,4 +193,5 @@ def with_updates(config: TrainConfig, **changes: Any) -> TrainConfig:
     return replace(config, **changes).validate()
 
 
-__all__ = ["DEVICES", "LR_SCHEDULES", "MODELS", "TrainConfig", "build_config", "read_toml", "with_updates"]
+__all__ = ["DEVICES", "LR_SCHEDULES", "MODELS", "TrainConfig", "build_config", "read_toml",
+           "scheduled_lr", "with_updates"]

@@ -1,7 +1,8 @@
 """`frtools train --model predictor`: the FutureRay predictor from Parquet tables.
 
 Read top to bottom: seeding and device, data, model and optimizer, resume, the epoch loop
-(train, validate, early stopping, checkpoints, metrics.jsonl), then the best model's ONNX export.
+(train, validate, early stopping, checkpoints, metrics.jsonl with the epoch's learning rate as
+"lr"), then the best model's ONNX export.
 
 Exact resume: the initial weights come from the seed, each epoch's shuffle from (seed, epoch),
 and last.pt holds the weights, the Adam state and the early-stopping state at the end of an
@@ -27,7 +28,7 @@ from frtools.errors import TrainError
 from frtools.models.predictor import FutureRayPredictor, PredictorConfig, count_parameters
 from frtools.seeding import derive_seed, seed_torch
 from frtools.train.checkpoint import FORMAT, read_checkpoint, save_checkpoint
-from frtools.train.config import DEVICES, TrainConfig
+from frtools.train.config import DEVICES, TrainConfig, scheduled_lr
 from frtools.train.data import SampleTensors, load_split, manifest_sha256, read_manifest
 from frtools.train.export import export_onnx
 from frtools.train.losses import LOSS_KEYS, LossSettings, predictor_loss
@@ -38,9 +39,8 @@ EpochHook = Callable[[int, dict[str, Any]], None]
 
 def epoch_lr(config: TrainConfig, epoch: int) -> float:
     """The learning rate of 1-based `epoch` under config.lr_schedule (see TrainConfig)."""
-    if config.lr_schedule == "cosine":
-        return config.lr * 0.5 * (1.0 + math.cos(math.pi * (epoch - 1) / config.epochs))
-    return config.lr
+    return scheduled_lr(config.lr, schedule=config.lr_schedule, epoch=epoch,
+                        epochs=config.epochs)
 
 # Fields that must match between a run and its resume, or the resumed run is another run.
 _RESUME_FIELDS = ("model", "batch_size", "lr", "lr_schedule", "seed", "softmin_temperature",
@@ -302,7 +302,9 @@ def train_predictor(config: TrainConfig, *, on_epoch_end: EpochHook | None = Non
             else:
                 bad_epochs += 1
             stopped = bad_epochs >= config.patience
-            record = {"epoch": epoch, **losses, **val_metrics, "best": improved,
+            # The rate the optimizer used this epoch (set above), so a log shows the schedule.
+            record = {"epoch": epoch, "lr": optimizer.param_groups[0]["lr"], **losses,
+                      **val_metrics, "best": improved,
                       "time/train_s": train_s, "time/samples_per_s": len(train) / train_s}
             if improved:
                 save_checkpoint(best_path, payload(epoch, record, resume_state=False))

@@ -2,9 +2,10 @@
 
     L_per = MSE(y11_hat, log2 y11) + MSE(y90_hat, log2 y90)
 
-Adam at 1e-3, batch 128, early stopping on the validation loss. A run writes into its output
-folder: config.json, metrics.jsonl (one line per epoch, metres for both heads), best.pt, last.pt
-and best.onnx. The same code runs on CUDA, with the whole split held on the device.
+Adam at 1e-3 (constant, or annealed with lr_schedule = "cosine"), batch 128, early stopping on
+the validation loss. A run writes into its output folder: config.json, metrics.jsonl (one line
+per epoch, metres for both heads, the epoch's learning rate as "lr"), best.pt, last.pt and
+best.onnx. The same code runs on CUDA, with the whole split held on the device.
 """
 
 from __future__ import annotations
@@ -28,7 +29,7 @@ from frtools.errors import ConfigError, TrainError
 from frtools.models.perception import PerceptionNet, count_parameters, log_ranges, ranges_from_log
 from frtools.seeding import derive_seed, seed_torch
 from frtools.train import perception_checkpoint as ckpt
-from frtools.train.config import DEVICES
+from frtools.train.config import DEVICES, LR_SCHEDULES, scheduled_lr
 from frtools.train.loop import resolve_device
 from frtools.train.perception_data import AugmentConfig, augment, read_perception_frames
 
@@ -52,6 +53,9 @@ class PerceptionConfig:
     """Minibatch size (paper: 128 for perception)."""
     lr: float = 1e-3
     """Adam learning rate (paper: 1e-3 for perception)."""
+    lr_schedule: str = "constant"
+    """constant (the paper) or cosine, as for the predictor (frtools.train.config.TrainConfig);
+    each epoch's rate is metrics.jsonl's "lr"."""
     device: str = "auto"
     """auto (cuda when available), cpu or cuda; the data is held on this device."""
     seed: int = 0
@@ -94,6 +98,7 @@ class PerceptionConfig:
             ("eval_batch_size", self.eval_batch_size >= 1, ">= 1"),
             ("steps_per_epoch", self.steps_per_epoch >= 0, ">= 0"),
             ("lr", self.lr > 0, "> 0"),
+            ("lr_schedule", self.lr_schedule in LR_SCHEDULES, f"one of {', '.join(LR_SCHEDULES)}"),
             ("threads", self.threads >= 0, ">= 0"),
             ("augment.flip_p", 0 <= a.flip_p <= 1, "in [0, 1]"),
             ("augment.blur_p", 0 <= a.blur_p <= 1, "in [0, 1]"),
@@ -165,8 +170,8 @@ def _typed(cls: type, data: dict[str, Any], *, source: str, prefix: str = "") ->
     return values
 
 
-SHARED_FIELDS = ("dataset", "out", "epochs", "patience", "batch_size", "lr", "device", "seed",
-                 "resume", "onnx_opset", "threads", "progress")
+SHARED_FIELDS = ("dataset", "out", "epochs", "patience", "batch_size", "lr", "lr_schedule",
+                 "device", "seed", "resume", "onnx_opset", "threads", "progress")
 """Fields taken over from the trainer's TrainConfig (frtools/train/config.py)."""
 
 
@@ -344,6 +349,7 @@ def train_perception(config: Any, *, toml_path: Path | None = None) -> dict[str,
     metrics_path = out / "metrics.jsonl"
     if config.resume and (out / "last.pt").exists():
         state = ckpt.read_checkpoint(out / "last.pt")
+        _check_schedule(state, config=config, where=out / "last.pt")
         model.load_state_dict(state["model_state"])
         optimizer.load_state_dict(state["optimizer_state"])
         start_epoch = int(state["epoch"]) + 1
@@ -371,6 +377,9 @@ def train_perception(config: Any, *, toml_path: Path | None = None) -> dict[str,
                 stopped_early = True
                 break
             model.train()
+            for group in optimizer.param_groups:
+                group["lr"] = scheduled_lr(config.lr, schedule=config.lr_schedule,
+                                           epoch=epoch + 1, epochs=config.epochs)
             shuffle = torch.Generator().manual_seed(derive_seed(config.seed, "shuffle", epoch))
             aug_gen = torch.Generator(device=device).manual_seed(
                 derive_seed(config.seed, "augment", epoch))
@@ -396,6 +405,7 @@ def train_perception(config: Any, *, toml_path: Path | None = None) -> dict[str,
             epochs_run += 1
             metrics: dict[str, Any] = {
                 "epoch": epoch,
+                "lr": optimizer.param_groups[0]["lr"],
                 "train/loss": float(loss_sum) / steps,
                 "train/images_per_s": steps * config.batch_size / train_s,
                 **evaluate(model, va_depth, va11, va90, batch_size=config.eval_batch_size),
@@ -442,6 +452,18 @@ def train_perception(config: Any, *, toml_path: Path | None = None) -> dict[str,
         "val_frames": n_val,
         "files": sorted(p.name for p in out.iterdir() if p.is_file()),
     }
+
+
+def _check_schedule(state: dict[str, Any], *, config: PerceptionConfig, where: Path) -> None:
+    """TrainError unless a resumed run keeps the learning-rate schedule of the one it resumes
+    (a cosine rate is a function of the epoch count too)."""
+    saved = state.get("config", {})
+    names = ("lr", "lr_schedule") + (("epochs",) if config.lr_schedule == "cosine" else ())
+    for name in names:
+        was = saved.get(name, "constant" if name == "lr_schedule" else None)
+        if was is not None and was != getattr(config, name):
+            raise TrainError(f"{where}: was trained with {name} = {was!r}, this run has "
+                             f"{getattr(config, name)!r}; resume needs the same value")
 
 
 def with_updates(config: PerceptionConfig, **changes: Any) -> PerceptionConfig:

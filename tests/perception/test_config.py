@@ -54,3 +54,9 @@ def test_from_the_trainers_config() -> None:
     assert (config.dataset, config.out, config.epochs, config.seed) == (Path("ds"), Path("m"), 2, 7)
     assert (config.lr, config.batch_size, config.device) == (1e-3, 128, "cpu")
     assert config.augment == AugmentConfig()
+    assert config.lr_schedule == "constant"
+    cosine = build_config(dataset=Path("ds"), out=Path("m"), model="perception",
+                          overrides={"lr_schedule": "cosine"})
+    assert from_train_config(cosine, toml_path=PIPELINE).lr_schedule == "cosine"
+    with pytest.raises(ConfigError, match=r"perception config field 'lr_schedule' = 'step'"):
+        PerceptionConfig(lr_schedule="step").validate()

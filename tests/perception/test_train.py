@@ -15,7 +15,8 @@ from frtools.errors import DatasetError, TrainError
 from frtools.train.perception import (EarlyStopping, PerceptionConfig, train_perception,
                                       with_updates)
 from frtools.train.perception_checkpoint import read_checkpoint
-from frtools.train.perception_data import read_perception_frames, write_perception_dataset
+from frtools.train.perception_data import (AugmentConfig, read_perception_frames,
+                                           write_perception_dataset)
 
 Run = dict[str, Any]
 """The overfit_run fixture (tests/perception/conftest.py)."""
@@ -67,6 +68,22 @@ def test_resume_continues_where_last_pt_stopped(overfit_run: Run, tmp_path: Path
     assert [m["epoch"] for m in lines] == list(range(5))
     assert summary["epochs_run"] == 1
     assert read_checkpoint(out / "last.pt")["epoch"] == 4
+
+
+def test_cosine_schedule_sets_each_epochs_rate_and_pins_the_epoch_count(
+        dataset_writer: Any, tmp_path: Path) -> None:
+    dataset = dataset_writer(tmp_path / "ds", n_train=4, n_val=4, val_is_train=True)
+    config = PerceptionConfig(dataset=dataset, out=tmp_path / "m", epochs=2, batch_size=4,
+                              steps_per_epoch=1, eval_batch_size=4, device="cpu",
+                              progress=False, lr=1e-3, lr_schedule="cosine",
+                              augment=AugmentConfig(flip=False, blur=False, noise=False,
+                                                    erase=False))
+    train_perception(config)
+    lines = [json.loads(x) for x in (tmp_path / "m/metrics.jsonl").read_text().splitlines()]
+    # The rate the optimizer ran at: lr, then lr * (1 + cos(pi / 2)) / 2.
+    assert [m["lr"] for m in lines] == pytest.approx([1e-3, 0.5e-3])
+    with pytest.raises(TrainError, match=r"last\.pt: was trained with epochs = 2, this run has 3"):
+        train_perception(with_updates(config, epochs=3, resume=True))
 
 
 def test_dataset_without_perception_frames_is_refused(tmp_path: Path) -> None:

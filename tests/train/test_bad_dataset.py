@@ -45,7 +45,7 @@ def test_damaged_val_part_names_the_file(dataset: Path, tmp_path: Path,
     code, err = _train(dataset, tmp_path / "run", capsys)
     assert code == 1
     assert err.startswith(f"frtools: error: {part}: {words}")
-    assert not (tmp_path / "run/best.pt").exists()
+    assert not (tmp_path / "run").exists()  # made only once the data has loaded
 
 
 def test_manifest_without_splits_names_the_field(dataset: Path, tmp_path: Path,

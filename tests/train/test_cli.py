@@ -11,8 +11,8 @@ from frtools.cli import main
 def test_help_lists_the_options(capsys) -> None:
     assert main(["train", "--help"]) == 0
     text = capsys.readouterr().out
-    for option in ("--out", "--epochs", "--patience", "--batch-size", "--lr", "--device",
-                   "--seed", "--resume", "--model", "--config"):
+    for option in ("--out", "--epochs", "--patience", "--batch-size", "--lr", "--lr-schedule",
+                   "--device", "--seed", "--resume", "--model", "--config"):
         assert option in text, option
 
 
@@ -21,9 +21,12 @@ def test_a_short_run_prints_figures_beside_the_papers(tiny_dataset: Path, tmp_pa
     out = tmp_path / "cli"
     code = main(["train", str(tiny_dataset), "--out", str(out), "--epochs", "1",
                  "--batch-size", "32", "--device", "cpu", "--seed", "1",
-                 "--config", "pipelines/train.toml"])
+                 "--config", "pipelines/train.toml", "--lr-schedule", "cosine"])
     printed = capsys.readouterr().out
     assert code == 0, printed
+    # A cosine schedule's first epoch runs at the full rate, so the figures are the constant's.
+    assert json.loads((out / "config.json").read_text())["lr_schedule"] == "cosine"
+    assert [json.loads(line)["lr"] for line in (out / "metrics.jsonl").open()] == [2e-4]
     assert (out / "best.onnx").is_file() and (out / "last.pt").is_file()
     assert "0.225 m" in printed and "92.9%" in printed and "98.8%" in printed
     assert "MAE, center minimum" in printed

@@ -83,7 +83,10 @@ def test_cosine_schedule_anneals_each_epoch_and_pins_the_epoch_count_on_resume(
     assert [epoch_lr(config, e) for e in (1, 2, 3, 4)] == pytest.approx(
         [1e-3, 0.5e-3 * (1 + np.cos(np.pi / 4)), 0.5e-3, 0.5e-3 * (1 - np.cos(np.pi / 4))])
     assert epoch_lr(quick_config(tiny_dataset, tmp_path, lr=1e-3), 4) == 1e-3  # constant
-    train_predictor(with_updates(config, epochs=2))
+    run = train_predictor(with_updates(config, epochs=2))
+    # The rate each epoch really ran at (read back from the optimizer) is in metrics.jsonl.
+    rows = [json.loads(line) for line in (run.out / "metrics.jsonl").read_text().splitlines()]
+    assert [r["lr"] for r in rows] == pytest.approx([1e-3, 0.5e-3])
     # The rate of every epoch depends on the count, so a resumed run may not change it.
     with pytest.raises(TrainError, match="epochs = 2"):
         train_predictor(with_updates(config, epochs=3, resume=True))
