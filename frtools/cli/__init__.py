@@ -1,14 +1,18 @@
 """The `frtools` command line: thin Typer commands over library functions.
 
-Each command lives in its own module, parses options into a typed config, calls one library
-function and prints its result. Library errors (FrtoolsError) become one line on stderr and a
-non-zero exit; FRTOOLS_DEBUG=1 shows the traceback instead.
+Each command lives in its own module (registered with `command`), parses options into a typed
+config, calls one library function and prints its result. Library errors (FrtoolsError) become
+one line on stderr and a non-zero exit; FRTOOLS_DEBUG=1 shows the traceback instead. Ctrl-C
+becomes "frtools: interrupted" and exit 130.
 """
 
 from __future__ import annotations
 
+import functools
 import os
 import sys
+from collections.abc import Callable
+from typing import Any, TypeVar
 
 import typer
 
@@ -23,8 +27,41 @@ app = typer.Typer(
 )
 
 
+INTERRUPTED = 130
+"""Exit status after Ctrl-C (128 + SIGINT), as shells report a process killed by it."""
+
+
+class Interrupted(BaseException):
+    """Ctrl-C inside a command, carried past Typer to main().
+
+    Typer releases differ in what they make of a KeyboardInterrupt (older ones: click's Abort,
+    "Aborted!" and exit 1; newer ones: exit 130 without a word), and none of them catches this.
+    A BaseException, like KeyboardInterrupt, so that no `except Exception` swallows it.
+    """
+
+
+CommandFunc = TypeVar("CommandFunc", bound=Callable[..., None])
+
+
+def command(name: str) -> Callable[[CommandFunc], CommandFunc]:
+    """`@app.command(name)`, with a KeyboardInterrupt in the command raised as Interrupted."""
+
+    def register(func: CommandFunc) -> CommandFunc:
+        @functools.wraps(func)  # Typer reads the options from the wrapped signature
+        def run(*args: Any, **kwargs: Any) -> None:
+            try:
+                func(*args, **kwargs)
+            except KeyboardInterrupt as err:
+                raise Interrupted from err
+
+        app.command(name)(run)
+        return func
+
+    return register
+
+
 def _register() -> None:
-    # Imported for their @app.command side effect; each module is one command.
+    # Imported for their @command side effect; each module is one command.
     from frtools.cli import build_dataset, inspect, record, replay_eval, train  # noqa: F401
 
 
@@ -37,15 +74,22 @@ def main(argv: list[str] | None = None) -> int:
     """Console-script entry point. Returns the exit code (and exits with it when run).
 
     Typer runs in standalone mode, so the CLI framework itself reports usage errors (usage line,
-    the option or argument named, exit 2), --help, aborts and Ctrl-C (exit 130), whatever Typer
-    release and whichever click it bundles; this function adds the one-line FrtoolsError report
-    and the internal-error fallback.
+    the option or argument named, exit 2) and --help. This function adds the one-line
+    FrtoolsError report, the internal-error fallback, and Ctrl-C: a command interrupted while
+    it runs prints "frtools: interrupted" and exits 130 under any Typer release, since
+    `command` turns the KeyboardInterrupt into Interrupted before Typer sees it (an interrupt
+    while Typer itself parses the arguments is left to Typer: exit 130, or 1 on old releases).
     """
     _register()
     try:
         app(args=argv, prog_name="frtools", standalone_mode=True)
-    except SystemExit as done:
+    except SystemExit as done:  # standalone mode ends every run, a successful one too, so
         code = _exit_status(done.code)
+        if code == INTERRUPTED:  # Typer's own exit for a Ctrl-C outside a command
+            typer.echo("frtools: interrupted", err=True)
+    except (Interrupted, KeyboardInterrupt):
+        typer.echo("frtools: interrupted", err=True)
+        code = INTERRUPTED
     except FrtoolsError as err:
         if debug_enabled():
             raise
@@ -57,8 +101,6 @@ def main(argv: list[str] | None = None) -> int:
         typer.secho(f"frtools: internal error: {type(err).__name__}: {err} "
                     "(set FRTOOLS_DEBUG=1 for the traceback)", err=True, fg=typer.colors.RED)
         code = INTERNAL_ERROR
-    else:
-        code = 0
     if argv is None:
         sys.exit(code)
     return code

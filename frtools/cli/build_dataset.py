@@ -7,12 +7,12 @@ from typing import Annotated
 
 import typer
 
-from frtools.cli import app
+from frtools.cli import command
 from frtools.cli.options import Executor, OutDir, RayAddress, Seed, Workers
 from frtools.console import make_console
 
 
-@app.command("build-dataset")
+@command("build-dataset")
 def build_dataset_command(
     train: Annotated[Path, typer.Option("--train", help="Folder of training logs (*.mcap), or "
                                         "the single pool that --val-fraction splits.")],

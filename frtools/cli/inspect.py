@@ -7,11 +7,11 @@ from typing import Annotated
 
 import typer
 
-from frtools.cli import app
+from frtools.cli import command
 from frtools.errors import LogError, UsageError
 
 
-@app.command("inspect")
+@command("inspect")
 def inspect_command(
     path: Annotated[Path, typer.Argument(help="A log (.mcap, .mcap.partial) or a dataset folder.")],
 ) -> None:

@@ -7,7 +7,7 @@ from typing import Annotated
 
 import typer
 
-from frtools.cli import app
+from frtools.cli import command
 from frtools.cli.options import Executor, OutDir, RayAddress, Seed, Workers
 from frtools.errors import UsageError
 
@@ -32,7 +32,7 @@ def parse_scene_range(text: str | None) -> tuple[int, int] | None:
     return start, stop
 
 
-@app.command("record")
+@command("record")
 def record_command(
     out: OutDir,
     cohort: Annotated[str | None, typer.Option("--cohort", help="Scene cohort: paper or demo.")]

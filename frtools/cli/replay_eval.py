@@ -8,7 +8,7 @@ from typing import Annotated
 
 import typer
 
-from frtools.cli import app
+from frtools.cli import command
 from frtools.cli.options import OutDir, Seed, Workers
 from frtools.errors import UsageError
 from frtools.paths import check_out_dir
@@ -25,7 +25,7 @@ def _forecaster_list(text: str) -> tuple[str, ...]:
     return names
 
 
-@app.command("replay-eval")
+@command("replay-eval")
 def replay_eval_command(
     inputs: Annotated[list[Path], typer.Argument(help="Folders of logs (*.mcap, searched "
                                                  "recursively) or log files.")],

@@ -10,14 +10,14 @@ from typing import Annotated, Any
 
 import typer
 
-from frtools.cli import app
+from frtools.cli import command
 from frtools.cli.options import OutDir
 from frtools.console import make_console
 from frtools.errors import UsageError
 from frtools.paths import check_out_dir
 
 
-@app.command("train")
+@command("train")
 def train_command(
     dataset: Annotated[Path, typer.Argument(help="Dataset folder (dataset.json, train/, val/).")],
     out: OutDir,

@@ -3,8 +3,10 @@
 from __future__ import annotations
 
 import os
+import signal
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -68,3 +70,35 @@ def test_unwritable_output_folder(tmp_path) -> None:
     assert len(lines) == 1 and "Traceback" not in proc.stderr
     assert lines == [f"frtools: error: --out {blocker / 'runs'}: {blocker} is a file, not a folder"]
     assert not list(Path(tmp_path).glob("**/*.mcap*"))
+
+
+def test_ctrl_c_in_a_command_is_one_line_and_exit_130(tmp_path, capsys, monkeypatch) -> None:
+    def interrupted(*_args: object, **_kwargs: object) -> None:
+        raise KeyboardInterrupt
+
+    # Typer turns a KeyboardInterrupt into a silent exit 130 (older releases: "Aborted!", 1).
+    monkeypatch.setattr("frtools.sim.record.record_cohort", interrupted)
+    code = main(["record", "--cohort", "demo", "--split", "val", "--robot", "base", "--out",
+                 str(tmp_path / "runs")])
+    assert (code, capsys.readouterr().err) == (130, "frtools: interrupted\n")
+
+
+def test_sigint_while_recording_leaves_only_a_partial_log(tmp_path) -> None:
+    out = tmp_path / "runs"
+    proc = subprocess.Popen([sys.executable, "-m", "frtools", "record", "--cohort", "demo",
+                             "--split", "val", "--robot", "base", "--scenes", "0:1",
+                             "--realtime", "--out", str(out)],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            env={**os.environ, "FRTOOLS_DEBUG": ""})
+    deadline = time.monotonic() + 120
+    while not list(out.glob("*.partial")) and proc.poll() is None \
+            and time.monotonic() < deadline:
+        time.sleep(0.05)
+    time.sleep(0.2)  # --realtime: the episode runs for seconds more, so this lands inside it
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130, err
+    assert err.splitlines()[-1] == "frtools: interrupted"
+    assert "Traceback" not in err
+    assert "Aborted" not in err
+    assert [p.name for p in out.iterdir()] == ["demo-val-0000__goal_seek.mcap.partial"]
