@@ -8,9 +8,10 @@ from typing import Annotated
 
 import typer
 
-from frtools.cli import app
+from frtools.cli import command
 from frtools.cli.options import OutDir, Seed, Workers
 from frtools.errors import UsageError
+from frtools.paths import check_out_dir
 
 
 def _forecaster_list(text: str) -> tuple[str, ...]:
@@ -24,7 +25,7 @@ def _forecaster_list(text: str) -> tuple[str, ...]:
     return names
 
 
-@app.command("replay-eval")
+@command("replay-eval")
 def replay_eval_command(
     inputs: Annotated[list[Path], typer.Argument(help="Folders of logs (*.mcap, searched "
                                                  "recursively) or log files.")],
@@ -56,6 +57,7 @@ def replay_eval_command(
     from frtools.evaluate.replay_eval import ReplayEvalConfig, parse_tick, run_replay_eval
     from frtools.evaluate.tables import table1_text
 
+    check_out_dir(out)
     if model is not None and not model.exists():
         raise UsageError(f"--model {model}: no such file")
     config = ReplayEvalConfig(inputs=tuple(inputs), out=out, model=model,

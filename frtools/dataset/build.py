@@ -35,6 +35,7 @@ from frtools.logs.contract import CHECK_TOPICS, check_log, check_run_meta
 from frtools.logs.reader import decode_metadata, read_log
 from frtools.logs.walk import MCAP_MAGIC
 from frtools.logs.writer import PARTIAL_SUFFIX
+from frtools.paths import check_out_dir
 
 VAL_SPLIT_SALT = "frtools.val-split"
 """Scenes are ranked by derive_seed(VAL_SPLIT_SALT, scene_id): stable, seed-independent."""
@@ -85,9 +86,7 @@ class BuildOptions:
         for name, folder in (("--train", self.train), ("--val", self.val)):
             if folder is not None and not folder.is_dir():
                 raise UsageError(f"{name} {folder}: not a folder")
-        existing = next((p for p in (self.out, *self.out.parents) if p.exists()), self.out)
-        if existing.exists() and not existing.is_dir():
-            raise UsageError(f"--out {self.out}: {existing} is a file, not a folder")
+        check_out_dir(self.out)
 
     @property
     def executor_spec(self) -> ExecutorSpec:
