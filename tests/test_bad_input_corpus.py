@@ -380,11 +380,13 @@ def _bench_with(i: Inputs, tmp: Path, make: Callable[[Path], Path]) -> Path:
 
 def _metrics_skip(out: Path, *words: str) -> None:
     skipped = json.loads((out / "metrics.json").read_text())["skipped"]
-    assert len(skipped) == 1 and "copy" in skipped[0]["log"], skipped
+    assert len(skipped) == 1, skipped
+    assert "copy" in skipped[0]["log"], skipped
     for word in words:
         assert word in skipped[0]["reason"], (word, skipped)
     tables = [line for line in (out / "report.md").read_text().splitlines() if "|" in line]
-    assert tables and not any("lunar" in line for line in tables)   # no 'lunar' column
+    assert tables
+    assert not any("lunar" in line for line in tables)  # no 'lunar' column
 
 
 for _mode in ("bit", "bytes16"):
@@ -399,7 +401,8 @@ for _mode in ("bit", "bytes16"):
             manifest = json.loads((tmp / "ds" / "dataset.json").read_text())
             (record,) = manifest["logs"][:1]
             (damaged,) = manifest["damaged_logs"]
-            assert record["damaged_chunks"] and damaged.endswith(bad.name)
+            assert record["damaged_chunks"]
+            assert damaged.endswith(bad.name)
             assert record["samples"]["skipped"]["log:damaged_chunk"] > 0
         return (["build-dataset", "--train", bad.parent, "--val", i.val_log.parent, "--out",
                  tmp / "ds"], Recorded(check))
@@ -654,7 +657,8 @@ def case_bag_stamped_in_simulation_time(i: Inputs, tmp: Path) -> tuple[list[Any]
     def check() -> None:
         meta = _imported_run_meta(tmp / "runs")
         warnings = " ".join(meta["import_warnings"])
-        assert "sync.clock" in warnings and "/cmd_vel" in warnings, warnings
+        assert "sync.clock" in warnings, warnings
+        assert "/cmd_vel" in warnings, warnings
         assert "/cmd_vel" in meta["source_topics"].values()
         commands = read_log(next((tmp / "runs").glob("*.mcap")), topics_wanted=[topics.CMD_VEL])
         assert len(commands.messages[topics.CMD_VEL]) > 40   # 3 s at 20 Hz, none dropped
@@ -687,7 +691,9 @@ def test_bad_input(name: str, inputs: Inputs, tmp_path: Path, damage: Any,
     before = _listing(tmp_path)
     run = _cli(argv, capsys)
     text = run.out + run.err
-    assert run.code != 70 and "Traceback" not in text and "internal error" not in text, text
+    assert run.code != 70, text
+    assert "Traceback" not in text, text
+    assert "internal error" not in text, text
     if isinstance(expected, Usage):
         assert run.code == 2, text
         assert "Usage: frtools" in text, text

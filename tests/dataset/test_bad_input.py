@@ -124,7 +124,8 @@ def test_truncated_log_is_read_to_its_last_complete_chunk(kit: Kit, logs_dir: Pa
     manifest = kit.build(tmp_path / "ds", logs_dir)
     assert manifest.truncated_logs == ["cut__x.mcap.partial"]
     record = manifest.logs[0]
-    assert record.truncated and record.truncation_reason
+    assert record.truncated
+    assert record.truncation_reason
     assert 0 < record.samples.valid < n - 14
     on_disk = read_manifest(tmp_path / "ds")
     assert on_disk["truncated_logs"] == ["cut__x.mcap.partial"]

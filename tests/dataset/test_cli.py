@@ -43,12 +43,15 @@ def test_build_then_inspect(kit: Kit, tmp_path: Path, capsys: pytest.CaptureFixt
     assert code == 0
     assert "train 30 samples from 3 logs, val 10 from 1" in out
     manifest = read_manifest(tmp_path / "ds")
-    assert manifest["options"]["samples_per_log"] == 10 and manifest["options"]["seed"] == 3
+    assert manifest["options"]["samples_per_log"] == 10
+    assert manifest["options"]["seed"] == 3
     assert main(["inspect", str(tmp_path / "ds")]) == 0
     out = capsys.readouterr().out
-    assert "schema_version 1" in out and "dynamic" in out
+    assert "schema_version 1" in out
+    assert "dynamic" in out
     assert "/frtools/ranges_gt:after_log_end │      40" in out  # 4 logs x the last 10 frames
-    assert "future min / sample" in out and "33.3%" in out  # the 1.2 m val log encounters
+    assert "future min / sample" in out
+    assert "33.3%" in out  # the 1.2 m val log encounters
 
 
 @pytest.mark.parametrize(("args", "message", "code"), [

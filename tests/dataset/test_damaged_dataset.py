@@ -221,4 +221,5 @@ def test_a_manifest_from_before_damage_was_recorded_still_reads(
     assert loaded.splits["train"].labels.samples == len(read_split(dataset, "train")) > 0
     assert main(["inspect", str(dataset)]) == 0
     out, err = capsys.readouterr()
-    assert err == "" and "damaged log" not in out
+    assert err == ""
+    assert "damaged log" not in out

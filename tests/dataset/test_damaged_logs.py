@@ -41,7 +41,8 @@ def test_anchors_near_a_damaged_chunk_are_left_out_and_recorded(
 
     manifest = kit.build(tmp_path / "ds", logs_dir)
     record = manifest.logs[0]
-    assert manifest.damaged_logs == ["s__x.mcap"] and manifest.skipped_logs == []
+    assert manifest.damaged_logs == ["s__x.mcap"]
+    assert manifest.skipped_logs == []
     assert len(record.damaged_chunks) == 1
     assert "(2.00..3.00 s of log time): its records fail the chunk's CRC check" in \
         record.damaged_chunks[0]
@@ -55,13 +56,15 @@ def test_anchors_near_a_damaged_chunk_are_left_out_and_recorded(
     assert frames.tolist() == [*range(4, 30), *range(65, 90)]
     # The rows that remain are exactly the undamaged build's rows of those anchors.
     whole_frames, whole_history = _frames(tmp_path / "whole")
-    assert whole.damaged_logs == [] and whole_frames.tolist() == list(range(4, 90))
+    assert whole.damaged_logs == []
+    assert whole_frames.tolist() == list(range(4, 90))
     np.testing.assert_array_equal(history, whole_history[np.isin(whole_frames, frames)])
     assert read_manifest(tmp_path / "ds")["damaged_logs"] == ["s__x.mcap"]
 
     assert main(["build-dataset", "--train", str(logs_dir), "--out", str(tmp_path / "cli")]) == 0
     out = capsys.readouterr().out
-    assert "15 for bad or missing data" in out and "1 with damaged chunks" in out
+    assert "15 for bad or missing data" in out
+    assert "1 with damaged chunks" in out
     assert main(["inspect", str(tmp_path / "cli")]) == 0
     assert "damaged log s__x.mcap: damaged chunk at byte" in capsys.readouterr().out
 
@@ -120,7 +123,8 @@ def test_a_scan_too_short_to_decode_is_refused_or_skipped(
     assert read_manifest(tmp_path / "ds")["skipped_logs"][0]["path"] == "b__x.mcap"
     assert main(["build-dataset", "--train", str(logs_dir), "--out", str(tmp_path / "cli")]) == 1
     err = capsys.readouterr().err
-    assert err.startswith(f"frtools: error: {bad}: {SHORT}") and err.count("\n") == 1
+    assert err.startswith(f"frtools: error: {bad}: {SHORT}")
+    assert err.count("\n") == 1
 
 
 def test_a_failed_build_leaves_no_new_parent_folders(

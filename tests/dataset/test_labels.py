@@ -125,7 +125,8 @@ def test_encounter_and_trigger_flip_exactly_at_their_thresholds(kit: Kit, logs_d
         assert (rows["encounter"][sees] == encounter).all(), (value, bearing)
         assert (rows["trigger"][sees] == trigger).all(), (value, bearing)
         before = frame == dip - C.K - 1
-        assert not rows["encounter"][before].any() and not rows["trigger"][before].any()
+        assert not rows["encounter"][before].any()
+        assert not rows["trigger"][before].any()
         np.testing.assert_array_equal(rows["future"][sees].min(axis=(1, 2)), value)
 
 
@@ -157,7 +158,9 @@ def test_samples_per_log_draws_without_replacement_seeded(kit: Kit, logs_dir: Pa
         if seed is None:
             all_t = t
             continue
-        assert len(t) == 20 and len(np.unique(t)) == 20 and (np.diff(t) > 0).all()
+        assert len(t) == 20
+        assert len(np.unique(t)) == 20
+        assert (np.diff(t) > 0).all()
         assert np.isin(t, all_t).all()
         record = manifest.logs[0].samples
         assert (record.candidates, record.valid, record.written) == (n, n - 14, 20)

@@ -45,7 +45,8 @@ def test_truncated_log_keeps_exactly_its_complete_chunks(kit: Kit, logs_dir: Pat
     cut = path.with_name("cut.mcap")
     cut.write_bytes(data[: len(data) // 2])
     log = read_log(cut, topics_wanted=[topics.RANGES])
-    assert log.truncated and "cut off" in log.truncation_reason
+    assert log.truncated
+    assert "cut off" in log.truncation_reason
     kept = log.messages[topics.RANGES]
     assert 0 < len(kept) < 100
     assert kept == full.messages[topics.RANGES][: len(kept)]  # a prefix, nothing invented

@@ -61,7 +61,8 @@ def test_history_and_future_load_into_numpy_without_copying(kit: Kit, logs_dir: 
     for name, shape in (("history", (n, C.HISTORY, C.J)), ("future", (n, C.K, C.J))):
         chunk = table.column(name).chunk(0)
         arr = as_numpy(table, name)
-        assert arr.shape == shape and arr.dtype == np.float32
+        assert arr.shape == shape
+        assert arr.dtype == np.float32
         assert table.column(name).num_chunks == 1
         assert arr.ctypes.data == chunk.values.buffers()[1].address  # the Arrow buffer itself
         assert np.shares_memory(arr, as_numpy(table, name))
@@ -97,7 +98,8 @@ def test_rebuild_is_byte_identical_whatever_the_worker_count(kit: Kit, logs_dir:
         assert (tmp_path / "one" / rel).read_bytes() == (tmp_path / "two" / rel).read_bytes()
     meta = pq.read_metadata(tmp_path / "one" / "train" / "part-00000.parquet")
     sizes = [meta.row_group(i).num_rows for i in range(meta.num_row_groups)]
-    assert sizes[:-1] == [io.SAMPLES_ROW_GROUP] * (len(sizes) - 1) and len(sizes) >= 2
+    assert sizes[:-1] == [io.SAMPLES_ROW_GROUP] * (len(sizes) - 1)
+    assert len(sizes) >= 2
     a, b = json.loads(one.to_json()), json.loads(two.to_json())
     a["options"].pop("out"), b["options"].pop("out")
     assert a == b
@@ -109,11 +111,13 @@ def test_val_fraction_splits_scenes_stratified_and_stably(kit: Kit, logs_dir: Pa
     _pool(kit, logs_dir, scenes=9, frames=20)  # 3 scenes per stratum
     manifest = kit.build(tmp_path / "ds", logs_dir, val_fraction=0.34)
     val = manifest.splits["val"]
-    assert val.logs == 3 and val.scenes == 3
+    assert val.logs == 3
+    assert val.scenes == 3
     assert sorted(val.strata) == ["dynamic", "high_dynamic", "static"]
     train_scenes = set(read_split(tmp_path / "ds", "train").column("scene_id").to_pylist())
     val_scenes = set(read_split(tmp_path / "ds", "val").column("scene_id").to_pylist())
-    assert len(train_scenes) == 6 and not train_scenes & val_scenes
+    assert len(train_scenes) == 6
+    assert not train_scenes & val_scenes
     again = kit.build(tmp_path / "again", logs_dir, val_fraction=0.34, seed=5)
     assert {r.scene_id for r in again.logs if r.split == "val"} == val_scenes
 
@@ -150,7 +154,8 @@ def test_perception_table_pairs_depth_with_its_geometry(kit: Kit, logs_dir: Path
     np.testing.assert_array_equal(as_numpy(table, "ranges11"), gt11)
     np.testing.assert_array_equal(as_numpy(table, "ranges90"), gt)
     robot = next(r for r in manifest.logs if r.path == "q__robot.mcap")
-    assert robot.perception is not None and robot.perception.written == 0
+    assert robot.perception is not None
+    assert robot.perception.written == 0
     assert pl.read_parquet(tmp_path / "ds" / "perception/train/part-00000.parquet").schema[
         "depth"] == pl.Array(pl.Float32, C.CAM_HEIGHT * C.CAM_WIDTH)
     part = tmp_path / "ds" / "perception/train/part-00000.parquet"
@@ -161,7 +166,8 @@ def test_perception_table_pairs_depth_with_its_geometry(kit: Kit, logs_dir: Path
     drawn = kit.build(tmp_path / "drawn", logs_dir, perception=True, samples_per_log=5)
     assert drawn.splits["train"].perception_frames == 5
     t = read_perception(tmp_path / "drawn", "train").column("t_ns").to_numpy()
-    assert len(set(t.tolist())) == 5 and set(t.tolist()) <= set(table.column("t_ns").to_pylist())
+    assert len(set(t.tolist())) == 5
+    assert set(t.tolist()) <= set(table.column("t_ns").to_pylist())
 
 
 def test_failed_build_leaves_no_dataset(kit: Kit, logs_dir: Path, tmp_path: Path) -> None:

@@ -41,7 +41,8 @@ def test_bootstrap_is_seeded_and_nan_aware() -> None:
     c = paired_bootstrap(two, strata, draws=3000, seed_parts=(2, "m", "ref"))
     np.testing.assert_array_equal(a.overall.lo, b.overall.lo)
     assert a.overall.lo[0] != c.overall.lo[0]
-    assert np.isfinite(a.overall.lo[1]) and a.overall.lo[1] < a.overall.estimate[1]
+    assert np.isfinite(a.overall.lo[1])
+    assert a.overall.lo[1] < a.overall.estimate[1]
     assert a.overall.estimate[1] == pytest.approx(np.nanmean(two[:, 1]))
 
 

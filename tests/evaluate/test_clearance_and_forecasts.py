@@ -130,7 +130,8 @@ def test_planner_replay_lead_times_on_a_crossing(tmp_path: Path, logs: Any) -> N
     # (|y| <= 0.47 + 0.3 m) for about 1.5 s around t = 3 s.
     anchors = load_anchors(_static_robot_log(tmp_path, logs, at=(2.2, 0.0)))
     actual = actual_proximity(anchors.geometry_now)
-    assert actual.any() and not actual.all()
+    assert actual.any()
+    assert not actual.all()
     replay = PlannerReplay()
     for name in ("persistence", "oracle"):
         fc = make_forecaster(name)

@@ -146,7 +146,8 @@ def test_replay_eval_checks_each_log_once(tmp_path: Path, logs: Any,
     result = run_replay_eval(ReplayEvalConfig(
         inputs=(folder,), out=tmp_path / "report", forecasters=("persistence",),
         reference="", bootstrap=10, figures=False))
-    assert [e.method for e in result.episodes] == ["planner-kalman"] and result.skipped == []
+    assert [e.method for e in result.episodes] == ["planner-kalman"]
+    assert result.skipped == []
     assert result.forecasts is not None
     assert checked == [61]  # the one scan topic, its 61 scans
 

@@ -92,7 +92,8 @@ def test_rates_per_method_and_stratum(tmp_path: Path, logs: Any) -> None:
     i = METRICS.index("completion")
     assert diff.result.overall.estimate[i] == pytest.approx(-25.0)
     text = table1_text(summarise(paired))
-    assert "Reactive persistence" in text and "FutureRay" in text
+    assert "Reactive persistence" in text
+    assert "FutureRay" in text
 
 
 def test_log_without_outcome_is_left_out_with_its_reason(tmp_path: Path, logs: Any) -> None:
@@ -109,7 +110,8 @@ def test_log_without_outcome_is_left_out_with_its_reason(tmp_path: Path, logs: A
     skip, unfinished = skipped
     assert "s-0__planner-persistence.mcap" in skip.reason
     assert "frtools.outcome" in skip.reason
-    assert unfinished.path == partial and "unfinished log (.partial)" in unfinished.reason
+    assert unfinished.path == partial
+    assert "unfinished log (.partial)" in unfinished.reason
 
 
 def test_duplicate_runs_are_reported_not_mixed(tmp_path: Path, logs: Any) -> None:
@@ -153,9 +155,12 @@ def test_robot_log_unknown_flags_and_bag_time(tmp_path: Path, logs: Any) -> None
         log.set_outcome({"completed": True, "collided": None, "fell": None, "timed_out": None,
                          "t_end": 4.0, "unknown": ["collided", "fell", "timed_out"]})
     m = episode_metrics(load_episode(path))
-    assert m.method == "teleop" and m.stratum == "robot"
+    assert m.method == "teleop"
+    assert m.stratum == "robot"
     assert m.completion == 1.0
-    assert np.isnan(m.collision) and np.isnan(m.fall) and np.isnan(m.timeout)
+    assert np.isnan(m.collision)
+    assert np.isnan(m.fall)
+    assert np.isnan(m.timeout)
     assert m.vx_mps == pytest.approx(1.0)
     assert m.path_speed_mps == pytest.approx((2 * 0.5 + 2 * 1.0) / 4.0)
     paired = pair_methods([m])

@@ -14,7 +14,8 @@ from frtools.evaluate import plots
 
 def _png(path: Path) -> bytes:
     data = path.read_bytes()
-    assert data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) > 2000
+    assert data[:8] == b"\x89PNG\r\n\x1a\n"
+    assert len(data) > 2000
     return data
 
 

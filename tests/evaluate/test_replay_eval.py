@@ -66,7 +66,8 @@ def test_report_numbers_pairing_and_left_out_logs(tmp_path: Path, logs: Any) -> 
     assert cl["paired_scenes"] == 3
     assert cl["unpaired"] == {"planner-persistence": [], "planner-kalman": ["b-9"]}
     (diff,) = cl["differences"]
-    assert diff["method"] == "planner-persistence" and diff["reference"] == "planner-kalman"
+    assert diff["method"] == "planner-persistence"
+    assert diff["reference"] == "planner-kalman"
     assert diff["overall"]["completion"]["estimate"] == pytest.approx(-100 / 3)
     assert diff["overall"]["vx_mps"]["estimate"] == pytest.approx(
         (0.2 + 0.3 + 0.8) / 3)
@@ -76,14 +77,17 @@ def test_report_numbers_pairing_and_left_out_logs(tmp_path: Path, logs: Any) -> 
     assert "b-3__planner-persistence.mcap" in skipped["log"]
     assert "frtools.outcome" in skipped["reason"]
     fr = doc["forecast_replay"]["metrics"]
-    assert fr["oracle"]["all"]["n"] > 0 and doc["forecast_replay"]["privileged"]["oracle"]
+    assert fr["oracle"]["all"]["n"] > 0
+    assert doc["forecast_replay"]["privileged"]["oracle"]
     assert set(doc["planner_replay"]["forecasters"]) == {"persistence", "oracle"}
     report = (out / "report.md").read_text()
-    assert "Unpaired scenes" in report and "b-9" in report
+    assert "Unpaired scenes" in report
+    assert "b-9" in report
     assert "Oracle (privileged)" in report  # in the forecast replay
     assert "\u2020 privileged" not in report  # no privileged method in the closed-loop tables
     assert "| Reactive persistence | 33.3 | 66.7 |" in report
-    assert "### Table II layout" in report and "S_HD" in report
+    assert "### Table II layout" in report
+    assert "S_HD" in report
     for name in ("episodes.csv", "methods.csv", "differences.csv", "forecast_replay.csv",
                  "planner_replay.csv", "fig4_trajectories.png", "fig5a_completion_speed.png",
                  "fig5b_stratum_completion.png", "fig3a_heatmap_0.png"):
@@ -118,7 +122,8 @@ def test_cli_prints_the_headline_table(tmp_path: Path, logs: Any,
                  "--reference", "persistence", "--bootstrap", "500"])
     captured = capsys.readouterr()
     assert code == 0
-    assert "Reactive persistence" in captured.out and "Kalman rollout" in captured.out
+    assert "Reactive persistence" in captured.out
+    assert "Kalman rollout" in captured.out
     assert "1 logs left out" in captured.err
     assert "unpaired: planner-kalman ran 1 scenes another method did not (b-9)" in captured.err
     assert (tmp_path / "r" / "report.md").exists()
@@ -156,7 +161,8 @@ def test_default_reference_is_futureray_else_the_best_completion(tmp_path: Path,
     # '' asks for no differences at all.
     result = run_replay_eval(_config(bench, tmp_path / "r", reference="",
                                      forecast_replay=False, figures=False))
-    assert result.reference is None and result.diffs == []
+    assert result.reference is None
+    assert result.diffs == []
 
 
 def test_cli_bad_input_messages(tmp_path: Path, logs: Any,
@@ -174,7 +180,8 @@ def test_cli_bad_input_messages(tmp_path: Path, logs: Any,
     assert main(["replay-eval", str(only_unfinished), "--out", str(tmp_path / "r"),
                  "--no-replay"]) == 1
     err = capsys.readouterr().err
-    assert "none of the 1 logs could be evaluated" in err and "frtools.outcome" in err
+    assert "none of the 1 logs could be evaluated" in err
+    assert "frtools.outcome" in err
     assert not (tmp_path / "r").exists()
 
 
@@ -205,7 +212,8 @@ def test_futureray_from_a_checkpoint_uses_the_models_threshold(tmp_path: Path,
     result = run_replay_eval(ReplayEvalConfig(
         inputs=(bench,), out=tmp_path / "r2", forecasters=("futureray",),
         reference="kalman", bootstrap=500, figures=False))
-    assert result.forecasters == () and result.forecasts is None
+    assert result.forecasters == ()
+    assert result.forecasts is None
     assert any("no --model" in n for n in result.notes)
 
 

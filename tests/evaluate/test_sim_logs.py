@@ -49,7 +49,8 @@ def test_labels_are_the_geometry_at_later_logged_poses(sim_bench: Path) -> None:
     path = next(p for p in find_logs([sim_bench]) if "planner-persistence" in p.name
                 and f"{CROSSING:04d}" in p.name)
     anchors = load_anchors(path)
-    assert anchors.label_source == "geometry" and len(anchors) > 100
+    assert anchors.label_source == "geometry"
+    assert len(anchors) > 100
     assert anchors.scene_json is not None
     scene = Scene.from_json(anchors.scene_json)
     # Anchor i's step k is anchor (i + k)'s current geometry: recompute it from the later pose.
@@ -64,13 +65,15 @@ def test_full_report_on_recorded_logs(sim_bench: Path, tmp_path: Path) -> None:
         inputs=(sim_bench,), out=tmp_path / "r", forecasters=("persistence", "oracle"),
         reference="persistence", bootstrap=1000))
     assert [s.method for s in result.summaries] == ["planner-persistence", "goal_seek"]
-    assert result.paired is not None and len(result.paired.scene_ids) == 2
+    assert result.paired is not None
+    assert len(result.paired.scene_ids) == 2
     assert result.forecasts is not None
     persistence = result.forecasts.metrics["persistence"]["dynamic"]
     assert persistence["mae_all_m"] > 0.1  # a crossing: the current field is not the future
     assert result.skipped == []
     report = (tmp_path / "r" / "report.md").read_text()
-    assert "## Planner replay" in report and "![trajectories](fig4_trajectories.png)" in report
+    assert "## Planner replay" in report
+    assert "![trajectories](fig4_trajectories.png)" in report
 
 
 def test_planner_replay_reproduces_the_logged_decisions(sim_bench: Path) -> None:
@@ -87,7 +90,8 @@ def test_planner_replay_reproduces_the_logged_decisions(sim_bench: Path) -> None
         ranges, risk = run_forecaster(fc, anchors)
         dec = replay_decisions(anchors, ranges, risk, risk_threshold=fc.risk_threshold,
                                goal=anchors.goal, forecaster_name=fc.name)
-        assert anchors.logged is not None and (anchors.logged.chosen >= 0).all()
+        assert anchors.logged is not None
+        assert (anchors.logged.chosen >= 0).all()
         np.testing.assert_array_equal(dec.chosen, anchors.logged.chosen, err_msg=path.name)
         assert dec.agreement == 1.0
 

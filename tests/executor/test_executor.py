@@ -89,4 +89,5 @@ def test_record_without_ray_installed_names_the_install_command(monkeypatch, tmp
 def test_help_lists_the_executor_options(command, capsys) -> None:
     assert main([command, "--help"]) == 0
     out = capsys.readouterr().out
-    assert "--executor" in out and "--ray-address" in out
+    assert "--executor" in out
+    assert "--ray-address" in out

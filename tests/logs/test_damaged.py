@@ -66,11 +66,13 @@ def test_a_damaged_chunk_is_reported_with_its_time_range_and_left_out(
     bad = tmp_path / "bad.mcap"
     span = damage.chunk(good, 1, mode=mode, out=bad)
     assert (span.start_ns, span.end_ns) == (1_010_000_000, 2_000_000_000)
-    assert _mcap_raises_on(bad) and not _mcap_raises_on(good)
+    assert _mcap_raises_on(bad)
+    assert not _mcap_raises_on(good)
 
     whole = read_log(good, topics_wanted=None)
     log = read_log(bad, topics_wanted=None)
-    assert whole.damaged == [] and not log.truncated
+    assert whole.damaged == []
+    assert not log.truncated
     assert [(d.start_ns, d.end_ns, d.offset) for d in log.damaged] == [
         (span.start_ns, span.end_ns, span.offset)]
     assert f"(1.01..2.00 s of log time): {reason}" in log.damaged[0].describe()
@@ -80,7 +82,8 @@ def test_a_damaged_chunk_is_reported_with_its_time_range_and_left_out(
         assert [(t, bytes(d)) for t, d in log.messages[topic]] == [(t, bytes(d))
                                                                    for t, d in outside]
         assert log.channels[topic].count == len(outside)
-    assert log.channels[T.RANGES].count == 60 and log.channels[T.ODOM].count == 150
+    assert log.channels[T.RANGES].count == 60
+    assert log.channels[T.ODOM].count == 150
 
 
 def test_a_damaged_first_chunk_keeps_the_later_chunks_readable(tmp_path: Path,
@@ -89,7 +92,8 @@ def test_a_damaged_first_chunk_keeps_the_later_chunks_readable(tmp_path: Path,
     good = _write(tmp_path / "good.mcap")
     span = damage.chunk(good, 0, out=tmp_path / "bad.mcap")
     log = read_log(tmp_path / "bad.mcap", topics_wanted=[T.RANGES])
-    assert len(log.damaged) == 1 and log.damaged[0].start_ns == span.start_ns == 0
+    assert len(log.damaged) == 1
+    assert log.damaged[0].start_ns == span.start_ns == 0
     assert [t for t, _ in log.messages[T.RANGES]] == [k * 50_000_000 + 10_000_000
                                                       for k in range(20, 80)]
     assert log.channels[T.RANGES].typename == "sensor_msgs/msg/LaserScan"
@@ -100,15 +104,19 @@ def test_inspect_never_calls_a_damaged_log_whole(tmp_path: Path, damage: Any,
     bad = tmp_path / "bad.mcap"
     damage.chunk(_write(tmp_path / "good.mcap"), 2, mode="bytes16", out=bad)
     summary = inspect_log(bad)
-    assert not summary.ok and summary.unusable == []
+    assert not summary.ok
+    assert summary.unusable == []
     assert summary.problems[0].startswith("damaged chunk at byte ")
     assert "(2.01..3.00 s of log time)" in summary.problems[0]
     assert {t.topic: t.count for t in summary.topics} == {T.RANGES: 60, T.ODOM: 150}
     assert main(["inspect", str(bad)]) == 1
     out, err = capsys.readouterr()
-    assert err.count("\n") == 1 and err.startswith(f"frtools: error: {bad}: damaged chunk at")
-    assert "1 damaged chunk(s)" in out and "2.01..3.00 s of log time" in out
-    assert "contract: ok" not in out and "replay-eval refuses this log" in out
+    assert err.count("\n") == 1
+    assert err.startswith(f"frtools: error: {bad}: damaged chunk at")
+    assert "1 damaged chunk(s)" in out
+    assert "2.01..3.00 s of log time" in out
+    assert "contract: ok" not in out
+    assert "replay-eval refuses this log" in out
 
 
 def test_a_damaged_summary_is_a_truncated_log_with_every_message(tmp_path: Path) -> None:
@@ -119,8 +127,10 @@ def test_a_damaged_summary_is_a_truncated_log_with_every_message(tmp_path: Path)
     bad = tmp_path / "bad.mcap"
     bad.write_bytes(bytes(data))
     whole, log = read_log(good, topics_wanted=None), read_log(bad, topics_wanted=None)
-    assert log.truncated and "summary section fails its CRC" in log.truncation_reason
-    assert log.damaged == [] and log.messages == whole.messages
+    assert log.truncated
+    assert "summary section fails its CRC" in log.truncation_reason
+    assert log.damaged == []
+    assert log.messages == whole.messages
     assert inspect_log(bad).problems[0].startswith("truncated (the summary section fails")
 
 
@@ -136,12 +146,14 @@ def test_inspect_reports_what_the_other_verbs_refuse(
         problem: str) -> None:
     path = _write(tmp_path / "x.mcap", seconds=1, **kw)
     summary = inspect_log(path)
-    assert summary.unusable == [problem] and problem in summary.problems
+    assert summary.unusable == [problem]
+    assert problem in summary.problems
     assert usability_problems(read_log(path, topics_wanted=CHECK_TOPICS)) == [problem]
     assert main(["inspect", str(path)]) == 1
     out, err = capsys.readouterr()
     assert err == f"frtools: error: {path}: {problem}\n"
-    assert "contract: ok" not in out and "build-dataset and replay-eval refuse this log" in out
+    assert "contract: ok" not in out
+    assert "build-dataset and replay-eval refuse this log" in out
 
 
 def test_the_check_needs_the_scan_payloads(tmp_path: Path) -> None:
@@ -167,11 +179,13 @@ def test_a_scan_too_short_to_decode_is_a_one_line_problem(
         log.set_outcome({"completed": True})
     problem = "topic /frtools/ranges: scan at t=0 ns does not decode as a LaserScan ("
     summary = inspect_log(path)
-    assert len(summary.unusable) == 1 and summary.unusable[0].startswith(problem)
+    assert len(summary.unusable) == 1
+    assert summary.unusable[0].startswith(problem)
     assert "actual buffer size is 20" in summary.unusable[0]
     assert main(["inspect", str(path)]) == 1
     err = capsys.readouterr().err
-    assert err.startswith(f"frtools: error: {path}: {problem}") and err.count("\n") == 1
+    assert err.startswith(f"frtools: error: {path}: {problem}")
+    assert err.count("\n") == 1
 
 
 def test_a_channel_emptied_by_damage_does_not_stretch_the_log(tmp_path: Path,
@@ -190,7 +204,8 @@ def test_a_channel_emptied_by_damage_does_not_stretch_the_log(tmp_path: Path,
     damage.chunk(path, 0)  # t0 .. t0 + 1 s (its last scan), the /cmd_vel message with it
     log = read_log(path, topics_wanted=CHECK_TOPICS)
     assert log.channels[T.CMD_VEL].count == 0
-    assert log.first_ns == t0 + 1_000_000_000 and log.last_ns == t0 + 3_950_000_000
+    assert log.first_ns == t0 + 1_000_000_000
+    assert log.last_ns == t0 + 3_950_000_000
     assert inspect_log(path).duration_s == pytest.approx(2.95)
 
 
@@ -231,7 +246,8 @@ def test_messages_of_undefined_channels_are_kept_only_if_asked_for(tmp_path: Pat
     assert summary_topics(whole.read_bytes()) is not None
     log, peak = _peak_bytes(whole)
     assert [t for t, _ in log.messages[T.RANGES]] == [k * 50_000_000 for k in range(20, 120)]
-    assert T.DEPTH not in log.messages and log.channels[T.DEPTH].count == 99
+    assert T.DEPTH not in log.messages
+    assert log.channels[T.DEPTH].count == 99
     assert peak < depth_bytes / 2
 
     # A killed recorder's file: the data section only, no summary to define the channels.
@@ -242,7 +258,9 @@ def test_messages_of_undefined_channels_are_kept_only_if_asked_for(tmp_path: Pat
     partial.write_bytes(data[:end])
     assert summary_topics(partial.read_bytes()) == {}
     log, peak = _peak_bytes(partial)
-    assert log.truncated and log.channels == {} and log.messages[T.RANGES] == []
+    assert log.truncated
+    assert log.channels == {}
+    assert log.messages[T.RANGES] == []
     assert peak < depth_bytes / 2
 
 

@@ -47,10 +47,12 @@ def test_a_good_log_has_no_problems(tmp_path) -> None:
     summary = inspect_log(_write(tmp_path / "good.mcap"))
     assert summary.problems == []
     topics = {t.topic: t for t in summary.topics}
-    assert topics[T.RANGES].count == 41 and abs(topics[T.RANGES].rate_hz - 20.0) < 1e-9
+    assert topics[T.RANGES].count == 41
+    assert abs(topics[T.RANGES].rate_hz - 20.0) < 1e-9
     assert topics[T.ODOM].nominal_hz == 50.0
     assert summary.duration_s == 2.0
-    assert summary.run_meta["controller"] == "goal_seek" and summary.outcome == {"completed": True}
+    assert summary.run_meta["controller"] == "goal_seek"
+    assert summary.outcome == {"completed": True}
 
 
 def test_contract_problems_are_named(tmp_path) -> None:
@@ -70,7 +72,8 @@ def test_inspect_command_prints_topics_and_problems(tmp_path, capsys) -> None:
     path = _write(tmp_path / "bad.mcap", odom=False)
     assert main(["inspect", str(path)]) == 1   # the other verbs refuse a log without /odom
     out, err = capsys.readouterr()
-    assert "/frtools/ranges" in out and "frtools.run" in out
+    assert "/frtools/ranges" in out
+    assert "frtools.run" in out
     assert "missing required topic /odom" in out
     assert err.startswith(f"frtools: error: {path}: missing required topic /odom")
 

@@ -27,10 +27,12 @@ def _write(path: Path, seconds: float = 3.0) -> None:
 def test_round_trip_of_values_and_metadata(tmp_path: Path) -> None:
     path = tmp_path / "s0__goal_seek.mcap"
     _write(path)
-    assert path.exists() and not path.with_name(path.name + ".partial").exists()
+    assert path.exists()
+    assert not path.with_name(path.name + ".partial").exists()
     log = read_log(path, topics_wanted=[topics.RANGES, topics.DEPTH, topics.ODOM])
     assert not log.truncated
-    assert log.run_meta()["seed"] == 7 and log.run_meta()["start"] == [0.0, 0.0, 0.0]
+    assert log.run_meta()["seed"] == 7
+    assert log.run_meta()["start"] == [0.0, 0.0, 0.0]
     assert log.outcome() == {"completed": True, "t_end": 3.0}
     assert log.scene() == {"scene_id": "s0"}
     t, ranges = decode_scans(log.messages[topics.RANGES])
@@ -50,7 +52,8 @@ def test_a_failed_run_keeps_its_partial_name(tmp_path: Path) -> None:
         log.write(topics.ODOM, messages.odometry(0, x=0, y=0, yaw=0, vx=0, vy=0, wz=0), 0)
         raise RuntimeError("simulator crashed")
     partial = path.with_name(path.name + ".partial")
-    assert not path.exists() and partial.exists()
+    assert not path.exists()
+    assert partial.exists()
     assert read_log(partial).channels[topics.ODOM].count == 1
 
 

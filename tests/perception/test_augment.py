@@ -31,7 +31,8 @@ def test_flip_reverses_the_ray_order_exactly(frames: Frames) -> None:
     g = torch.Generator().manual_seed(0)
     a_depth, a11, a90 = augment(depth, r11, r90, config=AugmentConfig(
         flip=True, flip_p=1.0, blur=False, noise=False, erase=False), generator=g)
-    assert torch.equal(a11, f11) and torch.equal(a90, f90)
+    assert torch.equal(a11, f11)
+    assert torch.equal(a90, f90)
     assert torch.equal(a_depth, torch.where(f_depth > 0, f_depth, C.DEPTH_MAX))
 
 
@@ -56,7 +57,8 @@ def test_photometric_augmentations_leave_targets_alone_and_are_seeded(frames: Fr
     out1 = augment(depth, r11, r90, config=config, generator=torch.Generator().manual_seed(5))
     out2 = augment(depth, r11, r90, config=config, generator=torch.Generator().manual_seed(5))
     out3 = augment(depth, r11, r90, config=config, generator=torch.Generator().manual_seed(6))
-    assert torch.equal(out1[1], r11) and torch.equal(out1[2], r90)
+    assert torch.equal(out1[1], r11)
+    assert torch.equal(out1[2], r90)
     assert all(torch.equal(a, b) for a, b in zip(out1, out2, strict=True))
     assert not torch.equal(out1[0], out3[0])
     assert not torch.equal(out1[0], depth)
@@ -91,12 +93,15 @@ def test_blur_preserves_constant_depth_and_softens_an_edge() -> None:
     assert torch.allclose(gaussian_blur(depth, 1.0), depth)
     depth[:, :, 80:] = 1.0
     row = gaussian_blur(depth, 1.0)[0, 45]
-    assert abs(float(row[70]) - 5.0) < 1e-5 and abs(float(row[90]) - 1.0) < 1e-5
-    assert 1.0 < float(row[79]) < 5.0 and 1.0 < float(row[80]) < 5.0
+    assert abs(float(row[70]) - 5.0) < 1e-5
+    assert abs(float(row[90]) - 1.0) < 1e-5
+    assert 1.0 < float(row[79]) < 5.0
+    assert 1.0 < float(row[80]) < 5.0
 
 
 def test_everything_off_only_fills_no_return(frames: Frames) -> None:
     depth, r11, r90 = _batch(frames)
     out, o11, o90 = augment(depth, r11, r90, config=OFF, generator=torch.Generator())
     assert torch.equal(out, torch.where(depth > 0, depth, C.DEPTH_MAX))
-    assert torch.equal(o11, r11) and torch.equal(o90, r90)
+    assert torch.equal(o11, r11)
+    assert torch.equal(o90, r90)

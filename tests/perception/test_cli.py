@@ -24,16 +24,19 @@ def test_train_command_with_model_perception(dataset_writer: Callable[..., Path]
     assert code == 0
     printed = capsys.readouterr().out
     summary = json.loads(printed[printed.index("{\n"):])  # the summary follows the progress
-    assert summary["best_epoch"] == 0 and summary["train_frames"] == 8
+    assert summary["best_epoch"] == 0
+    assert summary["train_frames"] == 8
     config = json.loads((out / "config.json").read_text())
     assert (config["lr"], config["batch_size"], config["epochs"], config["seed"]) == (
         1e-3, 8, 1, 2)
     assert config["augment"]["flip"] is True
     lines = (out / "metrics.jsonl").read_text().splitlines()
-    assert len(lines) == 1 and "val/mae90_m" in json.loads(lines[0])
+    assert len(lines) == 1
+    assert "val/mae90_m" in json.loads(lines[0])
     depth = read_perception_frames(dataset, "val").depth
     r11, r90 = load_perception(out / "best.onnx").predict(depth)
-    assert r11.shape == (4, 11) and r90.shape == (4, 90)
+    assert r11.shape == (4, 11)
+    assert r90.shape == (4, 90)
 
 
 def test_train_command_names_a_dataset_without_perception_frames(
@@ -44,4 +47,6 @@ def test_train_command_names_a_dataset_without_perception_frames(
 
     assert code != 0
     err = capsys.readouterr().err
-    assert "frtools: error:" in err and "none" in err and "dataset.json" in err
+    assert "frtools: error:" in err
+    assert "none" in err
+    assert "dataset.json" in err

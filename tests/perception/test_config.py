@@ -26,8 +26,11 @@ def test_overrides_win_and_augmentations_switch_off(tmp_path: Path) -> None:
     toml.write_text("[train]\nepochs = 3\n[augment]\nflip = false\nerase_area = [0.1, 0.2]\n")
     config = perception_config(dataset=Path("d"), out=Path("o"), toml_path=toml,
                                overrides={"epochs": 5, "seed": None, "device": "cpu"})
-    assert config.epochs == 5 and config.seed == 0 and config.device == "cpu"
-    assert not config.augment.flip and config.augment.blur
+    assert config.epochs == 5
+    assert config.seed == 0
+    assert config.device == "cpu"
+    assert not config.augment.flip
+    assert config.augment.blur
     assert config.augment.erase_area == (0.1, 0.2)
     assert PerceptionConfig.from_dict(json.loads(config.to_json())) == config
 

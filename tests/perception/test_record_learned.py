@@ -43,7 +43,8 @@ def test_learned_ranges_are_the_nets_output_on_the_logged_depth(overfit_run: Run
     # The log stores depth in millimetres; the net saw metres, so allow for the rounding.
     _, expected = load_perception(model).predict(depth)
     assert np.abs(ranges - expected).max() < 0.02
-    assert ranges.min() > 0 and ranges.max() <= C.R_MAX
+    assert ranges.min() > 0
+    assert ranges.max() <= C.R_MAX
 
 
 def test_learned_spec_errors_name_the_path(tmp_path: Path) -> None:

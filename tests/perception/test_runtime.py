@@ -29,10 +29,12 @@ def test_onnx_matches_torch_within_1e_4(overfit_run: Run) -> None:
     onnx_net = load_perception(overfit_run["out"] / "best.onnx")
     t11, t90 = torch_net.predict(depth)
     o11, o90 = onnx_net.predict(depth)
-    assert t11.shape == (16, C.J11) and t90.shape == (16, C.J)
+    assert t11.shape == (16, C.J11)
+    assert t90.shape == (16, C.J)
     assert np.abs(o11 - t11).max() < 1e-4
     assert np.abs(o90 - t90).max() < 1e-4
-    assert t90.min() > 0 and t90.max() <= C.R_MAX
+    assert t90.min() > 0
+    assert t90.max() <= C.R_MAX
     assert onnx_net.schema_version == C.SCHEMA_VERSION
     assert onnx_net.metadata["epoch"] == overfit_run["summary"]["best_epoch"]
 
@@ -43,9 +45,11 @@ def test_predict_is_batched_and_accepts_one_frame(overfit_run: Run) -> None:
     chunked = load_perception(overfit_run["out"] / "best.onnx", batch_size=5)
     w11, w90 = whole.predict(depth)
     c11, c90 = chunked.predict(depth)
-    assert np.abs(w90 - c90).max() < 1e-5 and np.abs(w11 - c11).max() < 1e-5
+    assert np.abs(w90 - c90).max() < 1e-5
+    assert np.abs(w11 - c11).max() < 1e-5
     s11, s90 = whole.predict(depth[3])
-    assert s11.shape == (C.J11,) and s90.shape == (C.J,)
+    assert s11.shape == (C.J11,)
+    assert s90.shape == (C.J,)
     assert np.abs(s90 - w90[3]).max() < 1e-5
     with pytest.raises(ModelError, match=r"best\.onnx: predict\(\) wants depth \(B, 90, 160\)"):
         whole.predict(np.zeros((2, 160, 90), np.float32))

@@ -52,10 +52,12 @@ def test_metrics_and_files_of_a_run(overfit_run: Run) -> None:
     config = PerceptionConfig.from_dict(json.loads((out / "config.json").read_text()))
     assert config == overfit_run["config"]
     best = read_checkpoint(out / "best.pt")
-    assert best["epoch"] == best_epoch and best["seed"] == 3
+    assert best["epoch"] == best_epoch
+    assert best["seed"] == 3
     assert best["parameter_count"] == 11_222_053
     last = read_checkpoint(out / "last.pt")
-    assert last["epoch"] == 3 and "optimizer_state" in last
+    assert last["epoch"] == 3
+    assert "optimizer_state" in last
 
 
 def test_resume_continues_where_last_pt_stopped(overfit_run: Run, tmp_path: Path) -> None:
@@ -110,12 +112,16 @@ def test_cuda_without_a_gpu_is_a_train_error(tmp_path: Path) -> None:
 
 def test_early_stopping_waits_patience_epochs_and_ignores_nan() -> None:
     stopper = EarlyStopping(patience=2)
-    assert stopper.update(1.0, epoch=0) and stopper.best_epoch == 0
-    assert not stopper.update(1.0, epoch=1) and not stopper.stop  # equal is not lower
-    assert stopper.update(0.5, epoch=2) and stopper.bad_epochs == 0
+    assert stopper.update(1.0, epoch=0)
+    assert stopper.best_epoch == 0
+    assert not stopper.update(1.0, epoch=1)  # equal is not lower
+    assert not stopper.stop
+    assert stopper.update(0.5, epoch=2)
+    assert stopper.bad_epochs == 0
     assert not stopper.update(float("nan"), epoch=3)
     assert not stopper.update(0.7, epoch=4)
-    assert stopper.stop and (stopper.best_epoch, stopper.best_loss) == (2, 0.5)
+    assert stopper.stop
+    assert (stopper.best_epoch, stopper.best_loss) == (2, 0.5)
 
 
 def test_same_command_on_cuda_keeps_the_data_on_the_device(overfit_run: Run,

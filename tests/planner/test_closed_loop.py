@@ -58,15 +58,19 @@ def test_planner_passes_a_static_obstacle_on_the_route(tmp_path: Path) -> None:
     assert path.name == "test-static-0000__planner-persistence.mcap"
     log = read_log(path, topics_wanted=[topics.FORECAST, topics.PLANNER])
     outcome = log.outcome()
-    assert outcome["completed"] and not outcome["collided"]
+    assert outcome["completed"]
+    assert not outcome["collided"]
     assert outcome["min_clearance_m"] > 0.05
     meta = log.run_meta()
-    assert meta["controller"] == "planner" and meta["forecaster"] == "persistence"
-    assert not meta["privileged"] and not meta["perturb"]
+    assert meta["controller"] == "planner"
+    assert meta["forecaster"] == "persistence"
+    assert not meta["privileged"]
+    assert not meta["perturb"]
     n = len(log.require(topics.FORECAST))
     assert n == len(log.require(topics.PLANNER)) == outcome["frames"]
     decs = decisions(path)
-    assert len(decs[0].headings) == 11 and len(decs[0].clearance) == 11 * C.K
+    assert len(decs[0].headings) == 11
+    assert len(decs[0].clearance) == 11 * C.K
     assert any(d.chosen != FORWARD for d in decs)  # it left the straight line to pass
 
 
@@ -75,7 +79,8 @@ def test_oracle_avoids_a_crossing_that_persistence_hits(tmp_path: Path) -> None:
     oracle_log = read_log(run(CROSSING, "oracle", tmp_path))
     avoided = oracle_log.outcome()
     assert hit["collided"]
-    assert avoided["completed"] and not avoided["collided"]
+    assert avoided["completed"]
+    assert not avoided["collided"]
     assert avoided["min_clearance_m"] > 0.2
     assert oracle_log.run_meta()["privileged"]  # labelled as the privileged upper bound
 
@@ -114,7 +119,8 @@ def test_all_four_forecasters_give_paired_logs(tmp_path: Path) -> None:
         # same timestamps and byte-identical obstacle poses, tick by tick
         assert obstacles[name][:common] == obstacles["persistence"][:common], name
         meta = logs[name].run_meta()
-        assert meta["seed"] == 0 and meta["forecaster"] == name
+        assert meta["seed"] == 0
+        assert meta["forecaster"] == name
         fc = logs[name].require(topics.FORECAST)
         assert decode(fc[0][1], logs[name].channels[topics.FORECAST].typename).forecaster == name
     assert logs["futureray"].run_meta()["model_checksum"] is not None

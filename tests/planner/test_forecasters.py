@@ -62,7 +62,8 @@ def test_persistence_repeats_the_current_field() -> None:
     poses, ranges, _ = drive(scene_with(WALL), vx=1.0)
     h, ctx, cur, _ = inputs(ranges, poses, vx=1.0)
     out, risk = make_forecaster("persistence").forecast(h, ctx, cur)
-    assert out.shape == (1, C.K, C.J) and out.dtype == np.float32
+    assert out.shape == (1, C.K, C.J)
+    assert out.dtype == np.float32
     np.testing.assert_array_equal(out[0], np.tile(cur[0], (C.K, 1)))
     assert risk[0] == pytest.approx(analytic_risk(cur, config=default_config())[0])
 
@@ -156,10 +157,13 @@ def test_futureray_runs_a_checkpoint_and_its_onnx_export(tmp_path: Path) -> None
     poses, ranges, _ = drive(scene_with(WALL), vx=1.0)
     h, ctx, cur, p = inputs(ranges, poses, vx=1.0)
     fr = make_forecaster("futureray", model_path=path)
-    assert fr.risk_threshold == pytest.approx(0.37) and not fr.privileged
+    assert fr.risk_threshold == pytest.approx(0.37)
+    assert not fr.privileged
     out, risk = fr.forecast(h, ctx, cur, poses=p)
-    assert out.shape == (1, C.K, C.J) and risk.shape == (1,)
-    assert np.all((out > 0) & (out <= C.R_MAX)) and 0.0 <= risk[0] <= 1.0
+    assert out.shape == (1, C.K, C.J)
+    assert risk.shape == (1,)
+    assert np.all((out > 0) & (out <= C.R_MAX))
+    assert 0.0 <= risk[0] <= 1.0
     with torch.no_grad():
         ref, logit = model(torch.from_numpy(h), torch.from_numpy(ctx))
     np.testing.assert_allclose(out, ref.numpy(), rtol=1e-5, atol=1e-5)

@@ -63,7 +63,8 @@ def test_empty_corridor_reads_r_max_and_batches_broadcast() -> None:
     out = corridor_clearance(fields)
     assert out.shape == (2, len(HEADINGS_DEG))
     # open field: the samples are the no-hit rays themselves, l = 6 cos(delta) <= 6
-    assert np.all(out[0] <= C.R_MAX) and np.all(out[0] > 5.9)
+    assert np.all(out[0] <= C.R_MAX)
+    assert np.all(out[0] > 5.9)
     one_ray = np.full(C.J, 100.0)  # nothing inside any corridor within 6 m
     assert np.all(corridor_clearance(one_ray) == C.R_MAX)
 
@@ -148,7 +149,9 @@ def test_planner_ramps_up_on_an_open_field_within_limits() -> None:
         state = d.next_state()
         speeds.append(d.command[0])
         assert not d.used_forecast  # nothing within 5 m: persistence plans
-        assert d.chosen == FORWARD and not d.braking and not d.realigning
+        assert d.chosen == FORWARD
+        assert not d.braking
+        assert not d.realigning
     np.testing.assert_allclose(speeds[:19], np.arange(1, 20) * cfg.rate_limits.ax_accel * C.DT)
     assert speeds[-1] == pytest.approx(C.VX_MAX)
 
@@ -179,8 +182,10 @@ def test_forecast_is_used_only_below_five_metres() -> None:
                  goal_body=[10.0, 0.0])
     used = decide(current=near, forecast=blocked, risk=1.0, risk_threshold=0.5,
                   goal_body=[10.0, 0.0])
-    assert not far.used_forecast and not far.proximity.any()
-    assert used.used_forecast and used.proximity.all()
+    assert not far.used_forecast
+    assert not far.proximity.any()
+    assert used.used_forecast
+    assert used.proximity.all()
 
 
 def test_wall_ahead_brakes_and_goal_behind_realigns() -> None:
@@ -188,19 +193,23 @@ def test_wall_ahead_brakes_and_goal_behind_realigns() -> None:
     moving = PlannerState(command=np.array([1.0, 0.0, 0.0]))
     d = decide(current=wall, forecast=np.tile(wall, (C.K, 1)), risk=1.0, risk_threshold=0.5,
                goal_body=[10.0, 0.0], state=moving)
-    assert d.current_proximity and d.braking
+    assert d.current_proximity
+    assert d.braking
     assert d.command[0] == pytest.approx(1.0 - default_config().rate_limits.ax_decel * C.DT)
     behind = decide(current=OPEN, forecast=np.tile(OPEN, (C.K, 1)), risk=0.0,
                     risk_threshold=0.5, goal_body=[-3.0, 1.0])
-    assert behind.realigning and behind.command[2] > 0.0  # turns left toward the goal
+    assert behind.realigning
+    assert behind.command[2] > 0.0  # turns left toward the goal
 
 
 def test_record_fields_build_a_planner_decision_message() -> None:
     d = decide(current=wall_ahead(2.0), forecast=np.tile(wall_ahead(1.8), (C.K, 1)), risk=0.3,
                risk_threshold=0.5, goal_body=[6.0, 1.0])
     msg = messages.planner_decision(123, **d.record_fields())
-    assert len(msg.headings) == 11 and len(msg.clearance) == 11 * C.K
-    assert msg.chosen == d.chosen and msg.vx == pytest.approx(d.command[0])
+    assert len(msg.headings) == 11
+    assert len(msg.clearance) == 11 * C.K
+    assert msg.chosen == d.chosen
+    assert msg.vx == pytest.approx(d.command[0])
 
 
 # --- config ---------------------------------------------------------------------------------------

@@ -34,8 +34,11 @@ def test_unindexed_ros1_bag_names_the_bag_and_the_reindex_command(tmp_path: Path
     with pytest.raises(BagError) as err:
         _run(tmp_path, (bag,), synth.SCAN_MAP, synth)
     text = str(err.value)
-    assert str(bag) in text and "not indexed" in text and "rosbag reindex" in text
-    assert "rosbags-convert" in text and "\n" not in text
+    assert str(bag) in text
+    assert "not indexed" in text
+    assert "rosbag reindex" in text
+    assert "rosbags-convert" in text
+    assert "\n" not in text
     _assert_nothing_written(tmp_path)
 
 
@@ -46,7 +49,8 @@ def test_misnamed_topic_lists_the_topics_the_bag_has(tmp_path: Path, synth: Any)
              synth)
     text = str(err.value)
     assert text.startswith(f"{bag}: topic /laser (map map.toml: topics.scan) is not in the bag")
-    assert "/scan (sensor_msgs/msg/LaserScan)" in text and "/odom (nav_msgs/msg/Odometry)" in text
+    assert "/scan (sensor_msgs/msg/LaserScan)" in text
+    assert "/odom (nav_msgs/msg/Odometry)" in text
     _assert_nothing_written(tmp_path)
 
 
@@ -224,7 +228,8 @@ def test_bad_map_names_the_file_and_field(tmp_path: Path, text: str, message: st
     path.write_text(text)
     with pytest.raises(ConfigError) as err:
         load_map(path)
-    assert str(err.value).startswith(f"{path}: ") and message in str(err.value)
+    assert str(err.value).startswith(f"{path}: ")
+    assert message in str(err.value)
     assert "\n" not in str(err.value)
 
 
@@ -234,7 +239,8 @@ def test_shipped_maps_load() -> None:
     assert {"depth_camera", "laser_scan", "turtlebot4", "neato"} <= set(maps)
     assert maps["depth_camera"].range_source == "depth"
     assert maps["laser_scan"].range_source == "scan"
-    assert maps["neato"].controller == "robot" and maps["turtlebot4"].robot == "turtlebot4"
+    assert maps["neato"].controller == "robot"
+    assert maps["turtlebot4"].robot == "turtlebot4"
 
 
 # --- the command line ---------------------------------------------------------------------------
@@ -251,10 +257,13 @@ def test_cli_imports_several_bags_and_reports_errors_in_one_line(
     bad = synth.write_map(tmp_path / "bad.toml", "[topics\n")
     code = main(["record", "--from-bag", str(a), "--map", str(bad), "--out", str(out)])
     err = capsys.readouterr().err.strip()
-    assert code == 2 and err.startswith("frtools: error: ") and "not valid TOML" in err
+    assert code == 2
+    assert err.startswith("frtools: error: ")
+    assert "not valid TOML" in err
     assert "\n" not in err
     code = main(["record", "--map", str(m), "--out", str(out)])
-    assert code == 2 and "--from-bag" in capsys.readouterr().err
+    assert code == 2
+    assert "--from-bag" in capsys.readouterr().err
 
 
 def test_odometry_frame_offset_from_the_base(tmp_path: Path, synth: Any) -> None:
@@ -281,6 +290,8 @@ def test_odometry_frame_offset_from_the_base(tmp_path: Path, synth: Any) -> None
     log = read_log(tmp_path / "runs" / "offset__robot.mcap", topics_wanted=[topics.ODOM])
     _, state = decode_odometry(log.messages[topics.ODOM])
     # base_link is 0.5 m ahead: it moves at vx and sideways at wz * 0.5.
-    assert state[:, 3] == pytest.approx(vx) and state[:, 4] == pytest.approx(wz * 0.5)
+    assert state[:, 3] == pytest.approx(vx)
+    assert state[:, 4] == pytest.approx(wz * 0.5)
     first = state[0]
-    assert first[0] == pytest.approx(0.5) and first[1] == pytest.approx(0.0, abs=1e-9)
+    assert first[0] == pytest.approx(0.5)
+    assert first[1] == pytest.approx(0.0, abs=1e-9)

@@ -29,7 +29,8 @@ def test_wall_at_known_distance_from_a_pitched_camera(synth: Any) -> None:
                              width=C.CAM_WIDTH, cam_pose=synth.CAM_POSE)
     ranges = depth_to_ranges(depth[None], intrinsics=intr, cam_pose_on_base=synth.CAM_POSE,
                              band=(0.1, 1.0))
-    assert ranges.shape == (1, C.J) and ranges.dtype == np.float32
+    assert ranges.shape == (1, C.J)
+    assert ranges.dtype == np.float32
     # A pixel column is ~0.9 deg wide at the centre: the sector minimum is within 2.5 cm.
     np.testing.assert_allclose(ranges[0], wall_truth(2.5), atol=0.025)
     assert abs(ranges[0, 44] - 2.5) < 0.005
@@ -68,7 +69,8 @@ def test_narrow_camera_fills_unseen_bearings_from_the_nearest_seen_one(synth: An
     out = depth_to_ranges(depth[None], intrinsics=intr, cam_pose_on_base=(0, 0, 0.4, 0, 0, 0),
                           band=(0.05, 1.0))[0]
     edge = out[np.abs(C.BEARINGS_DEG) < 30]
-    assert out[0] == pytest.approx(edge[0]) and out[-1] == pytest.approx(edge[-1])
+    assert out[0] == pytest.approx(edge[0])
+    assert out[-1] == pytest.approx(edge[-1])
     assert out[0] == pytest.approx(2.0 / math.cos(math.radians(29.5)), abs=0.03)
 
 

@@ -35,7 +35,9 @@ def test_depth_bag_gives_wall_ranges_and_body_velocities(tmp_path: Path, synth: 
     assert topics.RANGES_GT not in log.channels
     # 3 s at 20 Hz from t = 0: 61 frames, none skipped (the 30 Hz camera is never > 17 ms away).
     t, ranges = decode_scans(log.messages[topics.RANGES])
-    assert len(t) == 61 and t[0] == 0 and np.all(np.diff(t) == C.DT_NS)
+    assert len(t) == 61
+    assert t[0] == 0
+    assert np.all(np.diff(t) == C.DT_NS)
     # Truth: the wall distance at the camera frame each grid frame took (nearest image).
     image_t = np.round(np.arange(int(run.duration_s * run.camera_hz) + 1) / run.camera_hz * 1e9)
     idx, ok = nearest(image_t.astype(np.int64), t, tolerance_ns=int(0.1e9))
@@ -44,17 +46,20 @@ def test_depth_bag_gives_wall_ranges_and_body_velocities(tmp_path: Path, synth: 
     center = ranges[:, 44:46].mean(axis=1)
     np.testing.assert_allclose(center, d, atol=0.01)
     outer = d[:, None] / np.cos(np.abs(C.BEARINGS_RAD))
-    assert np.all(ranges >= d[:, None] - 0.01) and np.all(ranges <= outer + 0.03)
+    assert np.all(ranges >= d[:, None] - 0.01)
+    assert np.all(ranges <= outer + 0.03)
     # Odometry: body-frame twist as driven; 50 Hz; world pose along the heading.
     ot, state = decode_odometry(log.messages[topics.ODOM])
-    assert len(ot) == 151 and np.all(np.diff(ot) == 20_000_000)
+    assert len(ot) == 151
+    assert np.all(np.diff(ot) == 20_000_000)
     np.testing.assert_allclose(state[:, 3:], [[0.5, 0.2, 0.0]] * len(ot), atol=1e-6)
     np.testing.assert_allclose(state[:, 2], run.yaw, atol=1e-6)
     speed = math.hypot(*run.speed)
     assert log.outcome()["path_length_m"] == pytest.approx(speed * 3.0, rel=0.01)
     # Commands (10 Hz TwistStamped) held onto the 20 Hz grid.
     cmds = [decode(p, "geometry_msgs/msg/TwistStamped") for _, p in log.messages[topics.CMD_VEL]]
-    assert len(cmds) == 61 and cmds[5].twist.linear.y == pytest.approx(0.2)
+    assert len(cmds) == 61
+    assert cmds[5].twist.linear.y == pytest.approx(0.2)
     # Depth frames in the contract's 160 x 90 camera, with matching intrinsics.
     dt_, depth = decode_depth_images(log.messages[topics.DEPTH])
     assert depth.shape == (61, C.CAM_HEIGHT, C.CAM_WIDTH)
@@ -62,16 +67,20 @@ def test_depth_bag_gives_wall_ranges_and_body_velocities(tmp_path: Path, synth: 
     fx = (C.CAM_WIDTH / 2) / math.tan(math.radians(C.CAM_HFOV_DEG) / 2)
     assert info.k[0] == pytest.approx(fx, rel=0.02)
     meta = log.run_meta()
-    assert meta["cohort"] == "robot" and meta["stratum"] == "robot"
-    assert meta["ranges_source"] == "depth_geometry" and meta["controller"] == "teleop"
-    assert meta["robot"] == "synthetic" and meta["schema_version"] == C.SCHEMA_VERSION
+    assert meta["cohort"] == "robot"
+    assert meta["stratum"] == "robot"
+    assert meta["ranges_source"] == "depth_geometry"
+    assert meta["controller"] == "teleop"
+    assert meta["robot"] == "synthetic"
+    assert meta["schema_version"] == C.SCHEMA_VERSION
     assert meta["source_format"] == {"ros1": "rosbag1", "sqlite3": "rosbag2-sqlite3",
                                      "mcap": "rosbag2-mcap"}[fmt]
     if bag.is_file():
         assert meta["source_sha256"] == hashlib.sha256(bag.read_bytes()).hexdigest()
     assert meta["time_offset_ns"] == synth.T0_NS
     outcome = log.outcome()
-    assert outcome["completed"] is None and outcome["t_end"] == pytest.approx(3.0)
+    assert outcome["completed"] is None
+    assert outcome["t_end"] == pytest.approx(3.0)
     assert not list(tmp_path.glob(".runs.import-*"))
 
 
@@ -101,14 +110,16 @@ def test_full_circle_scan_from_an_offset_laser(tmp_path: Path, synth: Any, no_re
     log = read_log(tmp_path / "runs" / summary.logs[0]["log"], topics_wanted=None)
     t, ranges = decode_scans(log.messages[topics.RANGES])
     # Scans stamped 0.4 s before they were logged: the header clock pairs them with odometry.
-    assert len(t) == 61 and summary.logs[0]["frames_skipped"] == 0
+    assert len(t) == 61
+    assert summary.logs[0]["frames_skipped"] == 0
     inside = np.abs(C.BEARINGS_DEG) < 25
     np.testing.assert_allclose(ranges[:, inside],
                                np.broadcast_to(2.0 / np.cos(C.BEARINGS_RAD[inside]),
                                                (61, inside.sum())), atol=0.03)
     np.testing.assert_array_equal(ranges[:, np.abs(C.BEARINGS_DEG) > 29], C.R_MAX)
     meta = log.run_meta()
-    assert meta["ranges_source"] == "laser_scan" and meta["source_format"] == "rosbag1"
+    assert meta["ranges_source"] == "laser_scan"
+    assert meta["source_format"] == "rosbag1"
     static = decode(log.messages[topics.TF_STATIC][0][1], "tf2_msgs/msg/TFMessage")
     tr = static.transforms[0]
     assert tr.child_frame_id == "base_laser_link"
@@ -126,7 +137,8 @@ def test_long_bag_is_cut_into_episodes(tmp_path: Path, synth: Any) -> None:
     t, _ = decode_scans(second.messages[topics.RANGES])
     assert t[0] == 0
     meta = second.run_meta()
-    assert meta["episode"] == 1 and meta["episode_start_s"] == pytest.approx(2.0)
+    assert meta["episode"] == 1
+    assert meta["episode_start_s"] == pytest.approx(2.0)
     assert meta["time_offset_ns"] == synth.T0_NS + 2_000_000_000
 
 

@@ -33,7 +33,8 @@ def test_record_writes_logs_and_says_where(tmp_path, capsys) -> None:
                  "--robot", "base", "--scenes", "3:4", "--seed", "2"])
     assert code == 0
     captured = capsys.readouterr()
-    assert "recorded 1 log in" in captured.out and str(out) in captured.out
+    assert "recorded 1 log in" in captured.out
+    assert str(out) in captured.out
     assert "demo-val-0003" in captured.err  # the per-scene outcome line
     assert [p.name for p in out.iterdir()] == ["demo-val-0003__goal_seek.mcap"]
 
@@ -67,7 +68,8 @@ def test_unwritable_output_folder(tmp_path) -> None:
                           capture_output=True, text=True, env=env, timeout=120)
     assert proc.returncode == 2
     lines = proc.stderr.strip().splitlines()
-    assert len(lines) == 1 and "Traceback" not in proc.stderr
+    assert len(lines) == 1
+    assert "Traceback" not in proc.stderr
     assert lines == [f"frtools: error: --out {blocker / 'runs'}: {blocker} is a file, not a folder"]
     assert not list(Path(tmp_path).glob("**/*.mcap*"))
 

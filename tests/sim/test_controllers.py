@@ -25,7 +25,8 @@ def test_open_field_drives_at_cruise_toward_the_goal() -> None:
                      for k in range(40)])
     # Ramped up at the controller's acceleration limit, then at about cruise speed.
     assert np.diff(cmds[:, 0]).max() <= 1.5 * C.DT + 1e-12
-    assert (cmds[20:, 0] > 1.2).all() and (cmds[:, 0] <= C.VX_MAX).all()
+    assert (cmds[20:, 0] > 1.2).all()
+    assert (cmds[:, 0] <= C.VX_MAX).all()
     assert np.abs(cmds[:, 1]).max() <= C.VY_MAX
 
 
@@ -33,7 +34,8 @@ def test_a_close_obstacle_ahead_makes_it_sidestep_to_the_open_side() -> None:
     ranges = np.full(C.J, C.R_MAX)
     ranges[35:60] = 1.0  # an obstacle ahead, reaching further to the left
     free = corridor_free(ranges)
-    assert free[C.CENTER].max() < 1.1 and free[0] == C.R_MAX
+    assert free[C.CENTER].max() < 1.1
+    assert free[0] == C.R_MAX
     ctrl = GoalSeek()
     ctrl.reset(scene=make_scene("demo", "train", 0), seed=1)
     cmd = [ctrl.act(_obs(k * C.DT, ranges)).command for k in range(10)][-1]

@@ -183,7 +183,8 @@ def test_composition_names_ids_and_options(go2: tuple[Go2Robot, mujoco.MjModel, 
     assert robot.robot_body_ids() == frozenset(range(1, 14))  # trunk + 12 leg links
     assert all(model.body_rootid[b] == root for b in robot.robot_body_ids())
     base = robot.base_geom_ids()
-    assert len(base) == 3 and all(model.geom_bodyid[g] == root for g in base)
+    assert len(base) == 3
+    assert all(model.geom_bodyid[g] == root for g in base)
     feet = {model.geom(GO2_PREFIX + leg).id for leg in ("FR", "FL", "RR", "RL")}
     assert not base & feet
     robot_geoms = np.isin(model.geom_bodyid, list(robot.robot_body_ids()))

@@ -55,7 +55,8 @@ def test_every_contract_topic_decodes_with_rosbags_at_its_type_and_rate(recorded
     assert len(times[T.TF_STATIC]) == 1
     assert decoded[T.DEPTH].encoding == "16UC1"
     assert (decoded[T.DEPTH].height, decoded[T.DEPTH].width) == (C.CAM_HEIGHT, C.CAM_WIDTH)
-    assert len(decoded[T.RANGES].ranges) == C.J and len(decoded[T.RANGES11_GT].ranges) == C.J11
+    assert len(decoded[T.RANGES].ranges) == C.J
+    assert len(decoded[T.RANGES11_GT].ranges) == C.J11
     assert decoded[T.RANGES].angle_min == pytest.approx(C.BEARINGS_RAD[0])
     static = decoded[T.TF_STATIC].transforms[0]
     assert (static.header.frame_id, static.child_frame_id) == (T.FRAME_BASE, T.FRAME_CAMERA)
@@ -85,7 +86,8 @@ def test_logged_geometry_matches_the_scene_attachment(recorded) -> None:
     noise = observed - gt
     assert 0.005 < np.abs(noise[gt < C.R_MAX]).mean() < 0.1
     _, depth = decode_depth_images(log.messages[T.DEPTH])
-    assert depth.shape == (len(t), C.CAM_HEIGHT, C.CAM_WIDTH) and depth.max() <= C.DEPTH_MAX + 1e-3
+    assert depth.shape == (len(t), C.CAM_HEIGHT, C.CAM_WIDTH)
+    assert depth.max() <= C.DEPTH_MAX + 1e-3
 
 
 def test_run_metadata_and_outcome(recorded) -> None:
@@ -97,8 +99,10 @@ def test_run_metadata_and_outcome(recorded) -> None:
         "schema_version": 1, "cohort": "demo", "scene_id": "demo-bench-0001",
         "stratum": "dynamic", "seed": 3, "robot": "base", "controller": "goal_seek",
         "forecaster": None, "ranges_source": "geometry"}
-    assert meta["goal"] == list(scene.goal) and meta["start"] == list(scene.start)
-    assert "model_checksum" in meta and "frtools_version" in meta
+    assert meta["goal"] == list(scene.goal)
+    assert meta["start"] == list(scene.start)
+    assert "model_checksum" in meta
+    assert "frtools_version" in meta
     outcome = log.outcome()
     for key in ("completed", "collided", "fell", "timed_out", "t_end", "min_clearance_m",
                 "path_length_m", "mean_vx_after_2s", "first_collision_s"):
@@ -167,5 +171,6 @@ def test_forecast_and_planner_topics_are_logged_when_the_controller_has_them(tmp
     _, observed = decode_scans(log.messages[T.RANGES][:1])
     np.testing.assert_array_equal(np.asarray(first.ranges).reshape(C.K, C.J)[3], observed[0])
     decision = decode(log.require(T.PLANNER)[0][1], "frtools_msgs/msg/PlannerDecision")
-    assert decision.chosen == 5 and len(decision.clearance) == 11 * C.K
+    assert decision.chosen == 5
+    assert len(decision.clearance) == 11 * C.K
     assert inspect_log(path).problems == []

@@ -56,7 +56,8 @@ def test_driving_base_into_a_wall_sets_the_collision_flag(tmp_path, wall_scene,
     assert outcome["fell"] is False
     assert outcome["completed"] is False
     # A collision is a flag: the episode goes on to the time limit, pushing against the wall.
-    assert outcome["timed_out"] is True and outcome["t_end"] == C.EPISODE_S
+    assert outcome["timed_out"] is True
+    assert outcome["t_end"] == C.EPISODE_S
     # The footprint's edge reaches the face 2.0 m ahead after about 1.65 m of travel.
     assert 1.5 < outcome["first_collision_s"] < 2.4
     assert outcome["min_clearance_m"] < 0.0
@@ -74,7 +75,8 @@ def test_stop_on_collision_ends_the_episode_at_the_first_contact(wall_scene,
                          ranges_source=GeometryRanges(),
                          options=EpisodeOptions(stop_on_collision=True, depth=False))
     o = result.outcome
-    assert o["collided"] and not o["timed_out"]
+    assert o["collided"]
+    assert not o["timed_out"]
     assert o["t_end"] - o["first_collision_s"] <= 0.02 + 1e-9
 
 
@@ -84,7 +86,9 @@ def test_episode_completes_within_the_goal_radius(hand_scene, constant_command) 
                          seed=0, ranges_source=GeometryRanges(),
                          options=EpisodeOptions(depth=False))
     o = result.outcome
-    assert o["completed"] and not o["collided"] and not o["timed_out"]
+    assert o["completed"]
+    assert not o["collided"]
+    assert not o["timed_out"]
     assert o["final_goal_distance_m"] <= C.GOAL_RADIUS
     assert o["path_length_m"] == pytest.approx(3.0 - o["final_goal_distance_m"], abs=1e-6)
 
@@ -157,7 +161,9 @@ def test_base_contact_with_the_ground_is_a_fall_and_ends_the_episode(tmp_path, h
                         controller=constant_command(0.0), out_dir=tmp_path, seed=0)
     log = read_log(path, topics_wanted=[T.CONTACT])
     o = log.outcome()
-    assert o["fell"] is True and o["collided"] is False and o["timed_out"] is False
+    assert o["fell"] is True
+    assert o["collided"] is False
+    assert o["timed_out"] is False
     # Free fall of the box's underside from 0.5 m takes about 0.32 s.
     assert 0.25 < o["first_fall_s"] < 0.4
     assert o["t_end"] - o["first_fall_s"] <= 0.02 + 1e-9
@@ -170,4 +176,5 @@ def test_make_robot_builds_both_robots_behind_one_interface() -> None:
     assert (base.name, go2.name) == ("base", "go2")
     assert make_robot("base") is not base  # a fresh robot each time
     for robot in (base, go2):
-        assert robot.camera_height_m > 0.3 and robot.camera_forward_m > 0.0
+        assert robot.camera_height_m > 0.3
+        assert robot.camera_forward_m > 0.0

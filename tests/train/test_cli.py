@@ -27,23 +27,29 @@ def test_a_short_run_prints_figures_beside_the_papers(tiny_dataset: Path, tmp_pa
     # A cosine schedule's first epoch runs at the full rate, so the figures are the constant's.
     assert json.loads((out / "config.json").read_text())["lr_schedule"] == "cosine"
     assert [json.loads(line)["lr"] for line in (out / "metrics.jsonl").open()] == [2e-4]
-    assert (out / "best.onnx").is_file() and (out / "last.pt").is_file()
-    assert "0.225 m" in printed and "92.9%" in printed and "98.8%" in printed
+    assert (out / "best.onnx").is_file()
+    assert (out / "last.pt").is_file()
+    assert "0.225 m" in printed
+    assert "92.9%" in printed
+    assert "98.8%" in printed
     assert "MAE, center minimum" in printed
     # Captured (not a terminal): plain text, and the epoch's validation line keeps its "(best)".
     assert "\x1b[" not in printed
     (best,) = [line for line in printed.splitlines() if "(best)" in line]
-    assert best.lstrip().startswith("val loss") and "center-min" in best
+    assert best.lstrip().startswith("val loss")
+    assert "center-min" in best
     # persistence's figures, from summary.json, sit beside the model's
     baseline = json.loads((out / "summary.json").read_text())["persistence"]
-    assert "persistence" in printed and f"{baseline['val/mae_all']:.3f} m" in printed
+    assert "persistence" in printed
+    assert f"{baseline['val/mae_all']:.3f} m" in printed
 
 
 def test_bad_dataset_is_one_line_on_stderr(tmp_path: Path, capsys) -> None:
     code = main(["train", str(tmp_path / "nope"), "--out", str(tmp_path / "out")])
     err = capsys.readouterr().err.strip()
     assert code != 0
-    assert len(err.splitlines()) == 1 and "dataset.json" in err
+    assert len(err.splitlines()) == 1
+    assert "dataset.json" in err
 
 
 def test_unknown_model_and_bad_values_are_usage_errors(tiny_dataset: Path, tmp_path: Path,

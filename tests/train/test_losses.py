@@ -75,7 +75,8 @@ def test_trigger_loss_rewards_agreement_and_stays_finite():
     assert float(trigger_loss(far, torch.tensor([0.0]), smoothing=s)) < 1e-6
     assert float(trigger_loss(near, torch.tensor([1.0]), smoothing=s)) < 1e-4
     wrong = float(trigger_loss(far, torch.tensor([1.0]), smoothing=s))
-    assert math.isfinite(wrong) and wrong > 10.0
+    assert math.isfinite(wrong)
+    assert wrong > 10.0
     # Center minimum exactly at the 0.8 m threshold: p = 1 - (1/2) (1 - sigmoid((0.538 - 0.8) / s)).
     edge = torch.tensor([[0.8, 6.0, 0.8, 6.0]])
     p = 1.0 - 0.5 * (1.0 - 1.0 / (1.0 + math.exp((0.8 - 0.538) / s)))
@@ -102,7 +103,8 @@ def test_predictor_loss_terms_and_weights():
                            target_min=regional_soft_minima(target, 0.05))
     assert float(given["losses/total"].detach()) == pytest.approx(v["losses/total"], rel=1e-6)
     terms["losses/total"].backward()
-    assert pred.grad is not None and torch.isfinite(pred.grad).all()
+    assert pred.grad is not None
+    assert torch.isfinite(pred.grad).all()
 
 
 def test_auroc_counts_ties_half():

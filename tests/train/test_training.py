@@ -62,7 +62,8 @@ def test_resume_after_a_kill_gives_the_same_weights(quick_config, tiny_dataset: 
     assert read_checkpoint(killed / "last.pt")["epoch"] == 1
     assert not (killed / "best.onnx").exists()
     resumed = train_predictor(quick_config(tiny_dataset, killed, epochs=3, resume=True))
-    assert resumed.best_epoch == full.best_epoch and resumed.epochs_run == 3
+    assert resumed.best_epoch == full.best_epoch
+    assert resumed.epochs_run == 3
     for name in ("last.pt", "best.pt"):
         a, b = _weights(tmp_path / "full" / name), _weights(killed / name)
         assert a.keys() == b.keys()
@@ -100,7 +101,8 @@ def test_output_folder_and_checkpoint_contents(trained_run, tiny_dataset: Path) 
         assert (out / name).is_file(), name
     assert not list(out.glob("*.tmp"))
     config = json.loads((out / "config.json").read_text())
-    assert config["batch_size"] == 16 and config["seed"] == 3
+    assert config["batch_size"] == 16
+    assert config["seed"] == 3
     rows = [json.loads(line) for line in (out / "metrics.jsonl").read_text().splitlines()]
     assert [r["epoch"] for r in rows] == [1, 2]
     for key in ("losses/ray", "losses/clr", "losses/trig", "losses/risk", "val/mae_all",
@@ -115,13 +117,15 @@ def test_output_folder_and_checkpoint_contents(trained_run, tiny_dataset: Path) 
     assert summary["persistence"]["val/mae_first3"] == pytest.approx(
         persistence[:, :3].mean(), rel=1e-5)
     assert summary["persistence_val_mae"] == pytest.approx(persistence.mean(), rel=1e-5)
-    assert summary["persistence"]["val/loss"] > 0 and "val/risk_auroc" not in summary["persistence"]
+    assert summary["persistence"]["val/loss"] > 0
+    assert "val/risk_auroc" not in summary["persistence"]
     import hashlib
 
     best = read_checkpoint(out / "best.pt")
     assert best["dataset_sha256"] == hashlib.sha256(
         (tiny_dataset / "dataset.json").read_bytes()).hexdigest()
-    assert best["schema_version"] == C.SCHEMA_VERSION and best["seed"] == 3
+    assert best["schema_version"] == C.SCHEMA_VERSION
+    assert best["seed"] == 3
     assert 0.0 <= best["risk_threshold"] <= 1.0
     assert best["risk_threshold"] == trained_run.risk_threshold
     last = read_checkpoint(out / "last.pt")
