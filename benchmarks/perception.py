@@ -71,7 +71,7 @@ def inference(tmp: Path, *, threads: int) -> dict[str, float]:
         depth = _frames(batch, 1).depth
         x = torch.from_numpy(depth)
 
-        def bare() -> None:
+        def bare(x: torch.Tensor = x) -> None:
             with torch.inference_mode():
                 model(x)
 

@@ -4,8 +4,8 @@ episode doing the same stepping, ray casting and control without writing a log.
 
 Runs in one process on one thread (one core; not pinned, since pinning to a busy core of a
 shared machine measures the other load). Prints one JSON object. Targets (issue 2): base >= 30x
-real time, go2 >= 5x, logging overhead <= 1.3x. Each figure is the best of a few interleaved repeats, so
-that load from other processes on the machine inflates neither side of a ratio.
+real time, go2 >= 5x, logging overhead <= 1.3x. Each figure is the best of a few interleaved
+repeats, so that load from other processes on the machine inflates neither side of a ratio.
 """
 
 from __future__ import annotations
@@ -88,7 +88,7 @@ def main() -> int:
         for robot, ids in SCENES.items():
             try:
                 make_robot(robot)
-            except Exception as err:  # noqa: BLE001  (go2 missing: report base only)
+            except Exception as err:  # go2 missing: report base only
                 report[robot] = {"skipped": f"{type(err).__name__}: {err}"}
                 continue
             sim = bare_wall = rec_wall = 0.0

@@ -8,7 +8,8 @@ from __future__ import annotations
 import numpy as np
 
 SCHEMA_VERSION = 1
-"""Version of the log and table contract. Bumped whenever the meaning of a topic or column changes."""
+"""Version of the log and table contract, bumped whenever the meaning of a topic or column
+changes."""
 
 # --- Range fields -------------------------------------------------------------------------------
 R_MAX = 6.0
@@ -70,7 +71,7 @@ PROXIMITY_CLEARANCE = 0.58
 LEARNED_RANGE_GATE = 5.0
 """The planner uses the forecast only when the minimum observed range is below this (m)."""
 
-# --- Episodes ---------------------------------------------------------------------------------------
+# --- Episodes -------------------------------------------------------------------------------------
 EPISODE_S = 12.0
 GOAL_RADIUS = 0.65
 

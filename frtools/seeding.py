@@ -26,4 +26,4 @@ def seed_torch(seed: int) -> None:
     import torch
 
     torch.manual_seed(seed)
-    np.random.seed(seed % (2**32))
+    np.random.seed(seed % (2**32))  # noqa: NPY002  the global state other libraries draw from

@@ -352,7 +352,8 @@ def _damaged(i: Inputs, src: Path, dst: Path, mode: str) -> Path:
 
 
 OFF_CONTRACT: dict[str, tuple[dict[str, Any], tuple[str, ...]]] = {
-    "45_rays": ({"scan": lambda m: replace_ranges(m, m.ranges[::2])}, ("/frtools/ranges", "45 rays")),
+    "45_rays": ({"scan": lambda m: replace_ranges(m, m.ranges[::2])},
+                ("/frtools/ranges", "45 rays")),
     "schema_999": ({"run_meta": {"schema_version": "999"}}, ("schema_version 999",)),
     "stratum_lunar": ({"run_meta": {"stratum": "lunar"}}, ("stratum 'lunar'",)),
 }

@@ -23,7 +23,8 @@ SAMPLES = pa.schema([
     pa.field("trigger", pa.bool_(), nullable=False),
     pa.field("label_source", pa.string(), nullable=False),
     pa.field("pose", pa.list_(pa.float32(), 3), nullable=False),
-], metadata={b"frtools.table": b"samples", b"frtools.schema_version": str(C.SCHEMA_VERSION).encode()})
+], metadata={b"frtools.table": b"samples",
+             b"frtools.schema_version": str(C.SCHEMA_VERSION).encode()})
 """One row per anchor time t."""
 
 PERCEPTION = pa.schema([

@@ -85,7 +85,7 @@ def lead_times(flag: NDArray[np.bool_], actual: NDArray[np.bool_], *, dt_s: floa
     actual = np.asarray(actual, dtype=bool)
     if flag.shape != actual.shape or flag.ndim != 1:
         raise ValueError(f"flag {flag.shape} and actual {actual.shape} must be equal 1-D shapes")
-    window = int(round(max_lead_s / dt_s))
+    window = round(max_lead_s / dt_s)
     n = len(flag)
     f_start, f_end = _runs(flag)
     a_start, _ = _runs(actual)

@@ -11,6 +11,7 @@ times and false alarms follow frtools.evaluate.lead_time.
 
 from __future__ import annotations
 
+import itertools
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -49,7 +50,7 @@ def segments(t_ns: NDArray[np.int64]) -> list[slice]:
         return []
     cuts = np.flatnonzero(np.diff(t_ns) > 1.5 * C.DT_NS) + 1
     bounds = [0, *cuts.tolist(), len(t_ns)]
-    return [slice(a, b) for a, b in zip(bounds[:-1], bounds[1:], strict=True)]
+    return [slice(a, b) for a, b in itertools.pairwise(bounds)]
 
 
 def actual_proximity(geometry: NDArray[np.floating]) -> NDArray[np.bool_]:

@@ -21,12 +21,12 @@ from typing import Any
 import matplotlib
 
 matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-from matplotlib.patches import Circle, Rectangle  # noqa: E402
-from numpy.typing import NDArray  # noqa: E402
+import matplotlib.pyplot as plt
+import numpy as np
+from matplotlib.patches import Circle, Rectangle
+from numpy.typing import NDArray
 
-from frtools import constants as C  # noqa: E402
+from frtools import constants as C
 
 DPI = 120
 METHOD_COLOURS = {"futureray": "#1b9e9e", "persistence": "#f28e2b", "kalman": "#d4b000",

@@ -164,7 +164,7 @@ def table1_markdown(summaries: list[MethodSummary], *,
     for s in summaries:
         cells = [f"**{_fmt(s.means[ALL][c], c)}**" if s.method in bests[c]
                  else _fmt(s.means[ALL][c], c) for c in columns]
-        rows.append([s.label + (" \u2020" if s.privileged else "")] + cells)
+        rows.append([s.label + (" \u2020" if s.privileged else ""), *cells])
     return markdown_table([f"Method (n={n})"] + [COLUMN_TITLES[c] for c in columns], rows)
 
 
@@ -186,7 +186,7 @@ def table2_markdown(summaries: list[MethodSummary], *, stratum: str = "high_dyna
         if best_hd is not None and not s.privileged and math.isfinite(v) \
                 and round(v, 3) == best_hd:
             cell = f"**{cell}**"
-        rows.append([s.label + (" \u2020" if s.privileged else "")] + cells + [cell])
+        rows.append([s.label + (" \u2020" if s.privileged else ""), *cells, cell])
     n_hd = summaries[0].counts.get(stratum, (0, 0))[1] if summaries else 0
     return markdown_table(["Method", "S (%)", "C (%)", "T (%)", "vx (m/s)",
                            f"S_HD (%, n={n_hd})"], rows)

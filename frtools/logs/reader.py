@@ -209,7 +209,7 @@ def read_log(path: Path | str, *, topics_wanted: Iterable[str] | None = (),
         hashed = hasher.submit(lambda: hashlib.sha256(data).hexdigest())
     try:
         truncated, reason = walk(data, on_record, sink, state)
-    except Exception as err:  # noqa: BLE001  a torn record ends the readable part
+    except Exception as err:  # a torn record ends the readable part
         truncated, reason = True, f"{type(err).__name__} after the last complete record"
     finally:
         if hasher is not None:

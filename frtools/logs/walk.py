@@ -153,7 +153,7 @@ def _open_chunk(buf: bytes | mmap.mmap, pos: int, body: int, end: int
             raise ValueError(f"its records length {rlen} runs past the chunk")
         with memoryview(buf) as view:
             inner = _decompress(compression, view[at + 8: at + 8 + rlen], size)
-    except Exception as err:  # noqa: BLE001  any decoder's error means damaged bytes
+    except Exception as err:  # any decoder's error means damaged bytes
         return None, DamagedChunk(pos, start_ns, end_ns, "its compressed data does not decode "
                                   f"({type(err).__name__}: {err})")
     if len(inner) != size:
@@ -206,7 +206,7 @@ def _walk_block(buf: bytes | mmap.mmap, pos: int, stop: int, on_record: Any, sin
         pos = end
 
 
-class _Footer(Exception):
+class _Footer(Exception):  # noqa: N818  not an error: it stops the walk at the footer
     """The footer record: the file is complete (if the summary's CRC agrees)."""
 
     def __init__(self, body: int) -> None:

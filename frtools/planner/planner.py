@@ -11,7 +11,7 @@ root, bearings and headings in the current body frame (REP-103: x forward, y lef
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from functools import lru_cache
+from functools import cache, lru_cache
 from typing import Any
 
 import numpy as np
@@ -223,7 +223,7 @@ _COS_H = np.cos(HEADINGS_RAD)
 _SIN_H = np.sin(HEADINGS_RAD)
 
 
-@lru_cache(maxsize=None)
+@cache
 def nominal_speeds(vx_max: float, vy_max: float) -> NDArray[np.float64]:
     """(M,) the largest speed along each heading within the forward / lateral limits (m/s);
     cached per pair of limits (read-only: do not modify the array)."""

@@ -103,7 +103,7 @@ class Bag:
                 return store.deserialize_cdr(raw, msgtype)
             msg = store.deserialize_ros1(raw, msgtype)
             return migrate_message(store, typestore(), msgtype, msgtype, self._cache, msg)
-        except Exception as err:  # noqa: BLE001  rosbags raises several kinds here
+        except Exception as err:  # rosbags raises several kinds here
             raise BagError(f"{self.path}: cannot decode a {msgtype} message "
                            f"({type(err).__name__}: {err})") from err
 
@@ -128,7 +128,7 @@ def open_bag(path: Path) -> Iterator[Bag]:
             raise BagError(f"{path}: ROS 1 bag is not indexed (recording was cut short?); "
                            f"{REINDEX_HINT}") from err
         raise BagError(f"{path}: cannot open bag ({text})") from err
-    except Exception as err:  # noqa: BLE001  malformed files raise from deep inside readers
+    except Exception as err:  # malformed files raise from deep inside readers
         raise BagError(f"{path}: cannot open bag ({type(err).__name__}: {err})") from err
     try:
         bag = Bag(path=path, reader=reader, store=reader.typestore, ros2=bool(reader.is2))

@@ -47,7 +47,7 @@ def sector_minimum(bearing_rad: NDArray[np.floating], distance_m: NDArray[np.flo
     (0, r_max].
     """
     bearings = np.asarray(bearings_rad, dtype=np.float64)
-    n_b, n_pts = bearing_rad.shape
+    n_b, _ = bearing_rad.shape
     j = bearings.shape[0]
     step = float(bearings[1] - bearings[0]) if j > 1 else 2 * np.pi
     lo = float(bearings[0]) - step / 2.0

@@ -177,10 +177,8 @@ def from_tf(edges: dict[tuple[str, str], tuple[NDArray[np.int64], list[Rigid]]],
     for i in range(len(t_ns)):
         acc = Rigid.identity()
         for edge in chain:  # base-most first: T_world_base = T_world_a @ ... @ T_x_base
-            if edge in edges:
-                step = edges[edge][1][int(picks[edge][i])]
-            else:
-                step = tree.static[edge[1]][1]
+            step = (edges[edge][1][int(picks[edge][i])] if edge in edges
+                    else tree.static[edge[1]][1])
             acc = step @ acc
         state[i, :3] = (acc.trans[0], acc.trans[1], acc.planar_yaw())
     state[:, 3:] = differentiated(t_ns, state[:, :3])

@@ -107,7 +107,7 @@ def clip_command(command: NDArray[np.float64]) -> NDArray[np.float64]:
 
 def run_episode(*, scene: Scene, robot: Locomotion, controller: Controller, seed: int,
                 ranges_source: RangeSource, sink: EpisodeSink | None = None,
-                options: EpisodeOptions = EpisodeOptions(),  # noqa: B008  (frozen)
+                options: EpisodeOptions = EpisodeOptions(),
                 ) -> EpisodeResult:
     """Run `scene` with `robot` driven by `controller`; return the outcome.
 

@@ -346,8 +346,7 @@ def _describe(record: SceneRecord) -> str:
 
 def record_cohort(config: RecordConfig, *, progress: bool = True) -> RecordSummary:
     """Record a range of a cohort's split into config.out_dir, with a progress bar."""
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, \
-        TimeElapsedColumn
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
     check_out_dir(config.out_dir)
     indices = scene_range(config)

@@ -176,7 +176,7 @@ def test_dataset_of_another_schema_version_is_refused(kit: Kit, logs_dir: Path,
                                                                '"schema_version": 2'))
     with pytest.raises(DatasetError, match=f"{manifest_path}: schema_version 2"):
         read_split(tmp_path / "ds", "train")
-    with pytest.raises(DatasetError, match="dataset.json: missing; not a finished dataset"):
+    with pytest.raises(DatasetError, match=r"dataset\.json: missing; not a finished dataset"):
         read_manifest(logs_dir)
 
 

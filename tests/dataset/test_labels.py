@@ -7,11 +7,11 @@ from pathlib import Path
 
 import numpy as np
 
-Kit = type  # the `kit` fixture (tests/dataset/conftest.py)
-
 from frtools import constants as C
 from frtools.dataset.io import read_split
 from frtools.dataset.schema import as_numpy
+
+Kit = type  # the `kit` fixture (tests/dataset/conftest.py)
 
 
 def _rows(out: Path) -> dict[str, np.ndarray]:

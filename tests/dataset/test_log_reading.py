@@ -10,8 +10,8 @@ from mcap.reader import make_reader
 
 from frtools import constants as C
 from frtools.logs import topics
-from frtools.logs.reader import decode, decode_odometry, decode_scans, read_log
 from frtools.logs.messages import quaternion_yaw
+from frtools.logs.reader import decode, decode_odometry, decode_scans, read_log
 
 Kit = type  # the `kit` fixture (tests/dataset/conftest.py)
 

@@ -23,7 +23,7 @@ def straight_odom(*, duration_s: float, vx: float | Callable[[np.ndarray], np.nd
     vx: a constant or a function of t_s; positions integrate the body velocity exactly
     (rectangle rule, which is what a 50 Hz odometry log of such a robot reads).
     """
-    t = np.arange(int(round(duration_s * ODOM_HZ)) + 1) / ODOM_HZ
+    t = np.arange(round(duration_s * ODOM_HZ) + 1) / ODOM_HZ
     v = np.full_like(t, vx) if not callable(vx) else np.asarray(vx(t), dtype=np.float64)
     x = start[0] + np.concatenate([[0.0], np.cumsum(v[:-1]) / ODOM_HZ])
     y = start[1] + vy * t
@@ -47,7 +47,7 @@ def write_log(directory: Path, *, scene_id: str, forecaster: str | None = "persi
         t_s, state = odom
         events: list[tuple[int, str, Any]] = []
         for ti, s in zip(t_s, state, strict=True):
-            t_ns = t0_ns + int(round(ti * 1e9))
+            t_ns = t0_ns + round(ti * 1e9)
             events.append((t_ns, topics.ODOM, messages.odometry(
                 t_ns, x=s[0], y=s[1], yaw=s[2], vx=s[3], vy=s[4], wz=s[5])))
         for topic, field in ((topics.RANGES, ranges), (topics.RANGES_GT, ranges_gt)):
@@ -90,7 +90,7 @@ def geometry_fields(scene: Any, *, duration_s: float, pose_at: Callable[[np.ndar
     """(N, 90) planar ranges at the 20 Hz ticks 0 .. duration_s from the poses pose_at(t)."""
     from frtools.sim.geometry import planar_ranges
 
-    t = np.arange(int(round(duration_s / C.DT)) + 1) * C.DT
+    t = np.arange(round(duration_s / C.DT) + 1) * C.DT
     return planar_ranges(scene, t, pose_at(t)).astype(np.float32)
 
 

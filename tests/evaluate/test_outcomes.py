@@ -149,7 +149,7 @@ def test_robot_log_unknown_flags_and_bag_time(tmp_path: Path, logs: Any) -> None
             "time_offset_ns": t0_ns}
     with LogWriter(path, run_meta=meta) as log:
         for ti, s in zip(t, state, strict=True):
-            t_ns = t0_ns + int(round(ti * 1e9))
+            t_ns = t0_ns + round(ti * 1e9)
             log.write(topics.ODOM, messages.odometry(t_ns, x=s[0], y=s[1], yaw=s[2], vx=s[3],
                                                      vy=s[4], wz=s[5]), t_ns)
         log.set_outcome({"completed": True, "collided": None, "fell": None, "timed_out": None,

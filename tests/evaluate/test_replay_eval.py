@@ -100,7 +100,8 @@ def test_report_numbers_pairing_and_left_out_logs(tmp_path: Path, logs: Any) -> 
     assert len(episodes_csv) == 1 + 7  # header + every finished episode, paired or not
 
 
-def test_same_inputs_and_seed_give_identical_files_with_any_workers(tmp_path: Path, logs: Any) -> None:
+def test_same_inputs_and_seed_give_identical_files_with_any_workers(tmp_path: Path,
+                                                                   logs: Any) -> None:
     bench = _bench(tmp_path, logs)
     a, b = tmp_path / "a", tmp_path / "b"
     run_replay_eval(_config(bench, a, figures=False))

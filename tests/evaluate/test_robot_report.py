@@ -31,7 +31,7 @@ def _center_range(t: np.ndarray) -> np.ndarray:
 def _robot_log(directory: Path, logs: Any, *, t0_ns: int, time_offset_ns: int | None,
                scene_id: str = "bag-0") -> Path:
     """One imported-style robot log: teleop, stratum robot, observed ranges only."""
-    t = np.arange(int(round(DURATION_S / C.DT)) + 1) * C.DT
+    t = np.arange(round(DURATION_S / C.DT) + 1) * C.DT
     ranges = np.full((len(t), C.J), 6.0, dtype=np.float32)
     ranges[:, C.CENTER] = _center_range(t)[:, None]
     meta = {"split": "robot"} if time_offset_ns is None else {"time_offset_ns": time_offset_ns}

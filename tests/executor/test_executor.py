@@ -10,8 +10,14 @@ import pytest
 
 from frtools.cli import main
 from frtools.errors import UsageError
-from frtools.executor import FAULT_ENV, ExecutorError, ExecutorSpec, FaultPlan, check_outputs, \
-    run_tasks
+from frtools.executor import (
+    FAULT_ENV,
+    ExecutorError,
+    ExecutorSpec,
+    FaultPlan,
+    check_outputs,
+    run_tasks,
+)
 
 TASKS = [(f"task-{i}", -i) for i in range(6)]
 POOL = ExecutorSpec(kind="local", workers=2)

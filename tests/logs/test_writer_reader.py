@@ -48,9 +48,14 @@ def test_round_trip_of_values_and_metadata(tmp_path: Path) -> None:
 
 def test_a_failed_run_keeps_its_partial_name(tmp_path: Path) -> None:
     path = tmp_path / "s1__goal_seek.mcap"
-    with pytest.raises(RuntimeError), LogWriter(path, run_meta={"scene_id": "s1"}) as log:
-        log.write(topics.ODOM, messages.odometry(0, x=0, y=0, yaw=0, vx=0, vy=0, wz=0), 0)
-        raise RuntimeError("simulator crashed")
+
+    def crash() -> None:
+        with LogWriter(path, run_meta={"scene_id": "s1"}) as log:
+            log.write(topics.ODOM, messages.odometry(0, x=0, y=0, yaw=0, vx=0, vy=0, wz=0), 0)
+            raise RuntimeError("simulator crashed")
+
+    with pytest.raises(RuntimeError, match="simulator crashed"):
+        crash()
     partial = path.with_name(path.name + ".partial")
     assert not path.exists()
     assert partial.exists()
@@ -79,5 +84,5 @@ def test_a_topic_of_the_wrong_type_is_refused(tmp_path: Path) -> None:
 def test_not_an_mcap_file_is_named(tmp_path: Path) -> None:
     bogus = tmp_path / "bogus.mcap"
     bogus.write_bytes(b"hello world, not a log")
-    with pytest.raises(LogError, match="bogus.mcap: not an MCAP file"):
+    with pytest.raises(LogError, match=r"bogus\.mcap: not an MCAP file"):
         read_log(bogus)

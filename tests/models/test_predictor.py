@@ -8,8 +8,14 @@ import pytest
 import torch
 
 from frtools import constants as C
-from frtools.models.predictor import (EXPECTED_PARAMETERS, RANGE_FLOOR, SOFT_CLIP_BETA,
-                                      FutureRayPredictor, PredictorConfig, count_parameters)
+from frtools.models.predictor import (
+    EXPECTED_PARAMETERS,
+    RANGE_FLOOR,
+    SOFT_CLIP_BETA,
+    FutureRayPredictor,
+    PredictorConfig,
+    count_parameters,
+)
 
 
 def test_parameter_count_is_the_papers():

@@ -7,6 +7,8 @@ from collections.abc import Callable
 import json
 from pathlib import Path
 
+import pytest
+
 from frtools.cli import main
 from frtools.perception import load_perception
 from frtools.train.perception_data import read_perception_frames

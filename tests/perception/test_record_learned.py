@@ -48,7 +48,7 @@ def test_learned_ranges_are_the_nets_output_on_the_logged_depth(overfit_run: Run
 
 
 def test_learned_spec_errors_name_the_path(tmp_path: Path) -> None:
-    with pytest.raises(UsageError, match="PATH .* is missing"):
+    with pytest.raises(UsageError, match=r"PATH .* is missing"):
         make_range_source("learned:")
     with pytest.raises(ModelError, match=r"nope\.onnx: ONNX model not found"):
         make_range_source(f"learned:{tmp_path / 'nope.onnx'}")

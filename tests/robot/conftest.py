@@ -84,7 +84,7 @@ def write_map(path: Path, text: str) -> Path:
     return path
 
 
-# --- scene pieces -----------------------------------------------------------------------------------
+# --- scene pieces ---------------------------------------------------------------------------------
 def compressed_depth_msg(depth_m: np.ndarray, t_ns: int, *, fmt: str,
                          frame: str = "camera_depth_optical_frame", depth_max: float = 10.0,
                          depth_quantization: float = 100.0) -> Any:
@@ -194,7 +194,7 @@ def laser_wall_ranges(*, angles: np.ndarray, laser_xy: tuple[float, float], lase
     return np.where(hit, t, no_return).astype(np.float32)
 
 
-# --- whole scenes ----------------------------------------------------------------------------------
+# --- whole scenes ---------------------------------------------------------------------------------
 CAM_POSE = (0.2, 0.0, 0.3, 0.0, 0.1, 0.0)
 """Camera link on the base: 20 cm ahead, 30 cm up, pitched 0.1 rad down."""
 

@@ -61,7 +61,7 @@ def test_depth_bag_gives_wall_ranges_and_body_velocities(tmp_path: Path, synth: 
     assert len(cmds) == 61
     assert cmds[5].twist.linear.y == pytest.approx(0.2)
     # Depth frames in the contract's 160 x 90 camera, with matching intrinsics.
-    dt_, depth = decode_depth_images(log.messages[topics.DEPTH])
+    _t, depth = decode_depth_images(log.messages[topics.DEPTH])
     assert depth.shape == (61, C.CAM_HEIGHT, C.CAM_WIDTH)
     info = decode(log.messages[topics.CAMERA_INFO][0][1], "sensor_msgs/msg/CameraInfo")
     fx = (C.CAM_WIDTH / 2) / math.tan(math.radians(C.CAM_HFOV_DEG) / 2)

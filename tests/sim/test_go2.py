@@ -227,7 +227,7 @@ def test_bind_rejects_a_foreign_timestep() -> None:
     robot.attach(spec)
     spec.option.timestep = 0.005
     model = spec.compile()
-    with pytest.raises(SimError, match="timestep 0.005"):
+    with pytest.raises(SimError, match=r"timestep 0\.005"):
         robot.bind(model, mujoco.MjData(model))
 
 
@@ -253,5 +253,5 @@ def test_unbound_robot_says_so() -> None:
 
 def test_missing_policy_file_names_it(tmp_path: Path) -> None:
     missing = tmp_path / "nope.onnx"
-    with pytest.raises(SimError, match="nope.onnx"):
+    with pytest.raises(SimError, match=r"nope\.onnx"):
         Go2Robot(policy=missing)

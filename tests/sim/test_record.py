@@ -46,7 +46,7 @@ def test_every_contract_topic_decodes_with_rosbags_at_its_type_and_rate(recorded
             decoded[conn.topic] = reader.deserialize(raw, conn.msgtype)
             times.setdefault(conn.topic, []).append(t_ns)
     for spec in T.CONTRACT:
-        if spec.closed_loop_only or spec.topic == T.CONTACT and spec.topic not in types:
+        if spec.closed_loop_only or (spec.topic == T.CONTACT and spec.topic not in types):
             continue
         assert types[spec.topic] == spec.typename, spec.topic
     for topic, rate in EXPECTED_RATES.items():

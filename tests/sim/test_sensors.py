@@ -74,7 +74,7 @@ def test_depth_excludes_the_robot_and_clips_to_no_return(hand_scene) -> None:
     # Nothing but the floor: the upper half has no return (0); the lowest row sees the floor at
     # camera height / tan(angle below the axis); the robot's own body never appears.
     assert (depth[: C.CAM_HEIGHT // 2] == 0).all()
-    fx, fy, cx, cy = camera_intrinsics()
+    _fx, fy, _cx, cy = camera_intrinsics()
     height = world.robot.camera_height_m
     np.testing.assert_allclose(depth[-1], height / ((C.CAM_HEIGHT - 1 - cy) / fy), rtol=1e-3)
 

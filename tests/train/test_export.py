@@ -33,7 +33,7 @@ def test_onnx_matches_pytorch(trained_run, batch: int) -> None:
     assert r_pt.dtype == q_pt.dtype == np.float32
     assert float(np.abs(r_pt - r_ox).max()) < 1e-4
     assert float(np.abs(q_pt - q_ox).max()) < 1e-4
-    assert 0.0 < float(r_ox.min())
+    assert float(r_ox.min()) > 0.0
     assert float(r_ox.max()) <= C.R_MAX
     assert onnx_model.risk_threshold == pytest.approx(torch_model.risk_threshold)
     assert onnx_model.schema_version == torch_model.schema_version == C.SCHEMA_VERSION
@@ -44,7 +44,7 @@ def test_predict_takes_one_unbatched_sample(trained_run) -> None:
     model = load_predictor(trained_run.out / "best.pt")
     history, context = _inputs(3)
     ranges, risk = model.predict(history[1], context[1])
-    batched, risks = model.predict(history, context)
+    batched, _risks = model.predict(history, context)
     assert ranges.shape == (C.K, C.J)
     assert risk.shape == ()
     np.testing.assert_allclose(ranges, batched[1], atol=1e-5)

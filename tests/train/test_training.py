@@ -162,5 +162,5 @@ def test_a_table_that_is_not_a_samples_table_fails(quick_config, tiny_dataset: P
 
 def test_missing_manifest_fails(quick_config, tmp_path: Path) -> None:
     (tmp_path / "empty").mkdir()
-    with pytest.raises(DatasetError, match="dataset.json"):
+    with pytest.raises(DatasetError, match=r"dataset\.json"):
         train_predictor(quick_config(tmp_path / "empty", tmp_path / "out"))
