@@ -23,6 +23,7 @@ import subprocess
 import sys
 import tempfile
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -143,11 +144,11 @@ def _build(folder: Path, out: Path, *, perception: bool, workers: int = 1) -> in
     return manifest.splits["train"].labels.samples
 
 
-def _best_of(n: int, fn: object) -> float:
+def _best_of(n: int, fn: Callable[[], object]) -> float:
     best = float("inf")
     for _ in range(n):
         t0 = time.perf_counter()
-        fn()  # type: ignore[operator]
+        fn()
         best = min(best, time.perf_counter() - t0)
     return best
 

@@ -22,6 +22,7 @@ import os
 import sys
 import tempfile
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -47,7 +48,7 @@ def _frames(n: int, seed: int) -> PerceptionFrames:
                             ranges90=g.uniform(0.3, 6.0, (n, C.J)).astype(np.float32))
 
 
-def _best_ms_per_frame(fn, frames: int, calls: int) -> float:  # type: ignore[no-untyped-def]
+def _best_ms_per_frame(fn: Callable[[], object], frames: int, calls: int) -> float:
     fn()  # warm-up
     best = float("inf")
     for _ in range(REPEATS):

@@ -251,7 +251,8 @@ def load_manifest(dataset_dir: Path | str) -> Manifest:
 def _split_entry(manifest: dict[str, Any], split: str, where: Path) -> dict[str, Any]:
     if split not in SPLITS:
         raise DatasetError(f"{where}: unknown split {split!r} (train or val)")
-    return manifest["splits"][split]  # type: ignore[no-any-return]
+    entry: dict[str, Any] = manifest["splits"][split]
+    return entry
 
 
 def read_split(dataset_dir: Path | str, split: str, *,

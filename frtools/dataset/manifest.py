@@ -145,7 +145,8 @@ class Manifest:
         """Rebuild the typed manifest from its JSON form; DatasetError naming `where` and the
         field (e.g. 'splits.train.labels.samples') that is of the wrong type, or missing while
         it has no default (fields added later, like `damaged_logs`, have one)."""
-        return _decode(data, cls, field_name="", where=where)  # type: ignore[no-any-return]
+        manifest: Manifest = _decode(data, cls, field_name="", where=where)
+        return manifest
 
 
 def _decode(value: Any, kind: Any, *, field_name: str, where: str) -> Any:

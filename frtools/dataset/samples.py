@@ -176,9 +176,9 @@ def extract_perception(contents: LogContents, *, ranges90: A.Stream, tolerance_n
     valid, skipped = _count([(DAMAGE_ROLE, damage), (topics.DEPTH, frames.fault),
                              (r11.topic, reason11), (ranges90.topic, reason90)], n)
     rows = np.flatnonzero(valid)
-    depth = frames.values if len(rows) == n else frames.values[rows]  # ~70 MB a log: no copy
+    kept = frames.values if len(rows) == n else frames.values[rows]  # ~70 MB a log: no copy
     return PerceptionFrames(
-        t_ns=frames.t_ns[rows], depth=np.ascontiguousarray(depth, np.float32),
+        t_ns=frames.t_ns[rows], depth=np.ascontiguousarray(kept, np.float32),
         ranges11=np.ascontiguousarray(r11.values[idx11[rows]], np.float32),
         ranges90=np.ascontiguousarray(ranges90.values[idx90[rows]], np.float32),
         candidates=n, valid=len(rows), skipped=skipped,

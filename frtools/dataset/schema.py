@@ -57,4 +57,5 @@ def as_numpy(table: pa.Table, column: str) -> NDArray[np.float32]:
     col = table.column(column)
     chunk = col.combine_chunks() if col.num_chunks != 1 else col.chunk(0)
     values = chunk.flatten().to_numpy(zero_copy_only=chunk.null_count == 0)
-    return values.reshape((len(chunk), *SHAPES[column]))  # type: ignore[no-any-return]
+    shaped: NDArray[np.float32] = values.reshape((len(chunk), *SHAPES[column]))  # pyarrow: Any
+    return shaped

@@ -23,6 +23,7 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
+from matplotlib.colors import TABLEAU_COLORS
 from matplotlib.patches import Circle, Rectangle
 from numpy.typing import NDArray
 
@@ -32,7 +33,7 @@ DPI = 120
 METHOD_COLOURS = {"futureray": "#1b9e9e", "persistence": "#f28e2b", "kalman": "#d4b000",
                   "oracle": "#7f7f7f"}
 """The paper's colours: FutureRay teal, persistence orange, Kalman yellow; the oracle grey."""
-_FALLBACK = plt.get_cmap("tab10").colors
+_FALLBACK = list(TABLEAU_COLORS.values())  # tab10, as hex strings
 
 
 def method_colour(method: str, index: int = 0) -> Any:
@@ -73,6 +74,7 @@ def plot_heatmaps(path: Path, *, current: NDArray[np.floating],
         ax.axvline(C.BEARINGS_DEG[C.CENTER.start] - 0.5, color="w", lw=0.5, ls=":")
         ax.axvline(C.BEARINGS_DEG[C.CENTER.stop - 1] + 0.5, color="w", lw=0.5, ls=":")
     axes[0][0].set_ylabel("forecast time (s)")
+    assert image is not None  # panels always holds the later geometry
     fig.colorbar(image, ax=axes[0].tolist(), label="range (m)", shrink=0.9)
     fig.suptitle(title, fontsize=10, y=1.06)
     _save(fig, path)
@@ -150,7 +152,7 @@ def plot_completion_speed(path: Path, *, methods: Sequence[str], labels: Sequenc
     ax.set_title("Completion vs mean path speed (hollow: privileged)", fontsize=10)
     _save(fig, path)
     return {"points": [(lab, float(x[i]), float(y[i])) for i, lab in enumerate(labels)],
-            "frontier": [labels[i] for i in front]}
+            "frontier": [labels[int(i)] for i in front]}
 
 
 # --- Figure 4 -------------------------------------------------------------------------------------

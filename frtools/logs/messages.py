@@ -10,14 +10,18 @@ import functools
 import math
 from collections.abc import Sequence
 from dataclasses import replace
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import NDArray
+from rosbags.interfaces import Nodetype
 
 from frtools import constants as C
 from frtools.logs import topics
 from frtools.logs.typestore import msg_class
+
+if TYPE_CHECKING:
+    from rosbags.typesys.store import MsgType
 
 _ZERO36 = np.zeros(36, dtype=np.float64)
 
@@ -197,20 +201,20 @@ def _empty_marker() -> Any:
     return _default_instance(msg_class("visualization_msgs/msg/Marker"))
 
 
-def _default_instance(cls: type) -> Any:
+def _default_instance(cls: type[MsgType]) -> Any:
     from frtools.logs.typestore import typestore
 
     store = typestore()
     values: dict[str, Any] = {}
-    for name, desc in store.fielddefs[cls.__msgtype__][1]:  # type: ignore[attr-defined]
-        kind = desc[0]
-        if kind == 1:  # base type
+    for name, desc in store.fielddefs[cls.__msgtype__][1]:
+        if desc[0] == Nodetype.BASE:
             base = desc[1][0]
             values[name] = "" if base == "string" else (False if base == "bool" else 0)
-        elif kind == 2:  # nested message
+        elif desc[0] == Nodetype.NAME:  # nested message
             values[name] = _default_instance(store.types[desc[1]])
-        elif kind in (3, 4):  # array or sequence
-            values[name] = np.zeros(0, dtype=np.uint8) if desc[1][0] == (1, ("uint8", 0)) else []
+        elif desc[0] in (Nodetype.ARRAY, Nodetype.SEQUENCE):
+            uint8 = desc[1][0] == (Nodetype.BASE, ("uint8", 0))
+            values[name] = np.zeros(0, dtype=np.uint8) if uint8 else []
     return cls(**values)
 
 
@@ -231,7 +235,9 @@ def planner_decision(t_ns: int, *, headings_rad: NDArray[np.floating],
                      current_proximity: bool, chosen: int, braking: bool, realigning: bool,
                      vx: float, vy: float, wz: float) -> Any:
     """frtools_msgs/PlannerDecision. clearance_m: (M, K) per heading and step."""
-    f32 = lambda a: np.ascontiguousarray(a, dtype=np.float32).reshape(-1)  # noqa: E731
+    def f32(a: NDArray[np.floating]) -> NDArray[np.float32]:
+        return np.ascontiguousarray(a, dtype=np.float32).reshape(-1)
+
     return msg_class("frtools_msgs/msg/PlannerDecision")(
         header=header(t_ns, topics.FRAME_BASE), headings=f32(headings_rad),
         clearance=f32(clearance_m), speed_bound=f32(speed_bound_mps), utility=f32(utility),

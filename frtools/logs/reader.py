@@ -409,7 +409,9 @@ def depth_metres(image: Image) -> NDArray[np.float32]:
     if image.encoding == "32FC1":
         px = np.frombuffer(image.data, dtype="<f4")
         rows = px.reshape(image.height, image.step // 4)[:, : image.width]
-        return np.nan_to_num(rows, nan=0.0, posinf=0.0, neginf=0.0).astype(np.float32)
+        metres: NDArray[np.float32] = np.nan_to_num(rows, nan=0.0, posinf=0.0,
+                                                     neginf=0.0).astype(np.float32)
+        return metres
     raise ValueError(f"unsupported depth encoding {image.encoding!r} (16UC1 or 32FC1)")
 
 

@@ -9,6 +9,7 @@ from __future__ import annotations
 import functools
 import os
 from pathlib import Path
+from typing import Any
 
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 from rosbags.typesys.store import Typestore
@@ -41,6 +42,9 @@ def typestore() -> Typestore:
     return store
 
 
-def msg_class(typename: str) -> type:
-    """The message dataclass for a ROS 2 type name such as `sensor_msgs/msg/LaserScan`."""
-    return typestore().types[typename]  # type: ignore[no-any-return]
+def msg_class(typename: str) -> Any:
+    """The message dataclass for a ROS 2 type name such as `sensor_msgs/msg/LaserScan`.
+
+    Typed Any: rosbags builds the class at run time, so its fields and constants (`Marker.ADD`)
+    are known only then."""
+    return typestore().types[typename]

@@ -56,7 +56,8 @@ def _decompress(compression: str, payload: bytes | memoryview, size: int) -> byt
     if compression == "lz4":
         import lz4.frame
 
-        return lz4.frame.decompress(payload)  # type: ignore[no-any-return]
+        data: bytes = lz4.frame.decompress(payload)  # lz4 ships no type hints
+        return data
     if compression == "":
         return bytes(payload)
     raise ValueError(f"unsupported chunk compression {compression!r}")

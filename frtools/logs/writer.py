@@ -91,7 +91,7 @@ class LogWriter:
             self._writer.add_attachment(create_time=0, log_time=0,
                                         name=topics.SCENE_ATTACHMENT, media_type="application/json",
                                         data=self._scene_json.encode())
-        self._writer.flush()
+        self._writer.flush()  # type: ignore[no-untyped-call]  # mcap's Writer is unannotated
 
     def close(self, *, complete: bool = True) -> Path:
         """Write the outcome metadata and the summary; rename into place if `complete`."""
@@ -100,7 +100,7 @@ class LogWriter:
         if self._outcome is not None:
             self._writer.add_metadata(topics.META_OUTCOME,
                                       {k: _meta_value(v) for k, v in self._outcome.items()})
-        self._writer.finish()
+        self._writer.finish()  # type: ignore[no-untyped-call]  # mcap's Writer is unannotated
         self._stream.flush()
         os.fsync(self._stream.fileno())
         self._stream.close()
@@ -153,7 +153,8 @@ class LogWriter:
         data = self._store.serialize_cdr(msg, typename)
         self.write_raw(topic, typename, data, t_ns)
 
-    def write_raw(self, topic: str, typename: str, data: bytes | memoryview, t_ns: int) -> None:
+    def write_raw(self, topic: str, typename: str, data: bytes | bytearray | memoryview,
+                  t_ns: int) -> None:
         """Write an already serialised CDR payload."""
         assert self._writer is not None
         channel = self._channel(topic, typename)
@@ -163,5 +164,5 @@ class LogWriter:
         if self._last_flush_ns is None:
             self._last_flush_ns = int(t_ns)
         elif t_ns - self._last_flush_ns >= self._flush_every_ns:
-            self._writer.flush()
+            self._writer.flush()  # type: ignore[no-untyped-call]  # mcap's Writer is unannotated
             self._last_flush_ns = int(t_ns)

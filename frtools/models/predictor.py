@@ -85,6 +85,9 @@ class FutureRayPredictor(nn.Module):
     sigmoid(risk_logit) is the encounter score q_t.
     """
 
+    context_scale: torch.Tensor
+    """(6,) scale applied to the context a_t: 1 / RATE_CLIP on its last feature (a buffer)."""
+
     def __init__(self, config: PredictorConfig | None = None) -> None:
         super().__init__()
         cfg = config or PredictorConfig()
@@ -110,8 +113,10 @@ class FutureRayPredictor(nn.Module):
         )
         if cfg.skip:
             # Start from persistence: the learned change begins small.
-            nn.init.zeros_(self.range_head[-1].bias)
-            self.range_head[-1].weight.data.mul_(0.1)
+            last = self.range_head[-1]
+            assert isinstance(last, nn.Linear)
+            nn.init.zeros_(last.bias)
+            last.weight.data.mul_(0.1)
         self.register_buffer("context_scale", torch.tensor(
             [1.0, 1.0, 1.0, 1.0, 1.0, 1.0 / C.RATE_CLIP], dtype=torch.float32), persistent=False)
 

@@ -74,7 +74,7 @@ def safe_speed(c_m: ArrayLike) -> NDArray[np.float64]:
     """
     d = np.maximum(np.asarray(c_m, dtype=np.float64) - C.R_ROBOT - C.M_C, 0.0)
     abt = C.A_B * C.T_R
-    return -abt + np.sqrt(abt * abt + 2.0 * C.A_B * d)  # type: ignore[no-any-return]
+    return -abt + np.sqrt(abt * abt + 2.0 * C.A_B * d)
 
 
 def corridor_clearance(fields_m: ArrayLike) -> NDArray[np.float64]:
@@ -85,21 +85,24 @@ def corridor_clearance(fields_m: ArrayLike) -> NDArray[np.float64]:
     f = np.asarray(fields_m, dtype=np.float64)[..., None, :]
     t = _tables(0.0)
     inside = t.forward & (f <= t.max_range)
-    return np.where(inside, f * t.cos, C.R_MAX).min(axis=-1)  # type: ignore[no-any-return]
+    clearance: NDArray[np.float64] = np.where(inside, f * t.cos, C.R_MAX).min(axis=-1)
+    return clearance
 
 
 def window_minimum(fields_m: ArrayLike, *, window_half_deg: float) -> NDArray[np.float64]:
     """c: the minimum range in the radial window around each heading. (..., J) -> (..., M)."""
     f = np.asarray(fields_m, dtype=np.float64)[..., None, :]
     t = _tables(window_half_deg)
-    return np.where(t.window, f, np.inf).min(axis=-1)  # type: ignore[no-any-return]
+    minimum: NDArray[np.float64] = np.where(t.window, f, np.inf).min(axis=-1)
+    return minimum
 
 
 def predicted_proximity(clearance_m: ArrayLike) -> NDArray[np.bool_]:
     """Clearance <= 0.58 m in at least 2 of the first 3 steps. (..., K) -> (...) bool."""
     early = np.asarray(clearance_m)[..., :EARLY_STEPS]
     hits = (early <= C.PROXIMITY_CLEARANCE).sum(axis=-1)
-    return hits >= EARLY_HITS  # type: ignore[no-any-return]
+    proximity: NDArray[np.bool_] = hits >= EARLY_HITS
+    return proximity
 
 
 def lower_quartile(values: ArrayLike) -> NDArray[np.float64]:
@@ -108,13 +111,15 @@ def lower_quartile(values: ArrayLike) -> NDArray[np.float64]:
     pos = 0.25 * (v.shape[-1] - 1)
     lo = int(np.floor(pos))
     hi = min(lo + 1, v.shape[-1] - 1)
-    return v[..., lo] + (pos - lo) * (v[..., hi] - v[..., lo])  # type: ignore[no-any-return]
+    quartile: NDArray[np.float64] = v[..., lo] + (pos - lo) * (v[..., hi] - v[..., lo])
+    return quartile
 
 
 def discounted_proximity(c_m: ArrayLike) -> NDArray[np.float64]:
     """O_m = sum_k alpha_k exp(-c_mk / 0.75). c_m: (..., K) -> (...)."""
     near = np.exp(-np.asarray(c_m, dtype=np.float64) / O_RANGE_SCALE_M)
-    return near @ ALPHA  # type: ignore[no-any-return]
+    weighted: NDArray[np.float64] = near @ ALPHA
+    return weighted
 
 
 def clearance_trend(c_m: ArrayLike) -> NDArray[np.float64]:
@@ -122,7 +127,8 @@ def clearance_trend(c_m: ArrayLike) -> NDArray[np.float64]:
     c = np.asarray(c_m, dtype=np.float64)
     late = c[..., -TREND_STEPS:].mean(axis=-1)
     early = c[..., :TREND_STEPS].mean(axis=-1)
-    return (late - early) / C.R_MAX  # type: ignore[no-any-return]
+    trend: NDArray[np.float64] = (late - early) / C.R_MAX
+    return trend
 
 
 def rate_limit(target: ArrayLike, previous: ArrayLike, *,
@@ -141,7 +147,7 @@ def rate_limit(target: ArrayLike, previous: ArrayLike, *,
     wz = config.yaw.wz_max_rps
     vx_max, vy_max = config.command_limits
     lo_lim, hi_lim = [0.0, -vy_max, -wz], [vx_max, vy_max, wz]
-    return np.clip(out, lo_lim, hi_lim)  # type: ignore[no-any-return]
+    return np.clip(out, lo_lim, hi_lim)
 
 
 def goal_in_body(pose: ArrayLike, goal: ArrayLike) -> NDArray[np.float64]:
@@ -161,7 +167,8 @@ def analytic_risk(fields_m: ArrayLike, *, config: PlannerConfig) -> NDArray[np.f
     f = np.asarray(fields_m, dtype=np.float64)
     low = f.reshape(f.shape[0], -1).min(axis=1)
     z = (C.ENCOUNTER_RANGE - low) / config.risk.analytic_scale_m
-    return (1.0 / (1.0 + np.exp(-z))).astype(np.float32)  # type: ignore[no-any-return]
+    risk: NDArray[np.float32] = (1.0 / (1.0 + np.exp(-z))).astype(np.float32)
+    return risk
 
 
 # --- One decision ---------------------------------------------------------------------------------
@@ -228,7 +235,7 @@ def nominal_speeds(vx_max: float, vy_max: float) -> NDArray[np.float64]:
     """(M,) the largest speed along each heading within the forward / lateral limits (m/s);
     cached per pair of limits (read-only: do not modify the array)."""
     lateral = np.where(np.abs(_SIN_H) > 1e-9, vy_max / np.maximum(np.abs(_SIN_H), 1e-9), np.inf)
-    return np.minimum(vx_max / _COS_H, lateral)  # type: ignore[no-any-return]
+    return np.minimum(vx_max / _COS_H, lateral)
 
 
 _SIDE = np.sign(C.BEARINGS_RAD)

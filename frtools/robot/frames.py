@@ -10,6 +10,7 @@ from __future__ import annotations
 import math
 from collections.abc import Iterable
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -81,9 +82,9 @@ class Rigid:
         return Rigid(rpy_matrix(roll, pitch, yaw), np.array([x, y, z]))
 
     @staticmethod
-    def from_msg(tr: object) -> Rigid:
-        """From a geometry_msgs/Transform."""
-        t, q = tr.translation, tr.rotation  # type: ignore[attr-defined]
+    def from_msg(tr: Any) -> Rigid:
+        """From a geometry_msgs/Transform (a message class rosbags builds at run time)."""
+        t, q = tr.translation, tr.rotation
         return Rigid(quat_matrix(q.x, q.y, q.z, q.w), np.array([t.x, t.y, t.z], dtype=float))
 
     def __matmul__(self, other: Rigid) -> Rigid:

@@ -51,9 +51,9 @@ class RangeSource:
 
 def _sensor_pose(tree: Any, *, base: str, frame: str, pose: tuple[float, ...] | None,
                  what: str, field_name: str, where: str) -> Rigid:
-    found = tree.lookup(base, frame, moving=(base,)) if frame else None
+    found: Rigid | None = tree.lookup(base, frame, moving=(base,)) if frame else None
     if found is not None:
-        return found  # type: ignore[no-any-return]
+        return found
     if pose is not None:
         return Rigid.from_pose(pose)
     raise BagError(f"{where}: the {what} frame '{frame}' is not connected to '{base}' in "
@@ -113,7 +113,8 @@ def depth_source(bag: B.Bag, streams: dict[str, B.Stream], roles: dict[str, str]
                            "camera.intrinsics in the map")
     else:
         assert bag_map.camera.intrinsics is not None
-        intrinsics = tuple(bag_map.camera.intrinsics)  # type: ignore[assignment]
+        fx, fy, cx, cy = bag_map.camera.intrinsics
+        intrinsics = (fx, fy, cx, cy)
     frame = bag_map.camera.frame or first.header.frame_id.lstrip("/")
     base = bag_map.odometry.base_frame
     found = tree.lookup(base, frame, moving=(base,)) if frame else None

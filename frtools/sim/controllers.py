@@ -130,7 +130,8 @@ def corridor_free(ranges: np.ndarray) -> np.ndarray:
     along = ranges[None, :] * _COS_DELTA
     across = ranges[None, :] * _ABS_SIN_DELTA
     blocks = (across < CORRIDOR_HALF_M) & (along > 0.0) & (ranges[None, :] < C.R_MAX)
-    return np.where(blocks, along, C.R_MAX).min(axis=1)
+    free: np.ndarray = np.where(blocks, along, C.R_MAX).min(axis=1)
+    return free
 
 
 def make_controller(name: str, *, forecaster: str | None = None,

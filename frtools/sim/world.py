@@ -106,11 +106,13 @@ class World:
 
     def root_xmat(self) -> NDArray[np.float64]:
         """(3, 3) world orientation of the robot's root body."""
-        return self.data.xmat[self.root_body_id].reshape(3, 3)
+        xmat: NDArray[np.float64] = self.data.xmat[self.root_body_id].reshape(3, 3)  # mujoco: Any
+        return xmat
 
     def root_pos(self) -> NDArray[np.float64]:
         """(3,) world position of the robot's root body."""
-        return self.data.xpos[self.root_body_id]
+        xpos: NDArray[np.float64] = self.data.xpos[self.root_body_id]
+        return xpos
 
 
 def build_world(scene: Scene, robot: Locomotion) -> World:

@@ -18,9 +18,10 @@ import torch
 
 from frtools.dataset import io as dataset_io
 from frtools.dataset import schema
+from frtools.dataset.manifest import MANIFEST_NAME
 from frtools.errors import DatasetError
 
-MANIFEST = dataset_io.MANIFEST_NAME
+MANIFEST = MANIFEST_NAME
 
 
 @dataclass(frozen=True)
@@ -48,8 +49,9 @@ class SampleTensors:
 
     def to(self, device: torch.device) -> SampleTensors:
         """The same tensors on `device`."""
-        moved = {f: getattr(self, f) for f in self.__dataclass_fields__}
-        return SampleTensors(**{f: None if t is None else t.to(device) for f, t in moved.items()})
+        tensors = {f: getattr(self, f) for f in self.__dataclass_fields__}
+        moved: dict[str, Any] = {f: None if t is None else t.to(device) for f, t in tensors.items()}
+        return SampleTensors(**moved)
 
     def with_target_minima(self, temperature: float, *, chunk: int = 8192) -> SampleTensors:
         """A copy with target_min filled in (computed in chunks, no gradient)."""

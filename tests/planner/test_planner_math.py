@@ -230,5 +230,5 @@ def test_config_rejects_unknown_and_missing_keys(tmp_path: Path) -> None:
 def test_config_is_frozen_and_complete() -> None:
     cfg = load_planner_config()
     with pytest.raises(dataclasses.FrozenInstanceError):
-        cfg.speed.window_half_deg = 1.0  # type: ignore[misc]
+        cfg.speed.window_half_deg = 1.0  # type: ignore[misc]  # frozen: this must raise
     assert cfg.rate_limits.ax_decel >= C.A_B  # the braking model must be reachable

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import pytest
 
@@ -12,12 +13,13 @@ from frtools.train.loop import TrainResult, train_predictor
 from frtools.train.synthetic import write_synthetic_dataset
 
 
-def _quick_config(dataset: Path, out: Path, **changes: object) -> TrainConfig:
+def _quick_config(dataset: Path, out: Path, **changes: Any) -> TrainConfig:
     """A config small enough for a test: CPU, no progress display, small batches."""
-    base = {"dataset": dataset, "out": out, "epochs": 2, "patience": 8, "batch_size": 16,
-            "lr": 1e-3, "device": "cpu", "seed": 3, "eval_batch_size": 64, "progress": False}
+    base: dict[str, Any] = {
+        "dataset": dataset, "out": out, "epochs": 2, "patience": 8, "batch_size": 16, "lr": 1e-3,
+        "device": "cpu", "seed": 3, "eval_batch_size": 64, "progress": False}
     base.update(changes)
-    return TrainConfig(**base)  # type: ignore[arg-type]
+    return TrainConfig(**base)
 
 
 @pytest.fixture(scope="session")

@@ -39,7 +39,8 @@ def test_overfits_approaching_obstacles_well_below_persistence(quick_config,
 
 
 def _weights(path: Path) -> dict[str, torch.Tensor]:
-    return read_checkpoint(path)["model"]  # type: ignore[no-any-return]
+    weights: dict[str, torch.Tensor] = read_checkpoint(path)["model"]
+    return weights
 
 
 def _strip_times(path: Path) -> list[dict[str, object]]:
