@@ -1,4 +1,5 @@
 # The two commands of the README: `make demo` and `make test`. Both create .venv on first use.
+# `make test` runs `make lint` first (ruff and mypy --strict, pinned in the test extra).
 PYTHON ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
@@ -6,7 +7,7 @@ STAMP := $(VENV)/.installed
 FRTOOLS := $(BIN)/frtools
 DEMO_WORKERS ?= 2
 
-.PHONY: demo test setup clean-demo bench
+.PHONY: demo test lint setup clean-demo bench
 
 setup: $(STAMP)
 
@@ -27,7 +28,13 @@ $(STAMP): pyproject.toml constraints.txt
 	@touch $(STAMP)
 	@echo "setup: done ($(BIN)/frtools)"
 
-test: $(STAMP)
+lint: $(STAMP)
+	@echo "lint: ruff check (the rules in pyproject.toml)"
+	@$(BIN)/ruff check frtools tests benchmarks
+	@echo "lint: mypy --strict frtools"
+	@$(BIN)/mypy --strict frtools
+
+test: $(STAMP) lint
 	$(BIN)/python -m pytest -q tests
 
 demo: $(STAMP)
