@@ -39,8 +39,10 @@ def test_clearance_is_closest_surface_distance_minus_footprint(tmp_path: Path,
 def _static_robot_log(tmp_path: Path, logs: Any, *, at: tuple[float, float]) -> Path:
     """A 6 s log of a robot standing at `at` facing +x while the cylinder crosses in front."""
     scene = logs.crossing_scene()
-    pose = lambda t: np.stack([np.full_like(t, at[0]), np.full_like(t, at[1]),  # noqa: E731
-                               np.zeros_like(t)], axis=1)
+
+    def pose(t: np.ndarray) -> np.ndarray:
+        return np.stack([np.full_like(t, at[0]), np.full_like(t, at[1]), np.zeros_like(t)], axis=1)
+
     fields = logs.geometry_fields(scene, duration_s=6.0, pose_at=pose)
     return logs.write(tmp_path, scene_id=scene.scene_id, stratum="dynamic",
                       odom=logs.odom(duration_s=6.0, vx=0.0, start=at), ranges=fields,
@@ -54,8 +56,10 @@ def test_the_oracle_replays_the_later_pose_labels_of_a_moving_robot(tmp_path: Pa
     # later poses, and the oracle's replay casts from exactly those (Privileged.future_poses).
     scene = logs.crossing_scene()
     vx, start = 0.8, (0.0, 0.0)
-    pose = lambda t: np.stack([start[0] + vx * t, np.full_like(t, start[1]),  # noqa: E731
-                               np.zeros_like(t)], axis=1)
+
+    def pose(t: np.ndarray) -> np.ndarray:
+        return np.stack([start[0] + vx * t, np.full_like(t, start[1]), np.zeros_like(t)], axis=1)
+
     fields = logs.geometry_fields(scene, duration_s=4.0, pose_at=pose)
     path = logs.write(tmp_path, scene_id=scene.scene_id, stratum="dynamic",
                       odom=logs.odom(duration_s=4.0, vx=vx, start=start), ranges=fields,

@@ -28,8 +28,10 @@ def _bench(root: Path, logs: Any) -> Path:
     for scene_id, (stratum, runs) in plan.items():
         scene = logs.crossing_scene(scene_id=scene_id)
         for forecaster, (done, hit, vx) in runs.items():
-            pose = lambda t, vx=vx: np.stack(  # noqa: E731
-                [vx * t, np.zeros_like(t), np.zeros_like(t)], axis=1)
+
+            def pose(t: np.ndarray, vx: float = vx) -> np.ndarray:
+                return np.stack([vx * t, np.zeros_like(t), np.zeros_like(t)], axis=1)
+
             fields = logs.geometry_fields(scene, duration_s=DURATION_S, pose_at=pose)
             logs.write(bench, scene_id=scene_id, stratum=stratum, forecaster=forecaster,
                        odom=logs.odom(duration_s=DURATION_S, vx=vx), ranges=fields,
