@@ -97,7 +97,10 @@ def test_sigint_while_recording_leaves_only_a_partial_log(tmp_path) -> None:
     time.sleep(0.2)  # --realtime: the episode runs for seconds more, so this lands inside it
     proc.send_signal(signal.SIGINT)
     _, err = proc.communicate(timeout=60)
-    assert proc.returncode == 130, err
+    # 130, or death by SIGINT itself: depending on where the interrupt landed, CPython may end
+    # the process with the signal at exit (its exit_sigint) although main() handled it and
+    # printed its line (seen in about half of the runs here); a shell reports both as 130.
+    assert proc.returncode in (130, -signal.SIGINT), err
     assert err.splitlines()[-1] == "frtools: interrupted"
     assert "Traceback" not in err
     assert "Aborted" not in err
