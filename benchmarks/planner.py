@@ -24,11 +24,11 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")
 import numpy as np  # noqa: E402
 
 from frtools import constants as C  # noqa: E402
+from frtools.core.control import Privileged  # noqa: E402
 from frtools.features import context_features  # noqa: E402
 from frtools.planner.controller import PlannerController  # noqa: E402
 from frtools.planner.forecasters import make_forecaster  # noqa: E402
 from frtools.planner.planner import PlannerState, _tables, decide, goal_in_body  # noqa: E402
-from frtools.sim.control import Privileged  # noqa: E402
 from frtools.sim.episode import EpisodeOptions, run_episode  # noqa: E402
 from frtools.sim.robots import make_robot  # noqa: E402
 from frtools.sim.scenes import make_scene  # noqa: E402

@@ -55,7 +55,7 @@ def _depth_frame_ms() -> float:
     2-core machine)."""
     import numpy as np
 
-    from frtools.sim.scenes import Obstacle, Scene
+    from frtools.core.scene import Obstacle, Scene
     from frtools.sim.sensors import DepthCamera
     from frtools.sim.world import build_world
 

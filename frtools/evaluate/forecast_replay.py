@@ -17,6 +17,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from frtools import constants as C
+from frtools.core.control import Privileged
+from frtools.core.scene import Scene
 from frtools.errors import EvalError
 from frtools.features import encounter_label, trigger_label
 from frtools.train.metrics import auroc  # the trainer's val/risk_auroc, so the two agree
@@ -211,9 +213,6 @@ def privileged_inputs(anchors: Anchors, *, online: bool = False) -> list[Any]:
     if anchors.scene_json is None:
         raise EvalError(f"{anchors.log}: the oracle needs the scene attachment (a simulation "
                         "log); robot logs have none")
-    from frtools.sim.control import Privileged
-    from frtools.sim.scenes import Scene
-
     scene = Scene.from_json(anchors.scene_json)
     future = None if online else anchors.future_poses
     return [Privileged(scene=scene, t_s=float(t),

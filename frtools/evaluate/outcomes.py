@@ -19,6 +19,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from frtools import constants as C
+from frtools.core.geometry import surface_distance
+from frtools.core.scene import Scene
 from frtools.errors import EvalError
 from frtools.evaluate.episodes import Episode, Skipped
 
@@ -106,9 +108,6 @@ def min_clearance(scene_json: str | None, t_s: NDArray[np.float64],
     """
     if scene_json is None or len(t_s) == 0:
         return float("nan")
-    from frtools.sim.geometry import surface_distance
-    from frtools.sim.scenes import Scene
-
     scene = Scene.from_json(scene_json)
     dist = np.asarray(surface_distance(scene, t_s, xy), dtype=np.float64)
     if dist.size == 0:

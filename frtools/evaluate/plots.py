@@ -27,6 +27,7 @@ from matplotlib.patches import Circle, Rectangle  # noqa: E402
 from numpy.typing import NDArray  # noqa: E402
 
 from frtools import constants as C  # noqa: E402
+from frtools.core.scene import Scene
 
 DPI = 120
 METHOD_COLOURS = {"futureray": "#1b9e9e", "persistence": "#f28e2b", "kalman": "#d4b000",
@@ -164,8 +165,6 @@ def plot_trajectories(path: Path, *, scenes: Sequence[Mapping[str, Any]],
     Returns {"scenes": {scene_id: {"runs": {method: (N, 2)}, "obstacle_paths": (M, T, 2),
     "notes": [the outcome line under the panel per method]}}, "legend": [method names]}.
     """
-    from frtools.sim.scenes import Scene
-
     n = len(scenes)
     cols = min(4, max(n, 1))
     rows = max(1, math.ceil(n / cols))

@@ -22,6 +22,7 @@ from typing import Any
 import numpy as np
 
 from frtools import constants as C
+from frtools.core.scene import Scene
 from frtools.errors import EvalError, LogError, SceneError, UsageError
 from frtools.evaluate.anchors import REPLAY_TOPICS, anchors_from_contents
 from frtools.evaluate.bootstrap import DRAWS
@@ -314,8 +315,6 @@ def _run_logs(cfg: ReplayEvalConfig, forecasters: list[Forecaster], logs: list[P
 def _goal_of(episode: Any) -> tuple[float, float]:
     goal = episode.run_meta.get("goal")
     if goal is None and episode.scene_json is not None:
-        from frtools.sim.scenes import Scene
-
         goal = Scene.from_json(episode.scene_json).goal
     if goal is None:
         return (float("nan"), float("nan"))

@@ -3,7 +3,7 @@
 - planner.py: `decide` (one pure decision per tick) and the paper's equations;
 - forecasters.py: `make_forecaster('persistence' | 'kalman' | 'futureray' | 'oracle')`;
 - kalman.py: the causal Cartesian Kalman rollout;
-- controller.py: `PlannerController`, the frtools.sim.control.Controller `record` drives;
+- controller.py: `PlannerController`, the frtools.core.control.Controller `record` drives;
 - config.py: pipelines/planner.toml as a frozen dataclass.
 Import the submodules directly; this package imports nothing heavy (torch loads only for
 futureray).

@@ -24,21 +24,21 @@ import numpy as np
 from numpy.typing import NDArray
 
 from frtools import constants as C
+from frtools.core.control import (ControlOutput, DecisionRecord, ForecastRecord, Observation,
+                                 Privileged)
 from frtools.errors import UsageError
 from frtools.features import context_features
 from frtools.planner.config import PlannerConfig, default_config
 from frtools.planner.forecasters import Forecaster, make_forecaster
 from frtools.planner.planner import PlannerState, decide, goal_in_body
 from frtools.seeding import rng
-from frtools.sim.control import (ControlOutput, DecisionRecord, ForecastRecord, Observation,
-                                 Privileged)
 
 if TYPE_CHECKING:
-    from frtools.sim.scenes import Scene
+    from frtools.core.scene import Scene
 
 
 class PlannerController:
-    """The planner with one forecaster, as a frtools.sim.control.Controller."""
+    """The planner with one forecaster, as a frtools.core.control.Controller."""
 
     name = "planner"
 

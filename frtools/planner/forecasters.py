@@ -26,11 +26,11 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from frtools import constants as C
+from frtools.core.control import Privileged
 from frtools.errors import UsageError
 from frtools.planner.config import PlannerConfig, default_config
 from frtools.planner.kalman import kalman_forecast, poses_from_context, relative_poses
 from frtools.planner.planner import analytic_risk
-from frtools.sim.control import Privileged
 
 FORECASTERS = ("persistence", "kalman", "futureray", "oracle")
 """Names accepted by make_forecaster (and `frtools record --forecaster`)."""
@@ -163,7 +163,7 @@ class OracleForecaster(_AnalyticRisk):
                  poses: ArrayLike | None = None) -> tuple[NDArray[np.float32],
                                                           NDArray[np.float32]]:
         """planar_ranges of each scene at t + k DT from the last pose of `poses`."""
-        from frtools.sim.geometry import planar_ranges
+        from frtools.core.geometry import planar_ranges
 
         h, _, _ = _check(history, context, current)
         b = h.shape[0]

@@ -40,6 +40,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from frtools import constants as C
+from frtools.core.geometry import path_length_m
 from frtools.errors import BagError, UsageError
 from frtools.logs import messages, topics
 from frtools.logs.writer import LogWriter
@@ -50,7 +51,6 @@ from frtools.robot import sources as S
 from frtools.robot.depth_image import COMPRESSED_TYPE, IMAGE_TYPE
 from frtools.robot.frames import matrix_quat
 from frtools.robot.mapping import BagMap, load_map
-from frtools.sim.geometry import path_length_m
 
 COHORT = "robot"
 LOG_CONTROLLER = "robot"

@@ -15,9 +15,9 @@ from pathlib import Path
 import numpy as np
 
 from frtools import constants as C
+from frtools.core.control import ControlOutput, Controller, Observation, Privileged
+from frtools.core.scene import Scene
 from frtools.errors import UsageError
-from frtools.sim.control import ControlOutput, Controller, Observation, Privileged
-from frtools.sim.scenes import Scene
 
 CONTROLLERS = ("goal_seek", "planner")
 

@@ -25,12 +25,12 @@ import numpy as np
 from numpy.typing import NDArray
 
 from frtools import constants as C
+from frtools.core.control import ControlOutput, Controller, Observation, Privileged
+from frtools.core.geometry import path_length_m, surface_distance
+from frtools.core.scene import Scene
 from frtools.errors import SimError
 from frtools.seeding import derive_seed
-from frtools.sim.control import ControlOutput, Controller, Observation, Privileged
-from frtools.sim.geometry import path_length_m, surface_distance
 from frtools.sim.locomotion import CONTROL_DT, Locomotion
-from frtools.sim.scenes import Scene
 from frtools.sim.sensors import DepthCamera, PlanarRays, RangeSource
 from frtools.sim.world import ContactEvent, World, build_world
 

@@ -27,6 +27,8 @@ from numpy.typing import NDArray
 
 from frtools import constants as C
 from frtools.console import make_console
+from frtools.core.control import Controller
+from frtools.core.scene import Scene
 from frtools.errors import FrtoolsError, LogError, SimError, UsageError
 from frtools.executor import ExecutorSpec, check_outputs, run_tasks
 from frtools.logs import messages as M
@@ -34,12 +36,11 @@ from frtools.logs import topics as T
 from frtools.logs.typestore import typestore
 from frtools.logs.writer import LogWriter
 from frtools.paths import check_out_dir
-from frtools.sim.control import Controller
 from frtools.sim.controllers import make_controller
 from frtools.sim.episode import EpisodeOptions, Frame, run_episode
 from frtools.sim.locomotion import Locomotion
 from frtools.sim.robots import make_robot
-from frtools.sim.scenes import Scene, cohort_size, make_scene
+from frtools.sim.scenes import cohort_size, make_scene
 from frtools.sim.sensors import OPTICAL_QUAT_XYZW, RangeSource, camera_offset_body, \
     make_range_source
 from frtools.sim.world import ContactEvent, World

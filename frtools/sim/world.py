@@ -19,9 +19,9 @@ import mujoco
 import numpy as np
 from numpy.typing import NDArray
 
+from frtools.core.scene import Scene
 from frtools.errors import SimError
 from frtools.sim.locomotion import ROOT_BODY, Locomotion
-from frtools.sim.scenes import Scene
 
 GROUND_GROUP = 0
 OBSTACLE_GROUP = 1

@@ -75,7 +75,7 @@ def outcome(*, completed: bool = False, collided: bool = False, fell: bool = Fal
 def crossing_scene(*, scene_id: str = "t-crossing-0", speed_mps: float = 1.0) -> Any:
     """A tiny scene: one cylinder (r = 0.3 m) crossing the route at x = 3 m from y = -3 m
     (it passes y = 0 at t = 3 s), and one static box (1 x 1 m) centred at (6, 2)."""
-    from frtools.sim.scenes import Obstacle, Scene, Segment
+    from frtools.core.scene import Obstacle, Scene, Segment
 
     mover = Obstacle(id=0, shape="cylinder", size=(0.3, 1.0), x0=3.0, y0=-3.0 * speed_mps,
                      role="crossing", segments=(Segment(0.0, 20.0, 0.0, speed_mps),))
@@ -88,7 +88,7 @@ def crossing_scene(*, scene_id: str = "t-crossing-0", speed_mps: float = 1.0) ->
 def geometry_fields(scene: Any, *, duration_s: float, pose_at: Callable[[np.ndarray], np.ndarray]
                     ) -> np.ndarray:
     """(N, 90) planar ranges at the 20 Hz ticks 0 .. duration_s from the poses pose_at(t)."""
-    from frtools.sim.geometry import planar_ranges
+    from frtools.core.geometry import planar_ranges
 
     t = np.arange(int(round(duration_s / C.DT)) + 1) * C.DT
     return planar_ranges(scene, t, pose_at(t)).astype(np.float32)

@@ -8,14 +8,15 @@ import numpy as np
 import pytest
 
 from frtools import constants as C
+from frtools.core.geometry import planar_ranges
+from frtools.core.scene import Scene
 from frtools.evaluate.anchors import load_anchors
 from frtools.evaluate.episodes import find_logs, load_episode
 from frtools.evaluate.outcomes import episode_metrics
 from frtools.evaluate.replay_eval import ReplayEvalConfig, run_replay_eval
 from frtools.sim.episode import EpisodeOptions
-from frtools.sim.geometry import planar_ranges
 from frtools.sim.record import record_scene
-from frtools.sim.scenes import Scene, make_scene
+from frtools.sim.scenes import make_scene
 
 CROSSING = 1
 """demo bench index of an ordinary dynamic crossing."""

@@ -9,6 +9,7 @@ import pytest
 
 from frtools import constants as C
 from frtools.cli import main
+from frtools.core.scene import Obstacle, Scene, Segment
 from frtools.errors import UsageError
 from frtools.logs import read_log, topics
 from frtools.logs.reader import decode
@@ -17,7 +18,6 @@ from frtools.planner.forecasters import FORECASTERS
 from frtools.planner.planner import FORWARD
 from frtools.sim.episode import EpisodeOptions
 from frtools.sim.record import record_scene
-from frtools.sim.scenes import Obstacle, Scene, Segment
 
 FAST = EpisodeOptions(depth=False)
 """No depth frames: the planner reads /frtools/ranges, which comes from geometry here."""

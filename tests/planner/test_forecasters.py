@@ -8,14 +8,14 @@ import numpy as np
 import pytest
 
 from frtools import constants as C
+from frtools.core.control import Privileged
+from frtools.core.geometry import planar_ranges
+from frtools.core.scene import Obstacle, Scene, Segment
 from frtools.errors import UsageError
 from frtools.features import context_features
 from frtools.planner.config import default_config
 from frtools.planner.forecasters import FORECASTERS, make_forecaster
 from frtools.planner.planner import analytic_risk
-from frtools.sim.control import Privileged
-from frtools.sim.geometry import planar_ranges
-from frtools.sim.scenes import Obstacle, Scene, Segment
 
 CENTER_J = 45
 

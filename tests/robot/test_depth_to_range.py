@@ -135,7 +135,7 @@ SIM_TOLERANCE_M = 0.05
 
 def test_geometric_conversion_agrees_with_simulator_ranges() -> None:
     """Depth frames of the simulator's camera vs its analytic planar ranges (demo scenes)."""
-    from frtools.sim.geometry import planar_ranges
+    from frtools.core.geometry import planar_ranges
     from frtools.sim.robots import make_robot
     from frtools.sim.scenes import cohort_size, make_scene
     from frtools.sim.sensors import DepthCamera

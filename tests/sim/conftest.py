@@ -7,8 +7,8 @@ from collections.abc import Callable
 import numpy as np
 import pytest
 
-from frtools.sim.control import ControlOutput, Observation, Privileged
-from frtools.sim.scenes import Obstacle, Scene
+from frtools.core.control import ControlOutput, Observation, Privileged
+from frtools.core.scene import Obstacle, Scene
 
 
 def _hand_scene(*obstacles: Obstacle, start: tuple[float, float, float] = (0.0, 0.0, 0.0),

@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from frtools import constants as C
+from frtools.core.control import Observation
 from frtools.errors import UsageError
-from frtools.sim.control import Observation
 from frtools.sim.controllers import GoalSeek, corridor_free, make_controller
 from frtools.sim.scenes import make_scene
 

@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 from frtools import constants as C
-from frtools.sim.geometry import planar_ranges, surface_distance
-from frtools.sim.scenes import Obstacle, Scene, Segment
+from frtools.core.geometry import planar_ranges, surface_distance
+from frtools.core.scene import Obstacle, Scene, Segment
 
 
 def _scene(*obstacles: Obstacle) -> Scene:

@@ -11,13 +11,14 @@ import pytest
 from rosbags.highlevel import AnyReader
 
 from frtools import constants as C
+from frtools.core.geometry import planar_ranges
+from frtools.core.scene import Scene
 from frtools.logs import read_log
 from frtools.logs import topics as T
 from frtools.logs.reader import decode_depth_images, decode_scans
 from frtools.logs.typestore import typestore
-from frtools.sim.geometry import planar_ranges
 from frtools.sim.record import RecordConfig, record_cohort, record_scene
-from frtools.sim.scenes import Scene, make_scene
+from frtools.sim.scenes import make_scene
 
 SCENE = ("demo", "bench", 1)  # a crossing scene
 
@@ -136,7 +137,7 @@ class _ForecastingController:
         pass
 
     def act(self, obs, privileged=None):
-        from frtools.sim.control import ControlOutput, DecisionRecord, ForecastRecord
+        from frtools.core.control import ControlOutput, DecisionRecord, ForecastRecord
 
         current = obs.history[-1]
         forecast = ForecastRecord(forecaster="persistence",

@@ -6,15 +6,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from frtools.core.scene import Scene
 from frtools.errors import SceneError
-from frtools.sim.scenes import (
-    STRATA,
-    Scene,
-    cohort_size,
-    get_cohort,
-    make_scene,
-    strata_order,
-)
+from frtools.sim.scenes import STRATA, cohort_size, get_cohort, make_scene, strata_order
 
 
 def test_same_arguments_give_the_same_scene() -> None:

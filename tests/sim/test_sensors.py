@@ -9,10 +9,11 @@ import mujoco
 import numpy as np
 
 from frtools import constants as C
+from frtools.core.geometry import planar_ranges
+from frtools.core.scene import Obstacle
 from frtools.logs.messages import camera_intrinsics
-from frtools.sim.geometry import planar_ranges
 from frtools.sim.robots import make_robot
-from frtools.sim.scenes import Obstacle, make_scene
+from frtools.sim.scenes import make_scene
 from frtools.sim.sensors import DepthCamera, GeometryRanges, PlanarRays
 from frtools.sim.world import build_world
 

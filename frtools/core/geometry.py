@@ -3,7 +3,7 @@
 Every obstacle is a vertical prism (a circle or an oriented rectangle in the plane) that is
 taller than the range plane, so planar ray casting needs no simulator. Replay-eval, the oracle
 forecaster and the dataset builder use this from a Scene or its JSON (the log attachment); the
-simulator's own ray casts (sensors.py) agree with it.
+simulator's own ray casts (frtools.sim.sensors) agree with it.
 """
 
 from __future__ import annotations
@@ -14,7 +14,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from frtools import constants as C
-from frtools.sim.scenes import ObstacleArrays, Scene, as_scene
+from frtools.core.scene import ObstacleArrays, Scene, as_scene
 
 _INF = np.inf
 

@@ -8,13 +8,12 @@ oracle forecaster, labelled as such everywhere); it is never used by a reported 
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any, Protocol
+from typing import Any, Protocol
 
 import numpy as np
 from numpy.typing import NDArray
 
-if TYPE_CHECKING:
-    from frtools.sim.scenes import Scene
+from frtools.core.scene import Scene
 
 
 @dataclass(frozen=True)
@@ -89,3 +88,7 @@ class Controller(Protocol):
 
     def act(self, obs: Observation, privileged: Privileged | None = None) -> ControlOutput:
         """The command for the next 0.05 s."""
+
+
+__all__ = ["ControlOutput", "Controller", "DecisionRecord", "ForecastRecord", "Observation",
+           "Privileged"]
