@@ -119,8 +119,8 @@ def main() -> None:
 
         latency[name] = best_of(tick, 200)
 
+    from frtools.models.checkpoint import FORMAT, save_checkpoint
     from frtools.models.predictor import FutureRayPredictor, PredictorConfig
-    from frtools.train.checkpoint import FORMAT, save_checkpoint
     from frtools.train.export import export_onnx
 
     torch.manual_seed(0)

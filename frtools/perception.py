@@ -94,7 +94,7 @@ def load_perception(path: Path | str, *, batch_size: int = DEFAULT_BATCH,
 
 def _load_onnx(path: Path, *, batch_size: int, threads: int) -> LoadedPerception:
     from frtools.logs.reader import decode_metadata
-    from frtools.train.checkpoint import open_onnx
+    from frtools.models.checkpoint import open_onnx
     from frtools.train.perception_checkpoint import FORMAT, INPUT_NAMES
 
     session, meta, version = open_onnx(path, input_names=tuple(INPUT_NAMES), threads=threads)

@@ -124,7 +124,7 @@ class FutureRayForecaster:
     privileged = False
 
     def __init__(self, model_path: str | Path) -> None:
-        from frtools.train.checkpoint import load_predictor  # torch only when asked for
+        from frtools.models.checkpoint import load_predictor  # torch only when asked for
 
         self.loaded = load_predictor(model_path)
         self.model_path = Path(model_path)

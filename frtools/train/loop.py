@@ -25,9 +25,9 @@ import torch
 from frtools import constants as C
 from frtools.console import make_console
 from frtools.errors import TrainError
+from frtools.models.checkpoint import FORMAT, read_checkpoint, save_checkpoint
 from frtools.models.predictor import FutureRayPredictor, PredictorConfig, count_parameters
 from frtools.seeding import derive_seed, seed_torch
-from frtools.train.checkpoint import FORMAT, read_checkpoint, save_checkpoint
 from frtools.train.config import DEVICES, TrainConfig, scheduled_lr
 from frtools.train.data import SampleTensors, load_split, manifest_sha256, read_manifest
 from frtools.train.export import export_onnx

@@ -1,5 +1,5 @@
-"""Perception checkpoints and ONNX export, in the predictor's formats (frtools/train/checkpoint.py,
-frtools/train/export.py), with their own format tag.
+"""Perception checkpoints and ONNX export, in the predictor's formats
+(frtools/models/checkpoint.py, frtools/train/export.py), with their own format tag.
 
 A checkpoint is a plain dict that torch.load(weights_only=True) reads:
   format "frtools.perception", schema_version, frtools_version, model_state (state dict), config
@@ -25,8 +25,8 @@ from torch import Tensor, nn
 from frtools import __version__
 from frtools import constants as C
 from frtools.errors import ModelError
+from frtools.models.checkpoint import read_tagged_checkpoint, save_checkpoint
 from frtools.models.perception import PerceptionNet, ranges_from_log
-from frtools.train.checkpoint import read_tagged_checkpoint, save_checkpoint
 
 FORMAT = "frtools.perception"
 INPUT_NAMES = ("depth",)

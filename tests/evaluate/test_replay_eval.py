@@ -183,8 +183,8 @@ def test_futureray_from_a_checkpoint_uses_the_models_threshold(tmp_path: Path,
     import torch
 
     from frtools import constants as C
+    from frtools.models.checkpoint import FORMAT, save_checkpoint
     from frtools.models.predictor import FutureRayPredictor, PredictorConfig
-    from frtools.train.checkpoint import FORMAT, save_checkpoint
 
     torch.manual_seed(0)
     config = PredictorConfig()

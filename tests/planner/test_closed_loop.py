@@ -84,8 +84,8 @@ def tiny_checkpoint(path: Path) -> Path:
     """An untrained, small FutureRay checkpoint in the trainer's format."""
     import torch
 
+    from frtools.models.checkpoint import FORMAT, save_checkpoint
     from frtools.models.predictor import FutureRayPredictor, PredictorConfig
-    from frtools.train.checkpoint import FORMAT, save_checkpoint
 
     torch.manual_seed(0)
     cfg = PredictorConfig(frame_hidden=16, frame_embed=8, gru_hidden=8, context_hidden=16,

@@ -142,8 +142,8 @@ def test_bad_shapes_name_the_expected_shapes() -> None:
 
 def test_futureray_runs_a_checkpoint_and_its_onnx_export(tmp_path: Path) -> None:
     torch = pytest.importorskip("torch")
+    from frtools.models.checkpoint import FORMAT, save_checkpoint
     from frtools.models.predictor import FutureRayPredictor, PredictorConfig
-    from frtools.train.checkpoint import FORMAT, save_checkpoint
 
     torch.manual_seed(0)
     cfg = PredictorConfig(frame_hidden=16, frame_embed=8, gru_hidden=8, context_hidden=16,

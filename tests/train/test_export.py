@@ -10,7 +10,7 @@ import torch
 
 from frtools import constants as C
 from frtools.errors import ModelError
-from frtools.train.checkpoint import load_predictor, read_checkpoint, save_checkpoint
+from frtools.models.checkpoint import load_predictor, read_checkpoint, save_checkpoint
 
 
 def _inputs(batch: int) -> tuple[np.ndarray, np.ndarray]:

@@ -12,7 +12,7 @@ import torch
 
 from frtools import constants as C
 from frtools.errors import ConfigError, DatasetError, TrainError
-from frtools.train.checkpoint import read_checkpoint
+from frtools.models.checkpoint import read_checkpoint
 from frtools.train.config import with_updates
 from frtools.train.loop import epoch_lr, train_predictor
 from frtools.train.synthetic import synthetic_samples, write_synthetic_dataset

@@ -1,6 +1,12 @@
 """Predictor checkpoints: atomic writes, safe loads, and `load_predictor` for inference.
 
-A checkpoint is a plain dict (torch.save) that torch.load(weights_only=True) reads:
+The writer and readers every checkpoint of frtools goes through live here too, beside the
+models they rebuild: `save_checkpoint` (atomic), `read_tagged_checkpoint` (weights-only load,
+format tag and schema version checked) and `open_onnx` (an exported model's session and
+metadata). The perception checkpoints use them with their own format tag, and a planner that
+runs a trained predictor needs nothing from the trainer.
+
+A predictor checkpoint is a plain dict (torch.save) that torch.load(weights_only=True) reads:
   format "frtools.predictor", schema_version, model (state dict), model_config, config (the
   TrainConfig as a dict), risk_threshold, dataset_sha256, seed, epoch, metrics;
 last.pt adds the resume state: optimizer, rng_state, best_val_loss, best_epoch, bad_epochs.
@@ -197,4 +203,4 @@ def _load_onnx(path: Path) -> LoadedPredictor:
 
 
 __all__ = ["FORMAT", "LoadedPredictor", "load_predictor", "model_from_checkpoint", "open_onnx",
-           "read_checkpoint", "save_checkpoint"]
+           "read_checkpoint", "read_tagged_checkpoint", "save_checkpoint"]
