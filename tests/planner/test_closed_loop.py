@@ -9,6 +9,7 @@ import pytest
 
 from frtools import constants as C
 from frtools.cli import main
+from frtools.core.scene import Obstacle, Scene, Segment
 from frtools.errors import UsageError
 from frtools.logs import read_log, topics
 from frtools.logs.reader import decode
@@ -17,7 +18,6 @@ from frtools.planner.forecasters import FORECASTERS
 from frtools.planner.planner import FORWARD
 from frtools.sim.episode import EpisodeOptions
 from frtools.sim.record import record_scene
-from frtools.sim.scenes import Obstacle, Scene, Segment
 
 FAST = EpisodeOptions(depth=False)
 """No depth frames: the planner reads /frtools/ranges, which comes from geometry here."""
@@ -84,8 +84,8 @@ def tiny_checkpoint(path: Path) -> Path:
     """An untrained, small FutureRay checkpoint in the trainer's format."""
     import torch
 
+    from frtools.models.checkpoint import FORMAT, save_checkpoint
     from frtools.models.predictor import FutureRayPredictor, PredictorConfig
-    from frtools.train.checkpoint import FORMAT, save_checkpoint
 
     torch.manual_seed(0)
     cfg = PredictorConfig(frame_hidden=16, frame_embed=8, gru_hidden=8, context_hidden=16,

@@ -8,14 +8,14 @@ import numpy as np
 import pytest
 
 from frtools import constants as C
+from frtools.core.control import Privileged
+from frtools.core.geometry import planar_ranges
+from frtools.core.scene import Obstacle, Scene, Segment
 from frtools.errors import UsageError
 from frtools.features import context_features
 from frtools.planner.config import default_config
 from frtools.planner.forecasters import FORECASTERS, make_forecaster
 from frtools.planner.planner import analytic_risk
-from frtools.sim.control import Privileged
-from frtools.sim.geometry import planar_ranges
-from frtools.sim.scenes import Obstacle, Scene, Segment
 
 CENTER_J = 45
 
@@ -142,8 +142,8 @@ def test_bad_shapes_name_the_expected_shapes() -> None:
 
 def test_futureray_runs_a_checkpoint_and_its_onnx_export(tmp_path: Path) -> None:
     torch = pytest.importorskip("torch")
+    from frtools.models.checkpoint import FORMAT, save_checkpoint
     from frtools.models.predictor import FutureRayPredictor, PredictorConfig
-    from frtools.train.checkpoint import FORMAT, save_checkpoint
 
     torch.manual_seed(0)
     cfg = PredictorConfig(frame_hidden=16, frame_embed=8, gru_hidden=8, context_hidden=16,
