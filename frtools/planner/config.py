@@ -6,13 +6,11 @@ fall back to a default; the reasons for each value are comments in the TOML file
 
 from __future__ import annotations
 
-import tomllib
-from dataclasses import dataclass, fields, replace
+from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Any
 
 from frtools import constants as C
-from frtools.errors import ConfigError
+from frtools.config import Wording, coerce, read_toml, spec
 
 DEFAULT_PATH = Path(__file__).resolve().parents[2] / "pipelines" / "planner.toml"
 """pipelines/planner.toml of the source tree (the package is installed editable)."""
@@ -129,9 +127,10 @@ class PlannerConfig:
     risk: RiskConfig
     kalman: KalmanConfig
     perturb: PerturbConfig
-    source: str = ""
+    source: str = field(default="", metadata=spec(in_file=False))
     """The file it was read from (for messages and run metadata)."""
-    command_limits: tuple[float, float] = (C.VX_MAX, C.VY_MAX)
+    command_limits: tuple[float, float] = field(default=(C.VX_MAX, C.VY_MAX),
+                                                metadata=spec(in_file=False))
     """Forward and lateral command limits (m/s): the paper's 1.9 / 0.8, lowered by for_robot()
     to what the robot's locomotion can follow."""
 
@@ -149,30 +148,12 @@ class PlannerConfig:
                        yaw=replace(self.yaw, wz_max_rps=min(self.yaw.wz_max_rps, wz)))
 
 
-_SECTIONS: dict[str, type] = {
-    "speed": SpeedConfig, "yaw": YawConfig, "rate_limits": RateLimits,
-    "utility": UtilityWeights, "risk": RiskConfig, "kalman": KalmanConfig,
-    "perturb": PerturbConfig,
-}
-
-
-def _section(path: Path, name: str, cls: type, table: Any) -> Any:
-    if not isinstance(table, dict):
-        raise ConfigError(f"{path}: [{name}] must be a table")
-    names = [f.name for f in fields(cls)]
-    unknown = sorted(set(table) - set(names))
-    if unknown:
-        raise ConfigError(f"{path}: unknown key {name}.{unknown[0]}")
-    missing = [n for n in names if n not in table]
-    if missing:
-        raise ConfigError(f"{path}: missing key {name}.{missing[0]}")
-    values = {}
-    for key in names:
-        value = table[key]
-        if isinstance(value, bool) or not isinstance(value, int | float):
-            raise ConfigError(f"{path}: {name}.{key} must be a number, got {value!r}")
-        values[key] = float(value)
-    return cls(**values)
+PLANNER_WORDING = Wording(
+    unknown="{source}: unknown section [{field}]", missing="{source}: missing section [{field}]",
+    not_table="{source}: [{field}] must be a table",
+    nested=Wording(unknown="{source}: unknown key {field}", missing="{source}: missing key {field}",
+                   wrong="{source}: {field} must be a number, got {value}"))
+"""Sections are [name], keys section.key: the words of the TOML file's own layout."""
 
 
 def load_planner_config(path: str | Path | None = None) -> PlannerConfig:
@@ -181,20 +162,9 @@ def load_planner_config(path: str | Path | None = None) -> PlannerConfig:
     Raises ConfigError naming the file and the key on a missing, unknown or non-numeric key.
     """
     path = Path(path) if path is not None else DEFAULT_PATH
-    try:
-        data = tomllib.loads(path.read_text())
-    except FileNotFoundError as err:
-        raise ConfigError(f"{path}: planner config not found") from err
-    except tomllib.TOMLDecodeError as err:
-        raise ConfigError(f"{path}: not valid TOML ({err})") from err
-    unknown = sorted(set(data) - set(_SECTIONS))
-    if unknown:
-        raise ConfigError(f"{path}: unknown section [{unknown[0]}]")
-    missing = [s for s in _SECTIONS if s not in data]
-    if missing:
-        raise ConfigError(f"{path}: missing section [{missing[0]}]")
-    sections = {name: _section(path, name, cls, data[name]) for name, cls in _SECTIONS.items()}
-    return PlannerConfig(**sections, source=str(path))
+    data = read_toml(path, what="planner config")
+    return coerce(PlannerConfig, data, source=str(path), wording=PLANNER_WORDING,
+                  given={"source": str(path)})
 
 
 _DEFAULT: PlannerConfig | None = None

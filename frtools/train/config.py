@@ -8,11 +8,12 @@ from __future__ import annotations
 
 import json
 import math
-import tomllib
-from dataclasses import asdict, dataclass, fields, replace
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Any
 
+from frtools.config import Wording, coerce, table
+from frtools.config import read_toml as read_config_file
 from frtools.errors import ConfigError
 
 MODELS = ("predictor", "perception")
@@ -24,6 +25,12 @@ _MODEL_DEFAULTS: dict[str, dict[str, Any]] = {
     "predictor": {},
     "perception": {"lr": 1e-3, "batch_size": 128},
 }
+
+
+TRAIN_WORDING = Wording(unknown="{source}: unknown train config field(s) {fields}",
+                        wrong="{source}: field '{field}' = {value} is not a {type}",
+                        not_table="{source}: '{field}' must be a table")
+"""How the trainer's config errors read (the perception trainer's say 'perception config')."""
 
 
 @dataclass(frozen=True)
@@ -116,33 +123,9 @@ class TrainConfig:
 
     @classmethod
     def from_dict(cls, data: dict[str, Any], *, source: str = "config") -> TrainConfig:
-        """Build from a plain dict; ConfigError naming `source` and the field on unknown keys."""
-        known = {f.name: f for f in fields(cls)}
-        unknown = sorted(set(data) - set(known))
-        if unknown:
-            raise ConfigError(f"{source}: unknown train config field(s) {', '.join(unknown)}")
-        values: dict[str, Any] = {}
-        for key, value in data.items():
-            default = getattr(cls, key)
-            try:
-                if isinstance(default, Path):
-                    values[key] = Path(value)
-                elif isinstance(default, bool):
-                    if not isinstance(value, bool):
-                        raise TypeError
-                    values[key] = value
-                elif isinstance(default, int):
-                    if isinstance(value, bool) or int(value) != value:
-                        raise TypeError
-                    values[key] = int(value)
-                elif isinstance(default, float):
-                    values[key] = float(value)
-                else:
-                    values[key] = str(value)
-            except (TypeError, ValueError) as err:
-                raise ConfigError(f"{source}: field '{key}' = {value!r} is not a "
-                                  f"{type(default).__name__}") from err
-        return cls(**values)
+        """Build from a plain dict; ConfigError naming `source` and the field on unknown keys
+        or values of the wrong type."""
+        return coerce(cls, data, source=source, wording=TRAIN_WORDING)
 
 
 def scheduled_lr(lr: float, *, schedule: str, epoch: int, epochs: int) -> float:
@@ -155,16 +138,8 @@ def scheduled_lr(lr: float, *, schedule: str, epoch: int, epochs: int) -> float:
 
 def read_toml(path: Path) -> dict[str, Any]:
     """The `[train]` table of a TOML file (or the whole file if it has no such table)."""
-    try:
-        data = tomllib.loads(Path(path).read_text())
-    except FileNotFoundError as err:
-        raise ConfigError(f"{path}: config file not found") from err
-    except tomllib.TOMLDecodeError as err:
-        raise ConfigError(f"{path}: not valid TOML ({err})") from err
-    table = data.get("train", data)
-    if not isinstance(table, dict):
-        raise ConfigError(f"{path}: [train] must be a table")
-    return dict(table)
+    data = read_config_file(path)
+    return table(data, "train", source=str(path)) if "train" in data else data
 
 
 def build_config(*, dataset: Path, out: Path, model: str = "predictor",
@@ -193,5 +168,5 @@ def with_updates(config: TrainConfig, **changes: Any) -> TrainConfig:
     return replace(config, **changes).validate()
 
 
-__all__ = ["DEVICES", "LR_SCHEDULES", "MODELS", "TrainConfig", "build_config", "read_toml",
-           "scheduled_lr", "with_updates"]
+__all__ = ["DEVICES", "LR_SCHEDULES", "MODELS", "TRAIN_WORDING", "TrainConfig", "build_config",
+           "read_toml", "scheduled_lr", "with_updates"]
