@@ -29,11 +29,16 @@ import torch
 
 from frtools import constants as C
 from frtools.dataset.samples import PerceptionFrames
-from frtools.models.perception import PerceptionNet
-from frtools.perception import load_perception
-from frtools.train.perception import PerceptionConfig, perception_loss, train_perception
-from frtools.train.perception_checkpoint import export_onnx, write_checkpoint
-from frtools.train.perception_data import AugmentConfig, write_perception_dataset
+from frtools.models.perception import PerceptionNet, load_perception
+from frtools.train.perception import (
+    AugmentConfig,
+    PerceptionConfig,
+    export_onnx,
+    perception_loss,
+    train_perception,
+    write_checkpoint,
+    write_perception_dataset,
+)
 
 REPEATS = 3
 

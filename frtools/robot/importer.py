@@ -76,7 +76,7 @@ RANGE_METHODS = {
     "depth_geometry": "depth pixels back-projected with the intrinsics and the camera pose, kept "
                       "within the height band above the floor, nearest planar distance per 1-deg "
                       "sector about the base's forward axis (frtools/robot/depth_to_range.py)",
-    "perception": "learned depth-to-range net (frtools.perception) on 160x90 depth",
+    "perception": "learned depth-to-range net (frtools.models.perception) on 160x90 depth",
 }
 
 
@@ -135,7 +135,7 @@ def import_bags(config: ImportConfig) -> ImportSummary:
         if not bag_map.topics.depth:
             raise UsageError(f"--perception needs depth images, but {config.map_path} maps no "
                              "depth topic")
-        from frtools.perception import load_perception
+        from frtools.models.perception import load_perception
 
         perception = load_perception(config.perception)
     ids = [scene_id_of(p) for p in config.bags]

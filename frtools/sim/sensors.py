@@ -166,7 +166,7 @@ def make_range_source(spec: str) -> RangeSource:
     if spec == "geometry":
         return GeometryRanges()
     if spec.startswith("learned:"):
-        from frtools.perception import LearnedRanges
+        from frtools.models.perception import LearnedRanges
 
         path = spec.removeprefix("learned:")
         if not path:

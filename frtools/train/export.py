@@ -41,24 +41,34 @@ def export_onnx(model: nn.Module, path: Path, *, opset: int = 17,
 
     metadata values are stored as strings (dicts and lists as JSON) under 'frtools.<key>'.
     """
+    device = next(model.parameters()).device
+    example = (torch.zeros(2, C.HISTORY, C.J, device=device) + C.R_MAX,
+               torch.zeros(2, C.CONTEXT_DIM, device=device))
+    # The legacy exporter warns about GRU batch sizes; the export is checked against PyTorch
+    # at other batch sizes in tests/train/test_export.py.
+    return write_onnx(_WithRiskProbability(model).eval(), example, path,
+                      input_names=INPUT_NAMES, output_names=OUTPUT_NAMES, opset=opset,
+                      metadata=metadata or {})
+
+
+def write_onnx(module: nn.Module, example: tuple[torch.Tensor, ...], path: Path, *,
+               input_names: tuple[str, ...], output_names: tuple[str, ...], opset: int,
+               metadata: dict[str, Any]) -> Path:
+    """Export `module` (in eval mode) traced on `example` to `path` with a dynamic batch axis,
+    its metadata under 'frtools.<key>' (strings as they are, other values as sorted JSON);
+    written under a temporary name and renamed, so a kill never leaves half a model."""
     import onnx
 
     path = Path(path)
     tmp = path.with_name(path.name + ".tmp")
-    wrapper = _WithRiskProbability(model).eval()
-    device = next(model.parameters()).device
-    example = (torch.zeros(2, C.HISTORY, C.J, device=device) + C.R_MAX,
-               torch.zeros(2, C.CONTEXT_DIM, device=device))
-    dynamic = {name: {0: "batch"} for name in (*INPUT_NAMES, *OUTPUT_NAMES)}
+    dynamic = {name: {0: "batch"} for name in (*input_names, *output_names)}
     with warnings.catch_warnings():
-        # The legacy exporter warns about itself and about GRU batch sizes; the export is
-        # checked against PyTorch at other batch sizes in tests/train/test_export.py.
-        warnings.simplefilter("ignore")
-        torch.onnx.export(wrapper, example, str(tmp), input_names=list(INPUT_NAMES),
-                          output_names=list(OUTPUT_NAMES), dynamic_axes=dynamic,
+        warnings.simplefilter("ignore")  # the legacy exporter warns about itself
+        torch.onnx.export(module, example, str(tmp), input_names=list(input_names),
+                          output_names=list(output_names), dynamic_axes=dynamic,
                           opset_version=opset, dynamo=False)
     proto = onnx.load(str(tmp))
-    for key, value in (metadata or {}).items():
+    for key, value in metadata.items():
         entry = proto.metadata_props.add()
         entry.key = f"frtools.{key}"
         entry.value = value if isinstance(value, str) else json.dumps(value, sort_keys=True)
@@ -67,4 +77,4 @@ def export_onnx(model: nn.Module, path: Path, *, opset: int = 17,
     return path
 
 
-__all__ = ["INPUT_NAMES", "OUTPUT_NAMES", "export_onnx"]
+__all__ = ["INPUT_NAMES", "OUTPUT_NAMES", "export_onnx", "write_onnx"]

@@ -28,11 +28,21 @@ from frtools.errors import TrainError
 from frtools.models.predictor import FutureRayPredictor, PredictorConfig, count_parameters
 from frtools.seeding import derive_seed, seed_torch
 from frtools.train.checkpoint import FORMAT, read_checkpoint, save_checkpoint
-from frtools.train.config import DEVICES, TrainConfig, scheduled_lr
+from frtools.train.config import TrainConfig, scheduled_lr
 from frtools.train.data import SampleTensors, load_split, manifest_sha256, read_manifest
 from frtools.train.export import export_onnx
 from frtools.train.losses import LOSS_KEYS, LossSettings, predictor_loss
 from frtools.train.metrics import ForecastAccumulator
+from frtools.train.runner import (
+    EarlyStopping,
+    MetricsLog,
+    check_same_settings,
+    progress_display,
+    remove_stale,
+    require_keys,
+    resolve_device,
+    set_epoch_lr,
+)
 
 EpochHook = Callable[[int, dict[str, Any]], None]
 
@@ -61,18 +71,6 @@ class TrainResult:
     """The best epoch's validation figures (val/*)."""
     risk_threshold: float
     files: dict[str, str] = field(default_factory=dict)
-
-
-def resolve_device(name: str) -> torch.device:
-    """`auto` -> cuda when available, else cpu; TrainError for cuda without a GPU or a name
-    outside DEVICES."""
-    if name == "auto":
-        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
-    if name == "cuda" and not torch.cuda.is_available():
-        raise TrainError("--device cuda: no CUDA device is available to torch")
-    if name not in DEVICES:
-        raise TrainError(f"--device {name!r}: must be one of {', '.join(DEVICES)}")
-    return torch.device(name)
 
 
 def epoch_order(seed: int, epoch: int, n: int, device: torch.device) -> torch.Tensor:
@@ -152,15 +150,6 @@ def persistence_mae(data: SampleTensors) -> float:
     return float((data.future - data.history[:, -1:, :]).abs().mean())
 
 
-def _progress(enabled: bool, console: Any) -> Any:
-    from rich.progress import (BarColumn, MofNCompleteColumn, Progress, TextColumn,
-                               TimeElapsedColumn, TimeRemainingColumn)
-
-    return Progress(TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(),
-                    TimeElapsedColumn(), TimeRemainingColumn(), disable=not enabled,
-                    transient=True, console=console)
-
-
 def _epoch_line(record: dict[str, Any]) -> str:
     def cm(key: str) -> str:
         return f"{record[key]:.3f}"
@@ -183,15 +172,6 @@ def _epoch_line(record: dict[str, Any]) -> str:
 def _json_safe(record: dict[str, Any]) -> dict[str, Any]:
     return {k: (None if isinstance(v, float) and not math.isfinite(v) else v)
             for k, v in record.items()}
-
-
-def _keep_metrics_until(path: Path, epoch: int) -> None:
-    """Drop metrics.jsonl lines of epochs after `epoch` (written before a kill, then redone)."""
-    if not path.exists():
-        return
-    keep = [line for line in path.read_text().splitlines()
-            if line.strip() and json.loads(line)["epoch"] <= epoch]
-    path.write_text("".join(line + "\n" for line in keep))
 
 
 def train_predictor(config: TrainConfig, *, on_epoch_end: EpochHook | None = None,
@@ -236,26 +216,28 @@ def train_predictor(config: TrainConfig, *, on_epoch_end: EpochHook | None = Non
     console.print(f"FutureRayPredictor: {count_parameters(model):,} trainable parameters")
 
     # --- Resume ---------------------------------------------------------------------------------
-    start_epoch, best_val, best_epoch, bad_epochs, stopped = 0, math.inf, 0, 0, False
-    last_path, best_path, metrics_path = out / "last.pt", out / "best.pt", out / "metrics.jsonl"
+    # Epochs are 1-based here, and best_epoch 0 means "none yet".
+    start_epoch, stopper, stopped = 0, EarlyStopping(config.patience, best_epoch=0), False
+    last_path, best_path = out / "last.pt", out / "best.pt"
+    metrics_log = MetricsLog(out / "metrics.jsonl")
     if config.resume and last_path.exists():
         state = read_checkpoint(last_path)
         _check_resumable(state, config=config, dataset_sha=dataset_sha, where=last_path)
         model.load_state_dict(state["model"])
         optimizer.load_state_dict(state["optimizer"])
         torch.set_rng_state(state["rng_state"])
-        start_epoch, best_val = int(state["epoch"]), float(state["best_val_loss"])
-        best_epoch, bad_epochs = int(state["best_epoch"]), int(state["bad_epochs"])
+        start_epoch = int(state["epoch"])
+        stopper = EarlyStopping(config.patience, best_loss=float(state["best_val_loss"]),
+                                best_epoch=int(state["best_epoch"]),
+                                bad_epochs=int(state["bad_epochs"]))
         stopped = bool(state["stopped_early"])
-        _keep_metrics_until(metrics_path, start_epoch)
+        metrics_log.keep_until(start_epoch)
         console.print(f"resuming from {last_path} after epoch {start_epoch}")
     else:
         if config.resume:
             console.print(f"no {last_path} to resume from; starting a new run")
-        # A new run must not leave an older run's files to be mistaken for its own.
-        for stale in (best_path, last_path, out / "best.onnx", out / "summary.json"):
-            stale.unlink(missing_ok=True)
-        metrics_path.write_text("")
+        remove_stale(out, ("best.pt", "last.pt", "best.onnx", "summary.json"))
+        metrics_log.restart()
     (out / "config.json").write_text(config.to_json())
 
     def payload(epoch: int, metrics: dict[str, Any], *, resume_state: bool) -> dict[str, Any]:
@@ -271,20 +253,20 @@ def train_predictor(config: TrainConfig, *, on_epoch_end: EpochHook | None = Non
         }
         if resume_state:
             data.update(optimizer=optimizer.state_dict(), rng_state=torch.get_rng_state(),
-                        best_val_loss=best_val, best_epoch=best_epoch, bad_epochs=bad_epochs,
-                        stopped_early=stopped)
+                        best_val_loss=stopper.best_loss, best_epoch=stopper.best_epoch,
+                        bad_epochs=stopper.bad_epochs, stopped_early=stopped)
         return data
 
     # --- Epoch loop -----------------------------------------------------------------------------
     epoch = start_epoch
     last_epoch = start_epoch if stopped else config.epochs
-    with _progress(config.progress, console) as progress:
+    with progress_display(enabled=config.progress, console=console, remaining=True,
+                          transient=True) as progress:
         for epoch in range(start_epoch + 1, last_epoch + 1):
             task = progress.add_task(f"epoch {epoch}/{config.epochs}",
                                      total=math.ceil(len(train) / config.batch_size))
             t0 = time.perf_counter()
-            for group in optimizer.param_groups:
-                group["lr"] = epoch_lr(config, epoch)
+            set_epoch_lr(optimizer, config, epoch)
             order = epoch_order(config.seed, epoch - 1, len(train), device)
             losses = train_epoch(model, optimizer, train, order=order,
                                  batch_size=config.batch_size, settings=settings,
@@ -296,20 +278,15 @@ def train_predictor(config: TrainConfig, *, on_epoch_end: EpochHook | None = Non
             progress.remove_task(task)
             val_metrics = evaluate(model, val, batch_size=config.eval_batch_size,
                                    settings=settings, static_fp_rate=config.static_fp_rate)
-            improved = val_metrics["val/loss"] < best_val
-            if improved:
-                best_val, best_epoch, bad_epochs = val_metrics["val/loss"], epoch, 0
-            else:
-                bad_epochs += 1
-            stopped = bad_epochs >= config.patience
+            improved = stopper.update(val_metrics["val/loss"], epoch=epoch)
+            stopped = stopper.stop
             # The rate the optimizer used this epoch (set above), so a log shows the schedule.
             record = {"epoch": epoch, "lr": optimizer.param_groups[0]["lr"], **losses,
                       **val_metrics, "best": improved,
                       "time/train_s": train_s, "time/samples_per_s": len(train) / train_s}
             if improved:
                 save_checkpoint(best_path, payload(epoch, record, resume_state=False))
-            with metrics_path.open("a") as fh:
-                fh.write(json.dumps(_json_safe(record)) + "\n")
+            metrics_log.append(_json_safe(record))
             save_checkpoint(last_path, payload(epoch, record, resume_state=True))
             console.print(_epoch_line(record))
             if on_epoch_end is not None:
@@ -351,17 +328,10 @@ def _check_resumable(state: dict[str, Any], *, config: TrainConfig, dataset_sha:
         raise TrainError(f"{where}: trained on another dataset (manifest sha256 "
                          f"{str(state.get('dataset_sha256'))[:12]}, now {dataset_sha[:12]}); "
                          "resume needs the same dataset")
-    saved = state.get("config", {})
-    # A cosine schedule is a function of the epoch count, so it may not change on resume.
-    names = _RESUME_FIELDS + (("epochs",) if config.lr_schedule == "cosine" else ())
-    for name in names:
-        if name in saved and saved[name] != getattr(config, name):
-            raise TrainError(f"{where}: was trained with {name} = {saved[name]!r}, this run has "
-                             f"{getattr(config, name)!r}; resume needs the same value")
-    for key in ("optimizer", "rng_state", "best_val_loss", "best_epoch", "bad_epochs"):
-        if key not in state:
-            raise TrainError(f"{where}: not a resumable checkpoint (no '{key}')")
+    check_same_settings(state.get("config", {}), config, names=_RESUME_FIELDS, where=where)
+    require_keys(state, ("optimizer", "rng_state", "best_val_loss", "best_epoch", "bad_epochs"),
+                 where=where)
 
 
-__all__ = ["TrainResult", "epoch_lr", "epoch_order", "evaluate", "persistence_mae", "resolve_device",
+__all__ = ["TrainResult", "epoch_lr", "epoch_order", "evaluate", "persistence_mae",
            "train_epoch", "train_predictor"]

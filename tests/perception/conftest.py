@@ -16,10 +16,10 @@ import pytest
 from numpy.typing import NDArray
 
 from frtools import constants as C
+from frtools.dataset.samples import PerceptionFrames
 from frtools.logs.messages import camera_intrinsics
 from frtools.seeding import rng
-from frtools.dataset.samples import PerceptionFrames
-from frtools.train.perception_data import write_perception_dataset
+from frtools.train.perception import write_perception_dataset
 
 CAMERA_HEIGHT_M = 0.30
 
@@ -106,8 +106,7 @@ def write_dataset(root: Path, *, n_train: int, n_val: int, seed: int = 0,
 def overfit_run(tmp_path_factory: pytest.TempPathFactory) -> dict[str, object]:
     """One short training run on 16 frames (val = train), shared by the tests that need a
     trained net: augmentation off, so the net can memorise them."""
-    from frtools.train.perception import PerceptionConfig, train_perception
-    from frtools.train.perception_data import AugmentConfig
+    from frtools.train.perception import AugmentConfig, PerceptionConfig, train_perception
 
     root = tmp_path_factory.mktemp("perception")
     dataset = write_dataset(root / "dataset", n_train=16, n_val=16, val_is_train=True)

@@ -4,11 +4,12 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from typing import Any
+
 import numpy as np
 import torch
 
 from frtools import constants as C
-from frtools.train.perception_data import AugmentConfig, augment, flip_lr, gaussian_blur
+from frtools.train.perception import AugmentConfig, augment, flip_lr, gaussian_blur
 
 OFF = AugmentConfig(flip=False, blur=False, noise=False, erase=False)
 

@@ -2,14 +2,13 @@
 
 from __future__ import annotations
 
-from collections.abc import Callable
-
 import json
+from collections.abc import Callable
 from pathlib import Path
 
 from frtools.cli import main
-from frtools.perception import load_perception
-from frtools.train.perception_data import read_perception_frames
+from frtools.models.perception import load_perception
+from frtools.train.perception import read_perception_frames
 
 PIPELINE = Path(__file__).resolve().parents[2] / "pipelines" / "perception.toml"
 

@@ -8,8 +8,12 @@ from pathlib import Path
 import pytest
 
 from frtools.errors import ConfigError
-from frtools.train.perception import PerceptionConfig, from_train_config, perception_config
-from frtools.train.perception_data import AugmentConfig
+from frtools.train.perception import (
+    AugmentConfig,
+    PerceptionConfig,
+    from_train_config,
+    perception_config,
+)
 
 PIPELINE = Path(__file__).resolve().parents[2] / "pipelines" / "perception.toml"
 

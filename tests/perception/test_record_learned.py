@@ -14,7 +14,7 @@ from frtools.errors import ModelError, UsageError
 from frtools.logs import read_log
 from frtools.logs import topics as T
 from frtools.logs.reader import decode_depth_images, decode_scans
-from frtools.perception import load_perception
+from frtools.models.perception import load_perception
 from frtools.sim.episode import EpisodeOptions
 from frtools.sim.record import record_scene
 from frtools.sim.scenes import make_scene

@@ -12,8 +12,8 @@ import torch
 
 from frtools import constants as C
 from frtools.errors import ModelError
-from frtools.perception import load_perception
-from frtools.train.perception_data import read_perception_frames
+from frtools.models.perception import load_perception
+from frtools.train.perception import read_perception_frames
 
 Run = dict[str, Any]
 """The overfit_run fixture (tests/perception/conftest.py)."""

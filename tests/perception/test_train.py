@@ -12,11 +12,16 @@ import pytest
 
 from frtools.dataset.samples import PerceptionFrames
 from frtools.errors import DatasetError, TrainError
-from frtools.train.perception import (EarlyStopping, PerceptionConfig, train_perception,
-                                      with_updates)
-from frtools.train.perception_checkpoint import read_checkpoint
-from frtools.train.perception_data import (AugmentConfig, read_perception_frames,
-                                           write_perception_dataset)
+from frtools.models.perception import read_checkpoint
+from frtools.train.perception import (
+    AugmentConfig,
+    PerceptionConfig,
+    read_perception_frames,
+    train_perception,
+    with_updates,
+    write_perception_dataset,
+)
+from frtools.train.runner import EarlyStopping
 
 Run = dict[str, Any]
 """The overfit_run fixture (tests/perception/conftest.py)."""

@@ -134,9 +134,8 @@ def test_perception_net_writes_the_ranges(tmp_path: Path, synth: Any) -> None:
     """--perception MODEL: /frtools/ranges is the net's output on the logged depth frames."""
     import torch
 
-    from frtools.models.perception import PerceptionNet
-    from frtools.perception import load_perception
-    from frtools.train.perception_checkpoint import write_checkpoint
+    from frtools.models.perception import PerceptionNet, load_perception
+    from frtools.train.perception import write_checkpoint
 
     torch.manual_seed(0)
     net = PerceptionNet()

@@ -15,7 +15,7 @@ from frtools.cli import main
 from frtools.dataset.samples import PerceptionFrames
 from frtools.errors import DatasetError, ModelError
 from frtools.train.checkpoint import FORMAT, read_checkpoint, save_checkpoint
-from frtools.train.perception_data import read_perception_frames, write_perception_dataset
+from frtools.train.perception import read_perception_frames, write_perception_dataset
 from frtools.train.synthetic import write_synthetic_dataset
 
 
