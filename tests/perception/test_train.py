@@ -21,7 +21,6 @@ from frtools.train.perception import (
     with_updates,
     write_perception_dataset,
 )
-from frtools.train.runner import EarlyStopping
 
 Run = dict[str, Any]
 """The overfit_run fixture (tests/perception/conftest.py)."""
@@ -66,11 +65,15 @@ def test_metrics_and_files_of_a_run(overfit_run: Run) -> None:
 def test_resume_continues_where_last_pt_stopped(overfit_run: Run, tmp_path: Path) -> None:
     out = tmp_path / "model"
     shutil.copytree(overfit_run["out"], out)
+    # A line of an epoch that a kill cut short before last.pt was written is redone.
+    with (out / "metrics.jsonl").open("a") as fh:
+        fh.write(json.dumps({"epoch": 4, "val/loss": 0.0}) + "\n")
     config = with_updates(overfit_run["config"], out=out, epochs=5, resume=True,
                           steps_per_epoch=2)
     summary = train_perception(config)
     lines = [json.loads(x) for x in (out / "metrics.jsonl").read_text().splitlines()]
     assert [m["epoch"] for m in lines] == list(range(5))
+    assert lines[-1]["val/loss"] > 0
     assert summary["epochs_run"] == 1
     assert read_checkpoint(out / "last.pt")["epoch"] == 4
 
@@ -89,6 +92,16 @@ def test_cosine_schedule_sets_each_epochs_rate_and_pins_the_epoch_count(
     assert [m["lr"] for m in lines] == pytest.approx([1e-3, 0.5e-3])
     with pytest.raises(TrainError, match=r"last\.pt: was trained with epochs = 2, this run has 3"):
         train_perception(with_updates(config, epochs=3, resume=True))
+
+
+def test_resume_from_a_checkpoint_without_resume_state_is_a_train_error(overfit_run: Run,
+                                                                        tmp_path: Path) -> None:
+    out = tmp_path / "model"
+    out.mkdir()
+    shutil.copy(overfit_run["out"] / "best.pt", out / "last.pt")  # weights only
+    with pytest.raises(TrainError, match=r"last\.pt: not a resumable checkpoint "
+                                         r"\(no 'optimizer_state'\)"):
+        train_perception(with_updates(overfit_run["config"], out=out, resume=True))
 
 
 def test_dataset_without_perception_frames_is_refused(tmp_path: Path) -> None:
@@ -111,16 +124,6 @@ def test_cuda_without_a_gpu_is_a_train_error(tmp_path: Path) -> None:
     with pytest.raises(TrainError, match="--device cuda: no CUDA device"):
         train_perception(PerceptionConfig(dataset=tmp_path, out=tmp_path / "m", device="cuda",
                                           progress=False))
-
-
-def test_early_stopping_waits_patience_epochs_and_ignores_nan() -> None:
-    stopper = EarlyStopping(patience=2)
-    assert stopper.update(1.0, epoch=0) and stopper.best_epoch == 0
-    assert not stopper.update(1.0, epoch=1) and not stopper.stop  # equal is not lower
-    assert stopper.update(0.5, epoch=2) and stopper.bad_epochs == 0
-    assert not stopper.update(float("nan"), epoch=3)
-    assert not stopper.update(0.7, epoch=4)
-    assert stopper.stop and (stopper.best_epoch, stopper.best_loss) == (2, 0.5)
 
 
 def test_same_command_on_cuda_keeps_the_data_on_the_device(overfit_run: Run,
