@@ -10,8 +10,13 @@ import pytest
 import torch
 
 from frtools.errors import TrainError
-from frtools.train.runner import (EarlyStopping, MetricsLog, check_same_settings, require_keys,
-                                  set_epoch_lr)
+from frtools.train.runner import (
+    EarlyStopping,
+    MetricsLog,
+    check_same_settings,
+    require_keys,
+    set_epoch_lr,
+)
 
 
 @dataclass(frozen=True)
