@@ -16,7 +16,7 @@ PACKAGE = Path(__file__).resolve().parents[1] / "frtools"
 FLOORS: list[tuple[str, tuple[str, ...]]] = [
     ("core", ("frtools", "frtools.constants", "frtools.errors", "frtools.seeding",
               "frtools.features", "frtools.console", "frtools.executor", "frtools.paths",
-              "frtools.core")),
+              "frtools.config", "frtools.core")),
     ("logs", ("frtools.logs",)),
     ("models", ("frtools.models",)),
     ("planner", ("frtools.planner",)),
@@ -46,7 +46,10 @@ def floor_of(module: str) -> int:
     best, level = -1, -1
     for i, (_name, prefixes) in enumerate(FLOORS):
         for prefix in prefixes:
-            if (module == prefix or module.startswith(prefix + ".")) and len(prefix) > best:
+            # The bare package name holds only the package itself, so that a new top-level
+            # module must be given its floor here (and in the README) to pass.
+            inside = module.startswith(prefix + ".") and prefix != "frtools"
+            if (module == prefix or inside) and len(prefix) > best:
                 best, level = len(prefix), i
     assert level >= 0, f"{module}: on no floor of FLOORS (add it to the README's table too)"
     return level
