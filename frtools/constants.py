@@ -43,6 +43,10 @@ DT = 0.05
 DT_NS = 50_000_000
 HISTORY = 5
 """Range fields in a history: t-0.20, ..., t, oldest first."""
+HISTORY_STEPS = np.arange(-(HISTORY - 1), 1)
+"""(5,) frame offsets of the history from the anchor, in DT steps, oldest first: -4 .. 0."""
+FUTURE_STEPS = np.arange(1, K + 1)
+"""(10,) frame offsets of the forecast steps and labels, in DT steps: 1 .. 10."""
 HORIZON_S = K * DT
 PHYSICS_HZ = 200
 CONTROL_HZ = 50

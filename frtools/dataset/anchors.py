@@ -201,9 +201,3 @@ def first_reason(reasons: NDArray[np.int8]) -> NDArray[np.int8]:
 def offsets_ns(steps: NDArray[np.integer]) -> NDArray[np.int64]:
     """Frame offsets (in DT steps) as nanoseconds."""
     return np.asarray(steps, dtype=np.int64) * C.DT_NS
-
-
-HISTORY_STEPS = np.arange(-(C.HISTORY - 1), 1)
-"""(5,) frame offsets of the history, oldest first: -4 .. 0."""
-FUTURE_STEPS = np.arange(1, C.K + 1)
-"""(10,) frame offsets of the labels: 1 .. 10."""

@@ -130,13 +130,13 @@ def extract_samples(*, observed: A.Stream, labels: A.Stream, odom: A.Stream, lab
     anchor_t = observed.t_ns
     n = len(anchor_t)
     damage = A.damage_faults(
-        anchor_t + A.offsets_ns(A.HISTORY_STEPS)[0] - tolerance_ns,
-        anchor_t + A.offsets_ns(A.FUTURE_STEPS)[-1] + tolerance_ns, damaged_ns)
-    hist_idx, hist_reason = A.match(observed, anchor_t[:, None] + A.offsets_ns(A.HISTORY_STEPS),
+        anchor_t + A.offsets_ns(C.HISTORY_STEPS)[0] - tolerance_ns,
+        anchor_t + A.offsets_ns(C.FUTURE_STEPS)[-1] + tolerance_ns, damaged_ns)
+    hist_idx, hist_reason = A.match(observed, anchor_t[:, None] + A.offsets_ns(C.HISTORY_STEPS),
                                     tolerance_ns=tolerance_ns)
     odom_state, odom_reason = A.interpolate(odom, anchor_t, tolerance_ns=tolerance_ns,
                                             angle_columns=(2,))
-    fut_idx, fut_reason = A.match(labels, anchor_t[:, None] + A.offsets_ns(A.FUTURE_STEPS),
+    fut_idx, fut_reason = A.match(labels, anchor_t[:, None] + A.offsets_ns(C.FUTURE_STEPS),
                                   tolerance_ns=tolerance_ns)
     valid, skipped = _count([(DAMAGE_ROLE, damage),
                              (observed.topic, A.first_reason(hist_reason)),

@@ -60,10 +60,10 @@ def anchors_from_contents(contents: LogContents, *, log_name: str | None = None,
     # Poses of the history frames (the Kalman rollout's ego motion, the oracle's origin),
     # interpolated in odometry time like the context's velocities.
     history_poses = interpolate_poses(odom, samples.t_ns[:, None]
-                                      + A.offsets_ns(A.HISTORY_STEPS)[None, :])
+                                      + A.offsets_ns(C.HISTORY_STEPS)[None, :])
     # The later poses the labels were measured from (the oracle's replay origins).
     future_poses = interpolate_poses(odom, samples.t_ns[:, None]
-                                     + C.DT_NS * np.arange(1, C.K + 1)[None, :])
+                                     + A.offsets_ns(C.FUTURE_STEPS)[None, :])
     now_idx, _ = A.match(labels, samples.t_ns, tolerance_ns=TOLERANCE_NS)
     geometry_now = np.asarray(labels.values, dtype=np.float32)[now_idx] if len(labels) else \
         np.zeros((0, C.J), np.float32)

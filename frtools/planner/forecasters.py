@@ -171,7 +171,7 @@ class OracleForecaster(_AnalyticRisk):
             raise UsageError("the oracle forecaster needs privileged scene state and poses for "
                              "every batch element (it is a privileged diagnostic)")
         p = np.asarray(poses, dtype=np.float64).reshape(b, -1, 3)[:, -1]
-        steps = np.arange(1, C.K + 1) * C.DT
+        steps = C.FUTURE_STEPS * C.DT
         origins = [np.repeat(p[i:i + 1], C.K, axis=0) if priv.future_poses is None
                    else np.asarray(priv.future_poses, dtype=np.float64).reshape(C.K, 3)
                    for i, priv in enumerate(privileged)]

@@ -54,7 +54,7 @@ def relative_poses(poses: NDArray[np.float64]) -> NDArray[np.float64]:
 def poses_from_context(context: NDArray[np.float32]) -> NDArray[np.float64]:
     """History poses (B, HISTORY, 3) in the current body frame from a_t's body velocity alone."""
     ctx = np.asarray(context, dtype=np.float64)
-    offsets = (np.arange(C.HISTORY) - (C.HISTORY - 1)) * C.DT  # -0.2 ... 0 s
+    offsets = C.HISTORY_STEPS * C.DT  # -0.2 ... 0 s
     x = ctx[:, None, 0] * offsets[None, :]
     y = ctx[:, None, 1] * offsets[None, :]
     return np.stack([x, y, np.zeros_like(x)], axis=-1)
@@ -122,7 +122,7 @@ def track(history: NDArray[np.float64], rel_poses: NDArray[np.float64], *,
 def _ego_rollout(twist: NDArray[np.float64]) -> NDArray[np.float64]:
     """(B, 3) body vx, vy, wz -> (B, K, 3) predicted poses in the current body frame."""
     b = twist.shape[0]
-    steps = np.arange(C.K + 1) * C.DT
+    steps = np.r_[0, C.FUTURE_STEPS] * C.DT  # the anchor, then each forecast step
     yaw = twist[:, None, 2] * steps[None, :]  # (B, K + 1), yaw at the start of each step
     c, s = np.cos(yaw[:, :-1]), np.sin(yaw[:, :-1])
     dx = (c * twist[:, None, 0] - s * twist[:, None, 1]) * C.DT
@@ -171,7 +171,7 @@ def kalman_forecast(history: NDArray[np.float32], *, rel_poses: NDArray[np.float
     isolated = valid & ~linked
     tangent = np.stack([-_SIN, _COS], axis=-1) * (cur * np.tan(_HALF_STEP))[..., None]
 
-    steps = np.arange(1, C.K + 1)[None, :, None, None] * C.DT
+    steps = C.FUTURE_STEPS[None, :, None, None] * C.DT
     moved = pos[:, None] + vel[:, None] * steps  # (B, K, J, 2)
     ego = _ego_rollout(np.asarray(twist, dtype=np.float64))  # (B, K, 3)
     c, s = np.cos(ego[..., 2])[..., None], np.sin(ego[..., 2])[..., None]

@@ -37,7 +37,7 @@ O_TIME_SCALE_S = 0.35
 TREND_STEPS = 3
 """Clearance trend: mean c over the last 3 steps minus the first 3, over R_MAX."""
 
-ALPHA = np.exp(-np.arange(1, C.K + 1) * C.DT / O_TIME_SCALE_S)
+ALPHA = np.exp(-C.FUTURE_STEPS * C.DT / O_TIME_SCALE_S)
 ALPHA = ALPHA / ALPHA.sum()
 """(K,) alpha_k of O_m, normalised to sum 1."""
 

@@ -56,7 +56,7 @@ def synthetic_samples(n: int, *, seed: int) -> dict[str, NDArray]:
     # Far enough that the cylinder stays 0.3 m clear of the root over the whole window.
     closest_x = radius + 0.3 + (vx - vox) * C.K * C.DT
     cx0 = closest_x + g.uniform(0.0, 3.0, n)
-    t = np.arange(-(C.HISTORY - 1), C.K + 1) * C.DT                        # (T,) s
+    t = np.concatenate([C.HISTORY_STEPS, C.FUTURE_STEPS]) * C.DT            # (T,) s
     px = vx[:, None] * t[None, :]
     cx = cx0[:, None] + vox[:, None] * t[None, :]
     cy = cy0[:, None] + voy[:, None] * t[None, :]
