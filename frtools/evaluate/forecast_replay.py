@@ -11,7 +11,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any, Protocol
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -19,6 +19,7 @@ from numpy.typing import NDArray
 from frtools import constants as C
 from frtools.errors import EvalError
 from frtools.features import encounter_label, trigger_label
+from frtools.planner.forecasters import Forecaster
 from frtools.train.metrics import auroc  # the trainer's val/risk_auroc, so the two agree
 
 OVERESTIMATE_WITHIN = 1.2
@@ -87,19 +88,6 @@ class Anchors:
 
     def __len__(self) -> int:
         return len(self.t_ns)
-
-
-class Forecaster(Protocol):
-    """The PLANNER's forecaster interface (frtools.planner.forecasters.make_forecaster)."""
-
-    name: str
-    privileged: bool
-
-    def forecast(self, history: NDArray[np.float32], context: NDArray[np.float32],
-                 current: NDArray[np.float32], privileged: list[Any] | None = None, *,
-                 poses: NDArray[np.float64] | None = None
-                 ) -> tuple[NDArray[np.float32], NDArray[np.float32]]:
-        """(ranges (B, K, J) float32 metres, risk (B,) float32 in [0, 1])."""
 
 
 # --- metrics --------------------------------------------------------------------------------------

@@ -17,8 +17,9 @@ import numpy as np
 from numpy.typing import NDArray
 
 from frtools import constants as C
-from frtools.evaluate.forecast_replay import Anchors, Forecaster, risk_threshold_of
+from frtools.evaluate.forecast_replay import Anchors, risk_threshold_of
 from frtools.evaluate.lead_time import EMPTY, MAX_LEAD_S, LeadTimes, lead_times
+from frtools.planner.forecasters import Forecaster
 
 GOAL_AHEAD_M = 10.0
 """A log without a goal (robot logs) is replayed with a goal this far ahead of each pose."""

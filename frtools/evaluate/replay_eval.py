@@ -31,7 +31,6 @@ from frtools.evaluate.forecast_replay import (
     Anchors,
     ForecastAccumulator,
     ForecastReplay,
-    Forecaster,
     run_forecaster,
 )
 from frtools.evaluate.outcomes import EpisodeMetrics, PairedSet, episode_metrics, pair_methods
@@ -46,6 +45,7 @@ from frtools.evaluate.tables import (
 from frtools.evaluate.tables import summarise as summarise_methods
 from frtools.logs import read_log
 from frtools.logs.contract import check_log
+from frtools.planner.forecasters import Forecaster, make_forecaster
 
 DEFAULT_FORECASTERS = ("persistence", "kalman", "futureray", "oracle")
 HEATMAP_TICKS = 3
@@ -134,15 +134,13 @@ class ReplayEvalResult:
 def make_forecasters(names: Sequence[str], model: Path | None) -> tuple[list[Forecaster],
                                                                           list[str]]:
     """The PLANNER's forecasters by name; futureray without a model is dropped with a note."""
-    from frtools.planner.forecasters import make_forecaster
-
     notes: list[str] = []
     out: list[Forecaster] = []
     for name in names:
         if name == "futureray" and model is None:
             notes.append("futureray left out of the replays: no --model given")
             continue
-        out.append(make_forecaster(name, model_path=model))  # type: ignore[arg-type]
+        out.append(make_forecaster(name, model_path=model))
     return out, notes
 
 
