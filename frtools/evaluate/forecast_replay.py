@@ -18,12 +18,9 @@ from numpy.typing import NDArray
 
 from frtools import constants as C
 from frtools.errors import EvalError
-from frtools.features import encounter_label, trigger_label
 from frtools.planner.forecasters import Forecaster
-from frtools.train.metrics import auroc  # the trainer's val/risk_auroc, so the two agree
+from frtools.train.metrics import anchor_stats, metrics_from_stats, pool_stats
 
-OVERESTIMATE_WITHIN = 1.2
-"""Overestimation is counted on label entries below this range (m), as in eq. ray-weight."""
 DEFAULT_RISK_THRESHOLD = 0.5
 """Risk threshold of a forecaster that does not carry its own (analytic baselines)."""
 
@@ -88,79 +85,6 @@ class Anchors:
 
     def __len__(self) -> int:
         return len(self.t_ns)
-
-
-# --- metrics --------------------------------------------------------------------------------------
-def sensitivity_specificity(pred: NDArray[np.bool_], label: NDArray[np.bool_]
-                            ) -> tuple[float, float]:
-    """(TP / positives, TN / negatives); NaN where a class is absent."""
-    pred = np.asarray(pred, dtype=bool)
-    label = np.asarray(label, dtype=bool)
-    pos, neg = label.sum(), (~label).sum()
-    sens = float((pred & label).sum() / pos) if pos else float("nan")
-    spec = float((~pred & ~label).sum() / neg) if neg else float("nan")
-    return sens, spec
-
-
-def anchor_stats(ranges: NDArray[np.floating], risk: NDArray[np.floating],
-                 future: NDArray[np.floating]) -> dict[str, NDArray[np.float64]]:
-    """Per-anchor reductions the metrics are built from (so replay keeps (B,) vectors only).
-
-    ranges, future: (B, K, J) metres; risk: (B,). Returns name -> (B,) arrays.
-    """
-    f = np.asarray(ranges, dtype=np.float64)
-    y = np.asarray(future, dtype=np.float64)
-    err = np.abs(f - y)
-    near = y < OVERESTIMATE_WITHIN
-    return {
-        "err_all": err.mean(axis=(1, 2)),
-        "err_first3": err[:, :3].mean(axis=(1, 2)),
-        "center_f": f[:, :, C.CENTER].min(axis=(1, 2)),
-        "center_y": y[:, :, C.CENTER].min(axis=(1, 2)),
-        "near": near.sum(axis=(1, 2)).astype(np.float64),
-        "over": (near & (f > y)).sum(axis=(1, 2)).astype(np.float64),
-        "trigger_f": trigger_label(f).astype(np.float64),
-        "trigger_y": trigger_label(y).astype(np.float64),
-        "encounter": encounter_label(y).astype(np.float64),
-        "risk": np.asarray(risk, dtype=np.float64).reshape(-1),
-    }
-
-
-def metrics_from_stats(stats: dict[str, NDArray[np.float64]], *,
-                       risk_threshold: float) -> dict[str, float]:
-    """The section-4 validation metrics from pooled anchor_stats (MAEs in m, rates in [0, 1])."""
-    n = len(stats["err_all"])
-    if n == 0:
-        return {"n": 0.0}
-    trig_f, trig_y = stats["trigger_f"] > 0.5, stats["trigger_y"] > 0.5
-    encounter = stats["encounter"] > 0.5
-    trig_sens, trig_spec = sensitivity_specificity(trig_f, trig_y)
-    risk_sens, risk_spec = sensitivity_specificity(stats["risk"] >= risk_threshold, encounter)
-    near = stats["near"].sum()
-    return {
-        "n": float(n),
-        "mae_all_m": float(stats["err_all"].mean()),
-        "mae_first3_m": float(stats["err_first3"].mean()),
-        "mae_center_min_m": float(np.abs(stats["center_f"] - stats["center_y"]).mean()),
-        "overestimation_rate_1p2": float(stats["over"].sum() / near) if near else float("nan"),
-        "trigger_sensitivity": trig_sens,
-        "trigger_specificity": trig_spec,
-        "trigger_positive_rate": float(trig_y.mean()),
-        "risk_auroc": auroc(stats["risk"], encounter),
-        "risk_threshold": float(risk_threshold),
-        "risk_sensitivity": risk_sens,
-        "risk_specificity": risk_spec,
-        "encounter_rate": float(encounter.mean()),
-    }
-
-
-def forecast_metrics(ranges: NDArray[np.floating], risk: NDArray[np.floating],
-                     future: NDArray[np.floating], *, risk_threshold: float) -> dict[str, float]:
-    """The section-4 validation metrics of forecasts against labels.
-
-    ranges, future: (B, K, J) metres; risk: (B,) in [0, 1]. MAEs in metres, rates in [0, 1].
-    """
-    return metrics_from_stats(anchor_stats(ranges, risk, future), risk_threshold=risk_threshold)
 
 
 METRIC_TITLES = {
@@ -283,9 +207,8 @@ class ForecastAccumulator:
     def result(self, names: Sequence[str]) -> ForecastReplay:
         """The pooled metrics, forecasters in `names` order."""
         metrics = {
-            name: {group: metrics_from_stats(
-                {k: np.concatenate([p[k] for p in parts]) for k in parts[0]},
-                risk_threshold=self._thresholds[name])
+            name: {group: metrics_from_stats(pool_stats(parts),
+                                             risk_threshold=self._thresholds[name])
                 for group, parts in self._stats.get(name, {}).items()}
             for name in names}
         return ForecastReplay(forecasters=tuple(names),
@@ -297,7 +220,8 @@ class ForecastAccumulator:
 
 def replay_forecasts(anchor_sets: Sequence[Anchors], forecasters: Sequence[Forecaster]
                      ) -> ForecastReplay:
-    """Run every forecaster over every log's anchors and score them (see forecast_metrics).
+    """Run every forecaster over every log's anchors and score them (the figures of
+    frtools.train.metrics.forecast_metrics).
 
     A privileged forecaster (oracle) is skipped on logs without a scene (robot logs).
     """

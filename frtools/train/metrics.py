@@ -1,4 +1,8 @@
-"""Validation figures of the predictor (paper section 5; docs/format.md, section 8).
+"""Forecast-quality figures (paper sections 4-5; docs/format.md, section 8), the one
+implementation the trainer's validation and replay-eval's open-loop forecast replay share.
+
+Both reduce each batch (or log) of forecasts to per-anchor statistics (`anchor_stats`) and pool
+them into the figures (`metrics_from_stats`). The trainer reports them under val/* keys:
 
 - val/mae_all: mean |R_hat - R| over every forecast entry, metres;
 - val/mae_first3: the same over the first three steps;
@@ -14,12 +18,13 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 
 import numpy as np
 from numpy.typing import NDArray
 
 from frtools import constants as C
-from frtools.features import trigger_label
+from frtools.features import encounter_label, trigger_label
 
 PAPER_FIGURES: dict[str, float] = {
     "val/mae_all": 0.225,
@@ -29,64 +34,129 @@ PAPER_FIGURES: dict[str, float] = {
     "val/trigger_spec": 0.988,
 }
 """The paper's validation figures (section 5), for printing beside a run's."""
+OVERESTIMATE_WITHIN = 1.2
+"""Overestimation is counted on label entries below this range (m), as in eq. ray-weight."""
+
+
+# --- Per-anchor statistics and the figures pooled from them -------------------------------------
+def anchor_stats(ranges: NDArray[np.floating], risk: NDArray[np.floating],
+                 future: NDArray[np.floating], *, trigger: NDArray[np.bool_] | None = None,
+                 encounter: NDArray[np.bool_] | None = None) -> dict[str, NDArray[np.float64]]:
+    """Per-anchor reductions the figures are built from (so callers keep (B,) vectors only).
+
+    ranges, future: (B, K, J) metres; risk: (B,). trigger, encounter: (B,) labels of `future`
+    where the caller has them (the sample table's); by default they are computed from it
+    (frtools.features). Returns name -> (B,) arrays.
+    """
+    f = np.asarray(ranges, dtype=np.float64)
+    y = np.asarray(future, dtype=np.float64)
+    err = np.abs(f - y)
+    near = y < OVERESTIMATE_WITHIN
+    trig_y = trigger_label(y) if trigger is None else np.asarray(trigger, dtype=bool)
+    enc = encounter_label(y) if encounter is None else np.asarray(encounter, dtype=bool)
+    return {
+        "err_all": err.mean(axis=(1, 2)),
+        "err_first3": err[:, :3].mean(axis=(1, 2)),
+        "center_f": f[:, :, C.CENTER].min(axis=(1, 2)),
+        "center_y": y[:, :, C.CENTER].min(axis=(1, 2)),
+        "near": near.sum(axis=(1, 2)).astype(np.float64),
+        "over": (near & (f > y)).sum(axis=(1, 2)).astype(np.float64),
+        "trigger_f": trigger_label(f).astype(np.float64),
+        "trigger_y": trig_y.astype(np.float64),
+        "encounter": enc.astype(np.float64),
+        "risk": np.asarray(risk, dtype=np.float64).reshape(-1),
+    }
+
+
+def pool_stats(parts: Sequence[dict[str, NDArray[np.float64]]]
+               ) -> dict[str, NDArray[np.float64]]:
+    """anchor_stats of several batches or logs as one, in order."""
+    return {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
+
+
+def sensitivity_specificity(pred: NDArray[np.bool_], label: NDArray[np.bool_]
+                            ) -> tuple[float, float]:
+    """(TP / positives, TN / negatives); NaN where a class is absent."""
+    pred = np.asarray(pred, dtype=bool)
+    label = np.asarray(label, dtype=bool)
+    pos, neg = label.sum(), (~label).sum()
+    sens = float((pred & label).sum() / pos) if pos else float("nan")
+    spec = float((~pred & ~label).sum() / neg) if neg else float("nan")
+    return sens, spec
+
+
+def metrics_from_stats(stats: dict[str, NDArray[np.float64]], *,
+                       risk_threshold: float) -> dict[str, float]:
+    """The forecast-quality figures from pooled anchor_stats (MAEs in m, rates in [0, 1]); the
+    risk score is flagged at `risk_threshold`. Only {"n": 0.0} without anchors."""
+    n = len(stats["err_all"])
+    if n == 0:
+        return {"n": 0.0}
+    trig_f, trig_y = stats["trigger_f"] > 0.5, stats["trigger_y"] > 0.5
+    encounter = stats["encounter"] > 0.5
+    trig_sens, trig_spec = sensitivity_specificity(trig_f, trig_y)
+    risk_sens, risk_spec = sensitivity_specificity(stats["risk"] >= risk_threshold, encounter)
+    near = stats["near"].sum()
+    return {
+        "n": float(n),
+        "mae_all_m": float(stats["err_all"].mean()),
+        "mae_first3_m": float(stats["err_first3"].mean()),
+        "mae_center_min_m": float(np.abs(stats["center_f"] - stats["center_y"]).mean()),
+        "overestimation_rate_1p2": float(stats["over"].sum() / near) if near else float("nan"),
+        "trigger_sensitivity": trig_sens,
+        "trigger_specificity": trig_spec,
+        "trigger_positive_rate": float(trig_y.mean()),
+        "risk_auroc": auroc(stats["risk"], encounter),
+        "risk_threshold": float(risk_threshold),
+        "risk_sensitivity": risk_sens,
+        "risk_specificity": risk_spec,
+        "encounter_rate": float(encounter.mean()),
+    }
+
+
+def forecast_metrics(ranges: NDArray[np.floating], risk: NDArray[np.floating],
+                     future: NDArray[np.floating], *, risk_threshold: float) -> dict[str, float]:
+    """The forecast-quality figures of forecasts against labels (see metrics_from_stats).
+
+    ranges, future: (B, K, J) metres; risk: (B,) in [0, 1].
+    """
+    return metrics_from_stats(anchor_stats(ranges, risk, future), risk_threshold=risk_threshold)
+
+
+# --- The trainer's val/* figures -----------------------------------------------------------------
+VAL_KEYS = {"val/mae_all": "mae_all_m", "val/mae_first3": "mae_first3_m",
+            "val/mae_center_min": "mae_center_min_m", "val/trigger_sens": "trigger_sensitivity",
+            "val/trigger_spec": "trigger_specificity", "val/risk_auroc": "risk_auroc"}
+"""The trainer's name of each figure of metrics_from_stats it reports."""
 
 
 class ForecastAccumulator:
-    """Sums the forecast metrics over validation minibatches (numpy, float64)."""
+    """Pools the per-anchor statistics of validation minibatches (numpy, float64)."""
 
     def __init__(self) -> None:
-        self.n = 0
-        self.abs_sum = 0.0
-        self.abs_first3_sum = 0.0
-        self.center_min_sum = 0.0
-        self.tp = self.fn = self.tn = self.fp = 0
-        self._risk: list[NDArray[np.float32]] = []
-        self._encounter: list[NDArray[np.bool_]] = []
+        self._stats: list[dict[str, NDArray[np.float64]]] = []
         self._static: list[NDArray[np.bool_]] = []
 
     def update(self, *, pred: NDArray[np.float32], target: NDArray[np.float32],
                trigger: NDArray[np.bool_], risk: NDArray[np.float32],
                encounter: NDArray[np.bool_], static: NDArray[np.bool_]) -> None:
-        """pred, target: (B, K, J) metres; trigger, encounter, static: (B,) bool; risk: (B,)
-        probabilities."""
-        err = np.abs(pred.astype(np.float64) - target)
-        self.n += len(pred)
-        self.abs_sum += float(err.sum())
-        self.abs_first3_sum += float(err[:, :3].sum())
-        pc = pred[:, :, C.CENTER].min(axis=(1, 2)).astype(np.float64)
-        tc = target[:, :, C.CENTER].min(axis=(1, 2)).astype(np.float64)
-        self.center_min_sum += float(np.abs(pc - tc).sum())
-        fired = trigger_label(pred)
-        self.tp += int((fired & trigger).sum())
-        self.fn += int((~fired & trigger).sum())
-        self.tn += int((~fired & ~trigger).sum())
-        self.fp += int((fired & ~trigger).sum())
-        self._risk.append(risk)
-        self._encounter.append(encounter)
-        self._static.append(static)
+        """pred, target: (B, K, J) metres; trigger, encounter (the table's labels), static:
+        (B,) bool; risk: (B,) probabilities."""
+        self._stats.append(anchor_stats(pred, risk, target, trigger=trigger,
+                                        encounter=encounter))
+        self._static.append(np.asarray(static, dtype=bool))
 
     def result(self, *, static_fp_rate: float) -> dict[str, float]:
-        """The val/* figures (NaN where a figure has no samples to count)."""
-        n = max(self.n, 1)
-        risk = np.concatenate(self._risk) if self._risk else np.zeros(0, np.float32)
-        enc = np.concatenate(self._encounter) if self._encounter else np.zeros(0, bool)
+        """The val/* figures (NaN where a figure has no samples to count); the risk threshold
+        is chosen here (risk_threshold), and the risk figures are taken at it."""
+        stats = pool_stats(self._stats) if self._stats else anchor_stats(
+            np.zeros((0, C.K, C.J)), np.zeros(0), np.zeros((0, C.K, C.J)))
         static = np.concatenate(self._static) if self._static else np.zeros(0, bool)
-        thr, sens, fpr = risk_threshold(risk, enc, static, max_fp_rate=static_fp_rate)
-        return {
-            "val/mae_all": self.abs_sum / (n * C.K * C.J),
-            "val/mae_first3": self.abs_first3_sum / (n * 3 * C.J),
-            "val/mae_center_min": self.center_min_sum / n,
-            "val/trigger_sens": _ratio(self.tp, self.tp + self.fn),
-            "val/trigger_spec": _ratio(self.tn, self.tn + self.fp),
-            "val/risk_auroc": auroc(risk, enc),
-            "val/risk_threshold": thr,
-            "val/risk_sens": sens,
-            "val/risk_static_fpr": fpr,
-        }
-
-
-def _ratio(num: int, den: int) -> float:
-    return num / den if den else math.nan
+        thr, sens, fpr = risk_threshold(stats["risk"], stats["encounter"] > 0.5, static,
+                                        max_fp_rate=static_fp_rate)
+        figures = metrics_from_stats(stats, risk_threshold=thr)
+        return {**{key: figures.get(name, math.nan) for key, name in VAL_KEYS.items()},
+                "val/risk_threshold": thr, "val/risk_sens": sens, "val/risk_static_fpr": fpr}
 
 
 def auroc(scores: NDArray[np.floating], labels: NDArray[np.bool_]) -> float:
@@ -128,4 +198,6 @@ def risk_threshold(scores: NDArray[np.floating], labels: NDArray[np.bool_],
     return thr, sens, fpr
 
 
-__all__ = ["PAPER_FIGURES", "ForecastAccumulator", "auroc", "risk_threshold"]
+__all__ = ["OVERESTIMATE_WITHIN", "PAPER_FIGURES", "VAL_KEYS", "ForecastAccumulator",
+           "anchor_stats", "auroc", "forecast_metrics", "metrics_from_stats", "pool_stats",
+           "risk_threshold", "sensitivity_specificity"]

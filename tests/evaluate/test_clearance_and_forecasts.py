@@ -11,14 +11,10 @@ import pytest
 from frtools import constants as C
 from frtools.evaluate.anchors import load_anchors
 from frtools.evaluate.episodes import load_episode
-from frtools.evaluate.forecast_replay import (
-    auroc,
-    forecast_metrics,
-    replay_forecasts,
-    run_forecaster,
-)
+from frtools.evaluate.forecast_replay import replay_forecasts, run_forecaster
 from frtools.evaluate.outcomes import episode_metrics
 from frtools.planner.forecasters import make_forecaster
+from frtools.train.metrics import auroc, forecast_metrics
 
 
 def test_clearance_is_closest_surface_distance_minus_footprint(tmp_path: Path,

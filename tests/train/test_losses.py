@@ -9,9 +9,16 @@ import pytest
 import torch
 
 from frtools import constants as C
-from frtools.train.losses import (LossSettings, predictor_loss, ray_weights,
-                                  regional_soft_minima, soft_min, trigger_loss)
-from frtools.train.metrics import ForecastAccumulator, auroc, risk_threshold
+from frtools.features import encounter_label, trigger_label
+from frtools.train.losses import (
+    LossSettings,
+    predictor_loss,
+    ray_weights,
+    regional_soft_minima,
+    soft_min,
+    trigger_loss,
+)
+from frtools.train.metrics import ForecastAccumulator, auroc, forecast_metrics, risk_threshold
 
 
 def test_ray_weights_hand_made_example():
@@ -145,3 +152,26 @@ def test_forecast_accumulator_on_a_hand_made_batch():
     assert out["val/trigger_sens"] == 0.0
     assert out["val/trigger_spec"] == 1.0
     assert out["val/risk_auroc"] == 1.0
+
+
+def test_validation_figures_are_the_replay_figures_in_minibatches():
+    # The trainer's val/* figures over two minibatches equal replay-eval's forecast figures of
+    # the same forecasts in one piece (one implementation, whatever the batching).
+    g = np.random.default_rng(3)
+    target = g.uniform(0.3, 6.0, (7, C.K, C.J)).astype(np.float32)
+    pred = np.clip(target + g.normal(0.0, 0.3, target.shape), 0.05, 6.0).astype(np.float32)
+    risk = g.uniform(0.0, 1.0, 7).astype(np.float32)
+    acc = ForecastAccumulator()
+    for part in (slice(0, 3), slice(3, 7)):
+        acc.update(pred=pred[part], target=target[part], trigger=trigger_label(target[part]),
+                   risk=risk[part], encounter=encounter_label(target[part]),
+                   static=np.ones(part.stop - part.start, bool))
+    val = acc.result(static_fp_rate=0.01)
+    replay = forecast_metrics(pred, risk, target, risk_threshold=val["val/risk_threshold"])
+    assert 0.0 < val["val/mae_all"] < 1.0
+    for key, name in (("val/mae_all", "mae_all_m"), ("val/mae_first3", "mae_first3_m"),
+                      ("val/mae_center_min", "mae_center_min_m"),
+                      ("val/trigger_sens", "trigger_sensitivity"),
+                      ("val/trigger_spec", "trigger_specificity"),
+                      ("val/risk_auroc", "risk_auroc"), ("val/risk_sens", "risk_sensitivity")):
+        assert val[key] == replay[name] or (math.isnan(val[key]) and math.isnan(replay[name]))
