@@ -32,9 +32,9 @@ from frtools.errors import DatasetError, LogError, UsageError
 from frtools.executor import ExecutorSpec, run_tasks
 from frtools.logs import topics
 from frtools.logs.contract import CHECK_TOPICS, check_log, check_run_meta
+from frtools.logs.files import find_logs
 from frtools.logs.reader import decode_metadata, read_log
 from frtools.logs.walk import MCAP_MAGIC
-from frtools.logs.writer import PARTIAL_SUFFIX
 from frtools.paths import check_out_dir
 
 VAL_SPLIT_SALT = "frtools.val-split"
@@ -122,17 +122,6 @@ class LogTask:
     perception: bool
     seed: int
     tolerance_ns: int
-
-
-def find_logs(folder: Path) -> tuple[list[Path], list[Path]]:
-    """(logs, superseded partials) under a folder, sorted: `*.mcap` and `*.mcap.partial`
-    files (a recorder killed mid-run leaves the latter); a partial next to its complete log is
-    superseded."""
-    complete = sorted(folder.rglob("*.mcap"))
-    names = {p.with_name(p.name + PARTIAL_SUFFIX) for p in complete}
-    partial = sorted(folder.rglob("*.mcap" + PARTIAL_SUFFIX))
-    logs = sorted([*complete, *(p for p in partial if p not in names)])
-    return logs, [p for p in partial if p in names]
 
 
 def peek_run_meta(path: Path) -> dict[str, Any]:
@@ -272,12 +261,12 @@ def _plan(options: BuildOptions) -> tuple[Path, list[LogTask], list[SkippedLog]]
     found: list[tuple[str, Path]] = []
     skipped: list[SkippedLog] = []
     for split, folder in sources:
-        logs, superseded = find_logs(folder)
-        if not logs:
+        logs = find_logs(folder)  # a partial next to its complete log is left out
+        if not logs.logs:
             raise DatasetError(f"{folder}: no logs (*.mcap) found")
-        found += [(split, p) for p in logs]
+        found += [(split, p) for p in logs.logs]
         skipped += [SkippedLog(path=_relative(p, root), split=split, reason=SUPERSEDED)
-                    for p in superseded]
+                    for p in logs.superseded]
     check_shared_logs(options, found)
     if options.val_fraction is not None:
         scenes: dict[str, str] = {}

@@ -1,4 +1,4 @@
-"""Finding and loading the logs replay-eval works on: one `Episode` per finished run.
+"""Loading the logs replay-eval works on: one `Episode` per finished run.
 
 A method is the log's `controller[-forecaster]` (its `frtools.run` metadata), so runs of several
 methods on the same scenes can share a folder and are paired by scene id. Logs that cannot be
@@ -9,7 +9,7 @@ skipped and reported, never silently mixed in.
 
 from __future__ import annotations
 
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -81,27 +81,6 @@ class Skipped:
 
     path: Path
     reason: str
-
-
-def find_logs(inputs: Sequence[Path | str]) -> list[Path]:
-    """Every `*.mcap` and `*.mcap.partial` (an unfinished run: reported, replayed open-loop
-    only) under the given folders, or the files themselves, sorted.
-
-    Raises EvalError naming the input for a path that does not exist, or if none holds a log.
-    """
-    found: list[Path] = []
-    for raw in inputs:
-        path = Path(raw)
-        if path.is_file():
-            found.append(path)
-        elif path.is_dir():
-            found.extend(sorted([*path.rglob("*.mcap"), *path.rglob("*.mcap.partial")]))
-        else:
-            raise EvalError(f"{path}: no such file or folder")
-    if not found:
-        names = ", ".join(str(p) for p in inputs) or "(no input)"
-        raise EvalError(f"{names}: no logs (*.mcap) found; record some with `frtools record`")
-    return sorted(dict.fromkeys(found))
 
 
 def episode_t0_ns(contents: LogContents, outcome: dict[str, Any],

@@ -25,8 +25,7 @@ from frtools import constants as C
 from frtools.errors import EvalError, LogError, SceneError, UsageError
 from frtools.evaluate.anchors import REPLAY_TOPICS, anchors_from_contents
 from frtools.evaluate.bootstrap import DRAWS
-from frtools.evaluate.episodes import (CLOSED_LOOP_TOPICS, Skipped, episode_from_contents,
-                                       find_logs)
+from frtools.evaluate.episodes import CLOSED_LOOP_TOPICS, Skipped, episode_from_contents
 from frtools.evaluate.forecast_replay import (
     Anchors,
     ForecastAccumulator,
@@ -45,6 +44,7 @@ from frtools.evaluate.tables import (
 from frtools.evaluate.tables import summarise as summarise_methods
 from frtools.logs import read_log
 from frtools.logs.contract import check_log
+from frtools.logs.files import find_logs
 from frtools.planner.forecasters import Forecaster, make_forecaster
 
 DEFAULT_FORECASTERS = ("persistence", "kalman", "futureray", "oracle")
@@ -320,10 +320,23 @@ def _goal_of(episode: Any) -> tuple[float, float]:
     return float(goal[0]), float(goal[1])
 
 
+def _input_logs(inputs: Sequence[Path]) -> list[Path]:
+    """Every log under the inputs, a `.partial` too (an unfinished run: reported, replayed
+    open-loop only); EvalError naming the input for a path that does not exist, or if none
+    holds a log."""
+    found = find_logs(inputs, keep_superseded=True)
+    if found.missing:
+        raise EvalError(f"{found.missing[0]}: no such file or folder")
+    if not found.logs:
+        names = ", ".join(str(p) for p in inputs) or "(no input)"
+        raise EvalError(f"{names}: no logs (*.mcap) found; record some with `frtools record`")
+    return found.logs
+
+
 def run_replay_eval(cfg: ReplayEvalConfig) -> ReplayEvalResult:
     """Compute every table and figure from the logs and write the report folder `cfg.out`."""
     t_start = time.perf_counter()
-    logs = find_logs(cfg.inputs)
+    logs = _input_logs(cfg.inputs)
     forecasters, notes = (make_forecasters(cfg.forecasters, cfg.model)
                           if cfg.forecast_replay else ([], []))
     run = _run_logs(cfg, forecasters, logs)

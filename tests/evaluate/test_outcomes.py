@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from frtools.errors import EvalError
-from frtools.evaluate.episodes import find_logs, load_episode, load_episodes
+from frtools.evaluate.episodes import load_episode, load_episodes
 from frtools.evaluate.outcomes import (
     ALL,
     METRICS,
@@ -18,7 +18,9 @@ from frtools.evaluate.outcomes import (
     pair_methods,
     stratum_counts,
 )
+from frtools.evaluate.replay_eval import ReplayEvalConfig, run_replay_eval
 from frtools.evaluate.tables import differences, resolve_reference, summarise, table1_text
+from frtools.logs.files import find_logs
 
 
 def _step_speed(t: np.ndarray) -> np.ndarray:
@@ -68,7 +70,8 @@ def _bench(tmp_path: Path, logs: Any) -> Path:
 
 
 def test_rates_per_method_and_stratum(tmp_path: Path, logs: Any) -> None:
-    episodes, skipped = load_episodes(find_logs([_bench(tmp_path, logs)]))
+    episodes, skipped = load_episodes(find_logs([_bench(tmp_path, logs)],
+                                                keep_superseded=True).logs)
     assert skipped == []
     paired = pair_methods([episode_metrics(e) for e in episodes])
     assert paired.methods == ("planner-persistence", "planner-futureray")
@@ -104,7 +107,7 @@ def test_log_without_outcome_is_left_out_with_its_reason(tmp_path: Path, logs: A
     (tmp_path / "s-0__planner-persistence.mcap").rename(partial)
     logs.write(tmp_path, scene_id="s-0", odom=logs.odom(duration_s=1.0, vx=1.0),
                outcome=None)
-    episodes, skipped = load_episodes(find_logs([tmp_path]))
+    episodes, skipped = load_episodes(find_logs([tmp_path], keep_superseded=True).logs)
     assert [e.path for e in episodes] == [good]
     skip, unfinished = skipped
     assert "s-0__planner-persistence.mcap" in skip.reason
@@ -116,7 +119,7 @@ def test_duplicate_runs_are_reported_not_mixed(tmp_path: Path, logs: Any) -> Non
     for name in ("a.mcap", "b.mcap"):
         logs.write(tmp_path, scene_id="s-0", name=name,
                    odom=logs.odom(duration_s=1.0, vx=1.0), outcome=logs.outcome(t_end=1.0))
-    episodes, _ = load_episodes(find_logs([tmp_path]))
+    episodes, _ = load_episodes(find_logs([tmp_path], keep_superseded=True).logs)
     paired = pair_methods([episode_metrics(e) for e in episodes])
     assert len(paired.duplicates) == 1
     assert "second run of planner-persistence on s-0" in paired.duplicates[0].reason
@@ -124,14 +127,16 @@ def test_duplicate_runs_are_reported_not_mixed(tmp_path: Path, logs: Any) -> Non
 
 def test_empty_folder_and_no_shared_scene(tmp_path: Path, logs: Any) -> None:
     with pytest.raises(EvalError, match="no logs"):
-        find_logs([tmp_path])
-    with pytest.raises(EvalError, match="no such file"):
-        find_logs([tmp_path / "missing"])
+        run_replay_eval(ReplayEvalConfig(inputs=(tmp_path,), out=tmp_path / "report"))
+    with pytest.raises(EvalError, match="missing: no such file"):
+        run_replay_eval(ReplayEvalConfig(inputs=(tmp_path, tmp_path / "missing"),
+                                         out=tmp_path / "report"))
+    assert not (tmp_path / "report").exists()
     logs.write(tmp_path, scene_id="a", forecaster="persistence",
                odom=logs.odom(duration_s=1.0, vx=1.0), outcome=logs.outcome(t_end=1.0))
     logs.write(tmp_path, scene_id="b", forecaster="kalman",
                odom=logs.odom(duration_s=1.0, vx=1.0), outcome=logs.outcome(t_end=1.0))
-    episodes, _ = load_episodes(find_logs([tmp_path]))
+    episodes, _ = load_episodes(find_logs([tmp_path], keep_superseded=True).logs)
     with pytest.raises(EvalError, match="share no scene id"):
         pair_methods([episode_metrics(e) for e in episodes])
 

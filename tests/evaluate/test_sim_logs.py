@@ -9,9 +9,10 @@ import pytest
 
 from frtools import constants as C
 from frtools.evaluate.anchors import load_anchors
-from frtools.evaluate.episodes import find_logs, load_episode
+from frtools.evaluate.episodes import load_episode
 from frtools.evaluate.outcomes import episode_metrics
 from frtools.evaluate.replay_eval import ReplayEvalConfig, run_replay_eval
+from frtools.logs.files import find_logs
 from frtools.sim.episode import EpisodeOptions
 from frtools.sim.geometry import planar_ranges
 from frtools.sim.record import record_scene
@@ -35,7 +36,7 @@ def sim_bench(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 
 def test_outcomes_from_poses_match_the_recorders_numbers(sim_bench: Path) -> None:
-    for path in find_logs([sim_bench]):
+    for path in find_logs(sim_bench).logs:
         episode = load_episode(path)
         m = episode_metrics(episode)
         o = episode.outcome
@@ -46,7 +47,7 @@ def test_outcomes_from_poses_match_the_recorders_numbers(sim_bench: Path) -> Non
 
 
 def test_labels_are_the_geometry_at_later_logged_poses(sim_bench: Path) -> None:
-    path = next(p for p in find_logs([sim_bench]) if "planner-persistence" in p.name
+    path = next(p for p in find_logs(sim_bench).logs if "planner-persistence" in p.name
                 and f"{CROSSING:04d}" in p.name)
     anchors = load_anchors(path)
     assert anchors.label_source == "geometry" and len(anchors) > 100
@@ -78,7 +79,7 @@ def test_planner_replay_reproduces_the_logged_decisions(sim_bench: Path) -> None
     from frtools.evaluate.planner_replay import replay_decisions
     from frtools.planner.forecasters import make_forecaster
 
-    for path in find_logs([sim_bench]):
+    for path in find_logs(sim_bench).logs:
         anchors = load_anchors(path)
         if anchors.log_forecaster is None:
             assert anchors.logged is None  # goal_seek logs no planner decisions
