@@ -10,7 +10,6 @@ parent folders it created.
 from __future__ import annotations
 
 import os
-import shutil
 from collections.abc import Callable, Iterator
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
@@ -35,7 +34,7 @@ from frtools.logs.contract import CHECK_TOPICS, check_log, check_run_meta
 from frtools.logs.files import find_logs
 from frtools.logs.reader import decode_metadata, read_log
 from frtools.logs.walk import MCAP_MAGIC
-from frtools.paths import check_out_dir
+from frtools.paths import check_out_dir, staged_folder
 
 VAL_SPLIT_SALT = "frtools.val-split"
 """Scenes are ranked by derive_seed(VAL_SPLIT_SALT, scene_id): stable, seed-independent."""
@@ -394,44 +393,10 @@ def _write_all(options: BuildOptions, tmp: Path, root: Path, tasks: list[LogTask
     check_filled(options, manifest)
 
 
-def _temp_dir(out: Path) -> Path:
-    """A fresh build folder next to `out`; stale ones of dead builds are removed."""
-    out.parent.mkdir(parents=True, exist_ok=True)
-    prefix = f".{out.name}.building-"
-    for stale in out.parent.glob(prefix + "*"):
-        try:
-            pid = int(stale.name[len(prefix):])
-            os.kill(pid, 0)
-        except (ValueError, ProcessLookupError):
-            shutil.rmtree(stale, ignore_errors=True)
-        except PermissionError:
-            pass  # a live build of another user
-    tmp = out.parent / f"{prefix}{os.getpid()}"
-    shutil.rmtree(tmp, ignore_errors=True)
-    tmp.mkdir()
-    return tmp
-
-
-def _remove_empty(folders: list[Path]) -> None:
-    """Remove the parent folders a failed build made, deepest first, while they are empty."""
-    for folder in folders:
-        try:
-            folder.rmdir()
-        except OSError:
-            return  # not empty (or not ours to remove): neither are the folders above it
-
-
-def _replace(tmp: Path, out: Path) -> None:
-    """Move the finished folder into place; an old dataset there is replaced."""
-    if out.exists():
-        if not (out / MANIFEST_NAME).is_file() and any(out.iterdir()):
-            raise DatasetError(f"{out}: exists and is not a dataset; not overwriting it")
-        old = out.parent / f".{out.name}.old-{os.getpid()}"
-        os.replace(out, old)
-        os.replace(tmp, out)
-        shutil.rmtree(old, ignore_errors=True)
-    else:
-        os.replace(tmp, out)
+def _check_replaceable(out: Path) -> None:
+    """DatasetError unless `out` is absent, empty or a dataset (which a new build replaces)."""
+    if out.exists() and not (out / MANIFEST_NAME).is_file() and any(out.iterdir()):
+        raise DatasetError(f"{out}: exists and is not a dataset; not overwriting it")
 
 
 def build_dataset(options: BuildOptions, *, progress: ProgressFn | None = None) -> Manifest:
@@ -442,23 +407,16 @@ def build_dataset(options: BuildOptions, *, progress: ProgressFn | None = None) 
     """
     options.validate()
     out = options.out
-    if out.exists() and not (out / MANIFEST_NAME).is_file() and any(out.iterdir()):
-        raise DatasetError(f"{out}: exists and is not a dataset; not overwriting it")
+    _check_replaceable(out)
     root, tasks, skipped = _plan(options)
     manifest = new_manifest(options=options.recorded(), runs_root=str(root))
     manifest.skipped_logs.extend(skipped)
-    parent = out.resolve().parent
-    made = [d for d in (parent, *parent.parents) if not d.exists()]  # removed if the build fails
-    tmp = _temp_dir(out)
-    try:
+    # Built in .<name>.building-<pid> beside `out`, renamed into place when complete; a failed
+    # build leaves neither it nor the parent folders made for it.
+    with staged_folder(out) as tmp:
         _write_all(options, tmp, root, tasks, manifest, progress)
         manifest.skipped_logs.sort(key=lambda s: (s.split != "train", s.path))
         # The manifest is written last: a folder without it is not a finished dataset.
         (tmp / MANIFEST_NAME).write_text(manifest.to_json())
-        _replace(tmp, out)
-    finally:
-        if tmp.exists():
-            shutil.rmtree(tmp, ignore_errors=True)
-        if not out.exists():
-            _remove_empty(made)
+        _check_replaceable(out)  # again: something may have appeared there meanwhile
     return manifest

@@ -8,9 +8,6 @@ written to a temporary name and renamed into place, so a failed run never leaves
 
 from __future__ import annotations
 
-import os
-import shutil
-import tempfile
 import time
 from collections.abc import Sequence
 from concurrent.futures import ProcessPoolExecutor
@@ -45,6 +42,7 @@ from frtools.evaluate.tables import summarise as summarise_methods
 from frtools.logs import read_log
 from frtools.logs.contract import check_log
 from frtools.logs.files import find_logs
+from frtools.paths import staged_folder
 from frtools.planner.forecasters import Forecaster, make_forecaster
 
 DEFAULT_FORECASTERS = ("persistence", "kalman", "futureray", "oracle")
@@ -381,28 +379,7 @@ def run_replay_eval(cfg: ReplayEvalConfig) -> ReplayEvalResult:
                         "compute_s": time.perf_counter() - t_start}
     from frtools.evaluate.report import write_report
 
-    write_atomically(cfg.out, lambda tmp: write_report(result, tmp))
+    with staged_folder(cfg.out) as tmp:  # renamed into place only once complete
+        write_report(result, tmp)
     result.timings_s["total_s"] = time.perf_counter() - t_start
     return result
-
-
-def write_atomically(out: Path, fill: Any) -> None:
-    """Call fill(tmp_dir) on a temporary sibling folder, then rename it to `out`.
-
-    An existing `out` is moved aside first and removed only after the new one is in place.
-    """
-    out = Path(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".tmp", dir=out.parent))
-    try:
-        fill(tmp)
-        old = None
-        if out.exists():
-            old = out.with_name(f".{out.name}.old-{os.getpid()}")
-            os.replace(out, old)
-        os.replace(tmp, out)
-        if old is not None:
-            shutil.rmtree(old, ignore_errors=True)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise

@@ -31,7 +31,6 @@ import hashlib
 import math
 import re
 import shutil
-import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -43,7 +42,7 @@ from frtools import constants as C
 from frtools.errors import BagError, UsageError
 from frtools.logs import messages, topics
 from frtools.logs.writer import LogWriter
-from frtools.paths import check_out_dir
+from frtools.paths import check_out_dir, missing_parents, remove_empty, staging_dir
 from frtools.robot import bag as B
 from frtools.robot import motion as M
 from frtools.robot import sources as S
@@ -146,10 +145,8 @@ def import_bags(config: ImportConfig) -> ImportSummary:
     # Staged beside the output folder (same file system, so the final moves are renames), not
     # inside it: a killed import must not leave .partial logs where build-dataset looks. The
     # output folder itself (and any missing parent) is made only once every bag has imported.
-    parent = out.resolve().parent
-    made = [d for d in (parent, *parent.parents) if not d.exists()]
-    parent.mkdir(parents=True, exist_ok=True)
-    staging = Path(tempfile.mkdtemp(prefix=f".{out.name}.import-", dir=parent))
+    made = missing_parents(out)
+    staging = staging_dir(out, label="import")
     summary = ImportSummary(out_dir=out)
     done = False
     try:
@@ -165,17 +162,8 @@ def import_bags(config: ImportConfig) -> ImportSummary:
     finally:
         shutil.rmtree(staging, ignore_errors=True)
         if not done:
-            _remove_empty(made)
+            remove_empty(made)
     return summary
-
-
-def _remove_empty(folders: list[Path]) -> None:
-    """Remove the folders a failed import made, deepest first, while they are empty."""
-    for folder in folders:
-        try:
-            folder.rmdir()
-        except OSError:  # not empty (someone else wrote there) or already gone: leave it
-            return
 
 
 # --- one bag -------------------------------------------------------------------------------------
