@@ -41,7 +41,8 @@ def build_dataset_command(
     """Turn MCAP logs into Parquet sample tables and dataset.json (docs/format.md, section 5)."""
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
-    from frtools.dataset.build import BuildOptions, build_dataset
+    from frtools.dataset.build import build_dataset
+    from frtools.dataset.options import BuildOptions
 
     options = BuildOptions(out=out, train=train, val=val, val_fraction=val_fraction,
                            samples_per_log=samples_per_log, perception=perception, seed=seed,

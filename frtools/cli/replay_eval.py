@@ -54,7 +54,8 @@ def replay_eval_command(
 ) -> None:
     """Closed-loop outcomes (Table I), bootstrap differences, forecast and planner replay, and
     the figures, written to OUT/report.md with metrics.json and CSV files."""
-    from frtools.evaluate.replay_eval import ReplayEvalConfig, parse_tick, run_replay_eval
+    from frtools.evaluate.replay_eval import run_replay_eval
+    from frtools.evaluate.result import ReplayEvalConfig, parse_tick
     from frtools.evaluate.tables import table1_text
 
     check_out_dir(out)

@@ -1,8 +1,8 @@
 """Logs to Parquet sample tables (docs/format.md, section 5): the readers every later stage uses.
 
-Building lives in `frtools.dataset.build` (build_dataset, BuildOptions), the summary in
-`frtools.dataset.inspect`; both are left out of this namespace so that reading a dataset does not
-import the log-reading stack.
+Building lives in `frtools.dataset.build` (build_dataset; its BuildOptions in
+`frtools.dataset.options`), the summary in `frtools.dataset.inspect`; both are left out of this
+namespace so that reading a dataset does not import the log-reading stack.
 """
 
 from __future__ import annotations

@@ -8,14 +8,11 @@ to both splits, and a split that no log filled.
 from __future__ import annotations
 
 from pathlib import Path
-from typing import TYPE_CHECKING
 
 from frtools import constants as C
 from frtools.dataset.manifest import SUPERSEDED, Manifest
+from frtools.dataset.options import BuildOptions
 from frtools.errors import DatasetError, UsageError
-
-if TYPE_CHECKING:  # build imports this module
-    from frtools.dataset.build import BuildOptions
 
 
 def check_shared_logs(options: BuildOptions, found: list[tuple[str, Path]]) -> None:

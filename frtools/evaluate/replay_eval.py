@@ -11,26 +11,24 @@ from __future__ import annotations
 import time
 from collections.abc import Sequence
 from concurrent.futures import ProcessPoolExecutor
-from dataclasses import dataclass, field
-from pathlib import Path
 from multiprocessing import get_context
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from frtools import constants as C
-from frtools.errors import EvalError, LogError, SceneError, UsageError
+from frtools.errors import EvalError, LogError, SceneError
 from frtools.evaluate.anchors import REPLAY_TOPICS, anchors_from_contents
-from frtools.evaluate.bootstrap import DRAWS
 from frtools.evaluate.episodes import CLOSED_LOOP_TOPICS, Skipped, episode_from_contents
 from frtools.evaluate.forecast_replay import (
     Anchors,
     ForecastAccumulator,
-    ForecastReplay,
     run_forecaster,
 )
 from frtools.evaluate.outcomes import EpisodeMetrics, PairedSet, episode_metrics, pair_methods
 from frtools.evaluate.planner_replay import PlannerReplay
+from frtools.evaluate.result import HeatmapTick, ReplayEvalConfig, ReplayEvalResult
 from frtools.evaluate.tables import (
     Difference,
     MethodSummary,
@@ -45,88 +43,10 @@ from frtools.logs.files import find_logs
 from frtools.paths import staged_folder
 from frtools.planner.forecasters import Forecaster, make_forecaster
 
-DEFAULT_FORECASTERS = ("persistence", "kalman", "futureray", "oracle")
 HEATMAP_TICKS = 3
 """Ticks shown as Figure 3(a) heatmaps: those where the geometry closes in the most."""
-TRAJECTORY_SCENES = 8
-"""Scenes in the Figure 4 panel (the paper shows eight)."""
 TRAJ_STRIDE = 5
 """Odometry samples kept for trajectory plots (every 5th, 10 Hz)."""
-
-
-@dataclass(frozen=True)
-class ReplayEvalConfig:
-    """Options of one replay-eval run."""
-
-    inputs: tuple[Path, ...]
-    """Folders (searched recursively) or files of logs."""
-    out: Path
-    """Report folder (replaced atomically)."""
-    model: Path | None = None
-    """FutureRay checkpoint (best.pt or best.onnx); needed for the futureray forecaster."""
-    forecasters: tuple[str, ...] = DEFAULT_FORECASTERS
-    """Forecasters for the open-loop and planner replays (futureray dropped without --model)."""
-    reference: str | None = None
-    """Method differences are taken against this method (key or forecaster name); an unknown
-    one is a UsageError. None (not given): `tables.default_reference`, silently; "": none."""
-    bootstrap: int = DRAWS
-    """Bootstrap draws."""
-    seed: int = 0
-    """Seed of the bootstrap."""
-    forecast_replay: bool = True
-    """Run the open-loop forecast and planner replays (the slow part)."""
-    workers: int = 1
-    """Worker processes over logs (1 = in this process); the result does not depend on it."""
-    figures: bool = True
-    """Write the PNG figures (tests and quick looks may skip them)."""
-    ticks: tuple[tuple[str, float], ...] = ()
-    """Figure 3(a) ticks chosen by hand: (log name or scene id, episode time s). Empty: the
-    HEATMAP_TICKS ticks where the center range closes the most."""
-
-
-def parse_tick(text: str) -> tuple[str, float]:
-    """`LOG@T` (log file name, with or without .mcap, or scene id; T in seconds) -> (LOG, T)."""
-    name, sep, t = text.rpartition("@")
-    try:
-        if not sep or not name:
-            raise ValueError
-        return name, float(t)
-    except ValueError:
-        raise UsageError(f"--tick {text!r}: expected LOG@SECONDS, e.g. "
-                         "demo-bench-0001__planner-futureray@2.0") from None
-
-
-@dataclass(frozen=True)
-class HeatmapTick:
-    """One Figure 3(a) candidate: a tick and every forecaster's field there."""
-
-    score: float
-    log: str
-    t_s: float
-    current: np.ndarray
-    future: np.ndarray
-    forecasts: dict[str, np.ndarray]
-
-
-@dataclass
-class ReplayEvalResult:
-    """Everything replay-eval computed (what report.md and metrics.json hold)."""
-
-    config: ReplayEvalConfig
-    logs: list[Path]
-    skipped: list[Skipped]
-    episodes: list[EpisodeMetrics]
-    paired: PairedSet | None
-    summaries: list[MethodSummary]
-    reference: str | None
-    diffs: list[Difference]
-    forecasts: ForecastReplay | None
-    planner: PlannerReplay | None
-    heatmaps: list[HeatmapTick]
-    trajectories: dict[str, dict[str, Any]]
-    forecasters: tuple[str, ...]
-    notes: list[str] = field(default_factory=list)
-    timings_s: dict[str, float] = field(default_factory=dict)
 
 
 def make_forecasters(names: Sequence[str], model: Path | None) -> tuple[list[Forecaster],

@@ -10,7 +10,7 @@ import csv
 import json
 import math
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 
@@ -20,6 +20,7 @@ from frtools.evaluate import plots
 from frtools.evaluate.episodes import DISPLAY_NAMES
 from frtools.evaluate.forecast_replay import METRIC_TITLES
 from frtools.evaluate.outcomes import ALL, METRICS, stratum_sort_key
+from frtools.evaluate.result import ReplayEvalResult
 from frtools.evaluate.tables import (
     COLUMN_TITLES,
     counts_markdown,
@@ -31,9 +32,8 @@ from frtools.evaluate.tables import (
     table2_markdown,
 )
 
-if TYPE_CHECKING:
-    from frtools.evaluate.replay_eval import ReplayEvalResult
-
+TRAJECTORY_SCENES = 8
+"""Scenes in the Figure 4 panel (the paper shows eight)."""
 PRIVILEGED_NOTE = ("\u2020 privileged: the oracle reads the simulator's future obstacle "
                    "positions. It is an upper bound for diagnostics, never an online method, "
                    "and is left out of the bests.")
@@ -110,8 +110,6 @@ def _figures(result: ReplayEvalResult, out: Path) -> dict[str, Any]:
 
 def _trajectory_panels(result: ReplayEvalResult) -> list[dict[str, Any]]:
     """Up to TRAJECTORY_SCENES paired scenes, preferring those where the outcomes differ."""
-    from frtools.evaluate.replay_eval import TRAJECTORY_SCENES
-
     assert result.paired is not None
     candidates = [result.trajectories[s] for s in result.paired.scene_ids
                   if s in result.trajectories]

@@ -102,7 +102,8 @@ def logs_dir(tmp_path: Path) -> Path:
 
 def build(out: Path, train: Path, **options: Any) -> Any:
     """build_dataset with BuildOptions(out=out, train=train, **options); returns the Manifest."""
-    from frtools.dataset.build import BuildOptions, build_dataset
+    from frtools.dataset.build import build_dataset
+    from frtools.dataset.options import BuildOptions
 
     return build_dataset(BuildOptions(out=out, train=train, **options))
 

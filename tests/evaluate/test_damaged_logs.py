@@ -16,7 +16,8 @@ from frtools.cli import main
 from frtools.errors import LogError
 from frtools.evaluate.anchors import load_anchors
 from frtools.evaluate.episodes import load_episodes
-from frtools.evaluate.replay_eval import ReplayEvalConfig, run_replay_eval
+from frtools.evaluate.replay_eval import run_replay_eval
+from frtools.evaluate.result import ReplayEvalConfig
 from frtools.logs import LogWriter, messages, topics
 
 SECONDS = 3.0

@@ -18,7 +18,8 @@ from frtools.evaluate.outcomes import (
     pair_methods,
     stratum_counts,
 )
-from frtools.evaluate.replay_eval import ReplayEvalConfig, run_replay_eval
+from frtools.evaluate.replay_eval import run_replay_eval
+from frtools.evaluate.result import ReplayEvalConfig
 from frtools.evaluate.tables import differences, resolve_reference, summarise, table1_text
 from frtools.logs.files import find_logs
 

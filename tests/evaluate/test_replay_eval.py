@@ -10,7 +10,8 @@ import numpy as np
 import pytest
 
 from frtools.cli import main
-from frtools.evaluate.replay_eval import ReplayEvalConfig, run_replay_eval
+from frtools.evaluate.replay_eval import run_replay_eval
+from frtools.evaluate.result import ReplayEvalConfig
 
 DURATION_S = 3.0
 

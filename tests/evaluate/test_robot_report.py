@@ -14,7 +14,8 @@ import pytest
 from frtools import constants as C
 from frtools.cli import main
 from frtools.errors import UsageError
-from frtools.evaluate.replay_eval import ReplayEvalConfig, run_replay_eval
+from frtools.evaluate.replay_eval import run_replay_eval
+from frtools.evaluate.result import ReplayEvalConfig
 
 EPOCH_NS = 1_700_000_000_000_000_000
 """A bag's wall-clock start (2023-11-14), as an imported log's time_offset_ns carries."""

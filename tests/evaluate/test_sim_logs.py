@@ -11,7 +11,8 @@ from frtools import constants as C
 from frtools.evaluate.anchors import load_anchors
 from frtools.evaluate.episodes import load_episode
 from frtools.evaluate.outcomes import episode_metrics
-from frtools.evaluate.replay_eval import ReplayEvalConfig, run_replay_eval
+from frtools.evaluate.replay_eval import run_replay_eval
+from frtools.evaluate.result import ReplayEvalConfig
 from frtools.logs.files import find_logs
 from frtools.sim.episode import EpisodeOptions
 from frtools.sim.geometry import planar_ranges

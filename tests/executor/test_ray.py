@@ -13,7 +13,8 @@ from pathlib import Path
 
 import pytest
 
-from frtools.dataset.build import BuildOptions, build_dataset
+from frtools.dataset.build import build_dataset
+from frtools.dataset.options import BuildOptions
 from frtools.executor import FAULT_ENV, ExecutorError, ExecutorSpec, FaultPlan, run_tasks
 from frtools.sim.record import RecordConfig, record_cohort
 

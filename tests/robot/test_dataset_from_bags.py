@@ -8,8 +8,9 @@ from typing import Any
 import numpy as np
 
 from frtools import constants as C
-from frtools.dataset.build import BuildOptions, build_dataset
+from frtools.dataset.build import build_dataset
 from frtools.dataset.io import read_split
+from frtools.dataset.options import BuildOptions
 from frtools.dataset.schema import as_numpy
 from frtools.logs import read_log, topics
 from frtools.logs.reader import decode_scans
