@@ -10,9 +10,8 @@ parent folders it created.
 from __future__ import annotations
 
 import os
-import shutil
 from collections.abc import Callable, Iterator
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -20,91 +19,25 @@ import numpy as np
 from mcap.records import Channel, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader
 
-from frtools import constants as C
 from frtools.dataset import io
 from frtools.dataset.manifest import (MANIFEST_NAME, SUPERSEDED, LabelCounts, LogRecord,
                                       Manifest, SkippedLog, TableCounts, new_manifest)
 from frtools.dataset.samples import (PerceptionFrames, Samples, draw, extract_perception,
                                      extract_samples, odom_stream, scan_stream)
+from frtools.dataset.options import BuildOptions
 from frtools.dataset.schema import PERCEPTION, SAMPLES
 from frtools.dataset.splits import check_filled, check_shared_logs
-from frtools.errors import DatasetError, LogError, UsageError
+from frtools.errors import DatasetError, LogError
 from frtools.executor import ExecutorSpec, run_tasks
 from frtools.logs import topics
 from frtools.logs.contract import CHECK_TOPICS, check_log, check_run_meta
+from frtools.logs.files import find_logs
 from frtools.logs.reader import decode_metadata, read_log
 from frtools.logs.walk import MCAP_MAGIC
-from frtools.logs.writer import PARTIAL_SUFFIX
-from frtools.paths import check_out_dir
+from frtools.paths import staged_folder
 
 VAL_SPLIT_SALT = "frtools.val-split"
 """Scenes are ranked by derive_seed(VAL_SPLIT_SALT, scene_id): stable, seed-independent."""
-
-
-# --- Config ---------------------------------------------------------------------------------------
-@dataclass(frozen=True)
-class BuildOptions:
-    """Everything a build depends on (all but where it runs are recorded in the manifest)."""
-
-    out: Path
-    """The dataset folder to create (replaced if it already holds a dataset)."""
-    train: Path
-    """Folder of training logs, or the single pool split by `val_fraction`."""
-    val: Path | None = None
-    """Folder of validation logs (scene-disjoint from `train`)."""
-    val_fraction: float | None = None
-    """Split the `train` pool instead: this fraction of each stratum's scenes go to val."""
-    samples_per_log: int | None = None
-    """Anchors (and perception frames) drawn per log without replacement; None = all."""
-    perception: bool = False
-    """Also write perception/{train,val} (depth frames with 11- and 90-ray targets)."""
-    seed: int = 0
-    """Seeds the per-log draws (frtools.seeding)."""
-    tolerance_ms: float = 10.0
-    """A message matches a frame time within this many milliseconds."""
-    skip_bad: bool = False
-    """Skip (and count) logs with a missing topic, wrong type or bad metadata instead of failing."""
-    workers: int = 1
-    """Worker processes (or Ray CPUs); the output does not depend on it."""
-    executor: str = "local"
-    """'local' or 'ray' (frtools.executor); the output does not depend on it."""
-    ray_address: str | None = None
-    """With executor 'ray': the cluster to connect to; None starts Ray on this machine."""
-
-    def validate(self) -> None:
-        """UsageError for options that cannot be combined or are out of range."""
-        if self.val is not None and self.val_fraction is not None:
-            raise UsageError("--val and --val-fraction exclude each other")
-        if self.val_fraction is not None and not 0.0 < self.val_fraction < 1.0:
-            raise UsageError(f"--val-fraction {self.val_fraction}: must be in (0, 1)")
-        if self.samples_per_log is not None and self.samples_per_log < 1:
-            raise UsageError(f"--samples-per-log {self.samples_per_log}: must be at least 1")
-        if not 0.0 < self.tolerance_ms < C.DT * 1000 / 2:
-            raise UsageError(f"--tolerance-ms {self.tolerance_ms}: must be in (0, "
-                             f"{C.DT * 1000 / 2:g}) so that frames 50 ms apart stay distinct")
-        self.executor_spec.validate()
-        for name, folder in (("--train", self.train), ("--val", self.val)):
-            if folder is not None and not folder.is_dir():
-                raise UsageError(f"{name} {folder}: not a folder")
-        check_out_dir(self.out)
-
-    @property
-    def executor_spec(self) -> ExecutorSpec:
-        """Where the logs are read."""
-        return ExecutorSpec(kind=self.executor, workers=self.workers,
-                            ray_address=self.ray_address)
-
-    @property
-    def tolerance_ns(self) -> int:
-        return round(self.tolerance_ms * 1e6)
-
-    def recorded(self) -> dict[str, Any]:
-        """The options as written into dataset.json (paths as given; not where it ran)."""
-        out = {k: (str(v) if isinstance(v, Path) else v) for k, v in asdict(self).items()}
-        for key in ("workers", "executor", "ray_address"):
-            out.pop(key)
-        return out
-
 
 ProgressFn = Callable[[int, int, str], None]
 """progress(logs_done, logs_total, last_log)."""
@@ -122,17 +55,6 @@ class LogTask:
     perception: bool
     seed: int
     tolerance_ns: int
-
-
-def find_logs(folder: Path) -> tuple[list[Path], list[Path]]:
-    """(logs, superseded partials) under a folder, sorted: `*.mcap` and `*.mcap.partial`
-    files (a recorder killed mid-run leaves the latter); a partial next to its complete log is
-    superseded."""
-    complete = sorted(folder.rglob("*.mcap"))
-    names = {p.with_name(p.name + PARTIAL_SUFFIX) for p in complete}
-    partial = sorted(folder.rglob("*.mcap" + PARTIAL_SUFFIX))
-    logs = sorted([*complete, *(p for p in partial if p not in names)])
-    return logs, [p for p in partial if p in names]
 
 
 def peek_run_meta(path: Path) -> dict[str, Any]:
@@ -272,12 +194,12 @@ def _plan(options: BuildOptions) -> tuple[Path, list[LogTask], list[SkippedLog]]
     found: list[tuple[str, Path]] = []
     skipped: list[SkippedLog] = []
     for split, folder in sources:
-        logs, superseded = find_logs(folder)
-        if not logs:
+        logs = find_logs(folder)  # a partial next to its complete log is left out
+        if not logs.logs:
             raise DatasetError(f"{folder}: no logs (*.mcap) found")
-        found += [(split, p) for p in logs]
+        found += [(split, p) for p in logs.logs]
         skipped += [SkippedLog(path=_relative(p, root), split=split, reason=SUPERSEDED)
-                    for p in superseded]
+                    for p in logs.superseded]
     check_shared_logs(options, found)
     if options.val_fraction is not None:
         scenes: dict[str, str] = {}
@@ -405,44 +327,10 @@ def _write_all(options: BuildOptions, tmp: Path, root: Path, tasks: list[LogTask
     check_filled(options, manifest)
 
 
-def _temp_dir(out: Path) -> Path:
-    """A fresh build folder next to `out`; stale ones of dead builds are removed."""
-    out.parent.mkdir(parents=True, exist_ok=True)
-    prefix = f".{out.name}.building-"
-    for stale in out.parent.glob(prefix + "*"):
-        try:
-            pid = int(stale.name[len(prefix):])
-            os.kill(pid, 0)
-        except (ValueError, ProcessLookupError):
-            shutil.rmtree(stale, ignore_errors=True)
-        except PermissionError:
-            pass  # a live build of another user
-    tmp = out.parent / f"{prefix}{os.getpid()}"
-    shutil.rmtree(tmp, ignore_errors=True)
-    tmp.mkdir()
-    return tmp
-
-
-def _remove_empty(folders: list[Path]) -> None:
-    """Remove the parent folders a failed build made, deepest first, while they are empty."""
-    for folder in folders:
-        try:
-            folder.rmdir()
-        except OSError:
-            return  # not empty (or not ours to remove): neither are the folders above it
-
-
-def _replace(tmp: Path, out: Path) -> None:
-    """Move the finished folder into place; an old dataset there is replaced."""
-    if out.exists():
-        if not (out / MANIFEST_NAME).is_file() and any(out.iterdir()):
-            raise DatasetError(f"{out}: exists and is not a dataset; not overwriting it")
-        old = out.parent / f".{out.name}.old-{os.getpid()}"
-        os.replace(out, old)
-        os.replace(tmp, out)
-        shutil.rmtree(old, ignore_errors=True)
-    else:
-        os.replace(tmp, out)
+def _check_replaceable(out: Path) -> None:
+    """DatasetError unless `out` is absent, empty or a dataset (which a new build replaces)."""
+    if out.exists() and not (out / MANIFEST_NAME).is_file() and any(out.iterdir()):
+        raise DatasetError(f"{out}: exists and is not a dataset; not overwriting it")
 
 
 def build_dataset(options: BuildOptions, *, progress: ProgressFn | None = None) -> Manifest:
@@ -453,23 +341,16 @@ def build_dataset(options: BuildOptions, *, progress: ProgressFn | None = None) 
     """
     options.validate()
     out = options.out
-    if out.exists() and not (out / MANIFEST_NAME).is_file() and any(out.iterdir()):
-        raise DatasetError(f"{out}: exists and is not a dataset; not overwriting it")
+    _check_replaceable(out)
     root, tasks, skipped = _plan(options)
     manifest = new_manifest(options=options.recorded(), runs_root=str(root))
     manifest.skipped_logs.extend(skipped)
-    parent = out.resolve().parent
-    made = [d for d in (parent, *parent.parents) if not d.exists()]  # removed if the build fails
-    tmp = _temp_dir(out)
-    try:
+    # Built in .<name>.building-<pid> beside `out`, renamed into place when complete; a failed
+    # build leaves neither it nor the parent folders made for it.
+    with staged_folder(out) as tmp:
         _write_all(options, tmp, root, tasks, manifest, progress)
         manifest.skipped_logs.sort(key=lambda s: (s.split != "train", s.path))
         # The manifest is written last: a folder without it is not a finished dataset.
         (tmp / MANIFEST_NAME).write_text(manifest.to_json())
-        _replace(tmp, out)
-    finally:
-        if tmp.exists():
-            shutil.rmtree(tmp, ignore_errors=True)
-        if not out.exists():
-            _remove_empty(made)
+        _check_replaceable(out)  # again: something may have appeared there meanwhile
     return manifest

@@ -11,9 +11,11 @@ from frtools import constants as C
 from frtools.core.geometry import planar_ranges
 from frtools.core.scene import Scene
 from frtools.evaluate.anchors import load_anchors
-from frtools.evaluate.episodes import find_logs, load_episode
+from frtools.evaluate.episodes import load_episode
 from frtools.evaluate.outcomes import episode_metrics
-from frtools.evaluate.replay_eval import ReplayEvalConfig, run_replay_eval
+from frtools.evaluate.replay_eval import run_replay_eval
+from frtools.evaluate.result import ReplayEvalConfig
+from frtools.logs.files import find_logs
 from frtools.sim.episode import EpisodeOptions
 from frtools.sim.record import record_scene
 from frtools.sim.scenes import make_scene
@@ -36,7 +38,7 @@ def sim_bench(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 
 def test_outcomes_from_poses_match_the_recorders_numbers(sim_bench: Path) -> None:
-    for path in find_logs([sim_bench]):
+    for path in find_logs(sim_bench).logs:
         episode = load_episode(path)
         m = episode_metrics(episode)
         o = episode.outcome
@@ -47,7 +49,7 @@ def test_outcomes_from_poses_match_the_recorders_numbers(sim_bench: Path) -> Non
 
 
 def test_labels_are_the_geometry_at_later_logged_poses(sim_bench: Path) -> None:
-    path = next(p for p in find_logs([sim_bench]) if "planner-persistence" in p.name
+    path = next(p for p in find_logs(sim_bench).logs if "planner-persistence" in p.name
                 and f"{CROSSING:04d}" in p.name)
     anchors = load_anchors(path)
     assert anchors.label_source == "geometry" and len(anchors) > 100
@@ -79,7 +81,7 @@ def test_planner_replay_reproduces_the_logged_decisions(sim_bench: Path) -> None
     from frtools.evaluate.planner_replay import replay_decisions
     from frtools.planner.forecasters import make_forecaster
 
-    for path in find_logs([sim_bench]):
+    for path in find_logs(sim_bench).logs:
         anchors = load_anchors(path)
         if anchors.log_forecaster is None:
             assert anchors.logged is None  # goal_seek logs no planner decisions
