@@ -8,34 +8,28 @@ written to a temporary name and renamed into place, so a failed run never leaves
 
 from __future__ import annotations
 
-import os
-import shutil
-import tempfile
 import time
 from collections.abc import Sequence
 from concurrent.futures import ProcessPoolExecutor
-from dataclasses import dataclass, field
-from pathlib import Path
 from multiprocessing import get_context
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from frtools import constants as C
-from frtools.errors import EvalError, LogError, SceneError, UsageError
+from frtools.core.scene import Scene
+from frtools.errors import EvalError, LogError, SceneError
 from frtools.evaluate.anchors import REPLAY_TOPICS, anchors_from_contents
-from frtools.evaluate.bootstrap import DRAWS
-from frtools.evaluate.episodes import (CLOSED_LOOP_TOPICS, Skipped, episode_from_contents,
-                                       find_logs)
+from frtools.evaluate.episodes import CLOSED_LOOP_TOPICS, Skipped, episode_from_contents
 from frtools.evaluate.forecast_replay import (
     Anchors,
     ForecastAccumulator,
-    ForecastReplay,
-    Forecaster,
     run_forecaster,
 )
 from frtools.evaluate.outcomes import EpisodeMetrics, PairedSet, episode_metrics, pair_methods
 from frtools.evaluate.planner_replay import PlannerReplay
+from frtools.evaluate.result import HeatmapTick, ReplayEvalConfig, ReplayEvalResult
 from frtools.evaluate.tables import (
     Difference,
     MethodSummary,
@@ -46,103 +40,26 @@ from frtools.evaluate.tables import (
 from frtools.evaluate.tables import summarise as summarise_methods
 from frtools.logs import read_log
 from frtools.logs.contract import check_log
+from frtools.logs.files import find_logs
+from frtools.paths import staged_folder
+from frtools.planner.forecasters import Forecaster, make_forecaster
 
-DEFAULT_FORECASTERS = ("persistence", "kalman", "futureray", "oracle")
 HEATMAP_TICKS = 3
 """Ticks shown as Figure 3(a) heatmaps: those where the geometry closes in the most."""
-TRAJECTORY_SCENES = 8
-"""Scenes in the Figure 4 panel (the paper shows eight)."""
 TRAJ_STRIDE = 5
 """Odometry samples kept for trajectory plots (every 5th, 10 Hz)."""
-
-
-@dataclass(frozen=True)
-class ReplayEvalConfig:
-    """Options of one replay-eval run."""
-
-    inputs: tuple[Path, ...]
-    """Folders (searched recursively) or files of logs."""
-    out: Path
-    """Report folder (replaced atomically)."""
-    model: Path | None = None
-    """FutureRay checkpoint (best.pt or best.onnx); needed for the futureray forecaster."""
-    forecasters: tuple[str, ...] = DEFAULT_FORECASTERS
-    """Forecasters for the open-loop and planner replays (futureray dropped without --model)."""
-    reference: str | None = None
-    """Method differences are taken against this method (key or forecaster name); an unknown
-    one is a UsageError. None (not given): `tables.default_reference`, silently; "": none."""
-    bootstrap: int = DRAWS
-    """Bootstrap draws."""
-    seed: int = 0
-    """Seed of the bootstrap."""
-    forecast_replay: bool = True
-    """Run the open-loop forecast and planner replays (the slow part)."""
-    workers: int = 1
-    """Worker processes over logs (1 = in this process); the result does not depend on it."""
-    figures: bool = True
-    """Write the PNG figures (tests and quick looks may skip them)."""
-    ticks: tuple[tuple[str, float], ...] = ()
-    """Figure 3(a) ticks chosen by hand: (log name or scene id, episode time s). Empty: the
-    HEATMAP_TICKS ticks where the center range closes the most."""
-
-
-def parse_tick(text: str) -> tuple[str, float]:
-    """`LOG@T` (log file name, with or without .mcap, or scene id; T in seconds) -> (LOG, T)."""
-    name, sep, t = text.rpartition("@")
-    try:
-        if not sep or not name:
-            raise ValueError
-        return name, float(t)
-    except ValueError:
-        raise UsageError(f"--tick {text!r}: expected LOG@SECONDS, e.g. "
-                         "demo-bench-0001__planner-futureray@2.0") from None
-
-
-@dataclass(frozen=True)
-class HeatmapTick:
-    """One Figure 3(a) candidate: a tick and every forecaster's field there."""
-
-    score: float
-    log: str
-    t_s: float
-    current: np.ndarray
-    future: np.ndarray
-    forecasts: dict[str, np.ndarray]
-
-
-@dataclass
-class ReplayEvalResult:
-    """Everything replay-eval computed (what report.md and metrics.json hold)."""
-
-    config: ReplayEvalConfig
-    logs: list[Path]
-    skipped: list[Skipped]
-    episodes: list[EpisodeMetrics]
-    paired: PairedSet | None
-    summaries: list[MethodSummary]
-    reference: str | None
-    diffs: list[Difference]
-    forecasts: ForecastReplay | None
-    planner: PlannerReplay | None
-    heatmaps: list[HeatmapTick]
-    trajectories: dict[str, dict[str, Any]]
-    forecasters: tuple[str, ...]
-    notes: list[str] = field(default_factory=list)
-    timings_s: dict[str, float] = field(default_factory=dict)
 
 
 def make_forecasters(names: Sequence[str], model: Path | None) -> tuple[list[Forecaster],
                                                                           list[str]]:
     """The PLANNER's forecasters by name; futureray without a model is dropped with a note."""
-    from frtools.planner.forecasters import make_forecaster
-
     notes: list[str] = []
     out: list[Forecaster] = []
     for name in names:
         if name == "futureray" and model is None:
             notes.append("futureray left out of the replays: no --model given")
             continue
-        out.append(make_forecaster(name, model_path=model))  # type: ignore[arg-type]
+        out.append(make_forecaster(name, model_path=model))
     return out, notes
 
 
@@ -314,18 +231,29 @@ def _run_logs(cfg: ReplayEvalConfig, forecasters: list[Forecaster], logs: list[P
 def _goal_of(episode: Any) -> tuple[float, float]:
     goal = episode.run_meta.get("goal")
     if goal is None and episode.scene_json is not None:
-        from frtools.sim.scenes import Scene
-
         goal = Scene.from_json(episode.scene_json).goal
     if goal is None:
         return (float("nan"), float("nan"))
     return float(goal[0]), float(goal[1])
 
 
+def _input_logs(inputs: Sequence[Path]) -> list[Path]:
+    """Every log under the inputs, a `.partial` too (an unfinished run: reported, replayed
+    open-loop only); EvalError naming the input for a path that does not exist, or if none
+    holds a log."""
+    found = find_logs(inputs, keep_superseded=True)
+    if found.missing:
+        raise EvalError(f"{found.missing[0]}: no such file or folder")
+    if not found.logs:
+        names = ", ".join(str(p) for p in inputs) or "(no input)"
+        raise EvalError(f"{names}: no logs (*.mcap) found; record some with `frtools record`")
+    return found.logs
+
+
 def run_replay_eval(cfg: ReplayEvalConfig) -> ReplayEvalResult:
     """Compute every table and figure from the logs and write the report folder `cfg.out`."""
     t_start = time.perf_counter()
-    logs = find_logs(cfg.inputs)
+    logs = _input_logs(cfg.inputs)
     forecasters, notes = (make_forecasters(cfg.forecasters, cfg.model)
                           if cfg.forecast_replay else ([], []))
     run = _run_logs(cfg, forecasters, logs)
@@ -370,28 +298,7 @@ def run_replay_eval(cfg: ReplayEvalConfig) -> ReplayEvalResult:
                         "compute_s": time.perf_counter() - t_start}
     from frtools.evaluate.report import write_report
 
-    write_atomically(cfg.out, lambda tmp: write_report(result, tmp))
+    with staged_folder(cfg.out) as tmp:  # renamed into place only once complete
+        write_report(result, tmp)
     result.timings_s["total_s"] = time.perf_counter() - t_start
     return result
-
-
-def write_atomically(out: Path, fill: Any) -> None:
-    """Call fill(tmp_dir) on a temporary sibling folder, then rename it to `out`.
-
-    An existing `out` is moved aside first and removed only after the new one is in place.
-    """
-    out = Path(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".tmp", dir=out.parent))
-    try:
-        fill(tmp)
-        old = None
-        if out.exists():
-            old = out.with_name(f".{out.name}.old-{os.getpid()}")
-            os.replace(out, old)
-        os.replace(tmp, out)
-        if old is not None:
-            shutil.rmtree(old, ignore_errors=True)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise

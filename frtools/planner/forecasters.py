@@ -26,11 +26,11 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from frtools import constants as C
+from frtools.core.control import Privileged
 from frtools.errors import UsageError
 from frtools.planner.config import PlannerConfig, default_config
 from frtools.planner.kalman import kalman_forecast, poses_from_context, relative_poses
 from frtools.planner.planner import analytic_risk
-from frtools.sim.control import Privileged
 
 FORECASTERS = ("persistence", "kalman", "futureray", "oracle")
 """Names accepted by make_forecaster (and `frtools record --forecaster`)."""
@@ -124,7 +124,7 @@ class FutureRayForecaster:
     privileged = False
 
     def __init__(self, model_path: str | Path) -> None:
-        from frtools.train.checkpoint import load_predictor  # torch only when asked for
+        from frtools.models.checkpoint import load_predictor  # torch only when asked for
 
         self.loaded = load_predictor(model_path)
         self.model_path = Path(model_path)
@@ -163,7 +163,7 @@ class OracleForecaster(_AnalyticRisk):
                  poses: ArrayLike | None = None) -> tuple[NDArray[np.float32],
                                                           NDArray[np.float32]]:
         """planar_ranges of each scene at t + k DT from the last pose of `poses`."""
-        from frtools.sim.geometry import planar_ranges
+        from frtools.core.geometry import planar_ranges
 
         h, _, _ = _check(history, context, current)
         b = h.shape[0]
@@ -171,7 +171,7 @@ class OracleForecaster(_AnalyticRisk):
             raise UsageError("the oracle forecaster needs privileged scene state and poses for "
                              "every batch element (it is a privileged diagnostic)")
         p = np.asarray(poses, dtype=np.float64).reshape(b, -1, 3)[:, -1]
-        steps = np.arange(1, C.K + 1) * C.DT
+        steps = C.FUTURE_STEPS * C.DT
         origins = [np.repeat(p[i:i + 1], C.K, axis=0) if priv.future_poses is None
                    else np.asarray(priv.future_poses, dtype=np.float64).reshape(C.K, 3)
                    for i, priv in enumerate(privileged)]

@@ -10,7 +10,8 @@ import numpy as np
 import pytest
 
 from frtools.cli import main
-from frtools.evaluate.replay_eval import ReplayEvalConfig, run_replay_eval
+from frtools.evaluate.replay_eval import run_replay_eval
+from frtools.evaluate.result import ReplayEvalConfig
 
 DURATION_S = 3.0
 
@@ -193,8 +194,8 @@ def test_futureray_from_a_checkpoint_uses_the_models_threshold(tmp_path: Path,
     import torch
 
     from frtools import constants as C
+    from frtools.models.checkpoint import FORMAT, save_checkpoint
     from frtools.models.predictor import FutureRayPredictor, PredictorConfig
-    from frtools.train.checkpoint import FORMAT, save_checkpoint
 
     torch.manual_seed(0)
     config = PredictorConfig()
