@@ -21,18 +21,18 @@ from pathlib import Path
 
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 
-import numpy as np  # noqa: E402
+import numpy as np
 
-from frtools import constants as C  # noqa: E402
-from frtools.core.control import Privileged  # noqa: E402
-from frtools.features import context_features  # noqa: E402
-from frtools.planner.controller import PlannerController  # noqa: E402
-from frtools.planner.forecasters import make_forecaster  # noqa: E402
-from frtools.planner.planner import PlannerState, _tables, decide, goal_in_body  # noqa: E402
-from frtools.sim.episode import EpisodeOptions, run_episode  # noqa: E402
-from frtools.sim.robots import make_robot  # noqa: E402
-from frtools.sim.scenes import make_scene  # noqa: E402
-from frtools.sim.sensors import GeometryRanges  # noqa: E402
+from frtools import constants as C
+from frtools.core.control import Privileged
+from frtools.features import context_features
+from frtools.planner.controller import PlannerController
+from frtools.planner.forecasters import make_forecaster
+from frtools.planner.planner import PlannerState, _tables, decide, goal_in_body
+from frtools.sim.episode import EpisodeOptions, run_episode
+from frtools.sim.robots import make_robot
+from frtools.sim.scenes import make_scene
+from frtools.sim.sensors import GeometryRanges
 
 REPEATS = 3
 TARGETS = {"decisions_per_s": 2000.0, "futureray_ms": 2.0}
@@ -49,17 +49,17 @@ def best_of(fn: Callable[[int], None], n: int) -> float:
     return float(best)
 
 
-def logged_ticks(scene):  # type: ignore[no-untyped-def]
+def logged_ticks(scene):  # type: ignore[no-untyped-def]  # a benchmark script, typed loosely
     """Observations of one planner (persistence) episode on the base robot."""
     ctl = PlannerController(forecaster="persistence")
     ticks = []
     act = ctl.act
 
-    def record(obs, privileged=None):  # type: ignore[no-untyped-def]
+    def record(obs, privileged=None):  # type: ignore[no-untyped-def]  # wraps act() as is
         ticks.append(obs)
         return act(obs, privileged)
 
-    ctl.act = record  # type: ignore[method-assign]
+    ctl.act = record  # type: ignore[method-assign]  # records each observation it is given
     run_episode(scene=scene, robot=make_robot("base"), controller=ctl, seed=0,
                 ranges_source=GeometryRanges(), options=EpisodeOptions(depth=False))
     return ticks
@@ -111,7 +111,7 @@ def main() -> None:
     for name in ("persistence", "kalman", "oracle"):
         f = make_forecaster(name)
 
-        def tick(i: int, f=f) -> None:  # type: ignore[no-untyped-def]
+        def tick(i: int, f=f) -> None:  # type: ignore[no-untyped-def]  # f=f binds the loop's forecaster
             j = i % n
             priv = [Privileged(scene=scene, t_s=ticks[j].t_s)] if f.privileged else None
             f.forecast(hist[j:j + 1], ctx[j:j + 1], hist[j:j + 1, -1], priv,
@@ -137,7 +137,7 @@ def main() -> None:
         for label, path in (("futureray_torch", pt), ("futureray_onnx", onnx_path)):
             f = make_forecaster("futureray", model_path=path)
 
-            def tick(i: int, f=f) -> None:  # type: ignore[no-untyped-def]
+            def tick(i: int, f=f) -> None:  # type: ignore[no-untyped-def]  # f=f binds the loop's forecaster
                 j = i % n
                 f.forecast(hist[j:j + 1], ctx[j:j + 1], hist[j:j + 1, -1])
 

@@ -19,12 +19,12 @@ from pathlib import Path
 
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 
-from frtools.sim.controllers import GoalSeek  # noqa: E402
-from frtools.sim.episode import EpisodeOptions, run_episode  # noqa: E402
-from frtools.sim.record import record_scene  # noqa: E402
-from frtools.sim.robots import make_robot  # noqa: E402
-from frtools.sim.scenes import make_scene  # noqa: E402
-from frtools.sim.sensors import GeometryRanges  # noqa: E402
+from frtools.sim.controllers import GoalSeek
+from frtools.sim.episode import EpisodeOptions, run_episode
+from frtools.sim.record import record_scene
+from frtools.sim.robots import make_robot
+from frtools.sim.scenes import make_scene
+from frtools.sim.sensors import GeometryRanges
 
 SCENES = {"base": [("demo", "bench", 0), ("demo", "bench", 1)], "go2": [("demo", "bench", 3)]}
 REPEATS = 3

@@ -59,7 +59,8 @@ def context_features(history: ArrayLike, *, vx: ArrayLike, vy: ArrayLike,
 def encounter_label(future: ArrayLike) -> NDArray[np.bool_]:
     """Any future label range below ENCOUNTER_RANGE. future: (..., K, J) -> (...)."""
     f = np.asarray(future)
-    return (f < C.ENCOUNTER_RANGE).any(axis=(-2, -1))  # type: ignore[no-any-return]
+    hit: NDArray[np.bool_] = np.asarray((f < C.ENCOUNTER_RANGE).any(axis=(-2, -1)))
+    return hit
 
 
 def trigger_label(future: ArrayLike) -> NDArray[np.bool_]:
@@ -70,4 +71,6 @@ def trigger_label(future: ArrayLike) -> NDArray[np.bool_]:
     f = np.asarray(future)
     center_min = f[..., C.CENTER].min(axis=(-2, -1))
     overall_min = f.min(axis=(-2, -1))
-    return (center_min < C.TRIGGER_CENTER) | (overall_min <= C.TRIGGER_OVERALL)  # type: ignore[no-any-return]
+    fired: NDArray[np.bool_] = np.asarray((center_min < C.TRIGGER_CENTER)
+                                          | (overall_min <= C.TRIGGER_OVERALL))
+    return fired

@@ -37,7 +37,8 @@ def test_values_are_coerced_nested_and_defaulted() -> None:
                  given={"origin": "f.toml"})
     assert got == Outer(required=3, where=Path("d/e"), rate=2.0, pair=(1.0, 2.0),
                         inner=Inner(mode="y", pose=(1.0, 2.0, 3.0)), origin="f.toml")
-    assert isinstance(got.required, int) and isinstance(got.rate, float)
+    assert isinstance(got.required, int)
+    assert isinstance(got.rate, float)
 
 
 @pytest.mark.parametrize(("data", "message"), [
@@ -66,7 +67,8 @@ def test_every_problem_names_the_file_and_the_field(data: dict[str, object],
                                                     message: str) -> None:
     with pytest.raises(ConfigError) as err:
         coerce(Outer, data, source="f.toml", wording=FIELD_WORDING)
-    assert message in str(err.value) and str(err.value).startswith("f.toml: ")
+    assert message in str(err.value)
+    assert str(err.value).startswith("f.toml: ")
 
 
 def test_a_file_type_words_its_own_errors() -> None:

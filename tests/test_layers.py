@@ -109,7 +109,7 @@ def test_no_module_import_cycle() -> None:
         stack.append(m)
         for t in sorted(edges.get(m, ())):
             if state[t] == 1:
-                cycles.append(" -> ".join(stack[stack.index(t):] + [t]))
+                cycles.append(" -> ".join([*stack[stack.index(t):], t]))
             elif state[t] == 0:
                 visit(t)
         stack.pop()

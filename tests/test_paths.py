@@ -17,7 +17,8 @@ def test_a_finished_folder_replaces_the_old_one_whole(tmp_path: Path) -> None:
     out.mkdir()
     (out / "old.txt").write_text("old")
     with staged_folder(out) as tmp:
-        assert tmp.parent == tmp_path and tmp.name.startswith(".report.building-")
+        assert tmp.parent == tmp_path
+        assert tmp.name.startswith(".report.building-")
         (tmp / "new.txt").write_text("new")
         assert (out / "old.txt").read_text() == "old"  # untouched until the block completes
     assert sorted(p.name for p in out.iterdir()) == ["new.txt"]
@@ -28,9 +29,13 @@ def test_a_failed_build_leaves_the_old_folder_and_no_made_parents(tmp_path: Path
     out = tmp_path / "report"
     out.mkdir()
     (out / "old.txt").write_text("old")
-    with pytest.raises(RuntimeError, match="half way"), staged_folder(out) as tmp:
-        (tmp / "part.txt").write_text("part")
-        raise RuntimeError("half way")
+    def build_half(folder: Path) -> None:
+        with staged_folder(folder) as tmp:
+            (tmp / "part.txt").write_text("part")
+            raise RuntimeError("half way")
+
+    with pytest.raises(RuntimeError, match="half way"):
+        build_half(out)
     assert [p.name for p in out.iterdir()] == ["old.txt"]
     assert [p.name for p in tmp_path.iterdir()] == ["report"]
     deep = tmp_path / "a" / "b" / "ds"

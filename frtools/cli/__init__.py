@@ -62,7 +62,7 @@ def command(name: str) -> Callable[[CommandFunc], CommandFunc]:
 
 def _register() -> None:
     # Imported for their @command side effect; each module is one command.
-    from frtools.cli import build_dataset, inspect, record, replay_eval, train  # noqa: F401
+    from frtools.cli import build_dataset, inspect, record, replay_eval, train  # noqa: F401  imported to register their commands
 
 
 def debug_enabled() -> bool:

@@ -128,8 +128,9 @@ def surface_distance(scene: Scene | str | dict[str, Any], t_s: ArrayLike,
     qx, qy = lx - arrays.half[:, 0], ly - arrays.half[:, 1]
     d_box = np.hypot(np.maximum(qx, 0.0), np.maximum(qy, 0.0))
     d_circle = np.maximum(np.hypot(rel[..., 0], rel[..., 1]) - arrays.half[:, 0], 0.0)
-    d = np.where(arrays.is_box, d_box, d_circle)
-    return d.min(axis=1)
+    d: NDArray[np.float64] = np.where(arrays.is_box, d_box, d_circle)
+    nearest: NDArray[np.float64] = d.min(axis=1)
+    return nearest
 
 
 def path_length_m(xy: ArrayLike) -> float:

@@ -93,7 +93,7 @@ class ObstacleArrays:
         if self.seg.shape[1] == 0:
             return np.broadcast_to(self.p0, (t.shape[0], *self.p0.shape)).copy()
         dt = np.clip(t[:, None, None] - self.seg[None, :, :, 0], 0.0, self.seg[None, :, :, 1])
-        disp = np.einsum("nms,msk->nmk", dt, self.seg[:, :, 2:4])
+        disp: NDArray[np.float64] = np.einsum("nms,msk->nmk", dt, self.seg[:, :, 2:4])
         return self.p0[None] + disp
 
 

@@ -57,7 +57,7 @@ def range_faults(ranges: NDArray[np.floating]) -> NDArray[np.int8]:
         out = ((r == 0) | (r > C.R_MAX * (1 + RANGE_SLACK))).any(axis=-1)
     code = np.where(out, OUT_OF_RANGE, OK)
     code = np.where(negative, NEGATIVE, code)
-    return np.where(~finite, NONFINITE, code).astype(np.int8)  # type: ignore[no-any-return]
+    return np.where(~finite, NONFINITE, code).astype(np.int8)
 
 
 def damage_faults(lo_ns: NDArray[np.int64], hi_ns: NDArray[np.int64],
@@ -76,7 +76,7 @@ def finite_faults(values: NDArray[np.floating]) -> NDArray[np.int8]:
     """Per-row fault code of (N, ...) values that only need to be finite (odometry)."""
     v = np.asarray(values).reshape(len(values), -1)
     code = np.where(np.isfinite(v).all(axis=1), OK, NONFINITE)
-    return code.astype(np.int8)  # type: ignore[no-any-return]
+    return code.astype(np.int8)
 
 
 @dataclass(frozen=True)
@@ -195,7 +195,7 @@ def first_reason(reasons: NDArray[np.int8]) -> NDArray[np.int8]:
     r = np.where(reasons == OK, np.iinfo(np.int8).max, reasons)
     worst = r.min(axis=-1) if r.shape[-1] else np.full(r.shape[:-1], np.iinfo(np.int8).max)
     code = np.where(worst == np.iinfo(np.int8).max, OK, worst)
-    return code.astype(np.int8)  # type: ignore[no-any-return]
+    return code.astype(np.int8)
 
 
 def offsets_ns(steps: NDArray[np.integer]) -> NDArray[np.int64]:

@@ -20,11 +20,26 @@ from mcap.records import Channel, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader
 
 from frtools.dataset import io
-from frtools.dataset.manifest import (MANIFEST_NAME, SUPERSEDED, LabelCounts, LogRecord,
-                                      Manifest, SkippedLog, TableCounts, new_manifest)
-from frtools.dataset.samples import (PerceptionFrames, Samples, draw, extract_perception,
-                                     extract_samples, odom_stream, scan_stream)
+from frtools.dataset.manifest import (
+    MANIFEST_NAME,
+    SUPERSEDED,
+    LabelCounts,
+    LogRecord,
+    Manifest,
+    SkippedLog,
+    TableCounts,
+    new_manifest,
+)
 from frtools.dataset.options import BuildOptions
+from frtools.dataset.samples import (
+    PerceptionFrames,
+    Samples,
+    draw,
+    extract_perception,
+    extract_samples,
+    odom_stream,
+    scan_stream,
+)
 from frtools.dataset.schema import PERCEPTION, SAMPLES
 from frtools.dataset.splits import check_filled, check_shared_logs
 from frtools.errors import DatasetError, LogError
@@ -71,7 +86,7 @@ def peek_run_meta(path: Path) -> dict[str, Any]:
                     break
     except LogError:
         raise
-    except Exception as err:  # noqa: BLE001  a torn or foreign file
+    except Exception as err:
         raise LogError(f"{path}: unreadable start of file ({type(err).__name__})") from err
     raise LogError(f"{path}: no '{topics.META_RUN}' metadata; not an frtools log")
 
@@ -241,7 +256,8 @@ def _absorb(result: LogResult, *, options: BuildOptions, splits: dict[str, _Spli
         manifest.skipped_logs.append(SkippedLog(path=task.rel, split=task.split,
                                                 reason=str(result.error)))
         return
-    assert result.record is not None and result.samples is not None
+    assert result.record is not None
+    assert result.samples is not None
     record, samples = result.record, result.samples
     other = scene_split.setdefault(record.scene_id, (task.split, task.rel))
     if other[0] != task.split:

@@ -177,7 +177,8 @@ def metrics_json(result: ReplayEvalResult, figures: dict[str, Any]) -> dict[str,
                                  "rule on the logged geometry",
                                  "privileged": result.planner.privileged,
                                  "forecasters": result.planner.summary()}
-    return _clean(doc)  # type: ignore[no-any-return]
+    cleaned: dict[str, Any] = _clean(doc)
+    return cleaned
 
 
 def _csvs(result: ReplayEvalResult, out: Path) -> None:
@@ -201,8 +202,8 @@ def _csvs(result: ReplayEvalResult, out: Path) -> None:
                                              *FORECAST_COLUMNS], _forecast_rows(result))
     rows = []
     if result.planner is not None:
-        for name, groups in result.planner.summary().items():
-            for group, row in sorted(groups.items()):
+        for name, by_group in result.planner.summary().items():
+            for group, row in sorted(by_group.items()):
                 rows.append([name, result.planner.privileged.get(name, False), group,
                              *[row.get(k, float("nan")) for k in PLANNER_COLUMNS]])
     _write_csv(out / "planner_replay.csv", ["forecaster", "privileged", "group",

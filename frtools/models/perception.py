@@ -35,7 +35,6 @@ from torch import Tensor, nn
 
 from frtools import constants as C
 from frtools.errors import ModelError
-
 from frtools.models.checkpoint import open_onnx, read_tagged_checkpoint
 
 STAGE_BLOCKS = (2, 2, 2, 2)
@@ -96,7 +95,8 @@ class BasicBlock(nn.Module):
         """(B, C_in, H, W) -> (B, C_out, H/stride, W/stride)."""
         out = self.relu(self.bn1(self.conv1(x)))
         out = self.bn2(self.conv2(out))
-        return self.relu(out + self.downsample(x))
+        block: Tensor = self.relu(out + self.downsample(x))
+        return block
 
 
 class PerceptionNet(nn.Module):

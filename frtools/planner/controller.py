@@ -24,8 +24,13 @@ import numpy as np
 from numpy.typing import NDArray
 
 from frtools import constants as C
-from frtools.core.control import (ControlOutput, DecisionRecord, ForecastRecord, Observation,
-                                 Privileged)
+from frtools.core.control import (
+    ControlOutput,
+    DecisionRecord,
+    ForecastRecord,
+    Observation,
+    Privileged,
+)
 from frtools.errors import UsageError
 from frtools.features import context_features
 from frtools.planner.config import PlannerConfig, default_config

@@ -39,7 +39,7 @@ _MIN_RANGE = 0.05
 
 
 def _wrap(angle: NDArray[np.float64]) -> NDArray[np.float64]:
-    return (angle + np.pi) % (2 * np.pi) - np.pi  # type: ignore[no-any-return]
+    return (angle + np.pi) % (2 * np.pi) - np.pi
 
 
 def relative_poses(poses: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -150,7 +150,8 @@ def cast_segments(a: NDArray[np.float64], b: NDArray[np.float64],
     u = (ax[..., None, :] * dy - ay[..., None, :] * dx) / safe
     hit = ok[..., None, :] & (t > 0.0) & (u >= 0.0) & (u <= 1.0)
     rng = np.where(hit, t, C.R_MAX).min(axis=-1, initial=C.R_MAX)
-    return np.clip(rng, _MIN_RANGE, C.R_MAX)  # type: ignore[no-any-return]
+    clipped: NDArray[np.float64] = np.clip(rng, _MIN_RANGE, C.R_MAX)
+    return clipped
 
 
 def kalman_forecast(history: NDArray[np.float32], *, rel_poses: NDArray[np.float64],

@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from frtools import constants as C
-from frtools.core.control import ControlOutput, Controller, Observation, Privileged
+from frtools.core.control import Controller, ControlOutput, Observation, Privileged
 from frtools.core.scene import Scene
 from frtools.errors import UsageError
 

@@ -25,7 +25,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from frtools import constants as C
-from frtools.core.control import ControlOutput, Controller, Observation, Privileged
+from frtools.core.control import Controller, ControlOutput, Observation, Privileged
 from frtools.core.geometry import path_length_m, surface_distance
 from frtools.core.scene import Scene
 from frtools.errors import SimError

@@ -41,8 +41,12 @@ from frtools.sim.episode import EpisodeOptions, Frame, run_episode
 from frtools.sim.locomotion import Locomotion
 from frtools.sim.robots import make_robot
 from frtools.sim.scenes import cohort_size, make_scene
-from frtools.sim.sensors import OPTICAL_QUAT_XYZW, RangeSource, camera_offset_body, \
-    make_range_source
+from frtools.sim.sensors import (
+    OPTICAL_QUAT_XYZW,
+    RangeSource,
+    camera_offset_body,
+    make_range_source,
+)
 from frtools.sim.world import ContactEvent, World
 
 _STAMP = (1_234_567_891, 987_654_321)

@@ -281,7 +281,8 @@ def _movers(gen: np.random.Generator, layout: _Layout, p: dict[str, Any], *, fam
         approach = float(gen.uniform(*p["approach_m"]))
         if gen.random() < float(p["box_fraction"]):
             side = float(gen.uniform(0.5, 0.9))
-            shape, size = "box", (side, float(gen.uniform(0.4, side)), 1.2)
+            size: tuple[float, ...] = (side, float(gen.uniform(0.4, side)), 1.2)
+            shape = "box"
         else:
             shape, size = "cylinder", (float(gen.uniform(*p["radius_m"])), 1.7)
         # Crossing point on the straight route (route frame), and the mover's direction.

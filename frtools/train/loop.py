@@ -12,6 +12,7 @@ was not.
 
 from __future__ import annotations
 
+import functools
 import json
 import math
 import time
@@ -79,9 +80,7 @@ def epoch_order(seed: int, epoch: int, n: int, device: torch.device) -> torch.Te
     return torch.randperm(n, generator=gen).to(device)
 
 
-def _rows(t: torch.Tensor | None, idx: torch.Tensor | slice) -> torch.Tensor | None:
-    if t is None:
-        return None
+def _rows(t: torch.Tensor, idx: torch.Tensor | slice) -> torch.Tensor:
     # index_select is about twice as fast as t[idx] for a gather of rows.
     return t[idx] if isinstance(idx, slice) else t.index_select(0, idx)
 
@@ -99,9 +98,10 @@ def train_epoch(model: FutureRayPredictor, optimizer: torch.optim.Optimizer,
         terms = predictor_loss(ranges, risk_logit, target=_rows(data.future, idx),
                                trigger=_rows(data.trigger, idx),
                                encounter=_rows(data.encounter, idx), settings=settings,
-                               target_min=_rows(data.target_min, idx))
+                               target_min=None if data.target_min is None
+                               else _rows(data.target_min, idx))
         optimizer.zero_grad(set_to_none=True)
-        terms["losses/total"].backward()
+        terms["losses/total"].backward()  # type: ignore[no-untyped-call]  # torch: unannotated
         optimizer.step()
         sums += torch.stack([terms[k].detach() for k in LOSS_KEYS]) * len(idx)
         if on_batch is not None:
@@ -132,7 +132,8 @@ def evaluate(model: FutureRayPredictor | None, data: SampleTensors, *, batch_siz
             ranges, risk_logit = model(data.history[sl], data.context[sl])
         terms = predictor_loss(ranges, risk_logit, target=data.future[sl],
                                trigger=data.trigger[sl], encounter=data.encounter[sl],
-                               settings=settings, target_min=_rows(data.target_min, sl))
+                               settings=settings, target_min=None if data.target_min is None
+                               else _rows(data.target_min, sl))
         for key in LOSS_KEYS:
             sums[key] += float(terms[key]) * len(ranges)
         acc.update(pred=ranges.cpu().numpy(), target=data.future[sl].cpu().numpy(),
@@ -270,7 +271,7 @@ def train_predictor(config: TrainConfig, *, on_epoch_end: EpochHook | None = Non
             order = epoch_order(config.seed, epoch - 1, len(train), device)
             losses = train_epoch(model, optimizer, train, order=order,
                                  batch_size=config.batch_size, settings=settings,
-                                 on_batch=lambda task=task: progress.advance(task))
+                                 on_batch=functools.partial(progress.advance, task))
             train_s = time.perf_counter() - t0
             if not math.isfinite(losses["losses/total"]):
                 raise TrainError(f"{out}: epoch {epoch}: the training loss is not finite "

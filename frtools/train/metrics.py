@@ -189,7 +189,7 @@ def risk_threshold(scores: NDArray[np.floating], labels: NDArray[np.bool_],
     if len(neg) == 0:
         thr = 0.5
     else:
-        allowed = int(math.floor(max_fp_rate * len(neg) + 1e-9))
+        allowed = math.floor(max_fp_rate * len(neg) + 1e-9)
         # Just above the (allowed + 1)-th largest static negative score.
         thr = float(np.nextafter(neg[allowed], np.inf)) if allowed < len(neg) else 0.0
     pos = s[y]

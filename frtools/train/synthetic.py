@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pyarrow as pa
@@ -40,10 +41,11 @@ def _ray_cast(px: NDArray[np.float64], *, wall_x: NDArray[np.float64],
     disc = along**2 - (rx**2 + ry**2 - radius[..., None] ** 2)
     hit = along - np.sqrt(np.maximum(disc, 0.0))
     circle = np.where((disc >= 0.0) & (along > 0.0), hit, np.inf)
-    return np.clip(np.minimum(wall, circle), _MIN_RANGE, C.R_MAX)
+    fields: NDArray[np.float64] = np.clip(np.minimum(wall, circle), _MIN_RANGE, C.R_MAX)
+    return fields
 
 
-def synthetic_samples(n: int, *, seed: int) -> dict[str, NDArray]:
+def synthetic_samples(n: int, *, seed: int) -> dict[str, NDArray[Any]]:
     """n samples as numpy columns of the SAMPLES table (history, context, future, ...)."""
     g = rng("synthetic-approach", seed, n)
     vx = g.uniform(0.0, 1.8, n)
@@ -72,7 +74,7 @@ def synthetic_samples(n: int, *, seed: int) -> dict[str, NDArray]:
     }
 
 
-def samples_table(columns: dict[str, NDArray], *, scene_prefix: str) -> pa.Table:
+def samples_table(columns: dict[str, NDArray[Any]], *, scene_prefix: str) -> pa.Table:
     """The columns of synthetic_samples as a SAMPLES table."""
     n = len(columns["history"])
 

@@ -26,9 +26,11 @@ def test_partials_are_logs_unless_superseded_by_their_complete_log(tmp_path: Pat
 
     found = find_logs(tmp_path)
     assert found.logs == [a, killed]            # sorted; the superseded partial left out
-    assert found.superseded == [stale] and found.missing == []
+    assert found.superseded == [stale]
+    assert found.missing == []
     kept = find_logs([tmp_path], keep_superseded=True)
-    assert kept.logs == [a, stale, killed] and kept.superseded == [stale]
+    assert kept.logs == [a, stale, killed]
+    assert kept.superseded == [stale]
 
 
 def test_files_and_folders_each_once_and_missing_inputs_reported(tmp_path: Path) -> None:

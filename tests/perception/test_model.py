@@ -7,8 +7,14 @@ import math
 import torch
 
 from frtools import constants as C
-from frtools.models.perception import (PARAMETER_COUNT, PerceptionNet, count_parameters,
-                                       log_depth, log_ranges, ranges_from_log)
+from frtools.models.perception import (
+    PARAMETER_COUNT,
+    PerceptionNet,
+    count_parameters,
+    log_depth,
+    log_ranges,
+    ranges_from_log,
+)
 
 
 def test_parameter_count_is_resnet18_with_one_channel_stem_and_two_heads() -> None:

@@ -12,10 +12,22 @@ from frtools import constants as C
 from frtools.errors import ConfigError
 from frtools.logs import messages
 from frtools.planner.config import DEFAULT_PATH, default_config, load_planner_config
-from frtools.planner.planner import (ALPHA, FORWARD, HEADINGS_DEG, PlannerState, analytic_risk,
-                                     clearance_trend, corridor_clearance, decide,
-                                     discounted_proximity, lower_quartile, predicted_proximity,
-                                     rate_limit, safe_speed, window_minimum)
+from frtools.planner.planner import (
+    ALPHA,
+    FORWARD,
+    HEADINGS_DEG,
+    PlannerState,
+    analytic_risk,
+    clearance_trend,
+    corridor_clearance,
+    decide,
+    discounted_proximity,
+    lower_quartile,
+    predicted_proximity,
+    rate_limit,
+    safe_speed,
+    window_minimum,
+)
 
 OPEN = np.full(C.J, C.R_MAX)
 

@@ -28,12 +28,16 @@ class _Config:
 
 def test_early_stopping_waits_patience_epochs_and_ignores_nan() -> None:
     stopper = EarlyStopping(patience=2)
-    assert stopper.update(1.0, epoch=0) and stopper.best_epoch == 0
-    assert not stopper.update(1.0, epoch=1) and not stopper.stop  # equal is not lower
-    assert stopper.update(0.5, epoch=2) and stopper.bad_epochs == 0
+    assert stopper.update(1.0, epoch=0)
+    assert stopper.best_epoch == 0
+    assert not stopper.update(1.0, epoch=1)
+    assert not stopper.stop
+    assert stopper.update(0.5, epoch=2)
+    assert stopper.bad_epochs == 0
     assert not stopper.update(float("nan"), epoch=3)
     assert not stopper.update(0.7, epoch=4)
-    assert stopper.stop and (stopper.best_epoch, stopper.best_loss) == (2, 0.5)
+    assert stopper.stop
+    assert (stopper.best_epoch, stopper.best_loss) == (2, 0.5)
 
 
 def test_set_epoch_lr_follows_the_schedule() -> None:
@@ -52,7 +56,8 @@ def test_metrics_log_restarts_appends_and_drops_redone_epochs(tmp_path: Path) ->
     for epoch in range(4):
         log.append({"epoch": epoch, "b": 1, "a": 2}, sort_keys=epoch % 2 == 1)
     lines = log.path.read_text().splitlines()
-    assert lines[0] == '{"epoch": 0, "b": 1, "a": 2}' and lines[1].startswith('{"a": 2')
+    assert lines[0] == '{"epoch": 0, "b": 1, "a": 2}'
+    assert lines[1].startswith('{"a": 2')
     log.keep_until(1)
     assert [json.loads(x)["epoch"] for x in log.path.read_text().splitlines()] == [0, 1]
 

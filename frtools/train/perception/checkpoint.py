@@ -22,8 +22,8 @@ from torch import nn
 
 from frtools import __version__
 from frtools import constants as C
-from frtools.models.perception import FORMAT, INPUT_NAMES, OUTPUT_NAMES, MetresOutput, PerceptionNet
 from frtools.models.checkpoint import save_checkpoint
+from frtools.models.perception import FORMAT, INPUT_NAMES, OUTPUT_NAMES, MetresOutput, PerceptionNet
 from frtools.train.export import write_onnx
 
 

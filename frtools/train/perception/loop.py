@@ -195,7 +195,7 @@ def train_perception(config: Any, *, toml_path: Path | None = None) -> dict[str,
                 p11, p90 = model(depth)
                 loss = perception_loss(p11, p90, r11, r90)
                 optimizer.zero_grad(set_to_none=True)
-                loss.backward()
+                loss.backward()  # type: ignore[no-untyped-call]  # torch: unannotated
                 optimizer.step()
                 loss_sum += loss.detach()
             if device.type == "cuda":
