@@ -1,10 +1,11 @@
 """Robots behind the Locomotion interface: `make_robot('go2' | 'base')`.
 
-`base` (docs/format.md, section 7) is a rigid cylinder with the 0.35 m footprint on planar joints
-(slide x, slide y, hinge yaw; no vertical freedom, so it cannot fall). Velocity servos give the
-shaped reference velocity: the body-frame command through a first-order lag (BASE_LAG_S) with
-acceleration limits (planar norm and yaw), followed by stiff servos.
-Fast and deterministic: for tests and large sweeps. `go2` is frtools.sim.go2.Go2Robot, imported
+`base` (docs/format.md, section 7) is a rigid box the size of a quadruped's trunk and legs
+(0.62 x 0.30 x 0.30 m, BaseRobot) on planar joints (slide x, slide y, hinge yaw; no vertical
+freedom, so it cannot fall); the 0.35 m footprint stays the clearance radius only. Velocity
+servos give the shaped reference velocity: the body-frame command through a first-order lag
+(BASE_LAG_S) with acceleration limits (planar norm and yaw), followed by stiff servos. Fast and
+deterministic: for tests and large sweeps. `go2` is frtools.sim.go2.Go2Robot, imported
 only when asked for (it loads onnxruntime and the Menagerie model).
 """
 
@@ -33,8 +34,9 @@ BASE_YAW_ACCEL = 8.0
 """Yaw acceleration limit, rad/s^2."""
 BASE_HEIGHT_M = 0.3
 """Root height above the ground (the range plane of sensors.py is at this height)."""
-BASE_HALF_HEIGHT_M = 0.2
-"""Half height of the body cylinder: it spans 0.1-0.5 m above the ground."""
+BASE_BODY_HALF_SIZE_M = (0.31, 0.15, 0.15)
+"""Half extents (length, width, height) of the body box, centred on the root: 0.62 x 0.30 m
+seen from above, spanning 0.15-0.45 m above the ground (BaseRobot says why)."""
 BASE_SERVO_S = 0.02
 """Time constant of the stiff servos that make the body follow the shaped reference velocity."""
 BASE_FORCE_LIMIT_N = 400.0
@@ -45,7 +47,24 @@ BASE_TIMESTEP = 1.0 / C.PHYSICS_HZ
 
 
 class BaseRobot:
-    """The `base` robot: a 0.35 m cylinder tracking (vx, vy, wz) through a lag and limits."""
+    """The `base` robot: a quadruped-sized box tracking (vx, vy, wz) through a lag and limits.
+
+    Its collision body is a box of 0.62 m (along x) by 0.30 m by 0.30 m centred on the root
+    (BASE_BODY_HALF_SIZE_M), the envelope of a Go1/Go2 trunk with its legs: Go1's trunk is about
+    0.38 x 0.19 m and its legs span about 0.5-0.65 m along the body and 0.3 m across, Go2 is
+    about 0.31 m wide. The box spans 0.15-0.45 m above the ground: below the trunk it stands for
+    the legs, but it stops short of the feet so that it never touches the floor (every scene
+    obstacle is at least 0.6 m tall, so it still meets everything the robot can hit). Its corners
+    lie 0.344 m from the root, inside the 0.35 m footprint disc, so every collision has a negative
+    clearance; the converse no longer holds: a pass that grazes the footprint but misses the
+    body (say 0.30 m off the root's side) is not a collision.
+
+    The 0.35 m footprint (C.R_ROBOT) is kept for everything else, as in the paper: the
+    clearance metric (root-to-surface distance minus 0.35 m, from the scene's geometry), the
+    planner's corridor, and the yaw torque limit. Mass (20 kg), lag, acceleration and command
+    limits, servo time constants and the camera are as for the former 0.35 m disc body; the yaw
+    servo's gain uses the box's inertia so it keeps its BASE_SERVO_S time constant.
+    """
 
     name = "base"
     camera_height_m = 0.45
@@ -53,7 +72,9 @@ class BaseRobot:
 
     def __init__(self) -> None:
         self._bound = False
-        self._yaw_inertia = 0.5 * BASE_MASS_KG * C.R_ROBOT**2
+        half_length, half_width, _ = BASE_BODY_HALF_SIZE_M
+        self._yaw_inertia = BASE_MASS_KG * (half_length**2 + half_width**2) / 3.0
+        """The box's yaw inertia, m (L^2 + W^2) / 12 with L, W the full length and width."""
         self._command = np.zeros(3)
         self._ref = np.zeros(3)
         """Body-frame reference velocity the servos track (the lagged, rate-limited command)."""
@@ -65,8 +86,8 @@ class BaseRobot:
         body.add_joint(name="base_x", type=mujoco.mjtJoint.mjJNT_SLIDE, axis=[1, 0, 0])
         body.add_joint(name="base_y", type=mujoco.mjtJoint.mjJNT_SLIDE, axis=[0, 1, 0])
         body.add_joint(name="base_yaw", type=mujoco.mjtJoint.mjJNT_HINGE, axis=[0, 0, 1])
-        body.add_geom(name="base_body", type=mujoco.mjtGeom.mjGEOM_CYLINDER,
-                      size=[C.R_ROBOT, BASE_HALF_HEIGHT_M, 0.0], mass=BASE_MASS_KG,
+        body.add_geom(name="base_body", type=mujoco.mjtGeom.mjGEOM_BOX,
+                      size=list(BASE_BODY_HALF_SIZE_M), mass=BASE_MASS_KG,
                       group=BASE_GEOM_GROUP, contype=1, conaffinity=1, rgba=[0.1, 0.5, 0.9, 1])
         gain_lin = BASE_MASS_KG / BASE_SERVO_S
         gain_yaw = self._yaw_inertia / BASE_SERVO_S

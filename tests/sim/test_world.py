@@ -2,10 +2,13 @@
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 import pytest
 
 from frtools import constants as C
+from frtools.core.scene import Obstacle
 from frtools.errors import UsageError
 from frtools.logs import read_log
 from frtools.logs import topics as T
@@ -58,7 +61,8 @@ def test_driving_base_into_a_wall_sets_the_collision_flag(tmp_path, wall_scene,
     # A collision is a flag: the episode goes on to the time limit, pushing against the wall.
     assert outcome["timed_out"] is True
     assert outcome["t_end"] == C.EPISODE_S
-    # The footprint's edge reaches the face 2.0 m ahead after about 1.65 m of travel.
+    # The body's front (0.31 m ahead of the root) reaches the face 2.0 m ahead after about
+    # 1.69 m of travel.
     assert 1.5 < outcome["first_collision_s"] < 2.4
     assert outcome["min_clearance_m"] < 0.0
     events = [decode(data, "frtools_msgs/msg/ContactEvent") for _, data in
@@ -66,6 +70,54 @@ def test_driving_base_into_a_wall_sets_the_collision_flag(tmp_path, wall_scene,
     assert events[0].kind == "obstacle"
     assert (events[0].robot_body, events[0].other_body) == ("base_link", "obstacle_0")
     assert events[0].force > 0.0
+
+
+def _pass_cylinder(hand_scene, constant_command, y0: float) -> dict[str, Any]:
+    """Drive the base robot at 1 m/s along +x past a 0.2 m pillar at (2.0, y0) for 4 s."""
+    pillar = Obstacle(id=0, shape="cylinder", size=(0.2, 1.0), x0=2.0, y0=y0)
+    result = run_episode(scene=hand_scene(pillar), robot=make_robot("base"),
+                         controller=constant_command(1.0), seed=0,
+                         ranges_source=GeometryRanges(),
+                         options=EpisodeOptions(depth=False, limit_s=4.0))
+    return result.outcome
+
+
+def test_base_passing_inside_the_footprint_but_clear_of_the_body_is_no_collision(
+        hand_scene, constant_command) -> None:
+    # The pillar's surface passes 0.30 m from the root: inside the 0.35 m footprint, 0.15 m
+    # clear of the body's 0.15 m half width.
+    o = _pass_cylinder(hand_scene, constant_command, y0=0.5)
+    assert o["min_clearance_m"] == pytest.approx(0.30 - C.R_ROBOT, abs=0.01)
+    assert o["collided"] is False
+    assert o["first_collision_s"] is None
+    assert o["final_goal_distance_m"] < 20.0 - 3.5  # it drove on past the pillar
+
+
+def test_base_driving_straight_into_a_pillar_is_a_collision(hand_scene,
+                                                            constant_command) -> None:
+    o = _pass_cylinder(hand_scene, constant_command, y0=0.0)
+    assert o["collided"] is True
+    # The body's front is 0.31 m ahead of the root, the pillar's face 1.8 m ahead.
+    assert 1.4 < o["first_collision_s"] < 2.2
+    assert o["min_clearance_m"] < -0.03
+
+
+def test_the_base_body_is_a_quadruped_sized_box_inside_the_footprint(hand_scene) -> None:
+    import mujoco
+
+    world = build_world(hand_scene(), make_robot("base"))
+    model = world.model
+    (geom,) = world.robot.base_geom_ids()
+    assert model.geom_type[geom] == mujoco.mjtGeom.mjGEOM_BOX
+    half = model.geom_size[geom]
+    np.testing.assert_allclose(half, [0.31, 0.15, 0.15])
+    # Its corners lie inside the footprint disc: a collision always has a negative clearance.
+    assert np.hypot(half[0], half[1]) < C.R_ROBOT
+    # It clears the floor (no ground contact, so no fall) and keeps the 20 kg mass.
+    assert world.root_pos()[2] - half[2] == pytest.approx(0.15)
+    assert model.body_mass[world.root_body_id] == pytest.approx(robots.BASE_MASS_KG)
+    mujoco.mj_forward(model, world.data)
+    assert world.data.ncon == 0
 
 
 def test_stop_on_collision_ends_the_episode_at_the_first_contact(wall_scene,
