@@ -1,12 +1,15 @@
 """One closed-loop episode: physics, sensors, controller and the episode's outcome.
 
 Timing (all on integer nanoseconds of episode time, counted in physics substeps):
-- physics at the robot's step (200 Hz for base, 400 Hz for go2); obstacles move and contacts are
-  checked after every substep;
+- physics at the robot's step (200 Hz for base, 400 Hz for go2, 250 Hz for go1); obstacles move
+  and contacts are checked after every substep;
 - locomotion commands at 50 Hz (Locomotion.step covers 0.02 s); odometry sampled after each;
-- frames at 20 Hz, exactly every 0.05 s: depth, range fields, then the controller. A frame that
-  falls inside a locomotion step (0.05 s is 2.5 steps) is taken at its substep, and the new
-  command is used from the next locomotion step (at most 0.02 s of latency, as on a robot).
+- frames at 20 Hz, stamped exactly every 0.05 s: depth, range fields, then the controller. A
+  frame that falls inside a locomotion step (0.05 s is 2.5 steps) is taken at its substep, and
+  the new command is used from the next locomotion step (at most 0.02 s of latency, as on a
+  robot). Where the frame time falls between two substeps (go1's 4 ms step: 0.05 s is 12.5
+  substeps), the frame is the state of the last substep before it (sample and hold: 2 ms old at
+  most, never ahead of its stamp).
 
 The episode ends on completion (within GOAL_RADIUS of the goal), a fall, or EPISODE_S; a
 collision is a flag, and ends the episode only with `stop_on_collision`. What happens is passed
@@ -117,10 +120,10 @@ def run_episode(*, scene: Scene, robot: Locomotion, controller: Controller, seed
     world = build_world(scene, robot)
     model, data = world.model, world.data
     step_ns = world.timestep_ns
-    if C.DT_NS % step_ns or CONTROL_DT_NS % step_ns:
+    if CONTROL_DT_NS % step_ns or step_ns > C.DT_NS:
         raise SimError(f"robot {robot.name}: physics step {step_ns} ns does not divide the "
-                       f"20 Hz frame and 50 Hz control periods")
-    sub_per_frame = C.DT_NS // step_ns
+                       f"50 Hz control period")
+    next_frame_ns = C.DT_NS
     camera = DepthCamera(world) if options.depth else None
     rays90 = PlanarRays(world, C.BEARINGS_RAD)
     rays11 = PlanarRays(world, C.BEARINGS11_RAD)
@@ -133,9 +136,9 @@ def run_episode(*, scene: Scene, robot: Locomotion, controller: Controller, seed
     if sink is not None:
         sink.begin(world)
 
-    def take_frame() -> None:
+    def take_frame(t_ns: int) -> None:
+        """The frame stamped t_ns, from the state now (t_ns or at most one substep before)."""
         nonlocal n_frames
-        t_ns = world.t_ns
         # mj_step leaves body and geom poses at the start of the substep; bring them (and the
         # obstacles just moved to t) up to date so that every sensor sees the scene at t.
         mujoco.mj_kinematics(model, data)
@@ -163,12 +166,14 @@ def run_episode(*, scene: Scene, robot: Locomotion, controller: Controller, seed
                              ranges=observed, ranges_gt=gt, ranges11_gt=gt11, output=out))
 
     def on_substep() -> None:
+        nonlocal next_frame_ns
         events = world.after_substep()
         if events and sink is not None:
             for event in events:
                 sink.contact(event)
-        if world.substep % sub_per_frame == 0:
-            take_frame()
+        if world.t_ns + step_ns > next_frame_ns:  # the next substep would pass the frame time
+            take_frame(next_frame_ns)
+            next_frame_ns += C.DT_NS
 
     odom_t: list[int] = []
     odom_state: list[NDArray[np.float64]] = []
@@ -183,7 +188,7 @@ def run_episode(*, scene: Scene, robot: Locomotion, controller: Controller, seed
         return pose
 
     sample_odom()
-    take_frame()
+    take_frame(0)
     limit_ns = round(options.limit_s * 1e9)
     monitor = world.monitor
     wall0 = time.perf_counter()

@@ -25,7 +25,7 @@ class Locomotion(Protocol):
     """A robot behind the fixed velocity-command interface (docs/format.md, section 7)."""
 
     name: str
-    """'go2' or 'base' (written into the run metadata)."""
+    """'go2', 'go1' or 'base' (written into the run metadata)."""
     camera_height_m: float
     """Height of the depth camera above the ground (on the root body, looking along +x)."""
     camera_forward_m: float

@@ -1,11 +1,12 @@
-"""Robots behind the Locomotion interface: `make_robot('go2' | 'base')`.
+"""Robots behind the Locomotion interface: `make_robot('go2' | 'go1' | 'base')`.
 
 `base` (docs/format.md, section 7) is a rigid cylinder with the 0.35 m footprint on planar joints
 (slide x, slide y, hinge yaw; no vertical freedom, so it cannot fall). Velocity servos give the
 shaped reference velocity: the body-frame command through a first-order lag (BASE_LAG_S) with
 acceleration limits (planar norm and yaw), followed by stiff servos.
 Fast and deterministic: for tests and large sweeps. `go2` is frtools.sim.go2.Go2Robot, imported
-only when asked for (it loads onnxruntime and the Menagerie model).
+only when asked for (it loads onnxruntime and the Menagerie model); so is `go1`,
+frtools.sim.go1.Go1Robot (MuJoCo Playground's Go1 policy, at the paper's 1.9 / 0.8 m/s).
 """
 
 from __future__ import annotations
@@ -21,7 +22,7 @@ from frtools import constants as C
 from frtools.errors import SimError, UsageError
 from frtools.sim.locomotion import CONTROL_DT, ROOT_BODY, Locomotion
 
-ROBOTS = ("go2", "base")
+ROBOTS = ("go2", "go1", "base")
 
 BASE_MASS_KG = 20.0
 """About a Go2's mass, so obstacle contacts load it similarly."""
@@ -161,13 +162,17 @@ class BaseRobot:
 
 
 def make_robot(name: str) -> Locomotion:
-    """A fresh robot by name: 'go2' (legged, ONNX policy) or 'base'."""
+    """A fresh robot by name: 'go2' or 'go1' (legged, ONNX policies) or 'base'."""
     if name == "base":
         return BaseRobot()
     if name == "go2":
         from frtools.sim.go2 import Go2Robot
 
         return Go2Robot()
+    if name == "go1":
+        from frtools.sim.go1 import Go1Robot
+
+        return Go1Robot()
     raise UsageError(f"unknown robot {name!r} (known: {', '.join(ROBOTS)})")
 
 

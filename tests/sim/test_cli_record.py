@@ -47,7 +47,7 @@ def test_record_writes_logs_and_says_where(tmp_path, capsys) -> None:
     (["--cohort", "demo", "--split", "val", "--scenes", "x"],
      "--scenes 'x': expected START:STOP, e.g. 0:20"),
     (["--cohort", "demo", "--split", "val", "--robot", "tank"],
-     "unknown robot 'tank' (known: go2, base)"),
+     "unknown robot 'tank' (known: go2, go1, base)"),
     (["--cohort", "demo", "--split", "val", "--controller", "planner"],
      "--controller planner needs --forecaster (persistence, kalman, futureray or oracle)"),
 ])

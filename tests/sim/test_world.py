@@ -106,7 +106,7 @@ def test_frames_are_exactly_20_hz_and_the_controller_sees_a_history(hand_scene,
 
 
 def test_unknown_robot_is_a_usage_error() -> None:
-    with pytest.raises(UsageError, match="unknown robot 'tank' \\(known: go2, base\\)"):
+    with pytest.raises(UsageError, match="unknown robot 'tank' \\(known: go2, go1, base\\)"):
         make_robot("tank")
 
 
