@@ -38,7 +38,8 @@ def record_command(
     cohort: Annotated[str | None, typer.Option("--cohort", help="Scene cohort: paper or demo.")]
     = None,
     split: Annotated[str | None, typer.Option("--split", help="train, val or bench.")] = None,
-    robot: Annotated[str, typer.Option("--robot", help="go2 or go1 (legged, ONNX policies; go1 follows the paper's 1.9 / 0.8 m/s) or base.")]
+    robot: Annotated[str, typer.Option("--robot", help="go2 or go1 (legged, ONNX policies; "
+                                       "go1 follows the paper's 1.9 / 0.8 m/s) or base.")]
     = "go2",
     scenes: Annotated[str | None, typer.Option(
         "--scenes", help="Index range START:STOP of the split (half-open); default all.")]

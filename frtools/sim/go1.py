@@ -206,8 +206,9 @@ class Go1Robot:
         actuator_of = {int(model.actuator_trnid[a, 0]): a for a in range(model.nu)}
         acts = np.array([actuator_of[int(j)] for j in joints])
         q0, d0, a0 = int(qadr[0]), int(dadr[0]), int(acts[0])
-        if not (np.array_equal(qadr, q0 + np.arange(12)) and np.array_equal(dadr, d0 + np.arange(12))
-                and np.array_equal(acts, a0 + np.arange(12))):
+        span = np.arange(12)
+        if not (np.array_equal(qadr, q0 + span) and np.array_equal(dadr, d0 + span)
+                and np.array_equal(acts, a0 + span)):
             raise SimError("robot go1: joints or actuators are not contiguous in policy order")
         free = int(model.body_jntadr[trunk])
         self._trunk = trunk
@@ -312,7 +313,7 @@ class Go1Robot:
 
     def _act(self, command: NDArray[np.float64]) -> NDArray[np.float64]:
         """Run the policy on the current state for `command`; (12,) raw actions."""
-        self._obs[0] = self.observation(self._data, command)  # type: ignore[arg-type]  # bound
+        self._obs[0] = self.observation(self._data, command)
         (out,) = self._session.run(None, {self._input: self._obs})
         self._last_action[:] = out[0]
         return self._last_action
