@@ -1,11 +1,11 @@
 """Benchmark of `frtools record`: simulated seconds per wall second with depth on, for the
-`base` and `go2` robots, and the cost of logging as the ratio of a recorded episode to a bare
-episode doing the same stepping, ray casting and control without writing a log.
+`base`, `go2` and `go1` robots, and the cost of logging as the ratio of a recorded episode to a
+bare episode doing the same stepping, ray casting and control without writing a log.
 
 Runs in one process on one thread (one core; not pinned, since pinning to a busy core of a
 shared machine measures the other load). Prints one JSON object. Targets (issue 2): base >= 30x
-real time, go2 >= 5x, logging overhead <= 1.3x. Each figure is the best of a few interleaved
-repeats, so that load from other processes on the machine inflates neither side of a ratio.
+real time, go2 >= 5x (go1 too), logging overhead <= 1.3x. Each figure is the best of a few
+interleaved repeats, so that load from other processes on the machine inflates neither side of a ratio.
 """
 
 from __future__ import annotations
@@ -26,9 +26,11 @@ from frtools.sim.robots import make_robot
 from frtools.sim.scenes import make_scene
 from frtools.sim.sensors import GeometryRanges
 
-SCENES = {"base": [("demo", "bench", 0), ("demo", "bench", 1)], "go2": [("demo", "bench", 3)]}
+SCENES = {"base": [("demo", "bench", 0), ("demo", "bench", 1)], "go2": [("demo", "bench", 3)],
+          "go1": [("demo", "bench", 3)]}
 REPEATS = 3
-TARGETS = {"base_realtime_factor": 30.0, "go2_realtime_factor": 5.0, "logging_overhead": 1.3}
+TARGETS = {"base_realtime_factor": 30.0, "go2_realtime_factor": 5.0, "go1_realtime_factor": 5.0,
+           "logging_overhead": 1.3}
 
 
 def _bare(scene, robot: str) -> tuple[float, float]:
@@ -88,7 +90,7 @@ def main() -> int:
         for robot, ids in SCENES.items():
             try:
                 make_robot(robot)
-            except Exception as err:  # go2 missing: report base only
+            except Exception as err:  # a legged robot's package missing: report the rest
                 report[robot] = {"skipped": f"{type(err).__name__}: {err}"}
                 continue
             sim = bare_wall = rec_wall = 0.0
