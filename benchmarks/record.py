@@ -5,7 +5,8 @@ bare episode doing the same stepping, ray casting and control without writing a 
 Runs in one process on one thread (one core; not pinned, since pinning to a busy core of a
 shared machine measures the other load). Prints one JSON object. Targets (issue 2): base >= 30x
 real time, go2 >= 5x (go1 too), logging overhead <= 1.3x. Each figure is the best of a few
-interleaved repeats, so that load from other processes on the machine inflates neither side of a ratio.
+interleaved repeats, so that load from other processes on the machine inflates neither side of a
+ratio.
 """
 
 from __future__ import annotations

@@ -34,6 +34,7 @@ ROOT = HERE.parent
 QUICK_ARGS: dict[str, list[str]] = {
     # Smallest settings that still exercise every code path of the script.
     "build_dataset": ["--logs", "2", "--seconds", "10", "--rounds", "1"],
+    "locomotion": ["--episodes", "2", "--episode-s", "3"],
     "perception": ["--steps", "2", "--batch", "4"],
     "replay_eval": ["--scenes", "1"],
     "train": ["--blocks", "2", "--block-batches", "2"],
