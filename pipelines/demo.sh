@@ -7,7 +7,7 @@ cd "$(dirname "$0")/.."
 
 FRTOOLS=${FRTOOLS:-.venv/bin/frtools}
 WORKERS=${WORKERS:-2}
-ROBOT=${ROBOT:-go2}
+ROBOT=${ROBOT:-go1}   # the legged robot at the paper's 1.9 / 0.8 m/s envelope (README: robots)
 SEED=${SEED:-0}
 EPOCHS=${EPOCHS:-12}
 

@@ -7,7 +7,7 @@
 # in ROOT/runs/NAME/wall_times.tsv.
 #
 #   bash pipelines/paper.sh [--config TOML] [--executor local|ray] [--ray-address ADDR]
-#        [--workers N] [--root DIR] [--scenes A:B] [--robot go2|base] [--epochs N] [--dry-run]
+#        [--workers N] [--root DIR] [--scenes A:B] [--robot go1|go2|base] [--epochs N] [--dry-run]
 #
 # --scenes A:B records only that index range of every split (a smoke check; the sample counts
 # are then not the paper's); --dry-run prints the commands without running them.
