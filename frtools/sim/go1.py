@@ -24,7 +24,6 @@ name is prefixed with GO1_PREFIX ("go1/"). Go1 geoms sit in group 3 only (visual
 
 from __future__ import annotations
 
-import importlib.util
 import math
 from collections.abc import Callable
 from pathlib import Path
@@ -36,6 +35,7 @@ from numpy.typing import NDArray
 
 from frtools.errors import SimError
 from frtools.sim.go2 import UNSTABLE_WARNINGS
+from frtools.sim.legged import LeggedState, installed_package_dir
 from frtools.sim.locomotion import CONTROL_DT, ROOT_BODY
 
 # --- The policy's interface (MuJoCo Playground's Go1 joystick deploy script) --------------------
@@ -88,11 +88,7 @@ STAND_HEIGHT_M = 0.2945
 
 def package_dir() -> Path:
     """The installed mujoco_playground folder, found without importing the package."""
-    found = importlib.util.find_spec("mujoco_playground")
-    if found is None or not found.submodule_search_locations:
-        raise SimError("robot go1: the package playground is not installed "
-                       "(pip install --no-deps playground==0.2.0)")
-    return Path(next(iter(found.submodule_search_locations)))
+    return installed_package_dir("mujoco_playground", robot="go1", requirement="playground==0.2.0")
 
 
 def model_path() -> Path:
@@ -137,7 +133,7 @@ def set_physics_options(spec: mujoco.MjSpec) -> None:
     spec.option.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_EULERDAMP)
 
 
-class Go1Robot:
+class Go1Robot(LeggedState):
     """The Go1 behind the Locomotion protocol: (vx, vy, wz) at 50 Hz through the ONNX policy.
 
     Per policy step: clip the command to COMMAND_LIMIT, build the 48-value observation from the
@@ -225,24 +221,6 @@ class Go1Robot:
         self._bound = True
         self._view(data)
 
-    def _view(self, data: mujoco.MjData) -> None:
-        """Keep numpy views of `data`'s robot state (again when handed a new MjData)."""
-        self._require_bound()
-        self._data = data
-        q0, d0, a0, bq, bd = (self._joint_q0, self._joint_d0, self._act0, self._base_q,
-                              self._base_d)
-        self._qpos = data.qpos[q0:q0 + 12]
-        self._qvel = data.qvel[d0:d0 + 12]
-        self._ctrl = data.ctrl[a0:a0 + 12]
-        self._base_pos = data.qpos[bq:bq + 3]
-        self._base_quat = data.qpos[bq + 3:bq + 7]
-        self._base_lin = data.qvel[bd:bd + 3]
-        self._base_ang = data.qvel[bd + 3:bd + 6]
-
-    def _require_bound(self) -> None:
-        if not self._bound:
-            raise SimError("robot go1: bind(model, data) must be called after compile")
-
     # --- episode ----------------------------------------------------------------------------------
     def _place(self, model: mujoco.MjModel, data: mujoco.MjData, x: float, y: float,
                yaw: float) -> None:
@@ -319,33 +297,6 @@ class Go1Robot:
         return self._last_action
 
     # --- state ------------------------------------------------------------------------------------
-    def pose(self, data: mujoco.MjData) -> NDArray[np.float64]:
-        """(x m, y m, yaw rad) of the trunk in the world, from qpos."""
-        if data is not self._data:
-            self._view(data)
-        w, x, y, z = self._base_quat
-        yaw = math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
-        return np.array([self._base_pos[0], self._base_pos[1], yaw])
-
-    def body_velocity(self, data: mujoco.MjData) -> NDArray[np.float64]:
-        """(vx, vy) m/s of the trunk origin in the heading frame (body x and y levelled) and the
-        yaw rate wz rad/s: the frame a velocity command is given in."""
-        if data is not self._data:
-            self._view(data)
-        w, x, y, z = (float(v) for v in self._base_quat)
-        yaw = math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
-        c, s = math.cos(yaw), math.sin(yaw)
-        vx, vy = float(self._base_lin[0]), float(self._base_lin[1])
-        wx, wy, wz = (float(v) for v in self._base_ang)  # body frame
-        yaw_rate = 2.0 * (x * z - w * y) * wx + 2.0 * (y * z + w * x) * wy \
-            + (1.0 - 2.0 * (x * x + y * y)) * wz
-        return np.array([c * vx + s * vy, -s * vx + c * vy, yaw_rate])
-
-    def robot_body_ids(self) -> frozenset[int]:
-        """Every Go1 body: the trunk and the 12 leg links."""
-        self._require_bound()
-        return self._bodies
-
     def base_geom_ids(self) -> frozenset[int]:
         """The trunk's and thighs' collision geoms: ground contact of any of them is a fall."""
         self._require_bound()
