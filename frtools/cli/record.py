@@ -37,7 +37,9 @@ def record_command(
     out: OutDir,
     cohort: Annotated[str | None, typer.Option("--cohort", help="Scene cohort: paper or demo.")]
     = None,
-    split: Annotated[str | None, typer.Option("--split", help="train, val or bench.")] = None,
+    split: Annotated[str | None, typer.Option(
+        "--split", help="train, val, tune (where planner values are chosen) or bench "
+        "(evaluated only).")] = None,
     robot: Annotated[str, typer.Option("--robot", help="go2 or go1 (legged, ONNX policies; "
                                        "go1 follows the paper's 1.9 / 0.8 m/s) or base.")]
     = "go2",

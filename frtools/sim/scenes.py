@@ -31,7 +31,7 @@ from frtools.seeding import derive_seed, rng
 
 COHORTS = ("paper", "demo")
 """Cohort names; their parameters are in pipelines/cohorts.toml."""
-SPLITS = ("train", "val", "bench")
+SPLITS = ("train", "val", "tune", "bench")
 STRATA = ("static", "dynamic", "high_dynamic")
 FAMILIES = ("static_sparse", "slalom", "crossing", "high_dynamic")
 

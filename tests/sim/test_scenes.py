@@ -21,11 +21,21 @@ def test_same_arguments_give_the_same_scene() -> None:
 def test_scenes_differ_across_splits_cohorts_and_indices() -> None:
     base = make_scene("paper", "val", 1)
     others = [make_scene("paper", "train", 1), make_scene("paper", "bench", 1),
+              make_scene("paper", "tune", 1),
               make_scene("demo", "val", 1), make_scene("paper", "val", 2)]
     for other in others:
         assert other.seed != base.seed
         assert other.obstacles != base.obstacles
         assert other.goal != base.goal
+
+
+def test_tune_scenes_are_none_of_the_bench_or_training_scenes() -> None:
+    # Planner values are chosen on tune; a tune scene equal to a bench scene would leak the bench.
+    others = {make_scene("paper", split, i).obstacles for split in ("train", "val", "bench")
+              for i in range(cohort_size("paper", split))}
+    tune = [make_scene("paper", "tune", i) for i in range(cohort_size("paper", "tune"))]
+    assert not {scene.obstacles for scene in tune} & others
+    assert {scene.split for scene in tune} == {"tune"}
 
 
 def test_json_round_trip_is_exact() -> None:
@@ -37,7 +47,8 @@ def test_json_round_trip_is_exact() -> None:
 
 
 def test_paper_cohort_sizes_and_strata_follow_the_paper() -> None:
-    expected = {"train": (414, 240, 160), "val": (52, 30, 20), "bench": (20, 20, 20)}
+    expected = {"train": (414, 240, 160), "val": (52, 30, 20), "tune": (20, 20, 20),
+                "bench": (20, 20, 20)}
     for split, counts in expected.items():
         order = strata_order("paper", split)
         assert len(order) == cohort_size("paper", split) == sum(counts)
