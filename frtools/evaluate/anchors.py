@@ -8,7 +8,6 @@ with any gap or faulty message in those windows is skipped, never padded.
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 from typing import Any
 
@@ -19,11 +18,12 @@ from frtools import constants as C
 from frtools.dataset import anchors as A
 from frtools.dataset import samples as S
 from frtools.errors import EvalError, LogError
-from frtools.evaluate.episodes import episode_t0_ns
+from frtools.evaluate.behaviour import decision_trace
+from frtools.evaluate.episodes import episode_t0_ns, goal_of
 from frtools.evaluate.forecast_replay import Anchors, LoggedDecisions
 from frtools.logs import read_log, topics
 from frtools.logs.contract import CHECK_TOPICS, LASER_SCAN, check_log
-from frtools.logs.reader import LogContents, decode
+from frtools.logs.reader import LogContents
 
 REPLAY_TOPICS = (*CHECK_TOPICS, topics.ODOM, topics.PLANNER)
 TOLERANCE_NS = 10_000_000
@@ -77,7 +77,7 @@ def anchors_from_contents(contents: LogContents, *, log_name: str | None = None,
         history=samples.history, context=samples.context, future=samples.future,
         history_poses=history_poses, future_poses=future_poses,
         geometry_now=geometry_now.reshape(len(samples), C.J),
-        goal=_goal(run, scene), scene_json=scene,
+        goal=goal_of(run, scene), scene_json=scene,
         log_forecaster=str(run.get("forecaster") or "") or None,
         command_limits=_limits(run.get("planner_command_limits")),
         logged=logged_decisions(contents, samples.t_ns),
@@ -111,40 +111,20 @@ def logged_decisions(contents: LogContents, anchor_t_ns: NDArray[np.int64]
                      ) -> LoggedDecisions | None:
     """The /frtools/planner decisions at each anchor tick and the tick before (None if the log
     has none, e.g. goal_seek or robot logs)."""
-    payloads = contents.messages.get(topics.PLANNER, [])
-    if not payloads:
+    trace = decision_trace(contents)
+    if trace is None:
         return None
-    t = np.empty(len(payloads), dtype=np.int64)
-    chosen = np.empty(len(payloads), dtype=np.int64)
-    command = np.empty((len(payloads), 3))
-    for i, (t_ns, data) in enumerate(payloads):
-        msg = decode(data, "frtools_msgs/msg/PlannerDecision")
-        t[i], chosen[i], command[i] = t_ns, msg.chosen, (msg.vx, msg.vy, msg.wz)
-    order = np.argsort(t, kind="stable")
-    stream = A.make_stream(topics.PLANNER, t[order], np.arange(len(t))[order],
-                           np.zeros(len(t), dtype=np.int8))
+    stream = A.make_stream(topics.PLANNER, trace.t_ns, np.arange(len(trace)),
+                           np.zeros(len(trace), dtype=np.int8))
     now, now_reason = A.match(stream, anchor_t_ns, tolerance_ns=TOLERANCE_NS)
     prev, prev_reason = A.match(stream, anchor_t_ns - C.DT_NS, tolerance_ns=TOLERANCE_NS)
     rows_now = stream.values[now]
     rows_prev = stream.values[prev]
     ok_prev = (prev_reason == A.OK)[:, None]
     return LoggedDecisions(
-        chosen=np.where(now_reason == A.OK, chosen[rows_now], -1),
-        prev_chosen=np.where(prev_reason == A.OK, chosen[rows_prev], -1),
-        prev_command=np.where(ok_prev, command[rows_prev], np.nan))
-
-
-def _goal(run: dict[str, Any], scene_json: str | None) -> tuple[float, float] | None:
-    """The planar goal from `frtools.run` (or the scene); None for a log without one."""
-    goal = run.get("goal")
-    if goal is None and scene_json is not None:
-        goal = json.loads(scene_json).get("goal")
-    if goal is None:
-        return None
-    try:
-        return float(goal[0]), float(goal[1])
-    except (TypeError, ValueError, IndexError, KeyError):
-        return None
+        chosen=np.where(now_reason == A.OK, trace.chosen[rows_now], -1),
+        prev_chosen=np.where(prev_reason == A.OK, trace.chosen[rows_prev], -1),
+        prev_command=np.where(ok_prev, trace.command[rows_prev], np.nan))
 
 
 def load_anchors(path: Path | str) -> Anchors:

@@ -9,6 +9,7 @@ skipped and reported, never silently mixed in.
 
 from __future__ import annotations
 
+import json
 from collections.abc import Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -18,6 +19,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from frtools.errors import EvalError, LogError
+from frtools.evaluate.behaviour import DecisionTrace, decision_trace
 from frtools.logs import read_log, topics
 from frtools.logs.contract import CHECK_TOPICS, check_log
 from frtools.logs.reader import LogContents, decode_odometry
@@ -68,6 +70,13 @@ class Episode:
     odom: NDArray[np.float64]
     """(N, 6) x, y, yaw (world) and vx, vy, wz (body) per odometry sample."""
     run_meta: dict[str, Any] = field(default_factory=dict)
+    decisions: DecisionTrace | None = None
+    """The logged /frtools/planner decisions (None for a log without them)."""
+
+    @property
+    def goal(self) -> tuple[float, float] | None:
+        """The planar goal (run metadata, else the scene); None for a log without one."""
+        return goal_of(self.run_meta, self.scene_json)
 
     @property
     def label(self) -> str:
@@ -81,6 +90,19 @@ class Skipped:
 
     path: Path
     reason: str
+
+
+def goal_of(run_meta: dict[str, Any], scene_json: str | None) -> tuple[float, float] | None:
+    """The planar goal from `frtools.run` (or the scene); None for a log without one."""
+    goal = run_meta.get("goal")
+    if goal is None and scene_json is not None:
+        goal = json.loads(scene_json).get("goal")
+    if goal is None:
+        return None
+    try:
+        return float(goal[0]), float(goal[1])
+    except (TypeError, ValueError, IndexError, KeyError):
+        return None
 
 
 def episode_t0_ns(contents: LogContents, outcome: dict[str, Any],
@@ -112,7 +134,8 @@ def _odometry(contents: LogContents) -> tuple[NDArray[np.int64], NDArray[np.floa
 
 
 def episode_from_contents(contents: LogContents, *, checked: bool = False) -> Episode:
-    """An Episode from a log read with at least the /odom and CHECK_TOPICS payloads.
+    """An Episode from a log read with at least the /odom and CHECK_TOPICS payloads (and the
+    /frtools/planner ones for the decision-behaviour counts).
 
     Raises LogError (naming the file) for a log that breaks the contract check or has a damaged
     chunk, EvalError (naming the file and field) for one without outcome metadata or without
@@ -143,7 +166,7 @@ def episode_from_contents(contents: LogContents, *, checked: bool = False) -> Ep
         forecaster=forecaster, privileged=privileged, scene_id=str(run_meta["scene_id"]),
         stratum=str(run_meta.get("stratum") or "unknown"), outcome=outcome,
         scene_json=None if data is None else data.decode(), t_s=(t_ns - t0) / 1e9, odom=odom,
-        run_meta=run_meta,
+        run_meta=run_meta, decisions=decision_trace(contents),
     )
 
 
@@ -152,7 +175,7 @@ def load_episode(path: Path | str) -> Episode:
     path = Path(path)
     if path.name.endswith(".partial"):
         raise EvalError(f"{path}: an unfinished log (.partial); left out")
-    contents = read_log(path, topics_wanted=[topics.ODOM, *CHECK_TOPICS])
+    contents = read_log(path, topics_wanted=[topics.ODOM, topics.PLANNER, *CHECK_TOPICS])
     return episode_from_contents(contents)
 
 

@@ -1,11 +1,13 @@
 """Closed-loop outcomes from logs (docs/format.md, section 8; paper section 6).
 
-Per episode: completion, collision, fall and timeout flags (from `frtools.outcome`; they may
-overlap), minimum clearance (closest distance from the robot root to an obstacle surface over the
-logged poses, from the attached scene geometry, minus the 0.35 m footprint), body-forward speed
-averaged after 2 s (the whole episode if that window is empty) and path speed (distance travelled
-over duration). Per method and stratum: their means over the scenes every method ran (the paired
-set); scenes some method lacks are reported and left out.
+Per episode: completion, collision, fall and timeout flags (from `frtools.outcome`), the stuck
+flag (from the logged poses, `stuck_onset`; all flags may overlap), minimum clearance (closest
+distance from the robot root to an obstacle surface over the logged poses, from the attached
+scene geometry, minus the 0.35 m footprint), body-forward speed averaged after 2 s (the whole
+episode if that window is empty), path speed (distance travelled over duration) and the
+decision-behaviour counts of frtools.evaluate.behaviour. Per method and stratum: their means
+over the scenes every method ran (the paired set); scenes some method lacks are reported and
+left out.
 """
 
 from __future__ import annotations
@@ -22,15 +24,24 @@ from frtools import constants as C
 from frtools.core.geometry import surface_distance
 from frtools.core.scene import Scene
 from frtools.errors import EvalError
+from frtools.evaluate.behaviour import behaviour
 from frtools.evaluate.episodes import Episode, Skipped
 
 VX_WINDOW_S = 2.0
 """Body-forward speed is averaged over odometry samples after this episode time (s)."""
+STUCK_WINDOW_S = 2.0
+"""An episode is stuck when its progress toward the goal stalls for this long (the issue's 2 s)."""
+STUCK_PROGRESS_M = 0.2
+"""Progress below this within STUCK_WINDOW_S (a 0.1 m/s average) is no progress, metres."""
 
-METRICS = ("completion", "collision", "timeout", "fall", "clearance_m", "vx_mps",
-           "path_speed_mps")
-"""Per-episode metric columns, in table order. The first four are 0/1 flags."""
-RATE_METRICS = METRICS[:4]
+OUTCOME_METRICS = ("completion", "collision", "timeout", "fall", "stuck", "clearance_m",
+                   "vx_mps", "path_speed_mps")
+"""The closed-loop outcome columns, in table order. The first five are 0/1 flags."""
+RATE_METRICS = OUTCOME_METRICS[:5]
+BEHAVIOUR_METRICS = ("heading_switches", "braking_toggles", "profile_toggles", "braking_share")
+"""The decision-behaviour columns (planner runs only; missing for other controllers)."""
+METRICS = OUTCOME_METRICS + BEHAVIOUR_METRICS
+"""Every per-episode metric column, in table order."""
 ALL = "all"
 """The pseudo-stratum of every paired scene together."""
 STRATUM_ORDER = ("static", "dynamic", "high_dynamic", "robot")
@@ -49,12 +60,25 @@ class EpisodeMetrics:
     collision: float
     timeout: float
     fall: float
+    stuck: float
+    """1.0 if some STUCK_WINDOW_S window made no progress toward the goal (`stuck_onset`); NaN
+    for a log without a goal."""
     clearance_m: float
     """Minimum over the episode of (root-to-surface distance - R_ROBOT); NaN without a scene."""
     vx_mps: float
     path_speed_mps: float
     duration_s: float
     path_length_m: float
+    heading_switches: float
+    """Logged decisions whose chosen heading differs from the previous one's."""
+    braking_toggles: float
+    """Changes of the logged braking state."""
+    profile_toggles: float
+    """Changes of the logged risk-profile state (NaN where the log does not carry it)."""
+    braking_share: float
+    """Share of the logged decisions that braked, in [0, 1]."""
+    stuck_at_s: float
+    """Episode time the first window without progress began (NaN if never stuck)."""
     log: str
 
     def row(self) -> dict[str, Any]:
@@ -115,6 +139,27 @@ def min_clearance(scene_json: str | None, t_s: NDArray[np.float64],
     return float(dist.min() - C.R_ROBOT)
 
 
+def stuck_onset(t_s: NDArray[np.float64], xy: NDArray[np.float64], goal: tuple[float, float],
+                *, window_s: float = STUCK_WINDOW_S,
+                progress_m: float = STUCK_PROGRESS_M) -> float | None:
+    """Start of the first window without progress toward the goal, or None if there is none.
+
+    Progress is measured on the best goal distance so far, b(t) = min over s <= t of |goal -
+    xy(s)|, so moving back and forth or sideways is not progress and a detour that comes back
+    is not double counted. The window [t, t + window_s] made no progress when b(t) - b(t +
+    window_s) < progress_m. Only windows that end inside the logged samples count (an episode
+    ends on completion, so every window lies before it). t_s: (N,) s ascending; xy: (N, 2) m.
+    """
+    if len(t_s) < 2:
+        return None
+    dist = np.hypot(goal[0] - xy[:, 0], goal[1] - xy[:, 1])
+    best = np.minimum.accumulate(dist)
+    end = np.searchsorted(t_s, t_s + window_s - 1e-9)  # first sample at or after t + window
+    start = np.flatnonzero(end < len(t_s))
+    stalled = start[best[start] - best[end[start]] < progress_m]
+    return float(t_s[stalled[0]]) if len(stalled) else None
+
+
 def episode_metrics(episode: Episode) -> EpisodeMetrics:
     """The closed-loop numbers of one episode (see the module docstring)."""
     dur = duration_s(episode)
@@ -123,15 +168,22 @@ def episode_metrics(episode: Episode) -> EpisodeMetrics:
     xy = odom[:, :2]
     length = path_length(xy)
     out = episode.outcome
+    goal = episode.goal
+    onset = None if goal is None else stuck_onset(t_s, xy, goal)
+    counts = behaviour(episode.decisions)
     return EpisodeMetrics(
         method=episode.method, label=episode.label, privileged=episode.privileged,
         scene_id=episode.scene_id, stratum=episode.stratum,
         completion=_flag(out, "completed"), collision=_flag(out, "collided"),
         timeout=_flag(out, "timed_out"), fall=_flag(out, "fell"),
+        stuck=float("nan") if goal is None else float(onset is not None),
         clearance_m=min_clearance(episode.scene_json, t_s, xy),
         vx_mps=body_forward_speed(t_s, odom[:, 3], duration=dur),
         path_speed_mps=length / dur if dur > 0 else 0.0,
-        duration_s=dur, path_length_m=length, log=str(episode.path),
+        duration_s=dur, path_length_m=length, heading_switches=counts.heading_switches,
+        braking_toggles=counts.braking_toggles, profile_toggles=counts.profile_toggles,
+        braking_share=counts.braking_share,
+        stuck_at_s=float("nan") if onset is None else onset, log=str(episode.path),
     )
 
 
@@ -224,10 +276,11 @@ def _nanmean(block: NDArray[np.float64]) -> NDArray[np.float64]:
     return np.where(count > 0, total / np.maximum(count, 1), np.nan)
 
 
-def stratum_counts(values: NDArray[np.float64], strata: NDArray[np.str_]
-                   ) -> dict[str, tuple[int, int]]:
-    """(completed, scenes whose completion is known) per stratum, as in Figure 5(b)."""
-    done = values[:, METRICS.index("completion")]
+def stratum_counts(values: NDArray[np.float64], strata: NDArray[np.str_], *,
+                   flag: str = "completion") -> dict[str, tuple[int, int]]:
+    """(episodes with the flag set, episodes that know it) per stratum and over all (ALL);
+    for completion, Figure 5(b)."""
+    done = values[:, METRICS.index(flag)]
     known = np.isfinite(done)
 
     def count(mask: NDArray[np.bool_]) -> tuple[int, int]:

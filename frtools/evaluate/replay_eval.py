@@ -18,10 +18,14 @@ from typing import Any
 import numpy as np
 
 from frtools import constants as C
-from frtools.core.scene import Scene
 from frtools.errors import EvalError, LogError, SceneError
 from frtools.evaluate.anchors import REPLAY_TOPICS, anchors_from_contents
-from frtools.evaluate.episodes import CLOSED_LOOP_TOPICS, Skipped, episode_from_contents
+from frtools.evaluate.episodes import (
+    CLOSED_LOOP_TOPICS,
+    Episode,
+    Skipped,
+    episode_from_contents,
+)
 from frtools.evaluate.forecast_replay import (
     Anchors,
     ForecastAccumulator,
@@ -122,7 +126,7 @@ class _Run:
             self._replay(anchors)
         self.replay_s += time.perf_counter() - start
 
-    def _trajectory(self, scene_id: str, episode: Any, m: EpisodeMetrics) -> None:
+    def _trajectory(self, scene_id: str, episode: Episode, m: EpisodeMetrics) -> None:
         panel = self.traj.setdefault(scene_id, {
             "scene_id": scene_id, "scene_json": episode.scene_json, "stratum": m.stratum,
             "start": tuple(episode.odom[0, :2]) if len(episode.odom) else (0.0, 0.0),
@@ -228,13 +232,9 @@ def _run_logs(cfg: ReplayEvalConfig, forecasters: list[Forecaster], logs: list[P
     return run
 
 
-def _goal_of(episode: Any) -> tuple[float, float]:
-    goal = episode.run_meta.get("goal")
-    if goal is None and episode.scene_json is not None:
-        goal = Scene.from_json(episode.scene_json).goal
-    if goal is None:
-        return (float("nan"), float("nan"))
-    return float(goal[0]), float(goal[1])
+def _goal_of(episode: Episode) -> tuple[float, float]:
+    goal = episode.goal
+    return (float("nan"), float("nan")) if goal is None else goal
 
 
 def _input_logs(inputs: Sequence[Path]) -> list[Path]:

@@ -19,14 +19,24 @@ from frtools.constants import SCHEMA_VERSION
 from frtools.evaluate import plots
 from frtools.evaluate.episodes import DISPLAY_NAMES
 from frtools.evaluate.forecast_replay import METRIC_TITLES
-from frtools.evaluate.outcomes import ALL, METRICS, stratum_sort_key
+from frtools.evaluate.outcomes import (
+    ALL,
+    METRICS,
+    OUTCOME_METRICS,
+    STUCK_PROGRESS_M,
+    STUCK_WINDOW_S,
+    stratum_sort_key,
+)
 from frtools.evaluate.result import ReplayEvalResult
 from frtools.evaluate.tables import (
+    BASELINE_FORECASTER,
     COLUMN_TITLES,
+    behaviour_markdown,
     counts_markdown,
     difference_json,
     differences_markdown,
     markdown_table,
+    outcome_counts_markdown,
     stratum_differences_markdown,
     table1_markdown,
     table2_markdown,
@@ -162,9 +172,13 @@ def metrics_json(result: ReplayEvalResult, figures: dict[str, Any]) -> dict[str,
             "unpaired": p.unpaired, "reference": result.reference,
             "methods": {s.method: {"label": s.label, "privileged": s.privileged,
                                    "means": s.means,
-                                   "counts": {k: list(v) for k, v in s.counts.items()}}
+                                   "counts": {k: list(v) for k, v in s.counts.items()},
+                                   "flag_counts": {f: {k: list(v) for k, v in by.items()}
+                                                   for f, by in s.flags.items()}}
                         for s in result.summaries},
             "differences": [difference_json(d) for d in result.diffs],
+            "stuck_rule": {"window_s": STUCK_WINDOW_S, "min_progress_m": STUCK_PROGRESS_M},
+            "behaviour_baseline": BASELINE_FORECASTER,
         }
     if result.forecasts is not None:
         doc["forecast_replay"] = {"anchors": result.forecasts.anchors,
@@ -229,9 +243,20 @@ def report_markdown(result: ReplayEvalResult, figures: dict[str, Any]) -> str:
                   *([PRIVILEGED_NOTE, ""] if any(s.privileged for s in result.summaries)
                     else []),
                   "### All outcome columns", "",
-                  table1_markdown(result.summaries, columns=METRICS), "",
-                  "T/F: timeout/fall (%); path speed: distance over duration, failures "
-                  "included. Flags may overlap.", "",
+                  table1_markdown(result.summaries, columns=OUTCOME_METRICS), "",
+                  "T/F: timeout/fall (%); stuck: the best distance to the goal so far "
+                  f"improved by less than {STUCK_PROGRESS_M:g} m within some "
+                  f"{STUCK_WINDOW_S:g} s window (flagged whatever the episode's end, so an "
+                  "episode stuck and then timed out counts as both); path speed: distance "
+                  "over duration, failures included. Flags may overlap.", "",
+                  "### Outcome counts per stratum", "",
+                  outcome_counts_markdown(result.summaries), "",
+                  "### Decision behaviour (logged /frtools/planner, means per episode)", "",
+                  behaviour_markdown(result.summaries), "",
+                  "Heading switches: decisions whose chosen heading differs from the previous "
+                  "one; toggles: changes of the logged braking and risk-profile states "
+                  "(n/a where the log does not carry the state); braking share: share of "
+                  "decisions that braked.", "",
                   "### Table II layout", "", table2_markdown(result.summaries), "",
                   "S_HD: completion in the high-dynamic stratum.", "",
                   "### Completion per stratum (Figure 5(b))", "", counts_markdown(result.summaries),

@@ -1,6 +1,7 @@
 """The closed-loop tables: Table I's layout (method, S, C, d, v_x), the extended columns (timeout,
-fall, path speed), per-stratum completion counts (Figure 5(b)) and differences to a reference
-method with within-stratum paired bootstrap intervals.
+fall, stuck, path speed), per-stratum outcome counts (completion: Figure 5(b)), the logged
+decision behaviour, and differences to a reference method with within-stratum paired bootstrap
+intervals.
 """
 
 from __future__ import annotations
@@ -15,7 +16,9 @@ from frtools.errors import UsageError
 from frtools.evaluate.bootstrap import DRAWS, BootstrapResult, Interval, paired_bootstrap
 from frtools.evaluate.outcomes import (
     ALL,
+    BEHAVIOUR_METRICS,
     METRICS,
+    OUTCOME_METRICS,
     RATE_METRICS,
     PairedSet,
     stratum_counts,
@@ -27,12 +30,17 @@ PERCENT = {m: 100.0 for m in RATE_METRICS}
 """Rates are shown (and differenced) in percent / percentage points."""
 COLUMN_TITLES = {
     "completion": "S (%)", "collision": "C (%)", "timeout": "T (%)", "fall": "F (%)",
-    "clearance_m": "d (m)", "vx_mps": "vx (m/s)", "path_speed_mps": "path speed (m/s)",
+    "stuck": "stuck (%)", "clearance_m": "d (m)", "vx_mps": "vx (m/s)",
+    "path_speed_mps": "path speed (m/s)", "heading_switches": "heading switches / ep",
+    "braking_toggles": "braking toggles / ep", "profile_toggles": "risk-profile toggles / ep",
+    "braking_share": "braking share",
 }
 TABLE1 = ("completion", "collision", "clearance_m", "vx_mps")
 """The paper's Table I columns."""
 HIGHER_IS_BETTER = {"completion": True, "collision": False, "timeout": False, "fall": False,
-                    "clearance_m": True, "vx_mps": True, "path_speed_mps": True}
+                    "stuck": False, "clearance_m": True, "vx_mps": True, "path_speed_mps": True}
+BASELINE_FORECASTER = "persistence"
+"""The behaviour table gives each method's heading switches as a multiple of this one's."""
 
 
 def _scale(metric: str) -> float:
@@ -50,6 +58,8 @@ class MethodSummary:
     """stratum (or ALL) -> metric -> mean (rates in percent)."""
     counts: dict[str, tuple[int, int]]
     """stratum (or ALL) -> (completed, scenes)."""
+    flags: dict[str, dict[str, tuple[int, int]]]
+    """flag (RATE_METRICS) -> stratum (or ALL) -> (episodes with it, episodes that know it)."""
 
 
 @dataclass(frozen=True)
@@ -71,7 +81,8 @@ def summarise(paired: PairedSet) -> list[MethodSummary]:
             method=method, label=paired.labels[method], privileged=paired.privileged[method],
             means={s: {m: float(v[i]) * _scale(m) for i, m in enumerate(METRICS)}
                    for s, v in means.items()},
-            counts=stratum_counts(values, paired.strata)))
+            counts=stratum_counts(values, paired.strata),
+            flags={f: stratum_counts(values, paired.strata, flag=f) for f in RATE_METRICS}))
     return out
 
 
@@ -216,19 +227,54 @@ def counts_markdown(summaries: list[MethodSummary]) -> str:
     return markdown_table(["Method", *strata, ALL], rows)
 
 
+def outcome_counts_markdown(summaries: list[MethodSummary]) -> str:
+    """Episodes with each outcome flag / episodes, per method and stratum (and over all)."""
+    rows = []
+    for s in summaries:
+        for stratum in sorted(s.counts, key=lambda k: (k == ALL, stratum_sort_key(k))):
+            known = s.flags["completion"].get(stratum, (0, 0))[1]
+            rows.append([s.label + (" \u2020" if s.privileged else ""), stratum, str(known)]
+                        + [str(s.flags[f].get(stratum, (0, 0))[0]) for f in RATE_METRICS])
+    return markdown_table(["Method", "stratum", "n",
+                           *[COLUMN_TITLES[f].removesuffix(" (%)") for f in RATE_METRICS]], rows)
+
+
+def behaviour_markdown(summaries: list[MethodSummary]) -> str:
+    """Per-episode decision-behaviour means per method (planner runs), with heading switches
+    as a multiple of the BASELINE_FORECASTER method's."""
+    planned = [s for s in summaries
+               if math.isfinite(s.means[ALL].get("heading_switches", float("nan")))]
+    if not planned:
+        return "(no logged planner decisions)"
+    base = next((s for s in planned if s.method.rsplit("-", 1)[-1] == BASELINE_FORECASTER),
+                None)
+    ref = base.means[ALL]["heading_switches"] if base is not None else float("nan")
+    rows = []
+    for s in planned:
+        m = s.means[ALL]
+        ratio = m["heading_switches"] / ref if math.isfinite(ref) and ref > 0 else float("nan")
+        rows.append([s.label + (" \u2020" if s.privileged else ""),
+                     *[f"{m[k]:.2f}" if math.isfinite(m[k]) else "n/a"
+                       for k in BEHAVIOUR_METRICS],
+                     f"{ratio:.2f}" if math.isfinite(ratio) else "n/a"])
+    return markdown_table(["Method", *[COLUMN_TITLES[k] for k in BEHAVIOUR_METRICS],
+                           f"switches / {BASELINE_FORECASTER}'s"], rows)
+
+
 def _ci(interval: Interval, i: int, metric: str) -> str:
     return (f"{_fmt(interval.estimate[i], metric)} "
             f"[{_fmt(interval.lo[i], metric)}, {_fmt(interval.hi[i], metric)}]")
 
 
-def differences_markdown(diffs: list[Difference], labels: dict[str, str]) -> str:
+def differences_markdown(diffs: list[Difference], labels: dict[str, str], *,
+                         metrics: tuple[str, ...] = OUTCOME_METRICS) -> str:
     """method - reference per metric with 95% intervals (rates in percentage points)."""
     if not diffs:
         return "(no other method to compare)"
-    rows = [[labels[d.method]] + [_ci(d.result.overall, i, m) for i, m in enumerate(METRICS)]
+    rows = [[labels[d.method]] + [_ci(d.result.overall, METRICS.index(m), m) for m in metrics]
             for d in diffs]
     return markdown_table([f"Method - {labels[diffs[0].reference]}"]
-                          + [COLUMN_TITLES[m] for m in METRICS], rows)
+                          + [COLUMN_TITLES[m] for m in metrics], rows)
 
 
 def stratum_differences_markdown(diffs: list[Difference], labels: dict[str, str], *,
