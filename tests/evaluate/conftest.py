@@ -36,16 +36,18 @@ def write_log(directory: Path, *, scene_id: str, forecaster: str | None = "persi
               outcome: dict[str, Any] | None = None, odom: tuple[np.ndarray, np.ndarray],
               ranges: np.ndarray | None = None, ranges_gt: np.ndarray | None = None,
               scene_json: str | None = None, name: str | None = None, t0_ns: int = 0,
-              extra_meta: dict[str, Any] | None = None) -> Path:
+              extra_meta: dict[str, Any] | None = None,
+              extra_messages: list[tuple[int, str, Any]] | None = None) -> Path:
     """Write one log: /odom at 50 Hz, optional /frtools/ranges(_gt) at 20 Hz from log time
-    t0_ns (0, or a bag's epoch time as robot logs may carry); extra_meta adds to frtools.run."""
+    t0_ns (0, or a bag's epoch time as robot logs may carry); extra_meta adds to frtools.run,
+    extra_messages (t_ns, topic, message) are written as they are."""
     path = directory / (name or topics.log_name(scene_id, controller, forecaster))
     run_meta = {"cohort": "test", "scene_id": scene_id, "stratum": stratum, "seed": 0,
                 "robot": "base", "controller": controller, "forecaster": forecaster or "",
                 **(extra_meta or {})}
     with LogWriter(path, run_meta=run_meta, scene_json=scene_json) as log:
         t_s, state = odom
-        events: list[tuple[int, str, Any]] = []
+        events: list[tuple[int, str, Any]] = list(extra_messages or [])
         for ti, s in zip(t_s, state, strict=True):
             t_ns = t0_ns + round(ti * 1e9)
             events.append((t_ns, topics.ODOM, messages.odometry(
