@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import math
 import os
+import re
 import tomllib
 import types
 import typing
@@ -183,3 +184,130 @@ def _value(kind: Any, value: Any, *, field: Field[Any], name: str, source: str,
 
 
 __all__ = ["FIELD_WORDING", "Wording", "coerce", "read_toml", "spec", "table"]
+
+
+# --- rewriting values in place --------------------------------------------------------------------
+_TABLE_LINE = re.compile(r"^\s*\[\s*([^\[\]]+?)\s*\]\s*(#.*)?$")
+_KEY_LINE = re.compile(r"^(\s*)([A-Za-z0-9_-]+)(\s*=\s*)(.*)$")
+
+
+def toml_value(value: Any) -> str:
+    """A bool, int, finite float or string as TOML text; ConfigError for anything else."""
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, int):
+        return str(value)
+    if isinstance(value, float) and math.isfinite(value):
+        return repr(value)
+    if isinstance(value, str):
+        return '"' + value.replace("\\", "\\\\").replace('"', '\\"') + '"'
+    raise ConfigError(f"cannot write {value!r} as a TOML value")
+
+
+def _comment_start(text: str) -> int:
+    """Index of the `#` that starts a trailing comment of a value (len(text) if none)."""
+    quote = ""
+    for i, ch in enumerate(text):
+        if quote:
+            quote = "" if ch == quote else quote
+        elif ch in "\"'":
+            quote = ch
+        elif ch == "#":
+            return i
+    return len(text)
+
+
+def _dotted_get(data: Mapping[str, Any], dotted: str) -> Any:
+    node: Any = data
+    for part in dotted.split("."):
+        node = node[part]
+    return node
+
+
+def set_toml_values(text: str, values: Mapping[str, Any], *, source: str,
+                    notes: Mapping[str, list[str]] | None = None,
+                    note_marker: str = "# tune:") -> str:
+    """`text` with each `table.key = value` of `values` (dotted: the full table name, then the
+    key) rewritten on its own line, everything else kept byte for byte.
+
+    A trailing comment on a rewritten line stays; a key missing from its table is added after
+    the table's last line, a missing table at the end. `notes[dotted]` are comment lines put
+    right above the key, each starting with `note_marker`; lines with that marker already there
+    are replaced, so a rerun does not pile them up. The result is parsed with tomllib and must
+    hold exactly the new values and every old one: otherwise ConfigError naming `source`.
+    """
+    notes = notes or {}
+    pending = {dotted: toml_value(v) for dotted, v in values.items()}
+
+    def key_lines(dotted: str, indent: str, tail: str) -> list[str]:
+        key = dotted.rpartition(".")[2]
+        return [f"{indent}{note_marker} {note}\n" for note in notes.get(dotted, [])] + \
+            [f"{indent}{key} = {pending.pop(dotted)}{tail}\n"]
+
+    out: list[str] = []
+    table_name = ""
+    table_end: dict[str, int] = {}
+    """table -> index in `out` after its last key line (where a missing key goes)."""
+    for line in text.splitlines():
+        header = _TABLE_LINE.match(line)
+        if header and not line.lstrip().startswith("[["):
+            table_name = ".".join(p.strip() for p in header.group(1).split("."))
+            out.append(line + "\n")
+            table_end[table_name] = len(out)
+            continue
+        match = _KEY_LINE.match(line)
+        dotted = f"{table_name}.{match.group(2)}" if match else ""
+        if match and dotted in pending:
+            while out and out[-1].lstrip().startswith(note_marker):  # the last run's notes
+                out.pop()
+            rest = match.group(4)
+            cut = _comment_start(rest)
+            tail = ("  " + rest[cut:].rstrip()) if cut < len(rest) else ""
+            out.extend(key_lines(dotted, match.group(1), tail))
+        else:
+            out.append(line + "\n")
+        if match:
+            table_end[table_name] = len(out)
+    missing: dict[str, list[str]] = {}
+    for dotted in pending:
+        missing.setdefault(dotted.rpartition(".")[0], []).append(dotted)
+    for name in sorted((n for n in missing if n in table_end), key=lambda n: -table_end[n]):
+        at = table_end[name]
+        out[at:at] = [ln for d in missing[name] for ln in key_lines(d, "", "")]
+    for name in (n for n in missing if n not in table_end):
+        out.append(f"\n[{name}]\n")
+        out.extend(ln for d in missing[name] for ln in key_lines(d, "", ""))
+    new_text = "".join(out)
+    try:
+        old, new = tomllib.loads(text), tomllib.loads(new_text)
+    except tomllib.TOMLDecodeError as err:
+        raise ConfigError(f"{source}: not valid TOML after rewriting ({err})") from err
+    for dotted, value in values.items():
+        if _dotted_get(new, dotted) != value:
+            raise ConfigError(f"{source}: {dotted} could not be rewritten in place (a value "
+                              "over several lines?)")
+    if _without(new, values) != _without(old, values):
+        raise ConfigError(f"{source}: rewriting {', '.join(values)} changed other values")
+    return new_text
+
+
+def _without(data: Mapping[str, Any], values: Mapping[str, Any]) -> dict[str, Any]:
+    """A deep copy of `data` without the dotted keys of `values` (nor tables left empty)."""
+    copy: dict[str, Any] = {k: _without(v, {}) if isinstance(v, dict) else v
+                            for k, v in data.items()}
+    for dotted in values:
+        parts = dotted.split(".")
+        node = copy
+        for part in parts[:-1]:
+            node = node.get(part, {})
+        node.pop(parts[-1], None)
+    return _prune(copy)
+
+
+def _prune(data: dict[str, Any]) -> dict[str, Any]:
+    out = {}
+    for key, value in data.items():
+        value = _prune(value) if isinstance(value, dict) else value
+        if value != {}:
+            out[key] = value
+    return out

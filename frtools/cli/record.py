@@ -60,6 +60,9 @@ def record_command(
     perturb: Annotated[bool, typer.Option(
         "--perturb", help="Planner data collection: seeded command perturbations, so "
         "training logs hold near misses (pipelines/planner.toml [perturb]).")] = False,
+    planner_config: Annotated[Path | None, typer.Option(
+        "--planner-config", help="Planner values (TOML) instead of pipelines/planner.toml; "
+        "every key required (pipelines/tune.py records its candidates with it).")] = None,
     ranges: Annotated[str, typer.Option(
         "--ranges", help="Online ranges: geometry (with the noise model) or learned:PATH.")]
     = "geometry",
@@ -91,6 +94,8 @@ def record_command(
         bags = tuple(from_bag or ()) + tuple(more_bags or ())
         if not from_bag or map_file is None:
             raise UsageError("--from-bag PATH [PATH ...] and --map TOML go together")
+        if planner_config is not None:
+            raise UsageError("--planner-config is for simulated planner runs, not --from-bag")
         bag_summary = import_bags(ImportConfig(bags=bags, map_path=map_file, out_dir=out,
                                                perception=perception, episode_s=episode_s))
         for line in bag_summary.lines():
@@ -116,7 +121,7 @@ def record_command(
                           scenes=scene_range, workers=workers, executor=executor,
                           ray_address=ray_address, seed=seed, controller=controller,
                           forecaster=forecaster, model_path=model, perturb=perturb,
-                          ranges=ranges,
+                          planner_config=planner_config, ranges=ranges,
                           stop_on_collision=stop_on_collision, realtime=realtime)
     summary = record_cohort(config)
     for line in summary.lines():

@@ -135,14 +135,19 @@ def corridor_free(ranges: np.ndarray) -> np.ndarray:
 
 
 def make_controller(name: str, *, forecaster: str | None = None,
-                    model_path: Path | None = None, perturb: bool = False) -> Controller:
+                    model_path: Path | None = None, perturb: bool = False,
+                    planner_config: Path | None = None) -> Controller:
     """A controller by name: 'goal_seek', or 'planner' with a forecaster (and model);
-    `perturb` is the planner's data-collection mode (frtools.planner.controller)."""
+    `perturb` is the planner's data-collection mode (frtools.planner.controller);
+    `planner_config` a planner TOML file to use instead of pipelines/planner.toml."""
     if name == "goal_seek":
-        if forecaster is not None or model_path is not None or perturb:
-            raise UsageError("--forecaster, --model and --perturb need --controller planner")
+        if forecaster is not None or model_path is not None or perturb \
+                or planner_config is not None:
+            raise UsageError("--forecaster, --model, --perturb and --planner-config need "
+                             "--controller planner")
         return GoalSeek()
     if name == "planner":
+        from frtools.planner.config import load_planner_config
         from frtools.planner.controller import PlannerController
 
         if forecaster is None:
@@ -150,8 +155,9 @@ def make_controller(name: str, *, forecaster: str | None = None,
                              "(persistence, kalman, futureray or oracle)")
         if model_path is not None and forecaster != "futureray":
             raise UsageError(f"--model is for --forecaster futureray, not {forecaster!r}")
+        config = None if planner_config is None else load_planner_config(planner_config)
         return PlannerController(forecaster=forecaster, model_path=model_path,
-                                 perturb=perturb)
+                                 perturb=perturb, config=config)
     raise UsageError(f"unknown controller {name!r} (known: {', '.join(CONTROLLERS)})")
 
 

@@ -15,6 +15,7 @@ rosbags CDR encoding, at a fraction of its cost.
 from __future__ import annotations
 
 import functools
+import hashlib
 import struct
 import time
 from collections.abc import Sequence
@@ -234,6 +235,10 @@ def _record(*, scene: Scene, robot: Locomotion | str, controller: Controller | s
     if limit is not None and config is not None:
         # What the planner planned within (vx, vy m/s, wz rad/s), so replay decides the same way.
         run_meta["planner_command_limits"] = [*config.command_limits, config.yaw.wz_max_rps]
+        # Which planner values drove the run (the tuner records candidates side by side).
+        run_meta["planner_config_sha256"] = (
+            hashlib.sha256(Path(config.source).read_bytes()).hexdigest() if config.source
+            else None)
     with LogWriter(path, run_meta=run_meta, scene_json=scene.to_json()) as log:
         result = run_episode(scene=scene, robot=loco, controller=ctrl, seed=seed,
                              ranges_source=source, sink=LogSink(log, scene), options=options)
@@ -268,6 +273,8 @@ class RecordConfig:
     """Model file for a learned forecaster (PLANNER)."""
     perturb: bool = False
     """Planner data-collection mode: seeded command perturbations (PLANNER)."""
+    planner_config: Path | None = None
+    """Planner TOML file instead of pipelines/planner.toml (PLANNER; the tuner's candidates)."""
     ranges: str = "geometry"
     """Online range source: 'geometry' or 'learned:PATH' (PERCEPTION)."""
     stop_on_collision: bool = False
@@ -323,7 +330,8 @@ def _record_index(config: RecordConfig, index: int) -> SceneRecord:
     """Record one index of the config's split (runs in a worker process)."""
     scene = make_scene(config.cohort, config.split, index, robot=config.robot)
     controller = make_controller(config.controller, forecaster=config.forecaster,
-                                 model_path=config.model_path, perturb=config.perturb)
+                                 model_path=config.model_path, perturb=config.perturb,
+                                 planner_config=config.planner_config)
     options = EpisodeOptions(stop_on_collision=config.stop_on_collision, depth=config.depth,
                              realtime=config.realtime)
     try:
@@ -360,7 +368,8 @@ def record_cohort(config: RecordConfig, *, progress: bool = True) -> RecordSumma
     spec.validate()
     make_robot(config.robot)  # fail fast on an unknown robot
     ctrl = make_controller(config.controller, forecaster=config.forecaster,
-                           model_path=config.model_path, perturb=config.perturb)
+                           model_path=config.model_path, perturb=config.perturb,
+                           planner_config=config.planner_config)
     make_range_source(config.ranges)
     config.out_dir.mkdir(parents=True, exist_ok=True)
     # Tasks are keyed by scene id; each writes only its own log, under a temporary name.

@@ -1,0 +1,376 @@
+"""Choosing the planner's open values on the `tune` split, for the baselines only.
+
+A sweep file (pipelines/tune.toml) names planner.toml keys and the values to try. Each candidate
+(a full set of the swept values) is written as a planner TOML file, the tune split is recorded
+under every baseline forecaster with it (`record --planner-config`), and the candidate is scored
+by the mean over those forecasters of
+
+    score = completion - collision_weight * collision - stuck_weight * stuck
+
+(rates over the recorded episodes, in [0, 1]; stuck as replay-eval defines it). The best
+candidate's values are written into planner.toml in place, each with its score and the scores of
+the values tried beside it as comment lines; every other line of the file is kept. FutureRay is
+never a tuning forecaster and the bench is never a tuning split: planner values are chosen where
+the evaluation does not look.
+
+Strategies: `coordinate` tries one key at a time, each value with the other keys at their best so
+far (in the file's key order; a run per value), `grid` every combination. The current values
+always run first, and a candidate must beat the incumbent to replace it, so ties keep the file.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import itertools
+import json
+import math
+import os
+from collections.abc import Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from frtools.config import read_toml, set_toml_values
+from frtools.errors import ConfigError, UsageError
+from frtools.evaluate.episodes import load_episode
+from frtools.evaluate.outcomes import EpisodeMetrics, episode_metrics
+
+TUNE_SPLIT = "tune"
+BASELINES = ("persistence", "kalman")
+"""The forecasters values may be tuned for."""
+STRATEGIES = ("coordinate", "grid")
+
+
+@dataclass(frozen=True)
+class Sweep:
+    """A sweep file: which keys, which values, which forecasters, how to score."""
+
+    source: str
+    strategy: str
+    forecasters: tuple[str, ...]
+    collision_weight: float
+    stuck_weight: float
+    values: dict[str, tuple[float, ...]]
+    """'section.key' of planner.toml -> the values to try, in the file's order."""
+
+
+def _number(value: Any, *, where: str) -> float:
+    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
+        raise ConfigError(f"{where} must be a finite number, got {value!r}")
+    return float(value)
+
+
+def load_sweep(path: Path | str) -> Sweep:
+    """Read and check a sweep file; ConfigError naming the file and the key."""
+    src = str(path)
+    data = read_toml(path, what="tuning sweep")
+    unknown = set(data) - {"sweep", "score", "values"}
+    if unknown:
+        raise ConfigError(f"{src}: unknown section [{sorted(unknown)[0]}]")
+    sweep, score, values = (data.get(k, {}) for k in ("sweep", "score", "values"))
+    strategy = sweep.get("strategy", "coordinate")
+    if strategy not in STRATEGIES:
+        raise ConfigError(f"{src}: sweep.strategy must be one of {', '.join(STRATEGIES)}, got "
+                          f"{strategy!r}")
+    forecasters = tuple(sweep.get("forecasters", BASELINES))
+    bad = [f for f in forecasters if f not in BASELINES]
+    if bad or not forecasters:
+        raise ConfigError(f"{src}: sweep.forecasters {list(forecasters)}: planner values are "
+                          f"tuned for the baselines ({', '.join(BASELINES)}) only, never for "
+                          "FutureRay or the privileged oracle")
+    swept: dict[str, tuple[float, ...]] = {}
+    for section, keys in values.items():
+        if not isinstance(keys, dict):
+            raise ConfigError(f"{src}: [values.{section}] must be a table of key = [values]")
+        for key, candidates in keys.items():
+            where = f"{src}: values.{section}.{key}"
+            if not isinstance(candidates, list) or not candidates:
+                raise ConfigError(f"{where} must be a non-empty list of numbers")
+            swept[f"{section}.{key}"] = tuple(_number(v, where=where) for v in candidates)
+    if not swept:
+        raise ConfigError(f"{src}: no [values.SECTION] keys to sweep")
+    return Sweep(source=src, strategy=strategy, forecasters=forecasters,
+                 collision_weight=_number(score.get("collision_weight", 1.0),
+                                          where=f"{src}: score.collision_weight"),
+                 stuck_weight=_number(score.get("stuck_weight", 0.0),
+                                      where=f"{src}: score.stuck_weight"),
+                 values=swept)
+
+
+@dataclass(frozen=True)
+class TuneConfig:
+    """One tuning run."""
+
+    sweep: Path
+    work: Path
+    """Candidate planner files, their logs and tune.json go here (reused when rerun)."""
+    planner: Path
+    """The planner.toml to tune (read for the current values, rewritten at the end)."""
+    cohort: str = "paper"
+    split: str = TUNE_SPLIT
+    robot: str = "base"
+    scenes: tuple[int, int] | None = None
+    """Half-open index range of the tune split (None: all of it)."""
+    workers: int = 1
+    seed: int = 0
+    table: str = "{section}"
+    """Where the values go in planner.toml: the table name, with {section} (and {robot}) filled
+    in; e.g. 'robots.{robot}.{section}' for a per-robot table."""
+
+    def validate(self) -> None:
+        """UsageError for a split other than tune (the bench above all)."""
+        if self.split == "bench":
+            raise UsageError("--split bench: the bench is evaluated, never tuned on; planner "
+                             f"values are chosen on --split {TUNE_SPLIT}")
+        if self.split != TUNE_SPLIT:
+            raise UsageError(f"--split {self.split}: planner values are chosen on the "
+                             f"{TUNE_SPLIT} split only")
+
+    def scene_range(self) -> tuple[int, int]:
+        """The [start, stop) indices to record; UsageError outside the split."""
+        from frtools.sim.scenes import cohort_size
+
+        n = cohort_size(self.cohort, self.split)
+        start, stop = self.scenes or (0, n)
+        if not 0 <= start < stop <= n:
+            raise UsageError(f"--scenes {start}:{stop} is outside {self.cohort}/{self.split} "
+                             f"(it has {n} scenes: 0:{n} at most)")
+        return start, stop
+
+    def table_of(self, dotted: str) -> str:
+        """The planner.toml dotted key a swept 'section.key' is written to."""
+        section, _, key = dotted.partition(".")
+        return f"{self.table.format(section=section, robot=self.robot)}.{key}"
+
+
+Candidate = tuple[float, ...]
+"""One value per swept key, in the sweep's key order."""
+
+
+@dataclass
+class Scored:
+    """One candidate's tune runs."""
+
+    values: dict[str, float]
+    score: float
+    per_forecaster: dict[str, dict[str, float]]
+    """forecaster -> episodes, completion, collision, stuck, timeout rates and its score."""
+    folder: str
+
+
+@dataclass
+class TuneResult:
+    """Every candidate run, the choice and what was written."""
+
+    config: TuneConfig
+    sweep: Sweep
+    runs: list[Scored] = field(default_factory=list)
+    chosen: Scored | None = None
+    trials: dict[str, list[tuple[float, float]]] = field(default_factory=dict)
+    """swept key -> (value, score) tried for it (coordinate: with the others at their best)."""
+
+
+def current_values(config: TuneConfig, sweep: Sweep) -> Candidate:
+    """The values planner.toml holds now (the target table, else the section); ConfigError
+    naming the key for a swept key the file does not have."""
+    data = read_toml(config.planner, what="planner config")
+
+    def lookup(dotted: str) -> Any:
+        node: Any = data
+        for part in dotted.split("."):
+            if not isinstance(node, dict) or part not in node:
+                return None
+            node = node[part]
+        return node
+
+    out = []
+    for dotted in sweep.values:
+        value = lookup(config.table_of(dotted))
+        value = lookup(dotted) if value is None else value
+        if value is None:
+            raise ConfigError(f"{sweep.source}: values.{dotted}: no such key in "
+                              f"{config.planner}")
+        out.append(_number(value, where=f"{config.planner}: {dotted}"))
+    return tuple(out)
+
+
+def _scores(metrics: list[EpisodeMetrics], sweep: Sweep) -> dict[str, float]:
+    n = len(metrics)
+
+    def rate(name: str) -> float:
+        vals = [getattr(m, name) for m in metrics if math.isfinite(getattr(m, name))]
+        return sum(vals) / len(vals) if vals else 0.0
+
+    row = {"episodes": float(n), **{k: rate(k) for k in ("completion", "collision", "stuck",
+                                                         "timeout")}}
+    row["score"] = (row["completion"] - sweep.collision_weight * row["collision"]
+                    - sweep.stuck_weight * row["stuck"])
+    return row
+
+
+def _record(config: TuneConfig, *, forecaster: str, planner_file: Path, out: Path) -> list[Path]:
+    from frtools.sim.record import RecordConfig, record_cohort
+
+    summary = record_cohort(RecordConfig(
+        cohort=config.cohort, split=config.split, out_dir=out, robot=config.robot,
+        scenes=config.scenes, workers=config.workers, seed=config.seed, controller="planner",
+        forecaster=forecaster, planner_config=planner_file, depth=False), progress=False)
+    return [r.path for r in summary.records]
+
+
+def run_candidate(config: TuneConfig, sweep: Sweep, candidate: Candidate) -> Scored:
+    """Record the tune split under each baseline with these values and score them; a folder
+    already holding this candidate's scores (same values, split, robot, scenes, seed) is
+    reused."""
+    from frtools.planner.config import load_planner_config
+
+    values = dict(zip(sweep.values, candidate, strict=True))
+    text = set_toml_values(config.planner.read_text(),
+                           {config.table_of(k): v for k, v in values.items()},
+                           source=str(config.planner))
+    key = json.dumps([text, config.cohort, config.split, config.robot, config.scenes,
+                      config.seed, sweep.forecasters])
+    folder = config.work / f"c-{hashlib.sha256(key.encode()).hexdigest()[:12]}"
+    done = folder / "scores.json"
+    if done.exists():
+        saved = json.loads(done.read_text())
+        return Scored(values=values, score=saved["score"],
+                      per_forecaster=saved["per_forecaster"], folder=str(folder))
+    folder.mkdir(parents=True, exist_ok=True)
+    planner_file = folder / "planner.toml"
+    planner_file.write_text(text)
+    load_planner_config(planner_file)  # the loader accepts it (else ConfigError naming it)
+    per: dict[str, dict[str, float]] = {}
+    for forecaster in sweep.forecasters:
+        paths = _record(config, forecaster=forecaster, planner_file=planner_file,
+                        out=folder / forecaster)
+        per[forecaster] = _scores([episode_metrics(load_episode(p)) for p in paths], sweep)
+    score = sum(row["score"] for row in per.values()) / len(per)
+    tmp = done.with_suffix(".json.partial")
+    tmp.write_text(json.dumps({"values": values, "score": score, "per_forecaster": per},
+                              indent=2, sort_keys=True) + "\n")
+    os.replace(tmp, done)
+    return Scored(values=values, score=score, per_forecaster=per, folder=str(folder))
+
+
+def _grid(sweep: Sweep, base: Candidate) -> Iterator[Candidate]:
+    yield base
+    for combo in itertools.product(*sweep.values.values()):
+        if combo != base:
+            yield combo
+
+
+def tune(config: TuneConfig) -> TuneResult:
+    """Run the sweep and choose; nothing is written into planner.toml (see `write_choice`)."""
+    config.validate()
+    config.scene_range()
+    sweep = load_sweep(config.sweep)
+    base = current_values(config, sweep)
+    result = TuneResult(config=config, sweep=sweep)
+    cache: dict[Candidate, Scored] = {}
+
+    def run(candidate: Candidate) -> Scored:
+        if candidate not in cache:
+            cache[candidate] = run_candidate(config, sweep, candidate)
+            result.runs.append(cache[candidate])
+        return cache[candidate]
+
+    keys = list(sweep.values)
+    best, best_scored = base, run(base)
+    if sweep.strategy == "grid":
+        for candidate in _grid(sweep, base):
+            scored = run(candidate)
+            if scored.score > best_scored.score:
+                best, best_scored = candidate, scored
+        for i, key in enumerate(keys):
+            result.trials[key] = [(v, max(s.score for c, s in cache.items() if c[i] == v))
+                                  for v in sweep.values[key]]
+    else:
+        for i, key in enumerate(keys):
+            incumbent = best
+            trials = [] if incumbent[i] in sweep.values[key] else \
+                [(incumbent[i], best_scored.score)]
+            for value in sweep.values[key]:
+                candidate = (*incumbent[:i], value, *incumbent[i + 1:])
+                scored = run(candidate)
+                trials.append((value, scored.score))
+                if scored.score > best_scored.score:
+                    best, best_scored = candidate, scored
+            result.trials[key] = trials
+    result.chosen = best_scored
+    return result
+
+
+def plan_lines(config: TuneConfig) -> list[str]:
+    """What `tune` would run, for --dry-run (reads the sweep and planner files only)."""
+    config.validate()
+    start, stop = config.scene_range()
+    sweep = load_sweep(config.sweep)
+    base = current_values(config, sweep)
+    scenes = stop - start
+    if sweep.strategy == "grid":
+        runs = len(list(_grid(sweep, base)))
+    else:
+        runs = 1 + sum(sum(v != base[i] for v in vals)
+                       for i, vals in enumerate(sweep.values.values()))
+    lines = [f"tune {config.planner} on {config.cohort}/{config.split} scenes {start}:{stop} "
+             f"({scenes}) with robot {config.robot}, forecasters "
+             f"{', '.join(sweep.forecasters)}",
+             f"score = completion - {sweep.collision_weight:g} collision - "
+             f"{sweep.stuck_weight:g} stuck, mean over the forecasters",
+             f"strategy {sweep.strategy}: at most {runs} candidate runs, "
+             f"{runs * scenes * len(sweep.forecasters)} episodes, in {config.work}",
+             "run 1: the current values"]
+    for i, (key, vals) in enumerate(sweep.values.items()):
+        target = config.table_of(key)
+        lines.append(f"  {key}" + (f" (written to {target})" if target != key else "")
+                     + f": now {base[i]:g}, tries " + ", ".join(f"{v:g}" for v in vals))
+    return lines
+
+
+def write_choice(result: TuneResult) -> Path:
+    """Write the chosen values, with their scores as comment lines, into planner.toml in place
+    (checked with the planner loader before it replaces the file)."""
+    from frtools.planner.config import load_planner_config
+
+    cfg, sweep, chosen = result.config, result.sweep, result.chosen
+    assert chosen is not None
+    scenes = f" scenes {cfg.scenes[0]}:{cfg.scenes[1]}" if cfg.scenes else ""
+    per = ", ".join(f"{f} {row['score']:.3f}" for f, row in chosen.per_forecaster.items())
+    notes = {cfg.table_of(key): [
+        f"{chosen.values[key]:g} chosen by pipelines/tune.py on {cfg.cohort}/{cfg.split}{scenes}, "
+        f"robot {cfg.robot}",
+        f"score {chosen.score:.3f} ({per}); score = completion - {sweep.collision_weight:g} "
+        f"collision - {sweep.stuck_weight:g} stuck",
+        "tried " + ", ".join(f"{v:g}: {s:.3f}" for v, s in trials)]
+        for key, trials in result.trials.items()}
+    text = set_toml_values(cfg.planner.read_text(),
+                           {cfg.table_of(k): v for k, v in chosen.values.items()},
+                           source=str(cfg.planner), notes=notes)
+    tmp = cfg.planner.with_name(f".{cfg.planner.name}.tune-{os.getpid()}")
+    tmp.write_text(text)
+    try:
+        load_planner_config(tmp)
+        os.replace(tmp, cfg.planner)
+    finally:
+        tmp.unlink(missing_ok=True)
+    return cfg.planner
+
+
+def result_json(result: TuneResult) -> dict[str, Any]:
+    """Every run and the choice, as written to WORK/tune.json."""
+    cfg = result.config
+    return {"sweep": result.sweep.source, "strategy": result.sweep.strategy,
+            "planner": str(cfg.planner), "cohort": cfg.cohort, "split": cfg.split,
+            "robot": cfg.robot, "scenes": cfg.scenes, "seed": cfg.seed,
+            "forecasters": list(result.sweep.forecasters),
+            "weights": {"collision": result.sweep.collision_weight,
+                        "stuck": result.sweep.stuck_weight},
+            "runs": [{"values": r.values, "score": r.score, "per_forecaster": r.per_forecaster,
+                      "folder": r.folder} for r in result.runs],
+            "chosen": None if result.chosen is None else result.chosen.values,
+            "trials": {k: [list(t) for t in v] for k, v in result.trials.items()}}
+
+
+__all__ = ["BASELINES", "Sweep", "TuneConfig", "TuneResult", "load_sweep", "plan_lines",
+           "result_json", "run_candidate", "tune", "write_choice"]
