@@ -33,9 +33,9 @@ $(STAMP): pyproject.toml constraints.txt
 
 lint: $(STAMP)
 	@echo "lint: ruff check (the rules in pyproject.toml)"
-	@$(BIN)/ruff check frtools tests benchmarks
-	@echo "lint: mypy --strict frtools"
-	@$(BIN)/mypy --strict frtools
+	@$(BIN)/ruff check frtools tests benchmarks pipelines
+	@echo "lint: mypy --strict frtools pipelines/tune.py"
+	@$(BIN)/mypy --strict frtools pipelines/tune.py
 
 test: $(STAMP) lint
 	$(BIN)/python -m pytest -q tests

@@ -234,8 +234,9 @@ def run_candidate(config: TuneConfig, sweep: Sweep, candidate: Candidate) -> Sco
     done = folder / "scores.json"
     if done.exists():
         saved = json.loads(done.read_text())
-        return Scored(values=values, score=saved["score"],
-                      per_forecaster=saved["per_forecaster"], folder=str(folder))
+        ordered = {f: saved["per_forecaster"][f] for f in sweep.forecasters}  # sweep order
+        return Scored(values=values, score=saved["score"], per_forecaster=ordered,
+                      folder=str(folder))
     folder.mkdir(parents=True, exist_ok=True)
     planner_file = folder / "planner.toml"
     planner_file.write_text(text)

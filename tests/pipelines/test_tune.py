@@ -1,0 +1,225 @@
+"""pipelines/tune.py and record --planner-config: a real demo sweep on the base robot writing
+planner.toml in tmp_path, the plan of the shipped sweep, and the refusals (bench, FutureRay,
+unknown keys, a table the planner loader does not know)."""
+
+from __future__ import annotations
+
+import hashlib
+import importlib.util
+import json
+import shutil
+import tomllib
+from pathlib import Path
+from types import ModuleType
+from typing import Any
+
+import pytest
+
+from frtools.cli import main as frtools_main
+from frtools.config import set_toml_values
+from frtools.errors import ConfigError
+from frtools.evaluate.tuning import Scored, TuneConfig, load_sweep, write_choice
+from frtools.logs import read_log
+from frtools.planner.config import load_planner_config
+
+PIPELINES = Path(__file__).resolve().parents[2] / "pipelines"
+SCENES = "3:4"
+"""One demo tune scene that both baselines finish quickly (about 8 s simulated)."""
+
+
+def _tune_module() -> ModuleType:
+    spec = importlib.util.spec_from_file_location("tune_script", PIPELINES / "tune.py")
+    assert spec is not None
+    assert spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+TUNE = _tune_module()
+
+
+def _sweep(path: Path, body: str, *, forecasters: str = '["persistence", "kalman"]') -> Path:
+    path.write_text(f'[sweep]\nstrategy = "coordinate"\nforecasters = {forecasters}\n'
+                    f"[score]\ncollision_weight = 1.0\nstuck_weight = 0.5\n{body}")
+    return path
+
+
+@pytest.fixture
+def planner(tmp_path: Path) -> Path:
+    """A copy of the shipped planner.toml to tune."""
+    return Path(shutil.copy(PIPELINES / "planner.toml", tmp_path / "planner.toml"))
+
+
+# --- a real demo run ------------------------------------------------------------------------------
+@pytest.fixture(scope="module")
+def demo_run(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
+    """brake_yield_mps 0.3 (the file's) against 0.6 on one demo tune scene, base robot."""
+    tmp = tmp_path_factory.mktemp("tune")
+    planner = Path(shutil.copy(PIPELINES / "planner.toml", tmp / "planner.toml"))
+    sweep = _sweep(tmp / "sweep.toml", "[values.speed]\n# the slide\nbrake_yield_mps = [0.6]\n")
+    argv = ["--cohort", "demo", "--scenes", SCENES, "--sweep", str(sweep), "--planner",
+            str(planner), "--work", str(tmp / "work")]
+    code = TUNE.main(argv)
+    return {"code": code, "planner": planner, "argv": argv, "work": tmp / "work",
+            "doc": json.loads((tmp / "work" / "tune.json").read_text())}
+
+
+def test_demo_sweep_scores_both_candidates_under_both_baselines(demo_run: dict[str, Any]
+                                                                ) -> None:
+    assert demo_run["code"] == 0
+    doc = demo_run["doc"]
+    assert [r["values"] for r in doc["runs"]] == [{"speed.brake_yield_mps": 0.3},
+                                                  {"speed.brake_yield_mps": 0.6}]
+    for run in doc["runs"]:
+        rows = run["per_forecaster"]
+        assert sorted(rows) == ["kalman", "persistence"]
+        for row in rows.values():
+            assert row["episodes"] == 1.0
+            assert row["score"] == pytest.approx(row["completion"] - row["collision"]
+                                                 - 0.5 * row["stuck"])
+        assert run["score"] == pytest.approx((rows["kalman"]["score"]
+                                              + rows["persistence"]["score"]) / 2)
+    best = max(r["score"] for r in doc["runs"])
+    first_best = next(r for r in doc["runs"] if r["score"] == best)  # ties keep the file's
+    assert doc["chosen"] == first_best["values"]
+
+
+def test_candidates_are_recorded_with_their_own_planner_file(demo_run: dict[str, Any]) -> None:
+    for run in demo_run["doc"]["runs"]:
+        folder = Path(run["folder"])
+        sha = hashlib.sha256((folder / "planner.toml").read_bytes()).hexdigest()
+        value = tomllib.loads((folder / "planner.toml").read_text())["speed"]["brake_yield_mps"]
+        assert value == run["values"]["speed.brake_yield_mps"]
+        logs = sorted(folder.rglob("*.mcap"))
+        assert [p.parent.name for p in logs] == ["kalman", "persistence"]
+        for log in logs:
+            meta = read_log(log, topics_wanted=[]).run_meta()
+            assert meta["planner_config_sha256"] == sha
+            assert meta["split"] == "tune"
+
+
+def test_the_choice_is_written_in_place_with_its_scores(demo_run: dict[str, Any]) -> None:
+    text = demo_run["planner"].read_text()
+    original = (PIPELINES / "planner.toml").read_text().splitlines()
+    lines = text.splitlines()
+    # Every original line but the rewritten key is still there, in order.
+    kept = [ln for ln in lines if not ln.startswith(("# tune:", "brake_yield_mps ="))]
+    assert kept == [ln for ln in original if not ln.startswith("brake_yield_mps =")]
+    chosen = demo_run["doc"]["chosen"]["speed.brake_yield_mps"]
+    assert load_planner_config(demo_run["planner"]).speed.brake_yield_mps == chosen
+    i = lines.index(f"brake_yield_mps = {chosen!r}")
+    runs = {r["values"]["speed.brake_yield_mps"]: r["score"] for r in demo_run["doc"]["runs"]}
+    assert lines[i - 3].startswith(f"# tune: {chosen:g} chosen by pipelines/tune.py on "
+                                   f"demo/tune scenes {SCENES}, robot base")
+    assert lines[i - 1] == "# tune: tried " + ", ".join(f"{v:g}: {s:.3f}"
+                                                        for v, s in runs.items())
+
+
+def test_a_rerun_reuses_the_scored_candidates_and_does_not_pile_up_notes(
+        demo_run: dict[str, Any]) -> None:
+    before = demo_run["planner"].read_text()
+    logs = {p: p.stat().st_mtime_ns for p in demo_run["work"].rglob("*.mcap")}
+    assert TUNE.main(demo_run["argv"]) == 0
+    assert demo_run["planner"].read_text() == before
+    assert {p: p.stat().st_mtime_ns for p in demo_run["work"].rglob("*.mcap")} == logs
+
+
+def test_a_winning_value_replaces_the_old_one(demo_run: dict[str, Any], tmp_path: Path) -> None:
+    from frtools.evaluate.tuning import TuneResult
+
+    planner = Path(shutil.copy(demo_run["planner"], tmp_path / "planner.toml"))
+    config = TuneConfig(sweep=tmp_path / "unused.toml", work=tmp_path, planner=planner,
+                        cohort="demo", scenes=(3, 4))
+    sweep = load_sweep(_sweep(tmp_path / "s.toml", "[values.speed]\nbrake_yield_mps = [0.6]\n"))
+    runs = [Scored(values=r["values"], score=r["score"], per_forecaster=r["per_forecaster"],
+                   folder=r["folder"]) for r in demo_run["doc"]["runs"]]
+    result = TuneResult(config=config, sweep=sweep, runs=runs, chosen=runs[1],
+                        trials={"speed.brake_yield_mps": [(0.3, 0.25), (0.6, 0.75)]})
+    write_choice(result)
+    assert load_planner_config(planner).speed.brake_yield_mps == 0.6
+    assert planner.read_text().count("# tune: tried") == 1
+    assert "# tune: tried 0.3: 0.250, 0.6: 0.750\nbrake_yield_mps = 0.6\n" in planner.read_text()
+
+
+# --- plans and refusals ---------------------------------------------------------------------------
+def test_dry_run_prints_the_plan_of_the_shipped_sweep(capsys: pytest.CaptureFixture[str],
+                                                      tmp_path: Path) -> None:
+    assert TUNE.main(["--dry-run", "--work", str(tmp_path / "w")]) == 0
+    out = capsys.readouterr().out
+    assert "on paper/tune scenes 0:60 (60) with robot base, forecasters persistence, kalman" in out
+    for key in load_sweep(PIPELINES / "tune.toml").values:
+        assert f"  {key}: now " in out
+    assert not (tmp_path / "w").exists()  # nothing recorded
+
+
+def test_the_bench_is_refused(capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:
+    code = TUNE.main(["--split", "bench", "--cohort", "demo", "--work", str(tmp_path / "w")])
+    assert code == 2
+    assert capsys.readouterr().err.strip() == (
+        "tune: --split bench: the bench is evaluated, never tuned on; planner values are "
+        "chosen on --split tune")
+    assert not (tmp_path / "w").exists()
+
+
+@pytest.mark.parametrize(("forecasters", "body", "message"), [
+    ('["persistence", "futureray"]', "[values.speed]\nbrake_yield_mps = [0.5]\n",
+     "planner values are tuned for the baselines (persistence, kalman) only"),
+    ('["persistence"]', "[values.speed]\nno_such_key = [0.5]\n",
+     "values.speed.no_such_key: no such key in"),
+    ('["persistence"]', "[values.speed]\nbrake_yield_mps = []\n",
+     "values.speed.brake_yield_mps must be a non-empty list of numbers"),
+])
+def test_bad_sweeps_are_refused_naming_the_key(forecasters: str, body: str, message: str,
+                                               planner: Path, tmp_path: Path,
+                                               capsys: pytest.CaptureFixture[str]) -> None:
+    sweep = _sweep(tmp_path / "bad.toml", body, forecasters=forecasters)
+    code = TUNE.main(["--cohort", "demo", "--sweep", str(sweep), "--planner", str(planner),
+                      "--work", str(tmp_path / "w")])
+    err = capsys.readouterr().err
+    assert code == 2
+    assert str(sweep) in err
+    assert message in err
+
+
+def test_a_table_the_planner_loader_does_not_know_is_refused_before_recording(
+        planner: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    before = planner.read_text()
+    sweep = _sweep(tmp_path / "s.toml", "[values.speed]\nbrake_yield_mps = [0.5]\n")
+    code = TUNE.main(["--cohort", "demo", "--scenes", SCENES, "--sweep", str(sweep),
+                      "--planner", str(planner), "--work", str(tmp_path / "w"),
+                      "--table", "robots.{robot}.{section}"])
+    assert code == 2
+    assert "unknown section [robots]" in capsys.readouterr().err
+    assert planner.read_text() == before
+    assert not list((tmp_path / "w").rglob("*.mcap"))
+
+
+# --- the line-level rewrite ----------------------------------------------------------------------
+def test_rewrite_keeps_comments_and_adds_missing_keys() -> None:
+    text = "# head\n[a]\n# why x\nx = 1.0  # inline\ny = 'k#v'\n\n[b]\nz = 2\n"
+    new = set_toml_values(text, {"a.x": 0.5, "a.w": 3.0, "c.q": 1.0}, source="t.toml",
+                          notes={"a.x": ["tuned"]})
+    assert new == ("# head\n[a]\n# why x\n# tune: tuned\nx = 0.5  # inline\ny = 'k#v'\nw = 3.0\n"
+                   "\n[b]\nz = 2\n\n[c]\nq = 1.0\n")
+    assert tomllib.loads(new) == {"a": {"x": 0.5, "y": "k#v", "w": 3.0}, "b": {"z": 2},
+                                  "c": {"q": 1.0}}
+
+
+def test_rewrite_refuses_a_value_over_several_lines() -> None:
+    with pytest.raises(ConfigError, match=r"t.toml: not valid TOML after rewriting"):
+        set_toml_values("[a]\nx = [\n  1,\n  2,\n]\n", {"a.x": 0.5}, source="t.toml")
+
+
+# --- record --planner-config ---------------------------------------------------------------------
+@pytest.mark.parametrize(("extra", "message"), [
+    (["--controller", "goal_seek"], "--planner-config need --controller planner"),
+    (["--controller", "planner", "--forecaster", "persistence"], "planner config not found"),
+])
+def test_record_planner_config_errors(extra: list[str], message: str, tmp_path: Path,
+                                      capsys: pytest.CaptureFixture[str]) -> None:
+    code = frtools_main(["record", "--cohort", "demo", "--split", "tune", "--robot", "base",
+                         "--out", str(tmp_path / "o"), "--planner-config",
+                         str(tmp_path / "missing.toml"), *extra])
+    assert code == 2
+    assert message in capsys.readouterr().err
