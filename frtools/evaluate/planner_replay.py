@@ -40,6 +40,8 @@ class TickDecisions:
     command: NDArray[np.float64]
     """(B, 3) vx, vy, wz issued."""
     used_forecast: NDArray[np.bool_]
+    switched: NDArray[np.bool_]
+    """(B,) the chosen heading differs from the previous one the tick started from."""
     agreement: float | None = None
     """Fraction of ticks whose replayed heading equals the logged one (the log's own
     forecaster only; None otherwise)."""
@@ -89,6 +91,7 @@ def replay_decisions(anchors: Anchors, ranges: NDArray[np.float32], risk: NDArra
     chosen = np.zeros(n, dtype=np.int64)
     braking = np.zeros(n, dtype=bool)
     used = np.zeros(n, dtype=bool)
+    switched = np.zeros(n, dtype=bool)
     command = np.zeros((n, 3))
     goals = _goals_body(anchors, goal)
     logged = anchors.logged
@@ -107,6 +110,7 @@ def replay_decisions(anchors: Anchors, ranges: NDArray[np.float32], risk: NDArra
             flag[i] = d.proximity[FORWARD]
             chosen[i], braking[i], used[i] = d.chosen, d.braking, d.used_forecast
             command[i] = d.command
+            switched[i] = run.start < i and d.chosen != state.heading
             state = d.next_state()
     agreement = None
     if logged is not None and anchors.log_forecaster == forecaster_name:
@@ -114,7 +118,7 @@ def replay_decisions(anchors: Anchors, ranges: NDArray[np.float32], risk: NDArra
         agreement = float((logged.chosen[has] == chosen[has]).mean()) if has.any() else None
     return TickDecisions(flag=flag, actual=actual_proximity(anchors.geometry_now),
                          chosen=chosen, braking=braking, command=command, used_forecast=used,
-                         agreement=agreement)
+                         switched=switched, agreement=agreement)
 
 
 def log_lead_times(anchors: Anchors, decisions: TickDecisions, *,
@@ -136,6 +140,7 @@ class PlannerReplay:
     ticks: dict[str, int] = field(default_factory=dict)
     flagged: dict[str, int] = field(default_factory=dict)
     braking: dict[str, int] = field(default_factory=dict)
+    switched: dict[str, int] = field(default_factory=dict)
     vx_sum: dict[str, float] = field(default_factory=dict)
     privileged: dict[str, bool] = field(default_factory=dict)
     agree: dict[str, float] = field(default_factory=dict)
@@ -154,6 +159,7 @@ class PlannerReplay:
         self.ticks[name] = self.ticks.get(name, 0) + len(anchors)
         self.flagged[name] = self.flagged.get(name, 0) + int(dec.flag.sum())
         self.braking[name] = self.braking.get(name, 0) + int(dec.braking.sum())
+        self.switched[name] = self.switched.get(name, 0) + int(dec.switched.sum())
         self.vx_sum[name] = self.vx_sum.get(name, 0.0) + float(dec.command[:, 0].sum())
         self.privileged[name] = bool(getattr(forecaster, "privileged", False))
         if dec.agreement is not None:
@@ -168,7 +174,8 @@ class PlannerReplay:
             mine = self.lead.setdefault(name, {})
             for group, lt in groups.items():
                 mine[group] = mine.get(group, EMPTY).merged(lt)
-        for table in ("ticks", "flagged", "braking", "vx_sum", "agree", "agree_ticks"):
+        for table in ("ticks", "flagged", "braking", "switched", "vx_sum", "agree",
+                      "agree_ticks"):
             mine_t, theirs = getattr(self, table), getattr(other, table)
             for name, value in theirs.items():
                 mine_t[name] = mine_t.get(name, 0) + value
@@ -190,6 +197,7 @@ class PlannerReplay:
                     row |= {"ticks": float(self.ticks[name]),
                             "flag_rate": self.flagged[name] / ticks,
                             "braking_rate": self.braking[name] / ticks,
+                            "heading_switch_rate": self.switched.get(name, 0) / ticks,
                             "mean_command_vx_mps": self.vx_sum[name] / ticks,
                             "logged_heading_agreement": (
                                 self.agree[name] / self.agree_ticks[name]

@@ -149,7 +149,7 @@ FORECAST_COLUMNS = ("n", "mae_all_m", "mae_first3_m", "mae_center_min_m",
                     "risk_specificity", "encounter_rate")
 PLANNER_COLUMNS = ("events", "detected", "mean_lead_s", "median_lead_s", "false_alarms",
                    "false_alarms_per_min", "replayed_s", "ticks", "flag_rate", "braking_rate",
-                   "mean_command_vx_mps", "logged_heading_agreement")
+                   "heading_switch_rate", "mean_command_vx_mps", "logged_heading_agreement")
 
 
 def metrics_json(result: ReplayEvalResult, figures: dict[str, Any]) -> dict[str, Any]:
@@ -307,17 +307,20 @@ def report_markdown(result: ReplayEvalResult, figures: dict[str, Any]) -> str:
                  f"{int(g['all']['detected'])}/{int(g['all']['events'])}",
                  _fmt(g["all"]["mean_lead_s"], 2), _fmt(g["all"]["median_lead_s"], 2),
                  _fmt(g["all"]["false_alarms_per_min"], 2), _fmt(g["all"]["flag_rate"], 3),
-                 _fmt(g["all"]["braking_rate"], 3),
+                 _fmt(g["all"]["braking_rate"], 3), _fmt(g["all"]["heading_switch_rate"], 3),
                  _fmt(g["all"]["logged_heading_agreement"], 3)] for n, g in summary.items()]
         lines += ["## Planner replay", "",
                   "The planner decides at every logged tick under each forecaster. Lead time: "
                   "how early predicted proximity on the forward heading precedes the logged "
                   "geometry meeting the proximity rule (look-back 1 s). Each tick starts from "
-                  "the logged previous command; 'agreement' is the share of ticks where the "
-                  "replay under the log's own forecaster reproduces the logged heading.", "",
+                  "the logged previous command and heading; 'switch rate' is the share of ticks "
+                  "whose replayed heading differs from that previous heading (the same states "
+                  "for every forecaster: a paired view of the closed-loop heading switches "
+                  "above); 'agreement' is the share of ticks where the replay under the log's "
+                  "own forecaster reproduces the logged heading.", "",
                   markdown_table(["Forecaster", "detected/events", "mean lead (s)",
                                   "median lead (s)", "false alarms/min", "flag rate",
-                                  "braking rate", "agreement"], rows), ""]
+                                  "braking rate", "switch rate", "agreement"], rows), ""]
     heat = [k for k in figures if k.startswith("fig3a_")]
     if heat:
         lines += ["## Forecast heatmaps (Figure 3(a))", "",

@@ -218,3 +218,25 @@ def test_report_and_metrics_carry_stuck_and_behaviour(recorded: dict[str, Path],
     assert "| stuck (%) |" in report
     assert "### Outcome counts per stratum" in report
     assert "| Reactive persistence | all | 1 | 1 | 0 | 0 | 0 | 0 |" in report
+
+
+def test_replayed_switches_follow_the_logged_ones_where_the_replay_agrees(
+        recorded: dict[str, Path]) -> None:
+    from frtools.evaluate.anchors import load_anchors
+    from frtools.evaluate.forecast_replay import run_forecaster
+    from frtools.evaluate.planner_replay import PlannerReplay
+    from frtools.planner.forecasters import make_forecaster
+
+    anchors = load_anchors(recorded["crossing_kalman"])
+    kalman = make_forecaster("kalman")
+    ranges, risk = run_forecaster(kalman, anchors)
+    replay = PlannerReplay()
+    dec = replay.add(kalman, anchors, ranges, risk, goal=anchors.goal)
+    logged = anchors.logged
+    assert logged is not None
+    agree = (dec.chosen == logged.chosen) & (logged.prev_chosen >= 0)
+    assert agree.mean() > 0.8
+    assert np.array_equal(dec.switched[agree], (logged.chosen != logged.prev_chosen)[agree])
+    rate = replay.summary()["kalman"]["all"]["heading_switch_rate"]
+    assert rate == pytest.approx(dec.switched.mean())
+    assert rate > 0.1  # Kalman's jitter: about two ticks in five here
