@@ -118,13 +118,20 @@ class TuneConfig:
     in; e.g. 'robots.{robot}.{section}' for a per-robot table."""
 
     def validate(self) -> None:
-        """UsageError for a split other than tune (the bench above all)."""
+        """UsageError for a split other than tune (the bench above all) or a bad --table."""
         if self.split == "bench":
             raise UsageError("--split bench: the bench is evaluated, never tuned on; planner "
                              f"values are chosen on --split {TUNE_SPLIT}")
         if self.split != TUNE_SPLIT:
             raise UsageError(f"--split {self.split}: planner values are chosen on the "
                              f"{TUNE_SPLIT} split only")
+        try:
+            ok = "{section}" in self.table and bool(self.table.format(section="s", robot="r"))
+        except (KeyError, IndexError, ValueError):
+            ok = False
+        if not ok:
+            raise UsageError(f"--table {self.table!r}: expected a table name with {{section}} "
+                             "(and optionally {robot}), e.g. 'robots.{robot}.{section}'")
 
     def scene_range(self) -> tuple[int, int]:
         """The [start, stop) indices to record; UsageError outside the split."""

@@ -223,3 +223,10 @@ def test_record_planner_config_errors(extra: list[str], message: str, tmp_path: 
                          str(tmp_path / "missing.toml"), *extra])
     assert code == 2
     assert message in capsys.readouterr().err
+
+
+def test_a_table_template_without_its_section_is_a_usage_error(
+        capsys: pytest.CaptureFixture[str]) -> None:
+    assert TUNE.main(["--dry-run", "--table", "robots.{nope}"]) == 2
+    assert "--table 'robots.{nope}': expected a table name with {section}" in \
+        capsys.readouterr().err
