@@ -1,7 +1,9 @@
 """Simulated sensors: the depth camera, planar range fields, and the online range source.
 
-All ray casting goes through `mujoco.mj_multiRay` (one call per frame, no per-pixel Python) and
-sees only the scene's geom groups (world.py), never the robot.
+Rays see only the scene's geom groups (world.py), never the robot. The planar range rays go
+through `mujoco.mj_multiRay`; the depth camera's 14,400 rays are cast analytically against the
+ground and the obstacles (raycast.py: the same geometry as mj_multiRay, several times faster),
+and through mj_multiRay only in a scene with a geom that caster does not cover.
 
 - Depth camera: 160 x 90 px, 102 deg horizontal FOV, square pixels, optical-axis (z) depth,
   looking along the root's +x from `camera_forward_m` ahead of the root at `camera_height_m`
@@ -26,6 +28,7 @@ from numpy.typing import NDArray
 from frtools import constants as C
 from frtools.errors import UsageError
 from frtools.logs.messages import camera_intrinsics
+from frtools.sim.raycast import GridCaster, grid_caster
 from frtools.sim.world import GROUND_GROUP, OBSTACLE_GROUP, World
 
 RANGE_PLANE_Z_M = 0.3
@@ -34,6 +37,8 @@ BODY_FROM_OPTICAL = np.array([[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0
 """Columns: the optical frame's x (right), y (down), z (forward) in the body frame (REP-103)."""
 OPTICAL_QUAT_XYZW = (-0.5, 0.5, -0.5, 0.5)
 """The rotation BODY_FROM_OPTICAL as a quaternion, for base_link -> camera on /tf_static."""
+DEPTH_MARGIN_M = 0.5
+"""The analytic caster casts obstacles to DEPTH_MAX plus this (beyond, every pixel reads 0)."""
 
 
 def _groups(*groups: int) -> NDArray[np.uint8]:
@@ -58,7 +63,7 @@ class DepthCamera:
     """The forward depth camera of a world's robot."""
 
     def __init__(self, world: World, *, width: int = C.CAM_WIDTH, height: int = C.CAM_HEIGHT,
-                 hfov_deg: float = C.CAM_HFOV_DEG) -> None:
+                 hfov_deg: float = C.CAM_HFOV_DEG, analytic: bool = True) -> None:
         self.width, self.height = width, height
         fx, fy, cx, cy = camera_intrinsics(width, height, hfov_deg)
         u, v = np.meshgrid(np.arange(width), np.arange(height))
@@ -70,21 +75,46 @@ class DepthCamera:
         self._world = world
         self.offset_body = camera_offset_body(world)
         """(3,) camera position in the root body frame."""
-        self._cutoff = C.DEPTH_MAX * float(np.linalg.norm(self._dirs_body, axis=1).max()) + 1.0
+        longest = float(np.linalg.norm(self._dirs_body, axis=1).max())
+        self._cutoff = C.DEPTH_MAX * longest + 1.0
+        self._caster: GridCaster | None = None
+        if analytic:
+            self._caster = grid_caster(
+                world.model, world.data, groups=SCENE_GROUPS,
+                a=(np.arange(width, dtype=np.float64) - cx) / fx,
+                b=(np.arange(height, dtype=np.float64) - cy) / fy,
+                depth_limit=C.DEPTH_MAX + DEPTH_MARGIN_M)
+        self.analytic = self._caster is not None
+        """True if frames are cast analytically (raycast.py), False if through mj_multiRay."""
 
     def position(self) -> NDArray[np.float64]:
         """(3,) world position of the camera now."""
         return self._world.root_pos() + self._world.root_xmat() @ self.offset_body
 
+    def rays(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """The frame's rays now: origin (3,) and directions (H*W, 3), world frame, row-major,
+        each scaled so that its distance is the optical z-depth (as given to mj_multiRay)."""
+        vec = self._vec.reshape(-1, 3)
+        np.matmul(self._dirs_body, self._world.root_xmat().T, out=vec)
+        return self.position(), vec
+
+    def cast_multiray(self) -> NDArray[np.float64]:
+        """(H*W,) distances of this frame's rays through mj_multiRay (-1 = no hit): the
+        reference the analytic caster is tested and benchmarked against."""
+        world = self._world
+        pnt, vec = self.rays()
+        mujoco.mj_multiRay(world.model, world.data, pnt, vec.reshape(-1), SCENE_GROUPS, 1, -1,
+                           self._geomid, self._dist, None, self.height * self.width,
+                           self._cutoff)
+        return self._dist
+
     def render(self) -> NDArray[np.float32]:
         """(H, W) float32 z-depth in metres; 0 where nothing is within the 0.1-6 m clip."""
-        world = self._world
-        rot = world.root_xmat()
-        np.matmul(self._dirs_body, rot.T, out=self._vec.reshape(-1, 3))
-        mujoco.mj_multiRay(world.model, world.data, self.position(), self._vec, SCENE_GROUPS, 1,
-                           -1, self._geomid, self._dist, None, self.height * self.width,
-                           self._cutoff)
-        depth = self._dist.astype(np.float32)
+        if self._caster is None:
+            dist = self.cast_multiray()
+        else:
+            dist = self._caster.cast(self._world.data, self.position(), self._world.root_xmat())
+        depth = dist.astype(np.float32)
         depth[(depth < C.DEPTH_MIN) | (depth > C.DEPTH_MAX)] = 0.0
         return depth.reshape(self.height, self.width)
 

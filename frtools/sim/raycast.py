@@ -1,0 +1,258 @@
+"""Depth-camera rays cast analytically against the scene: the ground plane and the obstacles,
+vertical prisms (cylinders, and boxes turned about z only; walls are boxes).
+
+It computes what `mujoco.mj_multiRay` computes over the scene's geom groups (world.py), several
+times faster: for every ray `pnt + x * vec`, the smallest x >= 0 at which it meets a surface
+(the exit point when it starts inside a geom), inf where it meets none, up to `depth_limit`
+(farther obstacles are not cast). Positions and orientations are read from MjData
+(`geom_xpos`, `geom_xmat`) at every frame, as mj_multiRay reads them, so moving obstacles are
+where physics has them.
+
+Per frame: the ground in closed form for every ray; then each obstacle only on the rays of the
+image rectangle that bounds the projection of its bounding box (clipped to just ahead of the
+camera, so that an obstacle beside or around the camera is covered too; one wholly behind it or
+beyond `depth_limit` is skipped). Those candidates are intersected exactly, with MuJoCo's own
+formulas (slabs for box faces and the vertical extent, the quadratic for a cylinder's side), and
+the nearest hit per ray is kept. tests/sim/test_raycast.py holds it to mj_multiRay itself.
+
+`grid_caster` returns None when the scene holds a geom this caster does not cover (another
+shape, a tilted or jointed obstacle, a plane other than the level ground); the camera then uses
+mj_multiRay.
+"""
+
+from __future__ import annotations
+
+import mujoco
+import numpy as np
+from numpy.typing import NDArray
+
+MINVAL = 1e-15
+"""MuJoCo's mjMINVAL: a cylinder's side is not cast for rays closer than this to vertical."""
+NEAR_PLANE_M = 1e-6
+"""The bounding boxes are clipped this far ahead of the camera: only a ray meeting an obstacle
+solely within a micrometre of the camera's image plane could be missed."""
+_PIXEL_MARGIN = 1
+"""Columns and rows kept beyond each projected rectangle, so that rounding never culls a grazing
+ray (exactness is the intersection's job; the culling only has to keep every ray that can hit)."""
+_TILT_TOL = 1e-9
+"""An obstacle's z axis must be vertical to this tolerance to be cast as a vertical prism."""
+_SIGNS = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)],
+                  dtype=np.float64)
+"""The 8 corners of a box as signs of its half extents."""
+_EDGES = np.array([(i, i ^ bit) for i in range(8) for bit in (1, 2, 4) if i < i ^ bit])
+"""(12, 2) the corner pairs that are a box's edges (they differ in one sign)."""
+
+
+class GridCaster:
+    """Casts the rays of a pinhole grid from one point against the ground and vertical prisms.
+
+    A ray's body direction is (1, -a_u, -b_v) for the grid's normalised image coordinates a (W,)
+    (right) and b (H,) (down), so its distance x is its depth along the body's x axis.
+    """
+
+    def __init__(self, *, ground: int, cylinders: list[int], boxes: list[int],
+                 model: mujoco.MjModel, a: NDArray[np.float64], b: NDArray[np.float64],
+                 depth_limit: float) -> None:
+        self._ground_half = model.geom_size[ground, :2].copy()
+        self._ids = np.array(cylinders + boxes, dtype=np.intp)
+        self._ncyl = len(cylinders)
+        size = model.geom_size[self._ids]
+        # Half extents (x, y, z) of each prism in its frame; a cylinder's x and y are its radius.
+        self._half = size.copy()
+        self._half[: self._ncyl] = size[: self._ncyl][:, [0, 0, 1]]
+        self._corners = _SIGNS[None] * self._half[:, None, :]  # (M, 8, 3), prism frame
+        self._width, self._height = len(a), len(b)
+        self._a, self._b = a, b
+        self._a_flat = np.tile(a, len(b))  # (H*W,) per ray, row-major
+        self._b_flat = np.repeat(b, len(a))
+        self._fx, self._fy = 1.0 / (a[1] - a[0]), 1.0 / (b[1] - b[0])
+        self._cx, self._cy = -a[0] * self._fx, -b[0] * self._fy
+        self._depth_limit = depth_limit
+        longest = float(np.sqrt(1.0 + np.max(a ** 2) + np.max(b ** 2)))
+        self._reach_m = depth_limit * longest
+        """How far from the camera a ray reaches before its depth passes depth_limit."""
+        self._rows = np.arange(self._height)
+        self._row_start = self._rows * self._width
+        self._obstacle_rows = np.repeat(np.arange(len(self._ids)), self._height)
+
+    # --- one frame -------------------------------------------------------------------------------
+    def cast(self, data: mujoco.MjData, pnt: NDArray[np.float64], rot: NDArray[np.float64]
+             ) -> NDArray[np.float64]:
+        """(H*W,) distance x along each ray to the nearest surface, inf where none; row-major.
+
+        pnt: (3,) the rays' origin; rot: (3, 3) the camera body's rotation (world from body)."""
+        # Ray z components: R[2] . (1, -a, -b), for the whole grid as an outer sum.
+        vz = ((rot[2, 0] - self._b * rot[2, 2])[:, None] - (self._a * rot[2, 1])[None, :])
+        vz = vz.reshape(-1)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            dist: NDArray[np.float64] = -pnt[2] / vz  # the ground z = 0, met from above only
+        dist[(vz > -MINVAL) | (dist < 0.0)] = np.inf
+        if float(np.hypot(pnt[0], pnt[1])) + self._reach_m > min(self._ground_half):
+            for axis in (0, 1):  # the plane's edge may be in reach
+                v = ((rot[axis, 0] - self._b * rot[axis, 2])[:, None]
+                     - (self._a * rot[axis, 1])[None, :]).reshape(-1)
+                dist[np.abs(pnt[axis] + dist * v) > self._ground_half[axis]] = np.inf
+        if len(self._ids):
+            self._obstacles(data, pnt, rot, dist)
+        return dist
+
+    def _obstacles(self, data: mujoco.MjData, pnt: NDArray[np.float64], rot: NDArray[np.float64],
+                   dist: NDArray[np.float64]) -> None:
+        """Lower `dist` where a ray meets an obstacle first."""
+        mat = data.geom_xmat[self._ids].reshape(-1, 3, 3)
+        dif = pnt - data.geom_xpos[self._ids]  # (M, 3) camera relative to each prism's centre
+        lo, hi = self._rectangles(mat, dif, rot)
+        counts = np.maximum(hi - lo[:, None] + 1, 0).reshape(-1)  # (M * H,) rays per row
+        ends = np.cumsum(counts)
+        total = int(ends[-1])
+        if total == 0:
+            return
+        first = (self._row_start[None, :] + lo[:, None]).reshape(-1)
+        pix = np.arange(total) + np.repeat(first - (ends - counts), counts)
+        obstacle = np.repeat(self._obstacle_rows, counts)
+        split = int(ends[self._ncyl * self._height - 1]) if self._ncyl else 0
+        # Per prism, one row of: the camera in its frame (x, y), the slab numerators
+        # -half - origin and half - origin (x, y, z), its 2x2 rotation (world xy -> prism xy),
+        # and a cylinder's c = |origin_xy|^2 - r^2.
+        local = np.einsum("mji,mj->mi", mat, dif)
+        half = self._half
+        params = np.concatenate([local[:, :2], -half - local, half - local,
+                                 mat[:, :2, :2].reshape(-1, 4),
+                                 (local[:, 0] ** 2 + local[:, 1] ** 2
+                                  - half[:, 0] ** 2)[:, None]], axis=1)
+        for part, is_cylinder in ((slice(0, split), True), (slice(split, total), False)):
+            k = pix[part]
+            if len(k) == 0:
+                continue
+            p = np.take(params, obstacle[part], axis=0)  # np.take: faster than indexing
+            a, b = np.take(self._a_flat, k), np.take(self._b_flat, k)
+            vx, vy, vz = (rot[i, 0] - a * rot[i, 1] - b * rot[i, 2] for i in range(3))
+            lvx = p[:, 8] * vx + p[:, 10] * vy  # the ray's direction in the prism's frame
+            lvy = p[:, 9] * vx + p[:, 11] * vy
+            with np.errstate(divide="ignore", invalid="ignore"):
+                if is_cylinder:
+                    enter, leave = _disc(p[:, 0], p[:, 1], p[:, 12], lvx, lvy)
+                else:
+                    ex, lx = _slab(p[:, 2], p[:, 5], lvx)
+                    ey, ly = _slab(p[:, 3], p[:, 6], lvy)
+                    enter, leave = np.maximum(ex, ey), np.minimum(lx, ly)
+                ez, lz = _slab(p[:, 4], p[:, 7], vz)
+            enter = np.maximum(enter, ez)  # NaN (a missed disc) stays NaN and compares False
+            leave = np.minimum(leave, lz)
+            hit = (enter <= leave) & (leave >= 0.0)
+            x = np.where(enter >= 0.0, enter, leave)  # from inside a prism: where it leaves
+            np.minimum.at(dist, k[hit], x[hit])
+
+    def _rectangles(self, mat: NDArray[np.float64], dif: NDArray[np.float64],
+                    rot: NDArray[np.float64]) -> tuple[NDArray[np.intp], NDArray[np.intp]]:
+        """First column (M,) and last column per row (M, H) of the rays that can meet each prism
+        (last < first where none): the image rectangle bounding its bounding box's part ahead of
+        the camera (clipped at NEAR_PLANE_M), empty if none of it is ahead or within depth_limit.
+        """
+        rel = np.einsum("mij,mkj->mki", mat, self._corners) - dif[:, None, :]  # camera->corner
+        cam = np.einsum("mki,ij->mkj", rel, rot)  # (M, 8, 3) in the camera body frame
+        ahead, side, up = cam[:, :, 0], cam[:, :, 1], cam[:, :, 2]
+        ok = ahead >= NEAR_PLANE_M
+        depth = ahead
+        if not (ok.all(axis=1) | ~ok.any(axis=1)).all():
+            # A box across the near plane: where its edges cross it are vertices of the clipped
+            # box (projected far out to the side the box extends to).
+            a0, a1 = ahead[:, _EDGES[:, 0]], ahead[:, _EDGES[:, 1]]
+            with np.errstate(divide="ignore", invalid="ignore"):
+                s = (NEAR_PLANE_M - a0) / (a1 - a0)
+            side = np.concatenate([side, side[:, _EDGES[:, 0]] + s * (
+                side[:, _EDGES[:, 1]] - side[:, _EDGES[:, 0]])], axis=1)
+            up = np.concatenate([up, up[:, _EDGES[:, 0]] + s * (
+                up[:, _EDGES[:, 1]] - up[:, _EDGES[:, 0]])], axis=1)
+            ok = np.concatenate([ok, (a0 - NEAR_PLANE_M) * (a1 - NEAR_PLANE_M) < 0.0], axis=1)
+            depth = np.concatenate([ahead, np.full_like(a0, NEAR_PLANE_M)], axis=1)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            u = self._cx - self._fx * side / depth
+            v = self._cy - self._fy * up / depth
+        last_u = self._width - 1
+        u_lo = np.clip(np.floor(np.where(ok, u, np.inf).min(axis=1)) - _PIXEL_MARGIN, 0,
+                       last_u + 1)
+        u_hi = np.clip(np.ceil(np.where(ok, u, -np.inf).max(axis=1)) + _PIXEL_MARGIN, -1, last_u)
+        v_lo = np.floor(np.where(ok, v, np.inf).min(axis=1)) - _PIXEL_MARGIN
+        v_hi = np.ceil(np.where(ok, v, -np.inf).max(axis=1)) + _PIXEL_MARGIN
+        seen = ok.any(axis=1) & (ahead.min(axis=1) <= self._depth_limit)
+        rows = self._rows[None, :]
+        in_rows = (rows >= v_lo[:, None]) & (rows <= v_hi[:, None]) & seen[:, None]
+        return u_lo.astype(np.intp), np.where(in_rows, u_hi.astype(np.intp)[:, None], -1)
+
+
+def _slab(neg: NDArray[np.float64], pos: NDArray[np.float64], direction: NDArray[np.float64]
+          ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Entry and exit x of a ray through the slab |origin + x direction| <= half, given
+    neg = -half - origin and pos = half - origin (MuJoCo's faces: (side half - origin) /
+    direction). A ray parallel to the slab gets (-inf, inf) inside it and (inf, inf) or
+    (-inf, -inf) outside, from IEEE division by zero."""
+    t1 = neg / direction
+    t2 = pos / direction
+    return np.minimum(t1, t2), np.maximum(t1, t2)
+
+
+def _disc(px: NDArray[np.float64], py: NDArray[np.float64], c: NDArray[np.float64],
+          vx: NDArray[np.float64], vy: NDArray[np.float64]
+          ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Entry and exit x of a ray's horizontal trace through a disc at the origin: MuJoCo's
+    quadratic a x^2 + 2 b x + c = 0 with c = |p|^2 - r^2; NaN where it misses. A vertical ray
+    (a < MINVAL) is inside the disc's column for all x, or never."""
+    a = vx * vx + vy * vy
+    b = vx * px + vy * py
+    root = np.sqrt(b * b - a * c)  # NaN where the trace misses the disc
+    enter = (-b - root) / a
+    leave = (-b + root) / a
+    vertical = a < MINVAL
+    if vertical.any():  # a camera looking straight down: never while walking
+        over = vertical & (c <= 0.0)
+        enter[vertical], leave[vertical] = np.nan, np.nan
+        enter[over], leave[over] = -np.inf, np.inf
+    return enter, leave
+
+
+def grid_caster(model: mujoco.MjModel, data: mujoco.MjData, *, groups: NDArray[np.uint8],
+                a: NDArray[np.float64], b: NDArray[np.float64], depth_limit: float
+                ) -> GridCaster | None:
+    """A GridCaster for the visible geoms of `groups` (a 6-byte mask, as mj_multiRay's), or None
+    if one of them is not the level ground plane or a vertical cylinder or box whose body is
+    welded to the world or a mocap body. `data` must hold the geom poses (mj_kinematics)."""
+    ground: int | None = None
+    cylinders: list[int] = []
+    boxes: list[int] = []
+    for g in range(model.ngeom):
+        group = min(max(int(model.geom_group[g]), 0), 5)
+        if not groups[group] or _invisible(model, g):
+            continue
+        kind = int(model.geom_type[g])
+        mat = data.geom_xmat[g]
+        if kind == mujoco.mjtGeom.mjGEOM_PLANE:
+            level = np.array_equal(mat, np.eye(3).reshape(-1)) and \
+                not np.any(data.geom_xpos[g])
+            if ground is not None or not level:
+                return None
+            ground = g
+        elif kind in (mujoco.mjtGeom.mjGEOM_CYLINDER, mujoco.mjtGeom.mjGEOM_BOX):
+            vertical = abs(mat[8] - 1.0) <= _TILT_TOL and \
+                max(abs(mat[2]), abs(mat[5]), abs(mat[6]), abs(mat[7])) <= _TILT_TOL
+            body = int(model.geom_bodyid[g])
+            jointed = model.body_mocapid[body] < 0 and model.body_weldid[body] != 0
+            if not vertical or jointed:  # a jointed body could tilt later
+                return None
+            (cylinders if kind == mujoco.mjtGeom.mjGEOM_CYLINDER else boxes).append(g)
+        else:
+            return None
+    if ground is None:
+        return None
+    return GridCaster(ground=ground, cylinders=cylinders, boxes=boxes, model=model, a=a, b=b,
+                      depth_limit=depth_limit)
+
+
+def _invisible(model: mujoco.MjModel, g: int) -> bool:
+    """mj_multiRay skips geoms with zero alpha (their own, or their material's)."""
+    mat = int(model.geom_matid[g])
+    alpha = model.mat_rgba[mat, 3] if mat >= 0 else model.geom_rgba[g, 3]
+    return bool(alpha == 0)
+
+
+__all__ = ["GridCaster", "grid_caster"]
