@@ -24,6 +24,7 @@ name is prefixed with GO1_PREFIX ("go1/"). Go1 geoms sit in group 3 only (visual
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Callable
 from pathlib import Path
@@ -34,7 +35,6 @@ import onnxruntime as ort
 from numpy.typing import NDArray
 
 from frtools.errors import SimError
-from frtools.sim.go2 import UNSTABLE_WARNINGS
 from frtools.sim.legged import LeggedState, installed_package_dir
 from frtools.sim.locomotion import CONTROL_DT, ROOT_BODY
 
@@ -106,7 +106,15 @@ def policy_path() -> Path:
 
 def go1_spec() -> mujoco.MjSpec:
     """The feet-only Go1 without its visual meshes, lights, cameras and sensors; every collision
-    geom named (`<body>_<k>` where unnamed) and set to touch obstacles only (dynamic contacts)."""
+    geom named (`<body>_<k>` where unnamed) and set to touch obstacles only (dynamic contacts).
+
+    A copy of one prepared per process: deleting the meshes costs more than building the
+    rest of a world (the compiled models are byte-identical either way)."""
+    return _prepared_go1_spec().copy()
+
+
+@functools.cache
+def _prepared_go1_spec() -> mujoco.MjSpec:
     spec = mujoco.MjSpec.from_file(str(model_path()))
     for geom in list(spec.geoms):
         if geom.type == mujoco.mjtGeom.mjGEOM_MESH:
@@ -213,6 +221,7 @@ class Go1Robot(LeggedState):
         self._joint_q0, self._joint_d0, self._act0 = q0, d0, a0
         self._dofs = slice(self._base_d, d0 + 12)
         self._imu_pos = model.site_pos[model.site(GO1_PREFIX + IMU_SITE).id].copy()
+        self._imu = tuple(float(x) for x in self._imu_pos)
         self._bodies = frozenset(int(b) for b in np.flatnonzero(model.body_rootid == trunk))
         fall_bodies = {trunk, *(model.body(GO1_PREFIX + b).id for b in FALL_BODIES[1:])}
         self._fall_geoms = frozenset(int(g) for g in np.flatnonzero(
@@ -260,7 +269,7 @@ class Go1Robot(LeggedState):
             mujoco.mj_step(model, data)
             if on_substep is not None:
                 on_substep()
-        if sum(data.warning[w].number for w in UNSTABLE_WARNINGS):
+        if self._unstable():
             raise SimError(f"robot go1: the simulation became unstable (NaN or huge state) "
                            f"and MuJoCo reset it; time now {data.time:.4f} s")
 
@@ -279,8 +288,12 @@ class Go1Robot(LeggedState):
         rot = self._rot
         mujoco.mju_quat2Mat(rot, self._base_quat)
         r = rot.reshape(3, 3)
+        w0, w1, w2 = (float(x) for x in self._base_ang)
+        p0, p1, p2 = self._imu
+        # w x p_imu by hand: np.cross costs more than the rest of the observation.
+        obs[0:3] = r.T @ self._base_lin + np.array([w1 * p2 - w2 * p1, w2 * p0 - w0 * p2,
+                                                    w0 * p1 - w1 * p0])
         omega = self._base_ang
-        obs[0:3] = r.T @ self._base_lin + np.cross(omega, self._imu_pos)
         obs[3:6] = omega
         obs[6:9] = -r[2]
         np.subtract(self._qpos, DEFAULT_POSE, out=obs[9:21])

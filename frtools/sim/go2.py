@@ -92,10 +92,6 @@ CAMERA_FORWARD_M = 0.28
 """Depth camera ahead of the trunk origin along body x: the front of the Go2's head."""
 CAMERA_UP_M = 0.10
 """Depth camera above the trunk origin (on top of the head, clear of the head geoms)."""
-UNSTABLE_WARNINGS = tuple(int(w) for w in (
-    mujoco.mjtWarning.mjWARN_BADQPOS, mujoco.mjtWarning.mjWARN_BADQVEL,
-    mujoco.mjtWarning.mjWARN_BADQACC, mujoco.mjtWarning.mjWARN_BADCTRL))
-"""MuJoCo warnings raised when it finds NaN or huge state and silently resets the whole data."""
 STAND_HEIGHT_M = 0.32
 """Trunk origin above the ground while walking (measured at 0.8 m/s on flat ground, 2-10 s)."""
 
@@ -316,7 +312,7 @@ class Go2Robot(LeggedState):
             mujoco.mj_step(model, data)
             if on_substep is not None:
                 on_substep()
-        if sum(data.warning[w].number for w in UNSTABLE_WARNINGS):
+        if self._unstable():
             # MuJoCo has reset the state to the model defaults: the episode cannot go on.
             raise SimError(f"robot go2: the simulation became unstable (NaN or huge state) "
                            f"and MuJoCo reset it; time now {data.time:.4f} s")

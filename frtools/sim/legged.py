@@ -18,6 +18,12 @@ from numpy.typing import NDArray
 
 from frtools.errors import SimError
 
+UNSTABLE_WARNINGS = tuple(int(w) for w in (
+    mujoco.mjtWarning.mjWARN_BADQPOS, mujoco.mjtWarning.mjWARN_BADQVEL,
+    mujoco.mjtWarning.mjWARN_BADQACC, mujoco.mjtWarning.mjWARN_BADCTRL))
+"""MuJoCo warnings raised when it finds NaN or huge state and silently resets the whole data."""
+_UNSTABLE = np.array(UNSTABLE_WARNINGS)
+
 
 def installed_package_dir(module: str, *, robot: str, requirement: str) -> Path:
     """The folder of an installed package, found without importing it (its imports are heavy);
@@ -55,6 +61,11 @@ class LeggedState:
         self._base_quat = data.qpos[bq + 3:bq + 7]
         self._base_lin = data.qvel[bd:bd + 3]
         self._base_ang = data.qvel[bd + 3:bd + 6]
+        self._warning_counts = data.warning.number
+
+    def _unstable(self) -> bool:
+        """Whether MuJoCo found NaN or huge state (and silently reset the whole data)."""
+        return bool(self._warning_counts[_UNSTABLE].any())
 
     def _require_bound(self) -> None:
         if not self._bound:
@@ -89,4 +100,4 @@ class LeggedState:
         return self._bodies
 
 
-__all__ = ["LeggedState", "installed_package_dir"]
+__all__ = ["UNSTABLE_WARNINGS", "LeggedState", "installed_package_dir"]

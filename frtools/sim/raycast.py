@@ -64,7 +64,6 @@ class GridCaster:
         self._width, self._height = len(a), len(b)
         self._a, self._b = a, b
         self._a_flat = np.tile(a, len(b))  # (H*W,) per ray, row-major
-        self._b_flat = np.repeat(b, len(a))
         self._fx, self._fy = 1.0 / (a[1] - a[0]), 1.0 / (b[1] - b[0])
         self._cx, self._cy = -a[0] * self._fx, -b[0] * self._fy
         self._depth_limit = depth_limit
@@ -73,7 +72,6 @@ class GridCaster:
         """How far from the camera a ray reaches before its depth passes depth_limit."""
         self._rows = np.arange(self._height)
         self._row_start = self._rows * self._width
-        self._obstacle_rows = np.repeat(np.arange(len(self._ids)), self._height)
 
     # --- one frame -------------------------------------------------------------------------------
     def cast(self, data: mujoco.MjData, pnt: NDArray[np.float64], rot: NDArray[np.float64]
@@ -109,39 +107,41 @@ class GridCaster:
             return
         first = (self._row_start[None, :] + lo[:, None]).reshape(-1)
         pix = np.arange(total) + np.repeat(first - (ends - counts), counts)
-        obstacle = np.repeat(self._obstacle_rows, counts)
         split = int(ends[self._ncyl * self._height - 1]) if self._ncyl else 0
-        # Per prism, one row of: the camera in its frame (x, y), the slab numerators
-        # -half - origin and half - origin (x, y, z), its 2x2 rotation (world xy -> prism xy),
-        # and a cylinder's c = |origin_xy|^2 - r^2.
-        local = np.einsum("mji,mj->mi", mat, dif)
+        # Per (prism, row) run of candidates, what is constant along it: the ray direction in the
+        # prism's frame is q - a s (b fixed by the row: q = C (1, 0, -b), s = C (0, 1, 0) with
+        # C = mat^T rot), the slab numerators -half - origin and half - origin, and a
+        # cylinder's c = |origin_xy|^2 - r^2 for the quadratic. Repeated along each run.
+        local = np.einsum("mji,mj->mi", mat, dif)  # the camera in each prism's frame
+        coef = np.einsum("mji,jk->mik", mat, rot)  # (M, 3, 3) prism frame from camera body
         half = self._half
-        params = np.concatenate([local[:, :2], -half - local, half - local,
-                                 mat[:, :2, :2].reshape(-1, 4),
-                                 (local[:, 0] ** 2 + local[:, 1] ** 2
-                                  - half[:, 0] ** 2)[:, None]], axis=1)
-        for part, is_cylinder in ((slice(0, split), True), (slice(split, total), False)):
-            k = pix[part]
-            if len(k) == 0:
-                continue
-            p = np.take(params, obstacle[part], axis=0)  # np.take: faster than indexing
-            a, b = np.take(self._a_flat, k), np.take(self._b_flat, k)
-            vx, vy, vz = (rot[i, 0] - a * rot[i, 1] - b * rot[i, 2] for i in range(3))
-            lvx = p[:, 8] * vx + p[:, 10] * vy  # the ray's direction in the prism's frame
-            lvy = p[:, 9] * vx + p[:, 11] * vy
-            with np.errstate(divide="ignore", invalid="ignore"):
-                if is_cylinder:
-                    enter, leave = _disc(p[:, 0], p[:, 1], p[:, 12], lvx, lvy)
-                else:
-                    ex, lx = _slab(p[:, 2], p[:, 5], lvx)
-                    ey, ly = _slab(p[:, 3], p[:, 6], lvy)
-                    enter, leave = np.maximum(ex, ey), np.minimum(lx, ly)
-                ez, lz = _slab(p[:, 4], p[:, 7], vz)
-            enter = np.maximum(enter, ez)  # NaN (a missed disc) stays NaN and compares False
-            leave = np.minimum(leave, lz)
-            hit = (enter <= leave) & (leave >= 0.0)
-            x = np.where(enter >= 0.0, enter, leave)  # from inside a prism: where it leaves
-            np.minimum.at(dist, k[hit], x[hit])
+        per_prism = np.concatenate([coef[:, :, 1], -half - local, half - local, local[:, :2],
+                                    (local[:, 0] ** 2 + local[:, 1] ** 2
+                                     - half[:, 0] ** 2)[:, None]], axis=1)  # (M, 12)
+        q = coef[:, None, :, 0] - self._b[None, :, None] * coef[:, None, :, 2]  # (M, H, 3)
+        runs = np.concatenate([q.reshape(-1, 3), np.repeat(per_prism, self._height, axis=0)],
+                              axis=1)  # (M * H, 15)
+        p = np.repeat(runs, counts, axis=0)  # (K, 15) per candidate ray
+        a = np.take(self._a_flat, pix)
+        lvx = p[:, 0] - a * p[:, 3]  # the ray's direction in the prism's frame
+        lvy = p[:, 1] - a * p[:, 4]
+        lvz = p[:, 2] - a * p[:, 5]
+        enter = np.empty(total)
+        leave = np.empty(total)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            c, b = slice(0, split), slice(split, total)
+            if split:
+                enter[c], leave[c] = _disc(p[c, 12], p[c, 13], p[c, 14], lvx[c], lvy[c])
+            if split < total:
+                ex, lx = _slab(p[b, 6], p[b, 9], lvx[b])
+                ey, ly = _slab(p[b, 7], p[b, 10], lvy[b])
+                enter[b], leave[b] = np.maximum(ex, ey), np.minimum(lx, ly)
+            ez, lz = _slab(p[:, 8], p[:, 11], lvz)
+        enter = np.maximum(enter, ez)  # NaN (a missed disc) stays NaN and compares False
+        leave = np.minimum(leave, lz)
+        hit = (enter <= leave) & (leave >= 0.0)
+        x = np.where(enter >= 0.0, enter, leave)  # from inside a prism: where it leaves
+        np.minimum.at(dist, pix[hit], x[hit])
 
     def _rectangles(self, mat: NDArray[np.float64], dif: NDArray[np.float64],
                     rot: NDArray[np.float64]) -> tuple[NDArray[np.intp], NDArray[np.intp]]:
@@ -158,12 +158,12 @@ class GridCaster:
             # A box across the near plane: where its edges cross it are vertices of the clipped
             # box (projected far out to the side the box extends to).
             a0, a1 = ahead[:, _EDGES[:, 0]], ahead[:, _EDGES[:, 1]]
-            with np.errstate(divide="ignore", invalid="ignore"):
+            with np.errstate(divide="ignore", invalid="ignore"):  # non-crossing edges: unused
                 s = (NEAR_PLANE_M - a0) / (a1 - a0)
-            side = np.concatenate([side, side[:, _EDGES[:, 0]] + s * (
-                side[:, _EDGES[:, 1]] - side[:, _EDGES[:, 0]])], axis=1)
-            up = np.concatenate([up, up[:, _EDGES[:, 0]] + s * (
-                up[:, _EDGES[:, 1]] - up[:, _EDGES[:, 0]])], axis=1)
+                side = np.concatenate([side, side[:, _EDGES[:, 0]] + s * (
+                    side[:, _EDGES[:, 1]] - side[:, _EDGES[:, 0]])], axis=1)
+                up = np.concatenate([up, up[:, _EDGES[:, 0]] + s * (
+                    up[:, _EDGES[:, 1]] - up[:, _EDGES[:, 0]])], axis=1)
             ok = np.concatenate([ok, (a0 - NEAR_PLANE_M) * (a1 - NEAR_PLANE_M) < 0.0], axis=1)
             depth = np.concatenate([ahead, np.full_like(a0, NEAR_PLANE_M)], axis=1)
         with np.errstate(divide="ignore", invalid="ignore"):

@@ -29,6 +29,8 @@ SCENE_CONTYPE = 2
 SCENE_CONAFFINITY = 1
 """Scene geoms collide with robot geoms (contype 1) but not with each other."""
 GROUND_HALF_SIZE_M = 60.0
+TRACK_BLOCK = 2048
+"""Substeps of moving-obstacle positions computed at a time."""
 
 
 @dataclass
@@ -71,6 +73,9 @@ class World:
         self._movers = self.mocap_ids[moving]
         self._seg = arrays.seg[moving]
         self._p0 = arrays.p0[moving]
+        # Their positions at every substep, computed ahead in blocks (after_substep looks them up).
+        self._track = np.zeros((0, len(self._movers), 2))
+        self._mocap_pos = self.data.mocap_pos  # a view: each attribute access makes a new one
 
     @property
     def t_ns(self) -> int:
@@ -80,10 +85,22 @@ class World:
     def move_obstacles(self, t_s: float) -> None:
         """Put the moving obstacles where their trajectories are at t_s."""
         if len(self._movers):
-            seg = self._seg
-            dt = np.clip(t_s - seg[:, :, 0], 0.0, seg[:, :, 1])  # (Mm, S)
-            self.data.mocap_pos[self._movers, 0] = self._p0[:, 0] + (dt * seg[:, :, 2]).sum(1)
-            self.data.mocap_pos[self._movers, 1] = self._p0[:, 1] + (dt * seg[:, :, 3]).sum(1)
+            self.data.mocap_pos[self._movers, :2] = self._mover_positions(np.array([t_s]))[0]
+
+    def _mover_positions(self, t_s: NDArray[np.float64]) -> NDArray[np.float64]:
+        """(N, Mm, 2) the moving obstacles' positions at times t_s (N,)."""
+        seg = self._seg[None]
+        dt = np.clip(t_s[:, None, None] - seg[..., 0], 0.0, seg[..., 1])  # (N, Mm, S)
+        return np.stack([self._p0[:, 0] + (dt * seg[..., 2]).sum(axis=2),
+                         self._p0[:, 1] + (dt * seg[..., 3]).sum(axis=2)], axis=2)
+
+    def _extend_track(self, substep: int) -> None:
+        """Compute the movers' positions up to at least `substep` (a block at a time)."""
+        start = len(self._track)
+        stop = max(substep + 1, start + TRACK_BLOCK)
+        # The same float time as t_ns * 1e-9 of each substep.
+        t_s = (np.arange(start, stop, dtype=np.int64) * self.timestep_ns).astype(np.float64) * 1e-9
+        self._track = np.concatenate([self._track, self._mover_positions(t_s)], axis=0)
 
     def reset(self) -> None:
         """Robot at the scene's start, obstacles at t = 0, time zero."""
@@ -101,8 +118,12 @@ class World:
     def after_substep(self) -> list[ContactEvent]:
         """Advance the substep counter, move obstacles, check contacts (new contact events)."""
         self.substep += 1
-        self.move_obstacles(self.t_ns * 1e-9)
-        return self.monitor.check(self.t_ns)
+        if len(self._movers):
+            k = self.substep
+            if k >= len(self._track):
+                self._extend_track(k)
+            self._mocap_pos[self._movers, :2] = self._track[k]
+        return self.monitor.check(self.substep * self.timestep_ns)
 
     def root_xmat(self) -> NDArray[np.float64]:
         """(3, 3) world orientation of the robot's root body."""
@@ -179,6 +200,15 @@ class ContactMonitor:
         self._is_base = np.zeros(model.ngeom, dtype=bool)
         self._is_base[sorted(world.robot.base_geom_ids())] = True
         self._ground = world.ground_geom_id
+        # Every geom pair's kind, the byte at g1 * ngeom + g2: 1 a robot-obstacle contact,
+        # 2 a base geom on the ground, 0 any other (a foot on the ground).
+        hit = (self._is_robot[:, None] & self._is_obstacle[None, :]) | \
+            (self._is_obstacle[:, None] & self._is_robot[None, :])
+        ground = np.arange(model.ngeom) == self._ground
+        fall = (self._is_base[:, None] & ground[None, :]) | \
+            (ground[:, None] & self._is_base[None, :])
+        self._ngeom = int(model.ngeom)
+        self._pair_kind_bytes = np.where(hit, 1, np.where(fall, 2, 0)).astype(np.uint8).tobytes()
         self._force = np.zeros(6)
         self._touching: set[tuple[int, int]] = set()
         self.reset()
@@ -200,35 +230,33 @@ class ContactMonitor:
     def check(self, t_ns: int) -> list[ContactEvent]:
         """Update the flags from the current contacts; events for contacts that just began."""
         data = self._world.data
-        n = data.ncon
-        if n == 0:
-            self._touching.clear()
+        if data.ncon == 0:
+            if self._touching:
+                self._touching = set()
             return []
-        geoms = data.contact.geom[:n]
-        g1, g2 = geoms[:, 0], geoms[:, 1]
-        r1, r2 = self._is_robot[g1], self._is_robot[g2]
-        hit = (r1 & self._is_obstacle[g2]) | (r2 & self._is_obstacle[g1])
-        fall = ((self._is_base[g1] & (g2 == self._ground))
-                | (self._is_base[g2] & (g1 == self._ground)))
-        candidates = np.flatnonzero(hit | fall)
-        if len(candidates) == 0:
-            self._touching.clear()
+        # A Python loop over the few contacts of a substep beats numpy's per-call overhead.
+        pairs = data.contact.geom.tolist()
+        kind_of, ngeom = self._pair_kind_bytes, self._ngeom
+        candidates = [i for i, (a, b) in enumerate(pairs) if kind_of[a * ngeom + b]]
+        if not candidates:  # the usual substep: only feet on the ground
+            if self._touching:
+                self._touching = set()
             return []
         model = self._world.model
         events: list[ContactEvent] = []
         now: set[tuple[int, int]] = set()
         collided_now = False
         for i in candidates:
-            force = self._normal_force(int(i))
+            force = self._normal_force(i)
             if force <= 0.0:
                 continue
-            a, b = int(g1[i]), int(g2[i])
+            a, b = pairs[i]
             robot_geom, other = (a, b) if self._is_robot[a] else (b, a)
             key = (robot_geom, other)
             if key in now:  # several contact points of one geom pair: one event
                 continue
             now.add(key)
-            kind = "obstacle" if hit[i] else "base"
+            kind = "obstacle" if kind_of[a * ngeom + b] == 1 else "base"
             if kind == "obstacle":
                 collided_now = True
                 self.max_force_n = max(self.max_force_n, force)
