@@ -164,8 +164,14 @@ class Go1Robot(LeggedState):
                                                  providers=["CPUExecutionProvider"])
         except Exception as err:  # onnxruntime raises its own untyped errors
             raise SimError(f"robot go1: cannot load policy {path}: {err}") from err
-        self._input = self._session.get_inputs()[0].name
         self._obs = np.zeros((1, OBS_SIZE), dtype=np.float32)
+        self._action = np.zeros((1, 12), dtype=np.float32)
+        # Bound once to these two buffers: run_with_iobinding then skips run()'s per-call
+        # argument checks and output allocation (same kernels, same values).
+        self._binding = self._session.io_binding()
+        self._binding.bind_cpu_input(self._session.get_inputs()[0].name, self._obs)
+        self._binding.bind_output(self._session.get_outputs()[0].name, "cpu", 0, np.float32,
+                                  self._action.shape, self._action.ctypes.data)
         self._obs64 = np.zeros(OBS_SIZE)
         self._last_action = np.zeros(12)
         self._rot = np.zeros(9)
@@ -305,8 +311,8 @@ class Go1Robot(LeggedState):
     def _act(self, command: NDArray[np.float64]) -> NDArray[np.float64]:
         """Run the policy on the current state for `command`; (12,) raw actions."""
         self._obs[0] = self.observation(self._data, command)
-        (out,) = self._session.run(None, {self._input: self._obs})
-        self._last_action[:] = out[0]
+        self._session.run_with_iobinding(self._binding)
+        self._last_action[:] = self._action[0]
         return self._last_action
 
     # --- state ------------------------------------------------------------------------------------

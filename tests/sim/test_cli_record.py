@@ -41,7 +41,8 @@ def test_record_writes_logs_and_says_where(tmp_path, capsys) -> None:
 
 @pytest.mark.parametrize(("args", "message"), [
     (["--cohort", "nope", "--split", "val"], "unknown cohort 'nope' (known: paper, demo)"),
-    (["--cohort", "demo", "--split", "test"], "unknown split 'test' (known: train, val, bench)"),
+    (["--cohort", "demo", "--split", "test"],
+     "unknown split 'test' (known: train, val, tune, bench)"),
     (["--cohort", "demo", "--split", "val", "--scenes", "2:9"],
      "--scenes 2:9 is outside demo/val (it has 4 scenes: 0:4 at most)"),
     (["--cohort", "demo", "--split", "val", "--scenes", "x"],
