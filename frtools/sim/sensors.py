@@ -76,7 +76,8 @@ class DepthCamera:
         self.offset_body = camera_offset_body(world)
         """(3,) camera position in the root body frame."""
         longest = float(np.linalg.norm(self._dirs_body, axis=1).max())
-        self._cutoff = C.DEPTH_MAX * longest + 1.0
+        self.cutoff_m = C.DEPTH_MAX * longest + 1.0
+        """mj_multiRay's cutoff for these rays: past every distance within the depth clip."""
         self._caster: GridCaster | None = None
         if analytic:
             self._caster = grid_caster(
@@ -105,7 +106,7 @@ class DepthCamera:
         pnt, vec = self.rays()
         mujoco.mj_multiRay(world.model, world.data, pnt, vec.reshape(-1), SCENE_GROUPS, 1, -1,
                            self._geomid, self._dist, None, self.height * self.width,
-                           self._cutoff)
+                           self.cutoff_m)
         return self._dist
 
     def render(self) -> NDArray[np.float32]:
