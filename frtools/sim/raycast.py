@@ -69,6 +69,8 @@ class GridCaster:
         self._depth_limit = depth_limit
         longest = float(np.sqrt(1.0 + np.max(a ** 2) + np.max(b ** 2)))
         self._reach_m = depth_limit * longest
+        self._steep_cos = 1.0 / longest - 1e-9
+        """A ray can be vertical only if the camera's axis is this close (cosine) to vertical."""
         """How far from the camera a ray reaches before its depth passes depth_limit."""
         self._rows = np.arange(self._height)
         self._row_start = self._rows * self._width
@@ -96,65 +98,65 @@ class GridCaster:
 
     def _obstacles(self, data: mujoco.MjData, pnt: NDArray[np.float64], rot: NDArray[np.float64],
                    dist: NDArray[np.float64]) -> None:
-        """Lower `dist` where a ray meets an obstacle first."""
+        """Lower `dist` where a ray meets an obstacle first, one prism's image rectangle at a
+        time (a handful are in view: the loop costs less than gathering ragged candidates)."""
         mat = data.geom_xmat[self._ids].reshape(-1, 3, 3)
         dif = pnt - data.geom_xpos[self._ids]  # (M, 3) camera relative to each prism's centre
-        lo, hi = self._rectangles(mat, dif, rot)
-        counts = np.maximum(hi - lo[:, None] + 1, 0).reshape(-1)  # (M * H,) rays per row
-        ends = np.cumsum(counts)
-        total = int(ends[-1])
-        if total == 0:
+        boxes = self._rectangles(mat, dif, rot)
+        visible = np.flatnonzero((boxes[:, 1] >= boxes[:, 0]) & (boxes[:, 3] >= boxes[:, 2]))
+        if len(visible) == 0:
             return
-        first = (self._row_start[None, :] + lo[:, None]).reshape(-1)
-        pix = np.arange(total) + np.repeat(first - (ends - counts), counts)
-        split = int(ends[self._ncyl * self._height - 1]) if self._ncyl else 0
-        # Per (prism, row) run of candidates, what is constant along it: the ray direction in the
-        # prism's frame is q - a s (b fixed by the row: q = C (1, 0, -b), s = C (0, 1, 0) with
-        # C = mat^T rot), the slab numerators -half - origin and half - origin, and a
-        # cylinder's c = |origin_xy|^2 - r^2 for the quadratic. Repeated along each run.
         local = np.einsum("mji,mj->mi", mat, dif)  # the camera in each prism's frame
-        coef = np.einsum("mji,jk->mik", mat, rot)  # (M, 3, 3) prism frame from camera body
+        # A ray's direction in the prism's frame: C (1, -a, -b), C = mat^T rot.
+        coef = np.einsum("mji,jk->mik", mat, rot).tolist()
         half = self._half
-        per_prism = np.concatenate([coef[:, :, 1], -half - local, half - local, local[:, :2],
-                                    (local[:, 0] ** 2 + local[:, 1] ** 2
-                                     - half[:, 0] ** 2)[:, None]], axis=1)  # (M, 12)
-        q = coef[:, None, :, 0] - self._b[None, :, None] * coef[:, None, :, 2]  # (M, H, 3)
-        runs = np.concatenate([q.reshape(-1, 3), np.repeat(per_prism, self._height, axis=0)],
-                              axis=1)  # (M * H, 15)
-        p = np.repeat(runs, counts, axis=0)  # (K, 15) per candidate ray
-        a = np.take(self._a_flat, pix)
-        lvx = p[:, 0] - a * p[:, 3]  # the ray's direction in the prism's frame
-        lvy = p[:, 1] - a * p[:, 4]
-        lvz = p[:, 2] - a * p[:, 5]
-        enter = np.empty(total)
-        leave = np.empty(total)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            c, b = slice(0, split), slice(split, total)
-            if split:
-                enter[c], leave[c] = _disc(p[c, 12], p[c, 13], p[c, 14], lvx[c], lvy[c])
-            if split < total:
-                ex, lx = _slab(p[b, 6], p[b, 9], lvx[b])
-                ey, ly = _slab(p[b, 7], p[b, 10], lvy[b])
-                enter[b], leave[b] = np.maximum(ex, ey), np.minimum(lx, ly)
-            ez, lz = _slab(p[:, 8], p[:, 11], lvz)
-        enter = np.maximum(enter, ez)  # NaN (a missed disc) stays NaN and compares False
-        leave = np.minimum(leave, lz)
-        hit = (enter <= leave) & (leave >= 0.0)
-        x = np.where(enter >= 0.0, enter, leave)  # from inside a prism: where it leaves
-        np.minimum.at(dist, pix[hit], x[hit])
+        neg, pos = (-half - local).tolist(), (half - local).tolist()
+        disc_c = (local[:, 0] ** 2 + local[:, 1] ** 2 - half[:, 0] ** 2).tolist()
+        xy = local[:, :2].tolist()
+        c_inside = (np.array(disc_c) <= 0.0) & (np.abs(local[:, 2]) <= half[:, 2])
+        box_inside = (np.abs(local) <= half).all(axis=1)
+        inside = np.where(np.arange(len(half)) < self._ncyl, c_inside, box_inside).tolist()
+        image = dist.reshape(self._height, self._width)
+        steep = abs(float(rot[2, 0])) >= self._steep_cos
+        for m in visible.tolist():
+            u0, u1, v0, v1 = boxes[m].tolist()
+            a = self._a[None, u0:u1 + 1]
+            b = self._b[v0:v1 + 1, None]
+            (cx0, cx1, cx2), (cy0, cy1, cy2), (cz0, cz1, cz2) = coef[m]
+            lvx = (cx0 - cx2 * b) - cx1 * a  # (h, w)
+            lvy = (cy0 - cy2 * b) - cy1 * a
+            lvz = (cz0 - cz2 * b) - cz1 * a
+            with np.errstate(divide="ignore", invalid="ignore"):
+                if m < self._ncyl:
+                    enter, leave = _disc(xy[m][0], xy[m][1], disc_c[m], lvx, lvy, steep=steep)
+                else:
+                    ex, lx = _slab(neg[m][0], pos[m][0], lvx)
+                    ey, ly = _slab(neg[m][1], pos[m][1], lvy)
+                    enter, leave = np.maximum(ex, ey), np.minimum(lx, ly)
+                ez, lz = _slab(neg[m][2], pos[m][2], lvz)
+            enter = np.maximum(enter, ez)  # NaN (a missed disc) stays NaN and compares False
+            leave = np.minimum(leave, lz)
+            if inside[m]:  # from inside (or on) a prism, a ray meets it where it leaves
+                x = np.where((enter <= leave) & (leave >= 0.0),
+                             np.where(enter >= 0.0, enter, leave), np.inf)
+            else:  # from outside, a ray that meets the prism enters it ahead of the camera
+                x = np.where((enter <= leave) & (enter >= 0.0), enter, np.inf)
+            view = image[v0:v1 + 1, u0:u1 + 1]
+            np.minimum(view, x, out=view)
 
     def _rectangles(self, mat: NDArray[np.float64], dif: NDArray[np.float64],
-                    rot: NDArray[np.float64]) -> tuple[NDArray[np.intp], NDArray[np.intp]]:
-        """First column (M,) and last column per row (M, H) of the rays that can meet each prism
-        (last < first where none): the image rectangle bounding its bounding box's part ahead of
-        the camera (clipped at NEAR_PLANE_M), empty if none of it is ahead or within depth_limit.
-        """
+                    rot: NDArray[np.float64]) -> NDArray[np.intp]:
+        """(M, 4) first and last column, first and last row of the rays that can meet each
+        prism (last < first where none): the image rectangle bounding its bounding box's part
+        ahead of the camera (clipped at NEAR_PLANE_M), empty if none of it is ahead or within
+        depth_limit."""
         rel = np.einsum("mij,mkj->mki", mat, self._corners) - dif[:, None, :]  # camera->corner
         cam = np.einsum("mki,ij->mkj", rel, rot)  # (M, 8, 3) in the camera body frame
         ahead, side, up = cam[:, :, 0], cam[:, :, 1], cam[:, :, 2]
         ok = ahead >= NEAR_PLANE_M
         depth = ahead
-        if not (ok.all(axis=1) | ~ok.any(axis=1)).all():
+        n_ok = ok.sum(axis=1)
+        if ((n_ok > 0) & (n_ok < 8)).any():
             # A box across the near plane: where its edges cross it are vertices of the clipped
             # box (projected far out to the side the box extends to).
             a0, a1 = ahead[:, _EDGES[:, 0]], ahead[:, _EDGES[:, 1]]
@@ -169,16 +171,19 @@ class GridCaster:
         with np.errstate(divide="ignore", invalid="ignore"):
             u = self._cx - self._fx * side / depth
             v = self._cy - self._fy * up / depth
-        last_u = self._width - 1
-        u_lo = np.clip(np.floor(np.where(ok, u, np.inf).min(axis=1)) - _PIXEL_MARGIN, 0,
-                       last_u + 1)
-        u_hi = np.clip(np.ceil(np.where(ok, u, -np.inf).max(axis=1)) + _PIXEL_MARGIN, -1, last_u)
-        v_lo = np.floor(np.where(ok, v, np.inf).min(axis=1)) - _PIXEL_MARGIN
-        v_hi = np.ceil(np.where(ok, v, -np.inf).max(axis=1)) + _PIXEL_MARGIN
-        seen = ok.any(axis=1) & (ahead.min(axis=1) <= self._depth_limit)
-        rows = self._rows[None, :]
-        in_rows = (rows >= v_lo[:, None]) & (rows <= v_hi[:, None]) & seen[:, None]
-        return u_lo.astype(np.intp), np.where(in_rows, u_hi.astype(np.intp)[:, None], -1)
+        limits = np.stack([np.where(ok, u, np.inf).min(axis=1),
+                           np.where(ok, u, -np.inf).max(axis=1),
+                           np.where(ok, v, np.inf).min(axis=1),
+                           np.where(ok, v, -np.inf).max(axis=1)], axis=1)  # (M, 4)
+        margin = np.array([-_PIXEL_MARGIN, _PIXEL_MARGIN, -_PIXEL_MARGIN, _PIXEL_MARGIN])
+        rounded = np.where(margin < 0, np.floor(limits), np.ceil(limits)) + margin
+        last = np.array([self._width - 1, self._width - 1, self._height - 1, self._height - 1])
+        boxes: NDArray[np.intp] = np.clip(rounded, 0, last).astype(np.intp)
+        # Entirely beside the image, or nothing ahead or within reach: an empty rectangle.
+        outside = (rounded[:, 0] > last[0]) | (rounded[:, 1] < 0) | (rounded[:, 2] > last[2]) \
+            | (rounded[:, 3] < 0) | ~ok.any(axis=1) | (ahead.min(axis=1) > self._depth_limit)
+        boxes[outside, 1] = -1
+        return boxes
 
 
 def _slab(neg: NDArray[np.float64], pos: NDArray[np.float64], direction: NDArray[np.float64]
@@ -192,19 +197,21 @@ def _slab(neg: NDArray[np.float64], pos: NDArray[np.float64], direction: NDArray
     return np.minimum(t1, t2), np.maximum(t1, t2)
 
 
-def _disc(px: NDArray[np.float64], py: NDArray[np.float64], c: NDArray[np.float64],
-          vx: NDArray[np.float64], vy: NDArray[np.float64]
-          ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+def _disc(px: float, py: float, c: float, vx: NDArray[np.float64], vy: NDArray[np.float64], *,
+          steep: bool) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """Entry and exit x of a ray's horizontal trace through a disc at the origin: MuJoCo's
     quadratic a x^2 + 2 b x + c = 0 with c = |p|^2 - r^2; NaN where it misses. A vertical ray
-    (a < MINVAL) is inside the disc's column for all x, or never."""
+    (a < MINVAL) is inside the disc's column for all x, or never; there is none unless `steep`
+    (the camera's axis within the image's half-angle of vertical)."""
     a = vx * vx + vy * vy
     b = vx * px + vy * py
     root = np.sqrt(b * b - a * c)  # NaN where the trace misses the disc
     enter = (-b - root) / a
     leave = (-b + root) / a
+    if not steep:
+        return enter, leave
     vertical = a < MINVAL
-    if vertical.any():  # a camera looking straight down: never while walking
+    if vertical.any():  # a camera looking nearly straight down: never while walking
         over = vertical & (c <= 0.0)
         enter[vertical], leave[vertical] = np.nan, np.nan
         enter[over], leave[over] = -np.inf, np.inf
