@@ -52,6 +52,11 @@ from frtools.sim.world import ContactEvent, World
 _STAMP = (1_234_567_891, 987_654_321)
 """Sentinel header stamp (sec, nanosec) of a payload template."""
 _STAMP_NS = _STAMP[0] * 1_000_000_000 + _STAMP[1]
+_STAMP_STRUCT = struct.Struct("<II")
+_F8_STRUCT = struct.Struct("<d")
+_FEW_SLOTS = 16
+"""Templates with at most this many float slots are filled with struct, larger ones (the
+obstacle markers) with numpy."""
 
 
 def _sentinel(k: int) -> float:
@@ -78,7 +83,6 @@ class _Template:
             pos = data.find(stamp, pos + 1)
         if (stamped and not stamps) or any(p % 4 for p in stamps):
             raise LogError(f"template {self.typename}: header stamp not found")
-        self._stamp_idx = np.array(stamps, dtype=np.intp) // 4
         f8 = []
         for k in range(slots):
             p = data.find(struct.pack("<d", _sentinel(k)))
@@ -86,6 +90,8 @@ class _Template:
                 raise LogError(f"template {self.typename}: float slot {k} not found")
             f8.append((p - 4) // 8)
         self._f8_idx = np.array(f8, dtype=np.intp)
+        self._stamp_off = [int(p) for p in stamps]
+        self._f8_off = [4 + 8 * int(i) for i in f8]
         self._tail: tuple[int, str, int] | None = None
         if tail is not None:
             dtype, count = tail
@@ -97,12 +103,17 @@ class _Template:
                tail: NDArray[Any] | None = None) -> bytearray:
         """The payload for time t_ns with the float slots and trailing array filled in."""
         buf = bytearray(self.base)
-        u4 = np.frombuffer(buf, dtype="<u4", count=len(buf) // 4)
-        u4[self._stamp_idx] = t_ns // 1_000_000_000
-        u4[self._stamp_idx + 1] = t_ns % 1_000_000_000
-        if values is not None and len(self._f8_idx):
-            f8 = np.frombuffer(buf, dtype="<f8", offset=4, count=(len(buf) - 4) // 8)
-            f8[self._f8_idx] = values
+        # struct.pack_into at known offsets: a few slots cost less than numpy views of the buffer.
+        sec, nsec = divmod(t_ns, 1_000_000_000)
+        for off in self._stamp_off:
+            _STAMP_STRUCT.pack_into(buf, off, sec, nsec)
+        if values is not None and self._f8_off:
+            if len(self._f8_off) <= _FEW_SLOTS:
+                for off, value in zip(self._f8_off, values, strict=True):
+                    _F8_STRUCT.pack_into(buf, off, value)
+            else:
+                f8 = np.frombuffer(buf, dtype="<f8", offset=4, count=(len(buf) - 4) // 8)
+                f8[self._f8_idx] = values
         if tail is not None and self._tail is not None:
             off, dtype, count = self._tail
             np.frombuffer(buf, dtype=dtype, count=count, offset=off)[:] = tail.reshape(-1)

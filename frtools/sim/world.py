@@ -76,6 +76,12 @@ class World:
         # Their positions at every substep, computed ahead in blocks (after_substep looks them up).
         self._track = np.zeros((0, len(self._movers), 2))
         self._mocap_pos = self.data.mocap_pos  # a view: each attribute access makes a new one
+        # Where the movers are a run of mocap ids (as build_world makes them), a slice: cheaper
+        # to assign than an index array.
+        ids = self._movers
+        contiguous = len(ids) > 0 and np.array_equal(ids, np.arange(ids[0], ids[0] + len(ids)))
+        self._mover_rows: slice | NDArray[np.intp] = \
+            slice(int(ids[0]), int(ids[0]) + len(ids)) if contiguous else ids
 
     @property
     def t_ns(self) -> int:
@@ -122,7 +128,7 @@ class World:
             k = self.substep
             if k >= len(self._track):
                 self._extend_track(k)
-            self._mocap_pos[self._movers, :2] = self._track[k]
+            self._mocap_pos[self._mover_rows, :2] = self._track[k]
         return self.monitor.check(self.substep * self.timestep_ns)
 
     def root_xmat(self) -> NDArray[np.float64]:
