@@ -267,7 +267,9 @@ class Go1Robot(LeggedState):
         SUBSTEPS physics substeps, calling `on_substep()` after each."""
         if data is not self._data:
             self._view(data)
-        wanted = np.clip(np.asarray(command, dtype=np.float64), -COMMAND_LIMIT, COMMAND_LIMIT)
+        # np.minimum(np.maximum()) is np.clip without its Python-level dispatch.
+        wanted = np.minimum(np.maximum(np.asarray(command, dtype=np.float64), -COMMAND_LIMIT),
+                            COMMAND_LIMIT)
         action = self._act(wanted)
         np.multiply(action, ACTION_SCALE, out=self._ctrl)
         self._ctrl += DEFAULT_POSE

@@ -169,7 +169,7 @@ class LogSink:
                            t)
         if frame.depth_m is not None:
             depth = frame.depth_m
-            mm = np.where(depth > 0.0, np.rint(depth * 1000.0), 0.0).astype("<u2")
+            mm = np.rint(depth * 1000.0).astype("<u2")  # depth is 0 (no return) or 0.1-6 m
             w(T.DEPTH, self._depth.typename, self._depth.render(t, tail=mm), t)
         w(T.RANGES, self._scan90.typename, self._scan90.render(t, tail=frame.ranges), t)
         w(T.RANGES_GT, self._scan90.typename,
