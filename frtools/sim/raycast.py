@@ -11,9 +11,10 @@ where physics has them.
 Per frame: the ground in closed form for every ray; then each obstacle only on the rays of the
 image rectangle that bounds the projection of its bounding box (clipped to just ahead of the
 camera, so that an obstacle beside or around the camera is covered too; one wholly behind it or
-beyond `depth_limit` is skipped). Those candidates are intersected exactly, with MuJoCo's own
-formulas (slabs for box faces and the vertical extent, the quadratic for a cylinder's side), and
-the nearest hit per ray is kept. tests/sim/test_raycast.py holds it to mj_multiRay itself.
+beyond `depth_limit` is skipped). Each rectangle is intersected exactly as one dense block of
+rays, with MuJoCo's own formulas (slabs for box faces and the vertical extent, the quadratic for
+a cylinder's side), and the nearest hit per ray is kept. tests/sim/test_raycast.py holds it to
+mj_multiRay itself: every pixel within a micrometre.
 
 `grid_caster` returns None when the scene holds a geom this caster does not cover (another
 shape, a tilted or jointed obstacle, a plane other than the level ground); the camera then uses
