@@ -85,9 +85,12 @@ class GridCaster:
         # Ray z components: R[2] . (1, -a, -b), for the whole grid as an outer sum.
         vz = ((rot[2, 0] - self._b * rot[2, 2])[:, None] - (self._a * rot[2, 1])[None, :])
         vz = vz.reshape(-1)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            dist: NDArray[np.float64] = -pnt[2] / vz  # the ground z = 0, met from above only
-        dist[(vz > -MINVAL) | (dist < 0.0)] = np.inf
+        # The ground z = 0, met from above only (MuJoCo: rays with vz > -MINVAL miss it).
+        if pnt[2] >= 0.0:
+            with np.errstate(divide="ignore", invalid="ignore"):
+                dist: NDArray[np.float64] = np.where(vz < -MINVAL, -pnt[2] / vz, np.inf)
+        else:  # a camera below the ground meets it behind every ray
+            dist = np.full(vz.shape, np.inf)
         if float(np.hypot(pnt[0], pnt[1])) + self._reach_m > min(self._ground_half):
             for axis in (0, 1):  # the plane's edge may be in reach
                 v = ((rot[axis, 0] - self._b * rot[axis, 2])[:, None]
