@@ -9,10 +9,13 @@ from __future__ import annotations
 
 import json
 import os
+import struct
 from pathlib import Path
 from types import TracebackType
 from typing import Any
 
+from mcap.opcode import Opcode
+from mcap.records import MessageIndex
 from mcap.writer import CompressionType, Writer
 
 from frtools import __version__
@@ -25,6 +28,66 @@ PARTIAL_SUFFIX = ".partial"
 FLUSH_EVERY_NS = 1_000_000_000
 CHUNK_BYTES = 8 * 1024 * 1024
 """Big enough that chunks close on the one-second flush, not on size."""
+
+
+_MESSAGE_HEAD = struct.Struct("<BQHIQQ")
+"""A Message record's opcode, length, channel id, sequence, log time and publish time."""
+_MESSAGE_FIELDS_BYTES = 2 + 4 + 8 + 8
+
+
+class _Writer(Writer):
+    """mcap's Writer with a cheaper add_message for chunked files: the same bytes, the same
+    statistics and message indexes, without a Message object and five small stream writes per
+    message (most of the Python cost of writing a log).
+
+    It reaches into the Writer's chunk builder and statistics; if an mcap release names them
+    differently, `fast` is False and messages go through the public add_message.
+    """
+
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        super().__init__(*args, **kwargs)
+        self._stats: Any = getattr(self, "_Writer__statistics", None)
+        self._builder: Any = getattr(self, "_Writer__chunk_builder", None)
+        self._chunk_bytes: int = getattr(self, "_Writer__chunk_size", 0)
+        self._finalize: Any = getattr(self, "_Writer__finalize_chunk", None)
+        buffer = getattr(getattr(self._builder, "record_writer", None), "_buffer", None)
+        self.fast = None not in (self._stats, self._builder, self._finalize, buffer) and all(
+            hasattr(self._builder, name) for name in (
+                "num_messages", "message_start_time", "message_end_time", "message_indices")) \
+            and hasattr(self._stats, "channel_message_counts")
+
+    def add_message(self, channel_id: int, log_time: int, data: bytes | bytearray,
+                    publish_time: int, sequence: int = 0) -> None:
+        """What Writer.add_message does for a chunked file, in fewer Python steps."""
+        if not self.fast:
+            super().add_message(channel_id=channel_id, log_time=log_time, data=bytes(data),
+                                publish_time=publish_time, sequence=sequence)
+            return
+        stats, chunk = self._stats, self._builder
+        if stats.message_count == 0 or log_time < stats.message_start_time:
+            stats.message_start_time = log_time
+        if log_time > stats.message_end_time:
+            stats.message_end_time = log_time
+        stats.channel_message_counts[channel_id] += 1
+        stats.message_count += 1
+        if chunk.num_messages == 0 or log_time < chunk.message_start_time:
+            chunk.message_start_time = log_time
+        if log_time > chunk.message_end_time:
+            chunk.message_end_time = log_time
+        # The buffer is replaced when a chunk ends: look it up per message.
+        buffer = chunk.record_writer._buffer
+        offset = buffer.tell()
+        index = chunk.message_indices.get(channel_id)
+        if index is None:
+            index = chunk.message_indices[channel_id] = MessageIndex(channel_id=channel_id,
+                                                                     records=[])
+        index.records.append((log_time, offset))
+        chunk.num_messages += 1
+        buffer.write(_MESSAGE_HEAD.pack(Opcode.MESSAGE, _MESSAGE_FIELDS_BYTES + len(data),
+                                        channel_id, sequence, log_time, publish_time))
+        buffer.write(data)
+        if buffer.tell() > self._chunk_bytes:
+            self._finalize()
 
 
 def _meta_value(value: Any) -> str:
@@ -60,7 +123,7 @@ class LogWriter:
         self._channels: dict[str, int] = {}
         self._schemas: dict[str, int] = {}
         self._last_flush_ns: int | None = None
-        self._writer: Writer | None = None
+        self._writer: _Writer | None = None
         self._stream: Any = None
         self._store = typestore()
         self.counts: dict[str, int] = {}
@@ -81,8 +144,8 @@ class LogWriter:
             self._stream = open(self.partial_path, "wb")  # noqa: SIM115  (closed in close())
         except OSError as err:
             raise LogError(f"{self.path.parent}: cannot write log ({err.strerror})") from err
-        self._writer = Writer(self._stream, chunk_size=CHUNK_BYTES,
-                              compression=CompressionType.ZSTD)
+        self._writer = _Writer(self._stream, chunk_size=CHUNK_BYTES,
+                               compression=CompressionType.ZSTD)
         self._writer.start(profile="ros2", library=f"frtools {__version__}")
         self._writer.add_metadata(topics.META_RUN,
                                   {k: _meta_value(v) for k, v in self._run_meta.items()})
@@ -156,13 +219,18 @@ class LogWriter:
     def write_raw(self, topic: str, typename: str, data: bytes | bytearray | memoryview,
                   t_ns: int) -> None:
         """Write an already serialised CDR payload."""
-        assert self._writer is not None
-        channel = self._channel(topic, typename)
-        self._writer.add_message(channel_id=channel, log_time=int(t_ns), publish_time=int(t_ns),
-                                 data=bytes(data))
-        self.counts[topic] = self.counts.get(topic, 0) + 1
+        writer = self._writer
+        assert writer is not None
+        channel = self._channels.get(topic)
+        if channel is None:
+            channel = self._channel(topic, typename)
+        t_ns = int(t_ns)
+        writer.add_message(channel, t_ns, data if isinstance(data, bytes | bytearray)
+                           else bytes(data), t_ns)
+        counts = self.counts
+        counts[topic] = counts.get(topic, 0) + 1
         if self._last_flush_ns is None:
-            self._last_flush_ns = int(t_ns)
+            self._last_flush_ns = t_ns
         elif t_ns - self._last_flush_ns >= self._flush_every_ns:
-            self._writer.flush()  # type: ignore[no-untyped-call]  # mcap's Writer is unannotated
-            self._last_flush_ns = int(t_ns)
+            writer.flush()  # type: ignore[no-untyped-call]  # mcap's Writer is unannotated
+            self._last_flush_ns = t_ns
