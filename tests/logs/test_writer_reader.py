@@ -46,6 +46,27 @@ def test_round_trip_of_values_and_metadata(tmp_path: Path) -> None:
     assert log.channels[topics.RANGES].rate_hz == pytest.approx(20.0)
 
 
+def test_the_fast_message_path_writes_what_mcaps_own_writer_writes(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    from mcap.writer import Writer
+
+    from frtools.logs import writer
+
+    # Small chunks, so that chunks also close on size between the one-second flushes.
+    monkeypatch.setattr(writer, "CHUNK_BYTES", 100_000)
+    fast = tmp_path / "fast" / "s0__goal_seek.mcap"
+    slow = tmp_path / "slow" / "s0__goal_seek.mcap"
+    with LogWriter(fast, run_meta={"scene_id": "s0"}) as log:
+        assert log._writer is not None
+        assert log._writer.fast  # this mcap release: the fast path is what runs
+    _write(fast)
+    monkeypatch.setattr(writer._Writer, "add_message", Writer.add_message)
+    _write(slow)
+    assert fast.read_bytes() == slow.read_bytes()
+    read = read_log(fast, topics_wanted=[topics.DEPTH])
+    assert len(read.messages[topics.DEPTH]) == 60
+
+
 def test_a_failed_run_keeps_its_partial_name(tmp_path: Path) -> None:
     path = tmp_path / "s1__goal_seek.mcap"
 
