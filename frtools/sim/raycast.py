@@ -23,6 +23,8 @@ mj_multiRay.
 
 from __future__ import annotations
 
+import math
+
 import mujoco
 import numpy as np
 from numpy.typing import NDArray
@@ -61,12 +63,14 @@ class GridCaster:
         # Half extents (x, y, z) of each prism in its frame; a cylinder's x and y are its radius.
         self._half = size.copy()
         self._half[: self._ncyl] = size[: self._ncyl][:, [0, 0, 1]]
+        self._half_list: list[list[float]] = self._half.tolist()
         self._corners = _SIGNS[None] * self._half[:, None, :]  # (M, 8, 3), prism frame
         self._width, self._height = len(a), len(b)
         self._a, self._b = a, b
         self._a_flat = np.tile(a, len(b))  # (H*W,) per ray, row-major
         self._fx, self._fy = 1.0 / (a[1] - a[0]), 1.0 / (b[1] - b[0])
         self._cx, self._cy = -a[0] * self._fx, -b[0] * self._fy
+        self._focal = np.array([self._fx, self._fy])
         self._depth_limit = depth_limit
         longest = float(np.sqrt(1.0 + np.max(a ** 2) + np.max(b ** 2)))
         self._reach_m = depth_limit * longest
@@ -103,75 +107,102 @@ class GridCaster:
     def _obstacles(self, data: mujoco.MjData, pnt: NDArray[np.float64], rot: NDArray[np.float64],
                    dist: NDArray[np.float64]) -> None:
         """Lower `dist` where a ray meets an obstacle first, one prism's image rectangle at a
-        time (a handful are in view: the loop costs less than gathering ragged candidates)."""
+        time (a handful are in view: the loop costs less than gathering ragged candidates).
+        Per-prism scalars are Python floats: numpy's cost per call exceeds their arithmetic."""
         mat = data.geom_xmat[self._ids].reshape(-1, 3, 3)
         dif = pnt - data.geom_xpos[self._ids]  # (M, 3) camera relative to each prism's centre
-        boxes = self._rectangles(mat, dif, rot)
-        visible = np.flatnonzero((boxes[:, 1] >= boxes[:, 0]) & (boxes[:, 3] >= boxes[:, 2]))
-        if len(visible) == 0:
+        rectangles = self._rectangles(mat, dif, rot)
+        if not rectangles:
             return
-        local = np.einsum("mji,mj->mi", mat, dif)  # the camera in each prism's frame
+        local = np.einsum("mji,mj->mi", mat, dif).tolist()  # the camera in each prism's frame
         # A ray's direction in the prism's frame: C (1, -a, -b), C = mat^T rot.
         coef = np.einsum("mji,jk->mik", mat, rot).tolist()
-        half = self._half
-        neg, pos = (-half - local).tolist(), (half - local).tolist()
-        disc_c = (local[:, 0] ** 2 + local[:, 1] ** 2 - half[:, 0] ** 2).tolist()
-        xy = local[:, :2].tolist()
-        c_inside = (np.array(disc_c) <= 0.0) & (np.abs(local[:, 2]) <= half[:, 2])
-        box_inside = (np.abs(local) <= half).all(axis=1)
-        inside = np.where(np.arange(len(half)) < self._ncyl, c_inside, box_inside).tolist()
         image = dist.reshape(self._height, self._width)
         steep = abs(float(rot[2, 0])) >= self._steep_cos
-        for m in visible.tolist():
-            u0, u1, v0, v1 = boxes[m].tolist()
-            a = self._a[None, u0:u1 + 1]
-            b = self._b[v0:v1 + 1, None]
-            (cx0, cx1, cx2), (cy0, cy1, cy2), (cz0, cz1, cz2) = coef[m]
-            lvx = (cx0 - cx2 * b) - cx1 * a  # (h, w)
-            lvy = (cy0 - cy2 * b) - cy1 * a
-            lvz = (cz0 - cz2 * b) - cz1 * a
-            with np.errstate(divide="ignore", invalid="ignore"):
+        with np.errstate(divide="ignore", invalid="ignore"):  # parallel rays, missed discs
+            for m, u0, u1, v0, v1 in rectangles:
+                (l0, l1, l2), (h0, h1, h2) = local[m], self._half_list[m]
+                neg, pos = (-h0 - l0, -h1 - l1, -h2 - l2), (h0 - l0, h1 - l1, h2 - l2)
                 if m < self._ncyl:
-                    enter, leave = _disc(xy[m][0], xy[m][1], disc_c[m], lvx, lvy, steep=steep)
+                    disc_c = l0 * l0 + l1 * l1 - h0 * h0
+                    inside = disc_c <= 0.0 and abs(l2) <= h2
                 else:
-                    ex, lx = _slab(neg[m][0], pos[m][0], lvx)
-                    ey, ly = _slab(neg[m][1], pos[m][1], lvy)
+                    inside = abs(l0) <= h0 and abs(l1) <= h1 and abs(l2) <= h2
+                a = self._a[None, u0:u1 + 1]
+                b = self._b[v0:v1 + 1, None]
+                (cx0, cx1, cx2), (cy0, cy1, cy2), (cz0, cz1, cz2) = coef[m]
+                lvx = (cx0 - cx2 * b) - cx1 * a  # (h, w)
+                lvy = (cy0 - cy2 * b) - cy1 * a
+                lvz = (cz0 - cz2 * b) - cz1 * a
+                if m < self._ncyl:
+                    enter, leave = _disc(l0, l1, disc_c, lvx, lvy, steep=steep)
+                else:
+                    ex, lx = _slab(neg[0], pos[0], lvx)
+                    ey, ly = _slab(neg[1], pos[1], lvy)
                     enter, leave = np.maximum(ex, ey), np.minimum(lx, ly)
-                ez, lz = _slab(neg[m][2], pos[m][2], lvz)
-            enter = np.maximum(enter, ez)  # NaN (a missed disc) stays NaN and compares False
-            leave = np.minimum(leave, lz)
-            if inside[m]:  # from inside (or on) a prism, a ray meets it where it leaves
-                x = np.where((enter <= leave) & (leave >= 0.0),
-                             np.where(enter >= 0.0, enter, leave), np.inf)
-            else:  # from outside, a ray that meets the prism enters it ahead of the camera
-                x = np.where((enter <= leave) & (enter >= 0.0), enter, np.inf)
-            view = image[v0:v1 + 1, u0:u1 + 1]
-            np.minimum(view, x, out=view)
+                ez, lz = _slab(neg[2], pos[2], lvz)
+                enter = np.maximum(enter, ez)  # NaN (a missed disc) stays NaN and compares False
+                leave = np.minimum(leave, lz)
+                if inside:  # from inside (or on) a prism, a ray meets it where it leaves
+                    x = np.where((enter <= leave) & (leave >= 0.0),
+                                 np.where(enter >= 0.0, enter, leave), np.inf)
+                else:  # from outside, a ray that meets the prism enters it ahead of the camera
+                    x = np.where((enter <= leave) & (enter >= 0.0), enter, np.inf)
+                view = image[v0:v1 + 1, u0:u1 + 1]
+                np.minimum(view, x, out=view)
 
     def _rectangles(self, mat: NDArray[np.float64], dif: NDArray[np.float64],
-                    rot: NDArray[np.float64]) -> NDArray[np.intp]:
-        """(M, 4) first and last column, first and last row of the rays that can meet each
-        prism (last < first where none): the image rectangle bounding its bounding box's part
-        ahead of the camera (clipped at NEAR_PLANE_M), empty if none of it is ahead or within
-        depth_limit."""
-        rel = np.einsum("mij,mkj->mki", mat, self._corners) - dif[:, None, :]  # camera->corner
-        cam = np.einsum("mki,ij->mkj", rel, rot)  # (M, 8, 3) in the camera body frame
+                    rot: NDArray[np.float64]) -> list[tuple[int, int, int, int, int]]:
+        """(prism, first column, last column, first row, last row) of the rays that can meet
+        each prism, for the prisms that some ray can meet: the image rectangle bounding its
+        bounding box's part ahead of the camera (clipped at NEAR_PLANE_M); none for a prism
+        wholly behind the camera, beyond depth_limit or beside the image."""
+        # matmul, not einsum (a third of the cost): only the culling sees these values, and its
+        # pixel margin absorbs any rounding difference.
+        rel = np.matmul(self._corners, mat.transpose(0, 2, 1)) - dif[:, None, :]  # camera->corner
+        cam = np.matmul(rel, rot)  # (M, 8, 3) in the camera body frame
+        ahead = cam[:, :, 0]
+        nearest, farthest = ahead.min(axis=1).tolist(), ahead.max(axis=1).tolist()
+        if any(near < NEAR_PLANE_M <= far for near, far in zip(nearest, farthest, strict=True)):
+            boxes = self._clipped_rectangles(cam, ahead >= NEAR_PLANE_M).tolist()
+            return [(m, *box) for m, box in enumerate(boxes) if box[1] >= box[0]
+                    and box[3] >= box[2]]
+        # Each prism wholly ahead or wholly behind (the usual frame): u = cx - fx side / ahead
+        # falls as fx side / ahead grows, so the extreme corners give the extreme columns (and
+        # rows), in the same floating-point values as projecting every corner.
+        with np.errstate(divide="ignore", invalid="ignore"):  # prisms behind: not used
+            scaled = cam[:, :, 1:] * self._focal / ahead[:, :, None]  # fx side/ahead, fy up/ahead
+        high, low = scaled.max(axis=1).tolist(), scaled.min(axis=1).tolist()
+        (cx, cy), last_u, last_v = (self._cx, self._cy), self._width - 1, self._height - 1
+        out = []
+        for m, (near, far) in enumerate(zip(nearest, farthest, strict=True)):
+            if far < NEAR_PLANE_M or near > self._depth_limit:
+                continue
+            u0 = math.floor(cx - high[m][0]) - _PIXEL_MARGIN
+            u1 = math.ceil(cx - low[m][0]) + _PIXEL_MARGIN
+            v0 = math.floor(cy - high[m][1]) - _PIXEL_MARGIN
+            v1 = math.ceil(cy - low[m][1]) + _PIXEL_MARGIN
+            if u0 > last_u or u1 < 0 or v0 > last_v or v1 < 0:
+                continue  # entirely beside the image
+            out.append((m, max(u0, 0), min(u1, last_u), max(v0, 0), min(v1, last_v)))
+        return out
+
+    def _clipped_rectangles(self, cam: NDArray[np.float64], ok: NDArray[np.bool_]
+                            ) -> NDArray[np.intp]:
+        """_rectangles where a prism's bounding box crosses the near plane: the crossing points
+        of its edges are vertices of the clipped box."""
         ahead, side, up = cam[:, :, 0], cam[:, :, 1], cam[:, :, 2]
-        ok = ahead >= NEAR_PLANE_M
-        depth = ahead
-        n_ok = ok.sum(axis=1)
-        if ((n_ok > 0) & (n_ok < 8)).any():
-            # A box across the near plane: where its edges cross it are vertices of the clipped
-            # box (projected far out to the side the box extends to).
-            a0, a1 = ahead[:, _EDGES[:, 0]], ahead[:, _EDGES[:, 1]]
-            with np.errstate(divide="ignore", invalid="ignore"):  # non-crossing edges: unused
-                s = (NEAR_PLANE_M - a0) / (a1 - a0)
-                side = np.concatenate([side, side[:, _EDGES[:, 0]] + s * (
-                    side[:, _EDGES[:, 1]] - side[:, _EDGES[:, 0]])], axis=1)
-                up = np.concatenate([up, up[:, _EDGES[:, 0]] + s * (
-                    up[:, _EDGES[:, 1]] - up[:, _EDGES[:, 0]])], axis=1)
-            ok = np.concatenate([ok, (a0 - NEAR_PLANE_M) * (a1 - NEAR_PLANE_M) < 0.0], axis=1)
-            depth = np.concatenate([ahead, np.full_like(a0, NEAR_PLANE_M)], axis=1)
+        # Where its edges cross the near plane are vertices of the clipped box (projected far
+        # out to the side the box extends to).
+        a0, a1 = ahead[:, _EDGES[:, 0]], ahead[:, _EDGES[:, 1]]
+        with np.errstate(divide="ignore", invalid="ignore"):  # non-crossing edges: unused
+            s = (NEAR_PLANE_M - a0) / (a1 - a0)
+            side = np.concatenate([side, side[:, _EDGES[:, 0]] + s * (
+                side[:, _EDGES[:, 1]] - side[:, _EDGES[:, 0]])], axis=1)
+            up = np.concatenate([up, up[:, _EDGES[:, 0]] + s * (
+                up[:, _EDGES[:, 1]] - up[:, _EDGES[:, 0]])], axis=1)
+        ok = np.concatenate([ok, (a0 - NEAR_PLANE_M) * (a1 - NEAR_PLANE_M) < 0.0], axis=1)
+        depth = np.concatenate([ahead, np.full_like(a0, NEAR_PLANE_M)], axis=1)
         with np.errstate(divide="ignore", invalid="ignore"):
             u = self._cx - self._fx * side / depth
             v = self._cy - self._fy * up / depth
@@ -183,7 +214,6 @@ class GridCaster:
         rounded = np.where(margin < 0, np.floor(limits), np.ceil(limits)) + margin
         last = np.array([self._width - 1, self._width - 1, self._height - 1, self._height - 1])
         boxes: NDArray[np.intp] = np.clip(rounded, 0, last).astype(np.intp)
-        # Entirely beside the image, or nothing ahead or within reach: an empty rectangle.
         outside = (rounded[:, 0] > last[0]) | (rounded[:, 1] < 0) | (rounded[:, 2] > last[2]) \
             | (rounded[:, 3] < 0) | ~ok.any(axis=1) | (ahead.min(axis=1) > self._depth_limit)
         boxes[outside, 1] = -1
