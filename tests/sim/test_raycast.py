@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from frtools import constants as C
-from frtools.core.scene import Obstacle, Segment
+from frtools.core.scene import Obstacle, Scene, Segment
 from frtools.logs.messages import camera_intrinsics
 from frtools.sim.raycast import grid_caster
 from frtools.sim.robots import make_robot
@@ -136,3 +136,35 @@ def test_the_caster_covers_only_the_level_ground_and_vertical_prisms(geoms, cove
     caster = grid_caster(model, data, groups=SCENE_GROUPS, a=np.linspace(-1, 1, 8),
                          b=np.linspace(-0.5, 0.5, 4), depth_limit=6.5)
     assert (caster is not None) is covered
+
+
+def test_the_culling_rectangles_of_prisms_wholly_ahead_are_those_of_the_clipped_path(
+        mixed_scene: Scene) -> None:
+    # The usual frame takes each rectangle from the extreme corners; the path for a box across
+    # the near plane projects every corner (and edge crossing): the same rectangles, to the pixel.
+    world = build_world(mixed_scene, make_robot("base"))
+    camera = DepthCamera(world)
+    caster = camera._caster
+    assert caster is not None
+    gen = np.random.default_rng(5)
+    compared = 0
+    for _ in range(40):
+        mujoco.mj_kinematics(world.model, world.data)
+        _pose_camera(camera, world, x=float(gen.uniform(-3.0, 0.5)),
+                     y=float(gen.uniform(-1.0, 1.0)), z=0.3, roll=float(gen.uniform(-0.3, 0.3)),
+                     pitch=float(gen.uniform(-0.3, 0.3)), yaw=float(gen.uniform(-1.5, 1.5)))
+        pnt, rot = camera.position(), world.root_xmat()
+        ids = caster._ids
+        mat = world.data.geom_xmat[ids].reshape(-1, 3, 3)
+        dif = pnt - world.data.geom_xpos[ids]
+        rel = np.matmul(caster._corners, mat.transpose(0, 2, 1)) - dif[:, None, :]
+        cam = np.matmul(rel, rot)
+        ahead = cam[:, :, 0] >= 1e-6
+        if not (ahead.all(axis=1) | ~ahead.any(axis=1)).all():
+            continue  # a box across the near plane: both calls take the clipped path
+        got = caster._rectangles(mat, dif, rot)
+        boxes = caster._clipped_rectangles(cam, ahead).tolist()
+        want = [(m, *b) for m, b in enumerate(boxes) if b[1] >= b[0] and b[3] >= b[2]]
+        assert got == want
+        compared += len(want)
+    assert compared > 40  # many prisms in view over the frames
