@@ -77,13 +77,18 @@ class GoalSeek:
 
     def act(self, obs: Observation, privileged: Privileged | None = None) -> ControlOutput:
         """The command for the next 0.05 s (body frame, within VX_MAX / VY_MAX / WZ_MAX)."""
+        # Three-vectors as Python floats: the same IEEE arithmetic as numpy's, without the cost
+        # of a numpy call per operation.
         if obs.t_s >= self._next_draw_s:
             self._target = PERTURB_SIGMA * self._rng.standard_normal(3)
             self._next_draw_s = obs.t_s + PERTURB_EVERY_S
-        self._offset += PERTURB_SMOOTHING * (self._target - self._offset)
+        offset = [o + PERTURB_SMOOTHING * (t - o)
+                  for o, t in zip(self._offset.tolist(), self._target.tolist(), strict=True)]
+        self._offset[:] = offset
 
-        x, y, yaw = obs.pose
-        dx, dy = obs.goal[0] - x, obs.goal[1] - y
+        x, y, yaw = obs.pose.tolist()
+        goal_x, goal_y = obs.goal.tolist()
+        dx, dy = goal_x - x, goal_y - y
         dist = math.hypot(dx, dy)
         err = math.remainder(math.atan2(dy, dx) - yaw, 2 * math.pi)
         speed = min(self._cruise, dist / GOAL_SLOWDOWN_M)
@@ -101,20 +106,27 @@ class GoalSeek:
             else:
                 j = int(np.argmax(free))
             lo, hi = SLOW_RANGE_M
-            if free[j] < lo:
+            free_j = float(free[j])
+            if free_j < lo:
                 vx, vy = -BACK_OFF_MPS, 0.0
             else:
-                v = speed * min((free[j] - lo) / (hi - lo), 1.0)
+                v = speed * min((free_j - lo) / (hi - lo), 1.0)
                 heading = float(C.BEARINGS_RAD[j])
                 vx, vy = v * math.cos(heading), v * math.sin(heading)
 
-        cmd = np.array([vx, vy, wz]) + self._offset
-        cmd = np.clip(cmd, (-BACK_OFF_MPS, -C.VY_MAX, -WZ_MAX), (C.VX_MAX, C.VY_MAX, WZ_MAX))
-        step = COMMAND_ACCEL * C.DT
-        self._last = self._last + np.clip(cmd - self._last, -step, step)
+        last = self._last.tolist()
+        new = []
+        for k, value in enumerate((vx, vy, wz)):
+            wanted = min(max(value + offset[k], _CMD_LOW[k]), _CMD_HIGH[k])
+            new.append(last[k] + min(max(wanted - last[k], -_CMD_STEP[k]), _CMD_STEP[k]))
+        self._last = np.array(new)
         return ControlOutput(command=self._last.copy())
 
 
+_CMD_LOW = (-BACK_OFF_MPS, -C.VY_MAX, -WZ_MAX)
+_CMD_HIGH = (C.VX_MAX, C.VY_MAX, WZ_MAX)
+_CMD_STEP = tuple((COMMAND_ACCEL * C.DT).tolist())
+"""The command's bounds and its largest change per 20 Hz tick (vx, vy, wz)."""
 _DELTA = C.BEARINGS_RAD[None, :] - C.BEARINGS_RAD[:, None]
 _COS_DELTA = np.cos(_DELTA)
 _ABS_SIN_DELTA = np.abs(np.sin(_DELTA))
@@ -125,12 +137,17 @@ def corridor_free(ranges: np.ndarray) -> np.ndarray:
     """(J,) free length (m) of a footprint-wide corridor along each bearing of the field.
 
     ranges: (J,) observed field, metres. A return blocks a corridor if it lies ahead within
-    CORRIDOR_HALF_M of its axis; rays without a return (R_MAX) block nothing.
+    CORRIDOR_HALF_M of its axis; rays without a return (R_MAX) block nothing, so only the rays
+    with a return are compared (none: every corridor is free to R_MAX).
     """
-    along = ranges[None, :] * _COS_DELTA
-    across = ranges[None, :] * _ABS_SIN_DELTA
-    blocks = (across < CORRIDOR_HALF_M) & (along > 0.0) & (ranges[None, :] < C.R_MAX)
-    free: np.ndarray = np.where(blocks, along, C.R_MAX).min(axis=1)
+    hit = np.flatnonzero(ranges < C.R_MAX)
+    if len(hit) == 0:
+        return np.full(len(ranges), C.R_MAX)
+    r = ranges[hit][None, :]
+    along = r * _COS_DELTA[:, hit]
+    across = r * _ABS_SIN_DELTA[:, hit]
+    blocks = (across < CORRIDOR_HALF_M) & (along > 0.0)
+    free: np.ndarray = np.minimum(np.where(blocks, along, C.R_MAX).min(axis=1), C.R_MAX)
     return free
 
 

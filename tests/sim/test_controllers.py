@@ -60,3 +60,17 @@ def test_make_controller_names_what_is_known() -> None:
         make_controller("wander")
     with pytest.raises(UsageError, match="need --controller planner"):
         make_controller("goal_seek", forecaster="kalman")
+
+
+def test_corridor_free_is_the_nearest_blocking_return_along_each_heading() -> None:
+    # Against the definition on every (heading, ray) pair: the nearest return ahead within the
+    # corridor's half width blocks it; rays without a return (R_MAX) never block.
+    gen = np.random.default_rng(2)
+    ranges = np.where(gen.random(C.J) < 0.5, gen.uniform(0.3, 8.0, C.J), C.R_MAX)
+    delta = C.BEARINGS_RAD[None, :] - C.BEARINGS_RAD[:, None]
+    along, across = ranges * np.cos(delta), ranges * np.abs(np.sin(delta))
+    blocks = (across < C.R_ROBOT + 0.1) & (along > 0.0) & (ranges < C.R_MAX)
+    want = np.where(blocks, along, C.R_MAX).min(axis=1)
+    np.testing.assert_array_equal(corridor_free(ranges), want)
+    assert (want < C.R_MAX).sum() > 45
+    np.testing.assert_array_equal(corridor_free(np.full(C.J, C.R_MAX)), C.R_MAX)
