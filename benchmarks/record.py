@@ -1,5 +1,6 @@
 """Benchmark of `frtools record`: simulated seconds per second with depth on, for the `base`,
-`go2` and `go1` robots; the cost of logging as the ratio of a recorded episode to a bare episode
+`go2` and `go1` robots (go1 also with the planner on the persistence forecaster, `go1_planner`,
+what the paper's pipeline records most); the cost of logging as the ratio of a recorded episode to a bare episode
 doing the same stepping, ray casting and control without writing a log; and the cost of a depth
 frame against a bare `mujoco.mj_multiRay` of the same 14,400 rays in the same state.
 
@@ -10,7 +11,8 @@ base >= 30x real time, go2 >= 5x, go1 >= 15x with depth, logging overhead <= 1.3
 repeats, so that load from other processes inflates neither side of a ratio; the real-time
 factors are given on wall time (the targets) and on this process's CPU time (less sensitive to a
 busy machine, still slowed by one sharing the core's caches). `load_average` says how busy the
-machine was; the wall figures mean what the targets mean only on a quiet one.
+machine was; the wall figures mean what the targets mean only on a quiet one. Robots, controllers
+and ONNX sessions are made outside the timed region: the figures are the episode's.
 
 Depth frames (`depth_frame`): every frame of the go1 episode, replayed in its own state by a sink
 that renders it (the analytic caster, frtools/sim/raycast.py) and casts the same rays through
@@ -33,7 +35,8 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")
 import mujoco
 import numpy as np
 
-from frtools.sim.controllers import GoalSeek
+from frtools.core.control import Controller
+from frtools.sim.controllers import GoalSeek, make_controller
 from frtools.sim.episode import EpisodeOptions, Frame, run_episode
 from frtools.sim.record import record_scene
 from frtools.sim.robots import make_robot
@@ -42,7 +45,11 @@ from frtools.sim.sensors import SCENE_GROUPS, DepthCamera, GeometryRanges
 from frtools.sim.world import ContactEvent, World
 
 SCENES = {"base": [("demo", "bench", 0), ("demo", "bench", 1)], "go2": [("demo", "bench", 3)],
-          "go1": [("demo", "bench", 3)]}
+          "go1": [("demo", "bench", 3)], "go1_planner": [("demo", "bench", 3)]}
+"""Robots (and go1 again with the planner on the persistence forecaster, what the paper's
+pipeline records most) and the scenes of each."""
+ROBOT = {"go1_planner": "go1"}
+CONTROLLER = {"go1_planner": ("planner", "persistence")}
 REPEATS = 3
 FRAME_REPEATS = 3
 TARGETS = {"base_realtime_factor": 30.0, "go2_realtime_factor": 5.0, "go1_realtime_factor": 15.0,
@@ -53,19 +60,31 @@ def _clocks() -> tuple[float, float]:
     return time.perf_counter(), time.process_time()
 
 
-def _bare(scene: Any, robot: str) -> tuple[float, float, float]:
+def _controller(entry: str) -> Controller:
+    name, forecaster = CONTROLLER.get(entry, ("goal_seek", None))
+    return make_controller(name, forecaster=forecaster)
+
+
+def _bare(scene: Any, robot: str, entry: str) -> tuple[float, float, float]:
     """(simulated s, wall s, CPU s) of an episode without a log."""
+    controller = _controller(entry)
+    loco = make_robot(robot)
+    limit = getattr(controller, "limit_commands", None)
+    if limit is not None:  # as record_scene does
+        limit(getattr(loco, "max_command", None))
     w0, c0 = _clocks()
-    result = run_episode(scene=scene, robot=make_robot(robot), controller=GoalSeek(), seed=0,
+    result = run_episode(scene=scene, robot=loco, controller=controller, seed=0,
                          ranges_source=GeometryRanges(), options=EpisodeOptions(depth=True))
     w1, c1 = _clocks()
     return result.outcome["t_end"], w1 - w0, c1 - c0
 
 
-def _recorded(scene: Any, robot: str, out: Path) -> tuple[float, float, float]:
+def _recorded(scene: Any, robot: str, entry: str, out: Path) -> tuple[float, float, float]:
     """(simulated s, wall s, CPU s) of the same episode recorded with every topic."""
+    controller = _controller(entry)
+    loco = make_robot(robot)
     w0, c0 = _clocks()
-    path = record_scene(scene=scene, robot=robot, controller=GoalSeek(), out_dir=out, seed=0)
+    path = record_scene(scene=scene, robot=loco, controller=controller, out_dir=out, seed=0)
     w1, c1 = _clocks()
     from frtools.logs import read_log
 
@@ -158,11 +177,12 @@ def main() -> int:
                                  "load_average": [round(x, 2) for x in os.getloadavg()]}
     overheads = []
     with tempfile.TemporaryDirectory() as tmp:
-        for robot, ids in SCENES.items():
+        for entry, ids in SCENES.items():
+            robot = ROBOT.get(entry, entry)
             try:
                 make_robot(robot)
             except Exception as err:  # a legged robot's package missing: report the rest
-                report[robot] = {"skipped": f"{type(err).__name__}: {err}"}
+                report[entry] = {"skipped": f"{type(err).__name__}: {err}"}
                 continue
             sim = 0.0
             walls = {"bare": 0.0, "rec": 0.0}
@@ -171,8 +191,8 @@ def main() -> int:
                 scene = make_scene(cohort, split, index, robot=robot)
                 best = {"bare": (float("inf"), float("inf")), "rec": (float("inf"), float("inf"))}
                 for _ in range(REPEATS):
-                    s_bare, w_bare, c_bare = _bare(scene, robot)
-                    s_rec, w_rec, c_rec = _recorded(scene, robot, Path(tmp))
+                    s_bare, w_bare, c_bare = _bare(scene, robot, entry)
+                    s_rec, w_rec, c_rec = _recorded(scene, robot, entry, Path(tmp))
                     if s_bare != s_rec:
                         raise SystemExit(f"{scene.scene_id}: recorded and bare episodes differ")
                     best["bare"] = (min(best["bare"][0], w_bare), min(best["bare"][1], c_bare))
@@ -182,7 +202,8 @@ def main() -> int:
                     walls[kind] += best[kind][0]
                     cpus[kind] += best[kind][1]
             overheads.append(walls["rec"] / walls["bare"])
-            report[robot] = {
+            report[entry] = {
+                "controller": "-".join(c for c in CONTROLLER.get(entry, ("goal_seek",)) if c),
                 "scenes": [f"{c}-{s}-{i:04d}" for c, s, i in ids],
                 "simulated_s": round(sim, 3),
                 "record_realtime_factor": round(sim / walls["rec"], 2),
