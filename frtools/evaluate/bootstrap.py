@@ -3,8 +3,11 @@ intervals).
 
 Each draw resamples scenes with replacement inside every stratum, keeping each stratum's size,
 so the overall estimate is the stratum-size-weighted mean, which equals the pooled mean of the
-observed paired differences. Draws are multinomial counts per stratum and the resampled sums
-are one matrix product, so 50,000 draws over 60 scenes and seven metrics take milliseconds.
+observed paired differences. With several simulator seeds the rows are (scene, seed) episodes and
+the resampled unit is still the scene (`clusters`): a scene is drawn with all its seeds, since
+the seeds of one scene share its layout and obstacle motion and are not independent. Draws are
+multinomial counts per stratum and the resampled sums are one matrix product, so 50,000 draws
+over 60 scenes and seven metrics take milliseconds.
 """
 
 from __future__ import annotations
@@ -53,22 +56,39 @@ def _masked_sums(counts: NDArray[np.int64], values: NDArray[np.float64],
     return c @ values, c @ finite
 
 
+def _by_cluster(values: NDArray[np.float64], finite: NDArray[np.float64],
+                strata: NDArray[np.str_], clusters: NDArray[np.str_]
+                ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.str_]]:
+    """Per-cluster sums of values and of finite counts, and each cluster's stratum."""
+    names, first, inverse = np.unique(clusters, return_index=True, return_inverse=True)
+    sums = np.zeros((len(names), values.shape[1]))
+    counts = np.zeros((len(names), values.shape[1]))
+    np.add.at(sums, inverse, values)
+    np.add.at(counts, inverse, finite)
+    return sums, counts, strata[first]
+
+
 def paired_bootstrap(diff: NDArray[np.float64], strata: NDArray[np.str_], *,
                      draws: int = DRAWS, seed_parts: tuple[object, ...] = (0,),
-                     level: float = LEVEL) -> BootstrapResult:
+                     level: float = LEVEL,
+                     clusters: NDArray[np.str_] | None = None) -> BootstrapResult:
     """Intervals of the mean of per-scene paired differences.
 
     diff: (S, M) method-minus-reference value per scene and metric (NaN = not available, left
     out of that metric's mean). strata: (S,) stratum per scene. seed_parts: passed to
-    frtools.seeding.rng, so the same inputs and seed give the same intervals.
+    frtools.seeding.rng, so the same inputs and seed give the same intervals. clusters: (S,)
+    the scene of each row when rows are (scene, seed) episodes: scenes are resampled with all
+    their rows, the estimate stays the mean over rows, and each Interval's n counts scenes.
     """
     diff = np.asarray(diff, dtype=np.float64)
     if diff.ndim == 1:
         diff = diff[:, None]
     strata = np.asarray(strata)
-    n_scenes, n_metrics = diff.shape
     finite = np.isfinite(diff).astype(np.float64)
     values = np.where(finite > 0, diff, 0.0)
+    if clusters is not None:
+        values, finite, strata = _by_cluster(values, finite, strata, np.asarray(clusters))
+    n_scenes, n_metrics = values.shape
     gen = rng("replay-eval", "bootstrap", *seed_parts)
     alpha = (1.0 - level) / 2.0
     names = sorted(set(strata.tolist()))

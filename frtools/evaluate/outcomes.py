@@ -80,6 +80,8 @@ class EpisodeMetrics:
     stuck_at_s: float
     """Episode time the first window without progress began (NaN if never stuck)."""
     log: str
+    seed: int | None = None
+    """The simulator seed the run was recorded with (`frtools.run` seed; None without one)."""
 
     def row(self) -> dict[str, Any]:
         """As a flat dict (CSV row)."""
@@ -184,7 +186,15 @@ def episode_metrics(episode: Episode) -> EpisodeMetrics:
         braking_toggles=counts.braking_toggles, profile_toggles=counts.profile_toggles,
         braking_share=counts.braking_share,
         stuck_at_s=float("nan") if onset is None else onset, log=str(episode.path),
+        seed=run_seed(episode.run_meta),
     )
+
+
+def run_seed(run_meta: dict[str, Any]) -> int | None:
+    """The run's simulator seed from its `frtools.run` metadata (None if absent or not an
+    integer: robot logs, hand-written logs)."""
+    value = run_meta.get("seed")
+    return value if isinstance(value, int) and not isinstance(value, bool) else None
 
 
 # --- pairing --------------------------------------------------------------------------------------

@@ -4,6 +4,9 @@ Each function writes one PNG and returns the data it plotted, so a test checks t
 not only that a file exists:
 - `plot_heatmaps`: bearing-time heatmaps of current persistence, forecasts and later geometry at
   one tick (Figure 3(a));
+- `plot_heading_bank`: the logged heading bank over time, early-proximity crosses, the chosen
+  heading and speed (Figure 3(b));
+- `plot_encounter`: synchronised center-range and issued-command traces (Figure 3(c));
 - `plot_stratum_completion`: completion counts per method and stratum (Figure 5(b));
 - `plot_completion_speed`: completion against mean path speed with the Pareto frontier
   (Figure 5(a));
@@ -81,6 +84,104 @@ def plot_heatmaps(path: Path, *, current: NDArray[np.floating],
     _save(fig, path)
     return {"panels": panels, "title": title,
             "center_min": {k: float(v[:, C.CENTER].min()) for k, v in panels.items()}}
+
+
+# --- Figure 3(b) and (c) ----------------------------------------------------------------------
+def plot_heading_bank(path: Path, *, t_s: NDArray[np.floating],
+                      headings_deg: NDArray[np.floating], speed_bound: NDArray[np.floating],
+                      proximity: NDArray[np.bool_], chosen: NDArray[np.integer],
+                      command: NDArray[np.floating], tick_s: float, title: str
+                      ) -> dict[str, Any]:
+    """The logged heading bank over time: the safe-speed bound per heading (colour), a cross
+    where a heading flagged early proximity, the chosen heading (line) and, below, the issued
+    planar speed beside the chosen heading's bound. t_s (D,), headings_deg (H,), speed_bound
+    and proximity (D, H), chosen (D,), command (D, 3).
+
+    Returns {"chosen_deg": (D,), "speed_mps": (D,), "crosses": count, "tick": {...}}.
+    """
+    t = np.asarray(t_s, dtype=np.float64)
+    heads = np.asarray(headings_deg, dtype=np.float64)
+    bound = np.asarray(speed_bound, dtype=np.float64)
+    prox = np.asarray(proximity, dtype=bool)
+    pick = np.asarray(chosen, dtype=np.int64)
+    chosen_deg = heads[pick]
+    speed = np.hypot(command[:, 0], command[:, 1])
+    fig, (top, low) = plt.subplots(2, 1, figsize=(7.0, 4.6), sharex=True,
+                                   gridspec_kw={"height_ratios": [2.2, 1.0]})
+    t_edges = np.concatenate([t, [t[-1] + C.DT]]) if len(t) else np.zeros(1)
+    step = float(np.median(np.diff(heads))) if len(heads) > 1 else 1.0
+    h_edges = np.concatenate([heads - step / 2, [heads[-1] + step / 2]])
+    image = top.pcolormesh(t_edges, h_edges, bound.T, cmap="magma", vmin=0.0, vmax=C.VX_MAX,
+                           shading="flat")
+    d_idx, h_idx = np.nonzero(prox)
+    top.scatter(t[d_idx] + C.DT / 2, heads[h_idx], marker="x", s=9, lw=0.7, color="w",
+                label="early proximity")
+    top.step(t, chosen_deg, where="post", color="#00d5ff", lw=1.6, label="chosen heading")
+    top.axvline(tick_s, color="#ff4081", lw=1.0, ls="--")
+    top.set_ylabel("heading (deg, + left)")
+    top.legend(fontsize=7, loc="upper right", framealpha=0.6)
+    fig.colorbar(image, ax=[top, low], label="safe-speed bound (m/s)", shrink=0.9)
+    low.step(t, speed, where="post", color="k", lw=1.2, label="issued |v|")
+    low.step(t, bound[np.arange(len(pick)), pick], where="post", color="#d62728", lw=0.9,
+             ls=":", label="chosen heading's bound")
+    low.axvline(tick_s, color="#ff4081", lw=1.0, ls="--")
+    low.set_xlabel("episode time (s)")
+    low.set_ylabel("speed (m/s)")
+    low.legend(fontsize=7, loc="upper right")
+    low.grid(alpha=0.3)
+    i = int(np.argmin(np.abs(t - tick_s))) if len(t) else 0
+    tick = {"t_s": float(t[i]), "chosen_deg": float(chosen_deg[i]), "speed_mps": float(speed[i]),
+            "flagged_deg": heads[prox[i]].tolist()}
+    top.set_title(f"{title}\nat {tick['t_s']:.2f} s: {tick['chosen_deg']:+.0f} deg at "
+                  f"{tick['speed_mps']:.2f} m/s", fontsize=9)
+    _save(fig, path)
+    return {"chosen_deg": chosen_deg, "speed_mps": speed, "crosses": int(prox.sum()),
+            "tick": tick}
+
+
+def plot_encounter(path: Path, *, t_s: NDArray[np.floating],
+                   center_now: NDArray[np.floating], center_forecast: NDArray[np.floating],
+                   center_later: NDArray[np.floating], forecaster: str,
+                   command_t_s: NDArray[np.floating], command: NDArray[np.floating],
+                   odom_t_s: NDArray[np.floating], odom_vx: NDArray[np.floating],
+                   tick_s: float, title: str) -> dict[str, Any]:
+    """Synchronised traces: the center range now, its +0.5 s forecast and the later geometry at
+    +0.5 s (each at the time the forecast is made), above the issued vx, vy, wz (after limits)
+    and the measured forward speed; the tick's horizon is shaded. t_s (N,) with the three
+    center traces (N,); command_t_s (D,) with command (D, 3); odom_t_s, odom_vx (M,).
+
+    Returns {"center": {name: (N,)}, "command": (D, 3), "tick": {name: value at the tick}}.
+    """
+    t = np.asarray(t_s, dtype=np.float64)
+    traces = {"current": np.asarray(center_now, dtype=np.float64),
+              f"+{C.HORIZON_S:.2f} s forecast ({forecaster})":
+                  np.asarray(center_forecast, dtype=np.float64),
+              f"later geometry at +{C.HORIZON_S:.2f} s": np.asarray(center_later, np.float64)}
+    fig, (top, low) = plt.subplots(2, 1, figsize=(7.0, 4.6), sharex=True)
+    for (name, y), style in zip(traces.items(), ("-", "--", ":"), strict=True):
+        if np.isfinite(y).any():
+            top.plot(t, y, ls=style, lw=1.3, label=name)
+    for ax in (top, low):
+        ax.axvspan(tick_s, tick_s + C.HORIZON_S, color="0.85", zorder=0)
+        ax.axvline(tick_s, color="g", lw=1.0, ls="--")
+        ax.grid(alpha=0.3)
+    top.set_ylabel("center range (m)")
+    top.set_ylim(0.0, C.R_MAX + 0.2)
+    top.legend(fontsize=7, loc="lower left")
+    top.set_title(title, fontsize=9)
+    ct = np.asarray(command_t_s, dtype=np.float64)
+    cmd = np.asarray(command, dtype=np.float64)
+    for k, (name, colour) in enumerate((("vx (m/s)", "k"), ("vy (m/s)", "#1f77b4"),
+                                        ("wz (rad/s)", "#d62728"))):
+        low.step(ct, cmd[:, k], where="post", color=colour, lw=1.2, label=f"issued {name}")
+    low.plot(odom_t_s, odom_vx, color="0.5", lw=0.8, ls="--", label="measured vx")
+    low.set_xlabel("episode time (s)")
+    low.set_ylabel("command")
+    low.legend(fontsize=7, loc="lower left", ncol=2)
+    _save(fig, path)
+    i = int(np.argmin(np.abs(t - tick_s))) if len(t) else 0
+    return {"center": traces, "command": cmd,
+            "tick": {name: float(y[i]) for name, y in traces.items()}}
 
 
 # --- Figure 5(b) ----------------------------------------------------------------------------------

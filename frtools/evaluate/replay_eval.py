@@ -19,12 +19,14 @@ import numpy as np
 
 from frtools import constants as C
 from frtools.errors import EvalError, LogError, SceneError
+from frtools.evaluate import diagnostic
 from frtools.evaluate.anchors import REPLAY_TOPICS, anchors_from_contents
 from frtools.evaluate.episodes import (
     CLOSED_LOOP_TOPICS,
     Episode,
     Skipped,
     episode_from_contents,
+    episode_t0_ns,
 )
 from frtools.evaluate.forecast_replay import (
     Anchors,
@@ -34,6 +36,7 @@ from frtools.evaluate.forecast_replay import (
 from frtools.evaluate.outcomes import EpisodeMetrics, PairedSet, episode_metrics, pair_methods
 from frtools.evaluate.planner_replay import PlannerReplay
 from frtools.evaluate.result import HeatmapTick, ReplayEvalConfig, ReplayEvalResult
+from frtools.evaluate.seeds import SeedStudy, pool, seeds_of, study
 from frtools.evaluate.tables import (
     Difference,
     MethodSummary,
@@ -45,6 +48,7 @@ from frtools.evaluate.tables import summarise as summarise_methods
 from frtools.logs import read_log
 from frtools.logs.contract import check_log
 from frtools.logs.files import find_logs
+from frtools.logs.reader import LogContents
 from frtools.paths import staged_folder
 from frtools.planner.forecasters import Forecaster, make_forecaster
 
@@ -86,7 +90,10 @@ class _Run:
         self.planner = PlannerReplay()
         self.candidates: list[HeatmapTick] = []
         """Figure 3(a) candidates in log order: each log's best tick, or its chosen ticks."""
-        self.traj: dict[str, dict[str, Any]] = {}
+        self.traj: dict[tuple[int | None, str], dict[str, Any]] = {}
+        """Figure 4 panels by (seed, scene id)."""
+        self.rollouts: dict[str, diagnostic.Rollout] = {}
+        """Figure 3 candidates: the best log per method and stratum kind (diagnostic.keep_best)."""
         self.replay_s = 0.0
         self.read_s = 0.0
 
@@ -107,6 +114,8 @@ class _Run:
             self.reasons.setdefault(path, []).append(str(err))
             return
         self.read_s += time.perf_counter() - start
+        episode: Episode | None = None
+        metrics: EpisodeMetrics | None = None
         try:
             episode = episode_from_contents(contents, checked=True)
             metrics = episode_metrics(episode)
@@ -123,11 +132,13 @@ class _Run:
             self.reasons.setdefault(path, []).append(f"forecast replay: {err}")
             return
         if len(anchors):
-            self._replay(anchors)
+            fields, scores = self._replay(anchors)
+            if episode is not None and metrics is not None:
+                self._rollout(contents, episode, metrics, anchors, fields, scores)
         self.replay_s += time.perf_counter() - start
 
     def _trajectory(self, scene_id: str, episode: Episode, m: EpisodeMetrics) -> None:
-        panel = self.traj.setdefault(scene_id, {
+        panel = self.traj.setdefault((m.seed, scene_id), {
             "scene_id": scene_id, "scene_json": episode.scene_json, "stratum": m.stratum,
             "start": tuple(episode.odom[0, :2]) if len(episode.odom) else (0.0, 0.0),
             "goal": _goal_of(episode),
@@ -151,8 +162,11 @@ class _Run:
                 out.append(int(np.argmin(np.abs(anchors.t_s - t))))
         return out
 
-    def _replay(self, anchors: Anchors) -> None:
+    def _replay(self, anchors: Anchors) -> tuple[dict[str, np.ndarray], np.ndarray]:
+        """Replay every forecaster at the anchors; returns their (B, K, J) fields by name and
+        each anchor's Figure 3(a) score."""
         scores = _score_ticks(anchors)
+        replayed: dict[str, np.ndarray] = {}
         chosen = self._chosen_ticks(anchors)
         best = int(np.argmax(scores))
         picks = chosen if self.cfg.ticks else [best]
@@ -161,6 +175,7 @@ class _Run:
             if getattr(fc, "privileged", False) and anchors.scene_json is None:
                 continue
             ranges, risk = run_forecaster(fc, anchors)
+            replayed[fc.name] = ranges
             self.acc.add(fc, anchors, ranges, risk)
             if getattr(fc, "privileged", False):  # the planner saw the closed-loop oracle
                 online, online_risk = run_forecaster(fc, anchors, online=True)
@@ -173,6 +188,45 @@ class _Run:
             self.candidates.append(HeatmapTick(
                 score=float(scores[i]), log=anchors.log, t_s=float(anchors.t_s[i]),
                 current=anchors.current[i], future=anchors.future[i], forecasts=fields))
+        return replayed, scores
+
+    def _rollout(self, contents: LogContents, episode: Episode, m: EpisodeMetrics,
+                 anchors: Anchors, fields: dict[str, np.ndarray], scores: np.ndarray) -> None:
+        """Offer this planner log to Figure 3 at its most closing tick (and at the first
+        --tick, if that names it); the decisions are decoded only for a log that would win."""
+        if episode.decisions is None or episode.forecaster is None:
+            return
+        picks = [(int(np.argmax(scores)), False)]
+        if self.cfg.ticks:
+            want, t = self.cfg.ticks[0]
+            if want in (Path(anchors.log).name, Path(anchors.log).name.removesuffix(".mcap"),
+                        anchors.scene_id):
+                picks.append((int(np.argmin(np.abs(anchors.t_s - t))), True))
+        bank = None
+        for i, by_hand in picks:
+            key = f"{m.method}|{m.stratum == diagnostic.HIGH_DYNAMIC}|{by_hand}"
+            order = (-float(scores[i]), m.seed is not None, m.seed or 0, anchors.log)
+            if key in self.rollouts and self.rollouts[key].order <= order:
+                continue
+            if bank is None:
+                t0 = episode_t0_ns(contents, episode.outcome, episode.run_meta)
+                bank = diagnostic.heading_bank(contents, t0_ns=t0)
+                if bank is None:
+                    return
+            own = fields.get(episode.forecaster)
+            diagnostic.keep_best(self.rollouts, diagnostic.Rollout(
+                log=anchors.log, seed=m.seed, method=m.method, label=m.label,
+                privileged=m.privileged, forecaster=episode.forecaster,
+                scene_id=m.scene_id, stratum=m.stratum, score=float(scores[i]),
+                tick=HeatmapTick(score=float(scores[i]), log=anchors.log,
+                                 t_s=float(anchors.t_s[i]), current=anchors.current[i],
+                                 future=anchors.future[i],
+                                 forecasts={n: f[i] for n, f in fields.items()}),
+                t_s=anchors.t_s, center_now=diagnostic.center(anchors.current),
+                center_forecast=(diagnostic.center(own[:, -1]) if own is not None
+                                 else np.full(len(anchors), np.nan)),
+                center_later=diagnostic.center(anchors.future[:, -1]), bank=bank,
+                odom_t_s=episode.t_s, odom_vx=episode.odom[:, 3], by_hand=by_hand))
 
     def merge(self, other: _Run) -> None:
         """Append the results of another run over later logs (results stay in log order)."""
@@ -182,10 +236,12 @@ class _Run:
         self.acc.merge(other.acc)
         self.planner.merge(other.planner)
         self.candidates.extend(other.candidates)
-        for scene_id, panel in other.traj.items():
-            mine = self.traj.setdefault(scene_id, {**panel, "runs": {}})
+        for key, panel in other.traj.items():
+            mine = self.traj.setdefault(key, {**panel, "runs": {}})
             for method, run in panel["runs"].items():
                 mine["runs"].setdefault(method, run)
+        for rollout in other.rollouts.values():
+            diagnostic.keep_best(self.rollouts, rollout)
         self.read_s += other.read_s
         self.replay_s += other.replay_s
 
@@ -264,9 +320,17 @@ def run_replay_eval(cfg: ReplayEvalConfig) -> ReplayEvalResult:
     summaries: list[MethodSummary] = []
     diffs: list[Difference] = []
     reference = None
+    # Logs of several simulator seeds: the tables are pooled over (scene, seed) rows, with the
+    # bootstrap resampling scenes, and every seed also gets its own tables (seeds.study).
+    several_seeds = len(seeds_of(run.episodes)) > 1
+    clusters: np.ndarray | None = None
+    seed_study: SeedStudy | None = None
     if run.episodes:
         try:
-            paired = pair_methods(run.episodes)
+            if several_seeds:
+                paired, clusters = pool(run.episodes)
+            else:
+                paired = pair_methods(run.episodes)
         except EvalError as err:
             if not run.acc.ticks:
                 raise
@@ -278,7 +342,13 @@ def run_replay_eval(cfg: ReplayEvalConfig) -> ReplayEvalResult:
         elif cfg.reference:
             reference = resolve_reference(paired, cfg.reference)
         if reference is not None:
-            diffs = differences(paired, reference=reference, draws=cfg.bootstrap, seed=cfg.seed)
+            diffs = differences(paired, reference=reference, draws=cfg.bootstrap, seed=cfg.seed,
+                                clusters=clusters)
+        if several_seeds and clusters is not None:
+            seed_study = study(run.episodes, pooled=paired, clusters=clusters,
+                               pooled_summaries=summaries, pooled_diffs=diffs,
+                               reference=reference, draws=cfg.bootstrap, seed=cfg.seed)
+            notes.extend(seed_study.notes)
     elif not run.episodes:
         notes.append("no finished episode (no frtools.outcome): closed-loop tables left out")
     heatmaps = run.heatmaps()
@@ -293,7 +363,8 @@ def run_replay_eval(cfg: ReplayEvalConfig) -> ReplayEvalResult:
         paired=paired, summaries=summaries, reference=reference, diffs=diffs,
         forecasts=forecasts, planner=run.planner if run.acc.ticks else None,
         heatmaps=heatmaps,
-        trajectories=run.traj, forecasters=tuple(names), notes=notes)
+        trajectories=run.traj, forecasters=tuple(names), notes=notes, seeds=seed_study,
+        rollout=diagnostic.choose(list(run.rollouts.values()), reference=reference))
     result.timings_s = {"read_s": run.read_s, "replay_s": run.replay_s,
                         "compute_s": time.perf_counter() - t_start}
     from frtools.evaluate.report import write_report

@@ -16,7 +16,7 @@ import numpy as np
 
 from frtools import __version__
 from frtools.constants import SCHEMA_VERSION
-from frtools.evaluate import plots
+from frtools.evaluate import diagnostic, plots
 from frtools.evaluate.episodes import DISPLAY_NAMES
 from frtools.evaluate.forecast_replay import METRIC_TITLES
 from frtools.evaluate.outcomes import (
@@ -28,6 +28,8 @@ from frtools.evaluate.outcomes import (
     stratum_sort_key,
 )
 from frtools.evaluate.result import ReplayEvalResult
+from frtools.evaluate.seed_report import seed_json, seed_markdown, write_seed_csvs
+from frtools.evaluate.seeds import seed_label
 from frtools.evaluate.tables import (
     BASELINE_FORECASTER,
     COLUMN_TITLES,
@@ -109,6 +111,7 @@ def _figures(result: ReplayEvalResult, out: Path) -> dict[str, Any]:
                                            methods=list(result.paired.methods),
                                            labels=result.paired.labels)
             figs["fig4_trajectories.png"] = {"scenes": sorted(data["scenes"])}
+    figs.update(_figure3(result, out))
     for i, tick in enumerate(result.heatmaps):
         name = f"fig3a_heatmap_{i}.png"
         data = plots.plot_heatmaps(
@@ -118,11 +121,43 @@ def _figures(result: ReplayEvalResult, out: Path) -> dict[str, Any]:
     return figs
 
 
+def _figure3(result: ReplayEvalResult, out: Path) -> dict[str, Any]:
+    """Figure 3 (a), (b) and (c) of the chosen rollout (frtools.evaluate.diagnostic)."""
+    r = result.rollout
+    if r is None:
+        return {}
+    where = f"{Path(r.log).name} (seed {seed_label(r.seed)}, {r.stratum})"
+    tick = r.tick
+    a = plots.plot_heatmaps(out / "fig3a_rollout.png", current=tick.current,
+                            forecasts=tick.forecasts, future=tick.future,
+                            title=f"{where}  t = {tick.t_s:.2f} s")
+    b = plots.plot_heading_bank(out / "fig3b_heading_bank.png", t_s=r.bank.t_s,
+                                headings_deg=r.bank.headings_deg, speed_bound=r.bank.speed_bound,
+                                proximity=r.bank.proximity, chosen=r.bank.chosen,
+                                command=r.bank.command, tick_s=tick.t_s,
+                                title=f"logged heading bank, {where}")
+    c = plots.plot_encounter(out / "fig3c_encounter.png", t_s=r.t_s, center_now=r.center_now,
+                             center_forecast=r.center_forecast, center_later=r.center_later,
+                             forecaster=r.forecaster, command_t_s=r.bank.t_s,
+                             command=r.bank.command, odom_t_s=r.odom_t_s, odom_vx=r.odom_vx,
+                             tick_s=tick.t_s, title=f"center range and issued command, {where}")
+    summary = {"log": r.log, "seed": r.seed, "method": r.method, "scene_id": r.scene_id,
+               "stratum": r.stratum, "score_m": r.score, "by_hand": r.by_hand,
+               **diagnostic.tick_summary(r)}
+    return {"fig3a_rollout.png": {**summary, "center_min_m": a["center_min"]},
+            "fig3b_heading_bank.png": {**summary, "crosses": b["crosses"], "tick": b["tick"]},
+            "fig3c_encounter.png": {**summary, "tick": c["tick"]}}
+
+
 def _trajectory_panels(result: ReplayEvalResult) -> list[dict[str, Any]]:
-    """Up to TRAJECTORY_SCENES paired scenes, preferring those where the outcomes differ."""
+    """Up to TRAJECTORY_SCENES paired scenes, preferring those where the outcomes differ (of
+    the first simulator seed when there are several)."""
     assert result.paired is not None
-    candidates = [result.trajectories[s] for s in result.paired.scene_ids
-                  if s in result.trajectories]
+    paired, seed = result.paired, (result.episodes[0].seed if result.episodes else None)
+    if result.seeds is not None and result.seeds.per_seed:
+        paired, seed = result.seeds.per_seed[0].paired, result.seeds.per_seed[0].seed
+    candidates = [result.trajectories[(seed, s)] for s in paired.scene_ids
+                  if (seed, s) in result.trajectories]
 
     def key(panel: dict[str, Any]) -> tuple[int, int, str]:
         outcomes = {r["outcome"] for r in panel["runs"].values()}
@@ -165,6 +200,8 @@ def metrics_json(result: ReplayEvalResult, figures: dict[str, Any]) -> dict[str,
         "skipped": [{"log": str(s.path), "reason": s.reason} for s in result.skipped],
         "notes": result.notes, "figures": figures,
     }
+    if result.seeds is not None:
+        doc["seeds"] = seed_json(result.seeds)
     if result.paired is not None:
         p = result.paired
         doc["closed_loop"] = {
@@ -196,8 +233,13 @@ def metrics_json(result: ReplayEvalResult, figures: dict[str, Any]) -> dict[str,
 
 
 def _csvs(result: ReplayEvalResult, out: Path) -> None:
-    ep_fields = list(result.episodes[0].row()) if result.episodes else ["method"]
-    _write_csv(out / "episodes.csv", ep_fields, [list(e.row().values()) for e in result.episodes])
+    drop = () if result.seeds is not None else ("seed",)  # one seed: the columns as before
+    rows_ep = [{k: v for k, v in e.row().items() if k not in drop} for e in result.episodes]
+    _write_csv(out / "episodes.csv", list(rows_ep[0]) if rows_ep else ["method"],
+               [list(r.values()) for r in rows_ep])
+    if result.seeds is not None:
+        write_seed_csvs(result.seeds, out, pooled=result.summaries, diffs=result.diffs,
+                        write_csv=_write_csv)
     rows = [[s.method, s.label, s.privileged, stratum, s.counts.get(stratum, (0, 0))[1],
              *[s.means[stratum][m] for m in METRICS]]
             for s in result.summaries for stratum in s.means]
@@ -234,8 +276,14 @@ def report_markdown(result: ReplayEvalResult, figures: dict[str, Any]) -> str:
     lines += [f"- {n}" for n in result.notes]
     if result.summaries and result.paired is not None:
         p = result.paired
+        n_rows = f"{len(p.scene_ids)} paired scenes"
+        if result.seeds is not None:
+            seeds = result.seeds
+            n_rows = (f"{len(p.scene_ids)} paired episodes: {len(set(seeds.clusters.tolist()))} "
+                    f"scenes under simulator seeds {', '.join(map(seed_label, seeds.seeds))}, "
+                    "pooled; per seed in 'Across simulator seeds' below")
         lines += ["", f"## Closed loop: shared-planner comparison (Table I layout, n = "
-                  f"{len(p.scene_ids)} paired scenes)", "",
+                  f"{n_rows})", "",
                   "S/C: completion/collision (%); d: mean minimum clearance (m, footprint "
                   "subtracted); vx: body-forward speed after 2 s (whole episode if shorter). "
                   "Bold: best among non-privileged methods, ties included.", "",
@@ -281,11 +329,17 @@ def report_markdown(result: ReplayEvalResult, figures: dict[str, Any]) -> str:
             lines += ["### Unpaired scenes (left out of every paired number)", ""]
             lines += [f"- {p.labels[m]}: {', '.join(s)}" for m, s in unpaired.items()]
             lines.append("")
+        if result.seeds is not None:
+            lines += ["", *seed_markdown(result.seeds, pooled=result.summaries,
+                                         diffs=result.diffs, labels=p.labels)]
         if "fig4_trajectories.png" in figures:
+            fig4_seed = ("" if result.seeds is None or not result.seeds.per_seed else
+                         f" Simulator seed {seed_label(result.seeds.per_seed[0].seed)}.")
             lines += ["### Trajectories (Figure 4)", "",
                       "Executed root trajectories of every method over the obstacle paths "
                       "(fading early to late); end markers: o completed, X collided, "
-                      "v fell, s timeout.", "", "![trajectories](fig4_trajectories.png)", ""]
+                      f"v fell, s timeout.{fig4_seed}", "",
+                      "![trajectories](fig4_trajectories.png)", ""]
     if result.forecasts is not None:
         fr = result.forecasts
         keys = list(METRIC_TITLES)
@@ -321,7 +375,8 @@ def report_markdown(result: ReplayEvalResult, figures: dict[str, Any]) -> str:
                   markdown_table(["Forecaster", "detected/events", "mean lead (s)",
                                   "median lead (s)", "false alarms/min", "flag rate",
                                   "braking rate", "switch rate", "agreement"], rows), ""]
-    heat = [k for k in figures if k.startswith("fig3a_")]
+    lines += _figure3_markdown(figures)
+    heat = [k for k in figures if k.startswith("fig3a_heatmap")]
     if heat:
         lines += ["## Forecast heatmaps (Figure 3(a))", "",
                   "Current persistence, each forecast and the later logged geometry on shared "
@@ -336,6 +391,41 @@ def report_markdown(result: ReplayEvalResult, figures: dict[str, Any]) -> str:
     lines += ["Every number above is in metrics.json and the CSV files next to this report "
               f"({', '.join(COLUMN_TITLES)} per episode in episodes.csv).", ""]
     return "\n".join(lines)
+
+
+FIGURE3_RULE = ("The rollout: among the planner logs of the reference method in the "
+                "high-dynamic stratum, the one whose most closing tick closes the center range "
+                "the most (current center range minus the later geometry's minimum over the "
+                "center bearings and the 0.5 s horizon); that tick is the figure's tick. Without "
+                "one: the reference method in any stratum, then any non-privileged planner "
+                "method, high-dynamic first; ties: the lower seed, then the log path. "
+                "`--tick LOG@T` picks the rollout and tick by hand.")
+
+
+def _figure3_markdown(figures: dict[str, Any]) -> list[str]:
+    """The Figure 3 section: the rollout, the rule and the numbers at the tick."""
+    if "fig3b_heading_bank.png" not in figures:
+        return []
+    f = figures["fig3b_heading_bank.png"]
+    rule = "Chosen by hand with --tick." if f["by_hand"] else FIGURE3_RULE
+    method = DISPLAY_NAMES.get(f["method"].rsplit("-", 1)[-1], f["method"])
+    return ["## Forecast to control: one rollout (Figure 3)", "",
+            f"{Path(f['log']).name}: {method}, scene {f['scene_id']} ({f['stratum']}), "
+            f"simulator seed {seed_label(f['seed'])}, at t = {f['t_s']:.2f} s. {rule}", "",
+            f"(a) Current persistence, every replayed forecast and the later geometry on shared "
+            f"bearing-time axes at the tick: the center range is {f['center_now_m']:.2f} m; its "
+            f"+0.50 s forecast and the later geometry are {_fmt(f['center_forecast_m'], 2)} m "
+            f"and {f['center_later_m']:.2f} m.", "", "![Figure 3(a)](fig3a_rollout.png)", "",
+            f"(b) The logged heading bank (colour: each heading's safe-speed bound; crosses: "
+            f"early proximity; line: the chosen heading): at the tick {f['flagged_headings']} "
+            f"of {f['headings']} headings flag proximity and the planner selects "
+            f"{f['chosen_deg']:+.0f} deg at {f['speed_mps']:.2f} m/s.", "",
+            "![Figure 3(b)](fig3b_heading_bank.png)", "",
+            "(c) Synchronised center-range traces (now, the log forecaster's +0.5 s forecast and "
+            "the later geometry at +0.5 s, each at the time the forecast is made) and the issued "
+            "body commands (after the component and rate limits) with the measured forward "
+            "speed; shaded: the tick's 0.5 s horizon. The later geometry is evaluation-only, "
+            "cast from the executed later poses.", "", "![Figure 3(c)](fig3c_encounter.png)", ""]
 
 
 def write_report(result: ReplayEvalResult, out: Path) -> None:

@@ -6,7 +6,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -16,7 +16,11 @@ from frtools.evaluate.episodes import Skipped
 from frtools.evaluate.forecast_replay import ForecastReplay
 from frtools.evaluate.outcomes import EpisodeMetrics, PairedSet
 from frtools.evaluate.planner_replay import PlannerReplay
+from frtools.evaluate.seeds import SeedStudy
 from frtools.evaluate.tables import Difference, MethodSummary
+
+if TYPE_CHECKING:  # diagnostic builds on HeatmapTick below
+    from frtools.evaluate.diagnostic import Rollout
 
 DEFAULT_FORECASTERS = ("persistence", "kalman", "futureray", "oracle")
 """The forecasters replayed unless told otherwise (futureray only with a model)."""
@@ -91,10 +95,16 @@ class ReplayEvalResult:
     forecasts: ForecastReplay | None
     planner: PlannerReplay | None
     heatmaps: list[HeatmapTick]
-    trajectories: dict[str, dict[str, Any]]
+    trajectories: dict[tuple[int | None, str], dict[str, Any]]
+    """Figure 4 panels by (simulator seed, scene id)."""
     forecasters: tuple[str, ...]
     notes: list[str] = field(default_factory=list)
     timings_s: dict[str, float] = field(default_factory=dict)
+    seeds: SeedStudy | None = None
+    """Per-seed tables and the spread across seeds, for logs of several simulator seeds (the
+    tables above are then pooled over them)."""
+    rollout: Rollout | None = None
+    """The Figure 3 rollout (frtools.evaluate.diagnostic), None without a replayed planner log."""
 
 
 __all__ = ["DEFAULT_FORECASTERS", "HeatmapTick", "ReplayEvalConfig", "ReplayEvalResult",

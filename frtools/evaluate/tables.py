@@ -125,9 +125,12 @@ def default_reference(summaries: list[MethodSummary]) -> str | None:
     return next(s.method for s in known if s.means[ALL]["completion"] == best)
 
 
-def differences(paired: PairedSet, *, reference: str, draws: int = DRAWS,
-                seed: int = 0) -> list[Difference]:
-    """Every other method minus `reference`, paired by scene, within-stratum bootstrap."""
+def differences(paired: PairedSet, *, reference: str, draws: int = DRAWS, seed: int = 0,
+                clusters: np.ndarray | None = None) -> list[Difference]:
+    """Every other method minus `reference`, paired by scene, within-stratum bootstrap.
+
+    clusters: (S,) the scene of each paired row when the rows are (scene, seed) episodes (the
+    bootstrap then resamples scenes with all their seeds)."""
     scale = np.array([_scale(m) for m in METRICS])
     ref = paired.values[reference] * scale
     out = []
@@ -136,7 +139,7 @@ def differences(paired: PairedSet, *, reference: str, draws: int = DRAWS,
             continue
         diff = paired.values[method] * scale - ref
         result = paired_bootstrap(diff, paired.strata, draws=draws,
-                                  seed_parts=(seed, method, reference))
+                                  seed_parts=(seed, method, reference), clusters=clusters)
         out.append(Difference(method=method, reference=reference, result=result))
     return out
 
