@@ -1,8 +1,8 @@
 #!/usr/bin/env bash
 # The paper's experiment at the paper's scale, with the four verbs: record the paper cohort's
 # train (814), val (102) and bench (60) splits, build the 81,400 / 10,200-sample dataset, train
-# FutureRay with the paper's settings, run the closed-loop bench under each forecaster, and
-# replay-eval. Every setting comes from pipelines/paper.toml (or --config); see
+# FutureRay with the paper's settings, run the closed-loop bench under each forecaster and each
+# simulator seed of [bench] seeds, and replay-eval over every seed. Every setting comes from pipelines/paper.toml (or --config); see
 # docs/paper_scale.md. Outputs: ROOT/{runs,datasets,models,reports}/NAME; wall times per step
 # in ROOT/runs/NAME/wall_times.tsv.
 #
@@ -122,17 +122,22 @@ run train "$FRTOOLS" train "$DATA" --out "$MODELS" --config "$(cfg train.config)
   --epochs "$EPOCHS" --patience "$(cfg train.patience)" --batch-size "$(cfg train.batch_size)" \
   --lr "$(cfg train.lr)" --device "$(cfg train.device)" --seed "$SEED"
 
-step "4/5 closed-loop bench runs: the same $(cfg bench.split) scenes under each forecaster"
-for forecaster in $(cfg bench.forecasters); do
-  model_opt=()
-  [ "$forecaster" = futureray ] && model_opt=(--model "$MODELS/best.pt")
-  run "bench-$forecaster" "$FRTOOLS" record --cohort "$COHORT" --split "$(cfg bench.split)" \
-    --out "$RUNS/bench" --robot "$ROBOT" --controller "$(cfg bench.controller)" \
-    --forecaster "$forecaster" "${model_opt[@]}" "${SCENE_OPTS[@]}" "${EXEC_OPTS[@]}" \
-    --seed "$SEED"
+BENCH_SEEDS=$(cfg bench.seeds)
+step "4/5 closed-loop bench runs: the same $(cfg bench.split) scenes under each forecaster, simulator seeds ${BENCH_SEEDS// /, }"
+# One folder per simulator seed (the log names are the same for every seed); replay-eval reads
+# each log's seed from its metadata and reports every seed and their pool.
+for bench_seed in $BENCH_SEEDS; do
+  for forecaster in $(cfg bench.forecasters); do
+    model_opt=()
+    [ "$forecaster" = futureray ] && model_opt=(--model "$MODELS/best.pt")
+    run "bench-$forecaster-seed$bench_seed" "$FRTOOLS" record --cohort "$COHORT" \
+      --split "$(cfg bench.split)" --out "$RUNS/bench/seed$bench_seed" --robot "$ROBOT" \
+      --controller "$(cfg bench.controller)" --forecaster "$forecaster" "${model_opt[@]}" \
+      "${SCENE_OPTS[@]}" "${EXEC_OPTS[@]}" --seed "$bench_seed"
+  done
 done
 
-step "5/5 replay-eval: Tables I and II, the forecast figures, the paired bootstrap"
+step "5/5 replay-eval: Tables I and II per seed and pooled, the forecast figures, the paired bootstrap"
 FORECASTERS=$(cfg replay_eval.forecasters)
 run replay-eval "$FRTOOLS" replay-eval "$RUNS/bench" --out "$REPORTS" \
   --model "$MODELS/best.pt" --forecasters "${FORECASTERS// /,}" \
@@ -143,7 +148,7 @@ run replay-eval "$FRTOOLS" replay-eval "$RUNS/bench" --out "$REPORTS" \
 cat <<MSG
 
 Paper-scale run finished. Outputs:
-  logs      $RUNS/{train,val,bench}/*.mcap
+  logs      $RUNS/{train,val}/*.mcap, $RUNS/bench/seed{${BENCH_SEEDS// /,}}/*.mcap
   dataset   $DATA/
   model     $MODELS/best.pt, best.onnx
   report    $REPORTS/report.md   (wall times per step: $TIMES)

@@ -59,13 +59,18 @@ def _masked_sums(counts: NDArray[np.int64], values: NDArray[np.float64],
 def _by_cluster(values: NDArray[np.float64], finite: NDArray[np.float64],
                 strata: NDArray[np.str_], clusters: NDArray[np.str_]
                 ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.str_]]:
-    """Per-cluster sums of values and of finite counts, and each cluster's stratum."""
-    names, first, inverse = np.unique(clusters, return_index=True, return_inverse=True)
-    sums = np.zeros((len(names), values.shape[1]))
-    counts = np.zeros((len(names), values.shape[1]))
-    np.add.at(sums, inverse, values)
-    np.add.at(counts, inverse, finite)
-    return sums, counts, strata[first]
+    """Per-cluster sums of values and of finite counts, and each cluster's stratum, clusters in
+    the order they first appear (so one row per cluster resamples exactly as without them)."""
+    _, first, inverse = np.unique(clusters, return_index=True, return_inverse=True)
+    order = np.argsort(first, kind="stable")
+    rank = np.empty_like(order)
+    rank[order] = np.arange(len(order))
+    rows = rank[inverse.reshape(-1)]
+    sums = np.zeros((len(order), values.shape[1]))
+    counts = np.zeros((len(order), values.shape[1]))
+    np.add.at(sums, rows, values)
+    np.add.at(counts, rows, finite)
+    return sums, counts, strata[first[order]]
 
 
 def paired_bootstrap(diff: NDArray[np.float64], strata: NDArray[np.str_], *,

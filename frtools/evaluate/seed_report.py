@@ -68,9 +68,12 @@ def _spread_of(study: SeedStudy, method: str, reference: str, stratum: str,
 
 def _change_line(s: Spread, labels: dict[str, str], scenes: dict[str, int]) -> str:
     seeds = "; ".join(f"seed {seed_label(k)} {_ci(v, s.metric)}" for k, v in s.per_seed.items())
+    what = " and ".join({"sign": "the sign", "excludes 0": "whether the interval excludes 0"}[c]
+                        for c in s.changes)
     return (f"- {labels[s.method]} - {labels[s.reference]}, {COLUMN_TITLES[s.metric]}, "
-            f"{s.stratum} ({scenes.get(s.stratum, 0)} scenes): {' and '.join(s.changes)} "
-            f"change between seeds ({seeds}; pooled {_ci(s.pooled, s.metric)})")
+            f"{s.stratum} ({scenes.get(s.stratum, 0)} scenes): {what} "
+            f"{'differ' if len(s.changes) > 1 else 'differs'} between seeds ({seeds}; pooled "
+            f"{_ci(s.pooled, s.metric)})")
 
 
 def seed_markdown(study: SeedStudy, *, pooled: list[MethodSummary],

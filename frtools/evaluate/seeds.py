@@ -112,12 +112,12 @@ class Spread:
 
     @property
     def changes(self) -> list[str]:
-        """What changes between seeds for a difference: 'sign' and / or 'interval excludes 0'
-        (empty for a method's mean, or when every seed agrees)."""
+        """What changes between seeds for a difference: 'sign' and / or 'excludes 0' (whether
+        the 95% interval excludes 0); empty for a method's mean, or when every seed agrees."""
         if not self.reference:
             return []
         out = ["sign"] if len(self.signs) > 1 else []
-        return out + (["interval excludes 0"] if len(self.exclusions) > 1 else [])
+        return out + (["excludes 0"] if len(self.exclusions) > 1 else [])
 
 
 @dataclass(frozen=True)
