@@ -95,9 +95,10 @@ def test_per_seed_tables_are_the_single_seed_runs_and_pool_to_their_sums(
             for stratum, means in s.means.items():
                 np.testing.assert_array_equal(list(means.values()),
                                               list(e.means[stratum].values()))
-        for d, e in zip(mine.diffs, single.diffs, strict=True):
-            np.testing.assert_array_equal(d.result.overall.lo, e.result.overall.lo)
-            np.testing.assert_array_equal(d.result.overall.hi, e.result.overall.hi)
+        assert len(mine.diffs) == len(single.diffs) == 1
+        for d, f in zip(mine.diffs, single.diffs, strict=True):
+            np.testing.assert_array_equal(d.result.overall.lo, f.result.overall.lo)
+            np.testing.assert_array_equal(d.result.overall.hi, f.result.overall.hi)
     for summary in pooled.summaries:
         per = [next(s for s in r.summaries if s.method == summary.method)
                for r in study.per_seed]
