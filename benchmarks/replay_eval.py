@@ -11,7 +11,10 @@ camera: the demo bench scenes under the planner with two forecasters). Then, on 
 Ratios are to the bare floor measured in the same run.
 
     .venv/bin/python benchmarks/replay_eval.py [--scenes 6] [--methods persistence,oracle]
-        [--forecasters persistence,kalman,oracle]
+        [--forecasters persistence,kalman,oracle] [--seeds 1]
+
+With --seeds N the bench is recorded under simulator seeds 0 .. N-1 (one folder each, as
+pipelines/paper.sh does), so the per-seed and pooled tables are part of the timings.
 """
 
 from __future__ import annotations
@@ -27,8 +30,10 @@ from frtools.logs import read_log
 from frtools.logs.reader import decode_odometry, decode_scans
 
 
-def record_bench(out: Path, *, scenes: int, methods: tuple[str, ...]) -> list[Path]:
-    """Record `scenes` demo bench scenes per planner forecaster in `methods`."""
+def record_bench(out: Path, *, scenes: int, methods: tuple[str, ...], seeds: int = 1
+                 ) -> list[Path]:
+    """Record `scenes` demo bench scenes per planner forecaster in `methods` and seed (one
+    folder per seed when there are several)."""
     from frtools.planner.controller import PlannerController
     from frtools.sim.episode import EpisodeOptions
     from frtools.sim.record import record_scene
@@ -36,12 +41,14 @@ def record_bench(out: Path, *, scenes: int, methods: tuple[str, ...]) -> list[Pa
 
     n = min(scenes, cohort_size("demo", "bench"))
     paths = []
-    for forecaster in methods:
-        for i in range(n):
-            paths.append(record_scene(scene=make_scene("demo", "bench", i), robot="base",
-                                      controller=PlannerController(forecaster=forecaster),
-                                      out_dir=out, seed=0,
-                                      options=EpisodeOptions(depth=False)))
+    for seed in range(seeds):
+        folder = out / f"seed{seed}" if seeds > 1 else out
+        for forecaster in methods:
+            for i in range(n):
+                paths.append(record_scene(scene=make_scene("demo", "bench", i), robot="base",
+                                          controller=PlannerController(forecaster=forecaster),
+                                          out_dir=folder, seed=seed,
+                                          options=EpisodeOptions(depth=False)))
     return paths
 
 
@@ -68,18 +75,21 @@ def main() -> None:
                         help="planner forecasters the bench is recorded with")
     parser.add_argument("--forecasters", default="persistence,kalman,oracle",
                         help="forecasters replayed")
+    parser.add_argument("--seeds", type=int, default=1,
+                        help="simulator seeds the bench is recorded under (0 .. N-1)")
     args = parser.parse_args()
     from frtools.evaluate.anchors import load_anchors
     from frtools.evaluate.forecast_replay import run_forecaster
     from frtools.evaluate.planner_replay import replay_decisions
-    from frtools.evaluate.replay_eval import ReplayEvalConfig, run_replay_eval
+    from frtools.evaluate.replay_eval import run_replay_eval
+    from frtools.evaluate.result import ReplayEvalConfig
     from frtools.planner.forecasters import make_forecaster
 
     tmp = Path(tempfile.mkdtemp(prefix="frtools-bench-replay-"))
     try:
         t0 = time.perf_counter()
         paths = record_bench(tmp / "bench", scenes=args.scenes,
-                             methods=tuple(args.methods.split(",")))
+                             methods=tuple(args.methods.split(",")), seeds=args.seeds)
         record_s = time.perf_counter() - t0
         bare_read(paths)  # warm the page cache
         bare_s, frames = bare_read(paths)
@@ -110,7 +120,7 @@ def main() -> None:
                          "planner_decisions_per_s": round(ticks / plan_s, 1)}
         print(json.dumps({
             "benchmark": "replay_eval",
-            "logs": len(paths), "range_frames": frames, "anchors": ticks,
+            "logs": len(paths), "seeds": args.seeds, "range_frames": frames, "anchors": ticks,
             "record_s": round(record_s, 3),
             "bare_read_decode_s": round(bare_s, 4),
             "closed_loop_eval_s": round(closed_s, 3),

@@ -69,6 +69,12 @@ def replay_eval_command(
     result = run_replay_eval(config)
     if result.summaries:
         typer.echo(table1_text(result.summaries))
+        if result.seeds is not None:
+            from frtools.evaluate.seeds import seed_label
+
+            seeds = ", ".join(map(seed_label, result.seeds.seeds))
+            typer.echo(f"pooled over simulator seeds {seeds} ({len(result.seeds.changed)} "
+                       "paired conclusions change between seeds; per seed in report.md)")
         if any(s.privileged for s in result.summaries):
             typer.echo("[privileged]: reads simulator state; an upper bound, not a method.")
     if result.paired is not None:

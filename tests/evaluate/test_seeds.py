@@ -227,3 +227,14 @@ def test_scene_clusters_resample_a_scene_with_all_its_seeds() -> None:
     naive = paired_bootstrap(np.concatenate([diff, diff]), np.concatenate([strata, strata]),
                              draws=4000)
     assert (naive.overall.hi - naive.overall.lo < alone.overall.hi - alone.overall.lo).all()
+
+
+def test_the_cli_says_the_tables_are_pooled_over_seeds(
+        bench: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    from frtools.cli import main
+
+    assert main(["replay-eval", str(bench), "--out", str(tmp_path / "r"), "--no-replay",
+                 "--bootstrap", "200", "--reference", REFERENCE]) == 0
+    out = capsys.readouterr().out
+    assert "pooled over simulator seeds 0, 1 (" in out
+    assert "8 episodes from 8 logs" in out
