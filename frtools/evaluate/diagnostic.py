@@ -27,9 +27,21 @@ from numpy.typing import NDArray
 
 from frtools import constants as C
 from frtools.evaluate.behaviour import DECISION_TYPE
-from frtools.evaluate.result import HeatmapTick
 from frtools.logs import topics
 from frtools.logs.reader import LogContents, decode
+
+
+@dataclass(frozen=True)
+class HeatmapTick:
+    """One Figure 3(a) candidate: a tick and every forecaster's field there."""
+
+    score: float
+    log: str
+    t_s: float
+    current: np.ndarray
+    future: np.ndarray
+    forecasts: dict[str, np.ndarray]
+
 
 HIGH_DYNAMIC = "high_dynamic"
 """The stratum Figure 3 is drawn from (the paper: one high-dynamic quadruped rollout)."""
@@ -159,5 +171,5 @@ def tick_summary(r: Rollout) -> dict[str, float]:
             "headings": len(r.bank.headings_deg)}
 
 
-__all__ = ["HIGH_DYNAMIC", "HeadingBank", "Rollout", "center", "choose", "heading_bank",
-           "keep_best", "tick_summary"]
+__all__ = ["HIGH_DYNAMIC", "HeadingBank", "HeatmapTick", "Rollout", "center", "choose",
+           "heading_bank", "keep_best", "tick_summary"]

@@ -6,21 +6,17 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
-
-import numpy as np
+from typing import Any
 
 from frtools.errors import UsageError
 from frtools.evaluate.bootstrap import DRAWS
+from frtools.evaluate.diagnostic import HeatmapTick, Rollout
 from frtools.evaluate.episodes import Skipped
 from frtools.evaluate.forecast_replay import ForecastReplay
 from frtools.evaluate.outcomes import EpisodeMetrics, PairedSet
 from frtools.evaluate.planner_replay import PlannerReplay
 from frtools.evaluate.seeds import SeedStudy
 from frtools.evaluate.tables import Difference, MethodSummary
-
-if TYPE_CHECKING:  # diagnostic builds on HeatmapTick below
-    from frtools.evaluate.diagnostic import Rollout
 
 DEFAULT_FORECASTERS = ("persistence", "kalman", "futureray", "oracle")
 """The forecasters replayed unless told otherwise (futureray only with a model)."""
@@ -66,18 +62,6 @@ def parse_tick(text: str) -> tuple[str, float]:
     except ValueError:
         raise UsageError(f"--tick {text!r}: expected LOG@SECONDS, e.g. "
                          "demo-bench-0001__planner-futureray@2.0") from None
-
-
-@dataclass(frozen=True)
-class HeatmapTick:
-    """One Figure 3(a) candidate: a tick and every forecaster's field there."""
-
-    score: float
-    log: str
-    t_s: float
-    current: np.ndarray
-    future: np.ndarray
-    forecasts: dict[str, np.ndarray]
 
 
 @dataclass
