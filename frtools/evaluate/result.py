@@ -8,14 +8,14 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 from frtools.errors import UsageError
 from frtools.evaluate.bootstrap import DRAWS
+from frtools.evaluate.diagnostic import HeatmapTick, Rollout
 from frtools.evaluate.episodes import Skipped
 from frtools.evaluate.forecast_replay import ForecastReplay
 from frtools.evaluate.outcomes import EpisodeMetrics, PairedSet
 from frtools.evaluate.planner_replay import PlannerReplay
+from frtools.evaluate.seeds import SeedStudy
 from frtools.evaluate.tables import Difference, MethodSummary
 
 DEFAULT_FORECASTERS = ("persistence", "kalman", "futureray", "oracle")
@@ -64,18 +64,6 @@ def parse_tick(text: str) -> tuple[str, float]:
                          "demo-bench-0001__planner-futureray@2.0") from None
 
 
-@dataclass(frozen=True)
-class HeatmapTick:
-    """One Figure 3(a) candidate: a tick and every forecaster's field there."""
-
-    score: float
-    log: str
-    t_s: float
-    current: np.ndarray
-    future: np.ndarray
-    forecasts: dict[str, np.ndarray]
-
-
 @dataclass
 class ReplayEvalResult:
     """Everything replay-eval computed (what report.md and metrics.json hold)."""
@@ -91,10 +79,16 @@ class ReplayEvalResult:
     forecasts: ForecastReplay | None
     planner: PlannerReplay | None
     heatmaps: list[HeatmapTick]
-    trajectories: dict[str, dict[str, Any]]
+    trajectories: dict[tuple[int | None, str], dict[str, Any]]
+    """Figure 4 panels by (simulator seed, scene id)."""
     forecasters: tuple[str, ...]
     notes: list[str] = field(default_factory=list)
     timings_s: dict[str, float] = field(default_factory=dict)
+    seeds: SeedStudy | None = None
+    """Per-seed tables and the spread across seeds, for logs of several simulator seeds (the
+    tables above are then pooled over them)."""
+    rollout: Rollout | None = None
+    """The Figure 3 rollout (frtools.evaluate.diagnostic), None without a replayed planner log."""
 
 
 __all__ = ["DEFAULT_FORECASTERS", "HeatmapTick", "ReplayEvalConfig", "ReplayEvalResult",
