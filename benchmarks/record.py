@@ -1,8 +1,8 @@
 """Benchmark of `frtools record`: simulated seconds per second with depth on, for the `base`,
 `go2` and `go1` robots (go1 also with the planner on the persistence forecaster, `go1_planner`,
-what the paper's pipeline records most); the cost of logging as the ratio of a recorded episode to a bare episode
-doing the same stepping, ray casting and control without writing a log; and the cost of a depth
-frame against a bare `mujoco.mj_multiRay` of the same 14,400 rays in the same state.
+what the paper's pipeline records most); the cost of logging as the ratio of a recorded episode
+to a bare episode doing the same stepping, ray casting and control without writing a log; and the
+cost of a depth frame against a bare `mujoco.mj_multiRay` of the same 14,400 rays in the same state.
 
 Runs in one process on one thread (one core; not pinned, since pinning to a busy core of a
 shared machine measures the other load). Prints one JSON object. Targets (issues 2 and 14):
