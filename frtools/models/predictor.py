@@ -22,6 +22,7 @@ inside the model, so an ONNX export takes the raw table columns.
 
 from __future__ import annotations
 
+import math
 from dataclasses import asdict, dataclass
 from typing import Any
 
@@ -38,6 +39,13 @@ SOFT_CLIP_BETA = 50.0
 
 CLIPS = ("hard", "soft")
 """PredictorConfig.clip values."""
+SKIP_BASES = ("current", "translate", "ego_warp")
+"""PredictorConfig.skip_base values."""
+YAW_SEARCH_DEG = 16.0
+"""history_yaw searches yaw changes over the 0.2 s history within +-this: it covers the 1 rad/s
+yaw-rate limit (11.5 deg) with room for the gait's sway."""
+WARP_ITERATIONS = 2
+"""Fixed-point passes of ego_warp's lookup (one pass leaves ~1 deg at 1 m; two settle it)."""
 
 EXPECTED_PARAMETERS = 504_709
 """The paper's count of trainable parameters."""
@@ -66,6 +74,12 @@ class PredictorConfig:
     """How skip outputs are kept in (0, R_MAX]: "hard" (clamp, straight-through gradient) or
     "soft" (softplus clips; checkpoints written before the clip field existed)."""
 
+    skip_base: str = "current"
+    """What the skip adds the head's change to: "current" (the current field repeated),
+    "translate" (the current field seen from where a_t's body velocity puts the robot at each
+    step) or "ego_warp" (the same plus the yaw rate matched from the history's own fields);
+    ego_warp has the details. No parameters either way."""
+
     def to_dict(self) -> dict[str, Any]:
         """Plain dict for checkpoints and JSON."""
         return asdict(self)
@@ -93,6 +107,9 @@ class FutureRayPredictor(nn.Module):
         cfg = config or PredictorConfig()
         if cfg.clip not in CLIPS:
             raise ValueError(f"PredictorConfig.clip = {cfg.clip!r}: must be one of {CLIPS}")
+        if cfg.skip_base not in SKIP_BASES:
+            raise ValueError(f"PredictorConfig.skip_base = {cfg.skip_base!r}: must be one of "
+                             f"{SKIP_BASES}")
         self.config = cfg
         self.frame_encoder = nn.Sequential(
             nn.Linear(C.J, cfg.frame_hidden), nn.LayerNorm(cfg.frame_hidden), nn.GELU(),
@@ -120,9 +137,17 @@ class FutureRayPredictor(nn.Module):
         self.register_buffer("context_scale", torch.tensor(
             [1.0, 1.0, 1.0, 1.0, 1.0, 1.0 / C.RATE_CLIP], dtype=torch.float32), persistent=False)
 
-    def forward(self, history: torch.Tensor,
-                context: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """history: (B, 5, 90) metres, oldest first; context: (B, 6) a_t.
+    def skip_field(self, history: torch.Tensor, context: torch.Tensor) -> torch.Tensor:
+        """The skip's base (B, 10, 90) metres for config.skip_base (no gradient, no parameters):
+        a trainer may compute it once per sample and pass it to forward."""
+        if self.config.skip_base == "current":
+            return history[:, -1:, :].expand(-1, C.K, -1)
+        return ego_warp(history, context, rotate=self.config.skip_base == "ego_warp")
+
+    def forward(self, history: torch.Tensor, context: torch.Tensor,
+                base: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+        """history: (B, 5, 90) metres, oldest first; context: (B, 6) a_t; base: skip_field of
+        them if already known (computed here otherwise).
 
         Returns ranges (B, 10, 90) metres in (0, R_MAX] and risk_logit (B,).
         """
@@ -131,12 +156,15 @@ class FutureRayPredictor(nn.Module):
         _, h_last = self.gru(frames)                           # (1, B, 128)
         z = self.context_mlp(torch.cat([h_last[0], context * self.context_scale], dim=-1))
         head = self.range_head(z).view(-1, C.K, C.J)           # (B, 10, 90)
+        if base is None:
+            base = (history[:, -1:, :] if self.config.skip_base == "current"
+                    else self.skip_field(history, context))
         if self.config.skip and self.config.clip == "hard":
-            y = history[:, -1:, :] + head
+            y = base + head
             # Exactly the clamped value forward, the identity backward (straight-through).
             ranges = y.clamp(RANGE_FLOOR, C.R_MAX) + (y - y.detach())
         elif self.config.skip:
-            y = history[:, -1:, :] + head
+            y = base + head
             y = C.R_MAX - F.softplus(C.R_MAX - y, beta=SOFT_CLIP_BETA)
             ranges = RANGE_FLOOR + F.softplus(y - RANGE_FLOOR, beta=SOFT_CLIP_BETA)
         else:
@@ -145,10 +173,88 @@ class FutureRayPredictor(nn.Module):
         return ranges, risk_logit
 
 
+def _pull(field: torch.Tensor, dx: torch.Tensor, dy: torch.Tensor, yaw: torch.Tensor, *,
+          iterations: int = WARP_ITERATIONS) -> torch.Tensor:
+    """`field` (B, J) seen from poses (dx, dy, yaw) in its own frame, each (B, M, 1) -> (B, M, J).
+
+    Each ray j of a pose, at bearing phi_j + yaw in the field's frame, looks up the field at the
+    bearing of its end point (nearest ray; outside the field, the edge ray), `iterations`
+    times, and reads the distance from the pose to that end point. A no-return (R_MAX) stays
+    R_MAX.
+    """
+    phi = torch.as_tensor(C.BEARINGS_RAD, dtype=field.dtype, device=field.device)
+    lo, step = float(C.BEARINGS_RAD[0]), math.radians(C.BEARING_STEP_DEG)
+    cos, sin = torch.cos(phi + yaw), torch.sin(phi + yaw)            # (B, M, J)
+    table = field[:, None, :].expand(-1, dx.shape[1], -1)
+    r, looked = table, table
+    for _ in range(iterations):
+        beta = torch.atan2(dy + r * sin, dx + r * cos)
+        idx = torch.round((beta - lo) / step).clamp(0, C.J - 1).long()
+        looked = torch.gather(table, 2, idx)
+        px, py = looked * torch.cos(beta) - dx, looked * torch.sin(beta) - dy
+        r = torch.sqrt(px * px + py * py)
+    far = looked >= C.R_MAX - 1e-3
+    return torch.where(far, torch.full_like(r, C.R_MAX), r).clamp(RANGE_FLOOR, C.R_MAX)
+
+
+def _match_cost(old: torch.Tensor, cur: torch.Tensor, context: torch.Tensor,
+                cand: torch.Tensor) -> torch.Tensor:
+    """history_yaw's cost (B, M) of yaw candidates `cand` (B, M) rad."""
+    span = (C.HISTORY - 1) * C.DT
+    dx = (context[:, 0] * span)[:, None, None].expand(-1, cand.shape[1], 1)
+    dy = (context[:, 1] * span)[:, None, None].expand(-1, cand.shape[1], 1)
+    seen = _pull(old, dx, dy, cand[:, :, None])                                    # (B, M, J)
+    both = ((seen < C.R_MAX - 1e-3) | (cur[:, None, :] < C.R_MAX - 1e-3)).to(old.dtype)
+    return ((seen - cur[:, None, :]).abs().clamp(max=1.0) * both).sum(-1) \
+        / both.sum(-1).clamp(min=1.0) + (1e-4 * 180.0 / math.pi) * cand.abs()
+
+
+def history_yaw(history: torch.Tensor, context: torch.Tensor) -> torch.Tensor:
+    """The robot's yaw change over the history window (B,) rad, matched from its own fields.
+
+    The oldest field is seen from the current pose for each yaw candidate (translation: a_t's
+    body velocity over the window), and the candidate whose view is closest to
+    the current field wins: mean of min(|difference|, 1 m) over the rays where either reads a
+    return, plus a 1e-4 m/deg tie-break toward no turn (a featureless field keeps 0). Coarse to
+    fine: whole degrees over +-YAW_SEARCH_DEG, then quarter degrees around the best.
+    """
+    old, cur = history[:, 0, :], history[:, -1, :]
+    b = old.shape[0]
+    coarse = torch.arange(-YAW_SEARCH_DEG, YAW_SEARCH_DEG + 0.5, 1.0, dtype=old.dtype,
+                          device=old.device)
+    cand = (coarse * (math.pi / 180.0))[None, :].expand(b, -1)
+    best = cand.gather(1, _match_cost(old, cur, context, cand).argmin(1, keepdim=True))
+    fine = torch.tensor([-0.75, -0.5, -0.25, 0.0, 0.25, 0.5, 0.75], dtype=old.dtype,
+                        device=old.device) * (math.pi / 180.0)
+    cand = best + fine[None, :]
+    return cand.gather(1, _match_cost(old, cur, context, cand).argmin(1, keepdim=True))[:, 0]
+
+
+def ego_warp(history: torch.Tensor, context: torch.Tensor, *,
+             rotate: bool = True) -> torch.Tensor:
+    """The current field (last of history (B, 5, J)) seen from the robot's later poses ->
+    (B, K, J) metres: a static world, a_t's body velocity (vx, vy, m/s) held and, with
+    `rotate`, the history's yaw rate (history_yaw over the window) held. No gradient flows
+    through it (it is the skip's base, like the current field)."""
+    with torch.no_grad():
+        cur = history[:, -1, :].clamp(RANGE_FLOOR, C.R_MAX)
+        steps = torch.arange(1, C.K + 1, dtype=cur.dtype, device=cur.device) * C.DT
+        dx = context[:, 0, None, None] * steps[None, :, None]          # (B, K, 1)
+        dy = context[:, 1, None, None] * steps[None, :, None]
+        if rotate:
+            rate = history_yaw(history.clamp(RANGE_FLOOR, C.R_MAX), context) \
+                / ((C.HISTORY - 1) * C.DT)
+            yaw = rate[:, None, None] * steps[None, :, None]
+        else:
+            yaw = torch.zeros_like(dx)
+        return _pull(cur, dx, dy, yaw)
+
+
 def count_parameters(model: nn.Module) -> int:
     """Number of trainable parameters."""
     return sum(p.numel() for p in model.parameters() if p.requires_grad)
 
 
-__all__ = ["CLIPS", "EXPECTED_PARAMETERS", "RANGE_FLOOR", "SOFT_CLIP_BETA", "FutureRayPredictor",
-           "PredictorConfig", "count_parameters"]
+__all__ = ["CLIPS", "EXPECTED_PARAMETERS", "RANGE_FLOOR", "SKIP_BASES", "SOFT_CLIP_BETA",
+           "WARP_ITERATIONS", "YAW_SEARCH_DEG", "FutureRayPredictor", "PredictorConfig",
+           "count_parameters", "ego_warp", "history_yaw"]

@@ -15,6 +15,7 @@ from typing import Any
 from frtools.config import Wording, coerce, table
 from frtools.config import read_toml as read_config_file
 from frtools.errors import ConfigError
+from frtools.models.predictor import SKIP_BASES
 
 MODELS = ("predictor", "perception")
 DEVICES = ("auto", "cpu", "cuda")
@@ -63,6 +64,15 @@ class TrainConfig:
     """Continue from out/last.pt instead of starting over."""
     eval_batch_size: int = 1024
     """Minibatch size for validation passes (no gradients, so larger is cheaper)."""
+    curriculum_static_epochs: int = 0
+    """The paper's curriculum ("static layouts first, then the fixed scene mixture"): epochs
+    1..N train on the static-stratum train samples only, later epochs on the whole train split.
+    Validation always scores the whole val split; early stopping and best.pt count mixture
+    epochs only (a model that has seen no moving obstacle is not a candidate). 0: no curriculum."""
+    skip_base: str = "current"
+    """Output parametrisation (PredictorConfig.skip_base): the head predicts the change from
+    "current" (the current field repeated) or from "ego_warp" (the current field moved by a_t's
+    body velocity over each step; static world, no rotation)."""
     softmin_temperature: float = 0.05
     """Soft-min temperature, metres: sharp enough to track the nearest rays within a few cm,
     soft enough that gradient reaches the rays tied near the minimum."""
@@ -109,6 +119,9 @@ class TrainConfig:
             ("eval_batch_size", self.eval_batch_size >= 1, ">= 1"),
             ("lr", self.lr > 0, "> 0"),
             ("lr_schedule", self.lr_schedule in LR_SCHEDULES, f"one of {', '.join(LR_SCHEDULES)}"),
+            ("curriculum_static_epochs", 0 <= self.curriculum_static_epochs < self.epochs,
+             ">= 0 and below epochs (the mixture needs an epoch)"),
+            ("skip_base", self.skip_base in SKIP_BASES, f"one of {', '.join(SKIP_BASES)}"),
             ("softmin_temperature", self.softmin_temperature > 0, "> 0"),
             ("overestimation_factor", self.overestimation_factor >= 1, ">= 1"),
             ("trigger_smoothing", self.trigger_smoothing > 0, "> 0"),

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import hashlib
 import warnings
+from collections.abc import Callable
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
@@ -43,6 +44,9 @@ class SampleTensors:
     target_min: torch.Tensor | None = None
     """(N, 4) soft minima of `future` per clearance region (losses.regional_soft_minima);
     they never change, so the trainer computes them once (with_target_minima)."""
+    base: torch.Tensor | None = None
+    """(N, 10, 90) the model's skip field (FutureRayPredictor.skip_field) where it is not the
+    current field: a function of the inputs only, so the trainer computes it once (with_base)."""
 
     def __len__(self) -> int:
         return int(self.history.shape[0])
@@ -61,6 +65,15 @@ class SampleTensors:
             mins = torch.cat([regional_soft_minima(self.future[i:i + chunk], temperature)
                               for i in range(0, len(self), chunk)])
         return replace(self, target_min=mins)
+
+
+    def with_base(self, field: Callable[[torch.Tensor, torch.Tensor], torch.Tensor], *,
+                  chunk: int = 4096) -> SampleTensors:
+        """A copy with base = field(history, context), computed in chunks without gradient."""
+        with torch.no_grad():
+            base = torch.cat([field(self.history[i:i + chunk], self.context[i:i + chunk])
+                              for i in range(0, len(self), chunk)])
+        return replace(self, base=base)
 
 
 def manifest_sha256(dataset_dir: Path) -> str:

@@ -56,7 +56,9 @@ def epoch_lr(config: TrainConfig, epoch: int) -> float:
 # Fields that must match between a run and its resume, or the resumed run is another run.
 _RESUME_FIELDS = ("model", "batch_size", "lr", "lr_schedule", "seed", "softmin_temperature",
                   "overestimation_factor", "trigger_smoothing", "clearance_weight",
-                  "trigger_weight", "risk_weight")
+                  "trigger_weight", "risk_weight", "curriculum_static_epochs", "skip_base")
+PHASES = ("static", "mixture")
+"""Curriculum phases (TrainConfig.curriculum_static_epochs), in the order a run goes through."""
 
 
 @dataclass(frozen=True)
@@ -80,6 +82,21 @@ def epoch_order(seed: int, epoch: int, n: int, device: torch.device) -> torch.Te
     return torch.randperm(n, generator=gen).to(device)
 
 
+def curriculum_phase(config: TrainConfig, epoch: int) -> str:
+    """The PHASES entry of 1-based `epoch`: static for the first curriculum_static_epochs."""
+    return "static" if epoch <= config.curriculum_static_epochs else "mixture"
+
+
+def curriculum_order(seed: int, epoch: int, static: torch.Tensor, *, phase: str) -> torch.Tensor:
+    """The train-sample indices of 0-based `epoch`, shuffled: only the static-stratum ones
+    (`static`, (N,) bool) in the static phase, all of them in the mixture phase. The shuffle
+    is epoch_order's, a pure function of (seed, epoch), over the phase's samples."""
+    if phase == "mixture":
+        return epoch_order(seed, epoch, len(static), static.device)
+    pool = torch.nonzero(static, as_tuple=False).squeeze(1)
+    return pool[epoch_order(seed, epoch, len(pool), static.device)]
+
+
 def _rows(t: torch.Tensor, idx: torch.Tensor | slice) -> torch.Tensor:
     # index_select is about twice as fast as t[idx] for a gather of rows.
     return t[idx] if isinstance(idx, slice) else t.index_select(0, idx)
@@ -94,7 +111,8 @@ def train_epoch(model: FutureRayPredictor, optimizer: torch.optim.Optimizer,
     sums = torch.zeros(len(LOSS_KEYS), device=data.history.device)
     for start in range(0, len(order), batch_size):
         idx = order[start:start + batch_size]
-        ranges, risk_logit = model(_rows(data.history, idx), _rows(data.context, idx))
+        ranges, risk_logit = model(_rows(data.history, idx), _rows(data.context, idx),
+                                   None if data.base is None else _rows(data.base, idx))
         terms = predictor_loss(ranges, risk_logit, target=_rows(data.future, idx),
                                trigger=_rows(data.trigger, idx),
                                encounter=_rows(data.encounter, idx), settings=settings,
@@ -129,7 +147,8 @@ def evaluate(model: FutureRayPredictor | None, data: SampleTensors, *, batch_siz
             ranges = data.history[sl, -1:, :].expand(-1, C.K, -1)
             risk_logit = torch.zeros(ranges.shape[0], device=ranges.device)
         else:
-            ranges, risk_logit = model(data.history[sl], data.context[sl])
+            ranges, risk_logit = model(data.history[sl], data.context[sl],
+                                       None if data.base is None else data.base[sl])
         terms = predictor_loss(ranges, risk_logit, target=data.future[sl],
                                trigger=data.trigger[sl], encounter=data.encounter[sl],
                                settings=settings, target_min=None if data.target_min is None
@@ -165,7 +184,8 @@ def _epoch_line(record: dict[str, Any]) -> str:
             f"  val loss {record['val/loss']:.4f}  ray {cm('val/ray')}  MAE {cm('val/mae_all')}"
             f"  first3 "
             f"{cm('val/mae_first3')}  center-min {cm('val/mae_center_min')} m"
-            f"{'  (best)' if record['best'] else ''}\n"
+            f"{'  (best)' if record['best'] else ''}"
+            f"{'  (static phase)' if record.get('phase') == 'static' else ''}\n"
             f"  trigger sens {pct('val/trigger_sens')}  spec {pct('val/trigger_spec')}  "
             f"risk AUROC {cm('val/risk_auroc')}")
 
@@ -211,10 +231,17 @@ def train_predictor(config: TrainConfig, *, on_epoch_end: EpochHook | None = Non
                   f"{baseline['val/trigger_spec']:.1%}; device {device}")
 
     # --- Model and optimizer --------------------------------------------------------------------
-    model_config = PredictorConfig()
+    model_config = PredictorConfig(skip_base=config.skip_base)
     model = FutureRayPredictor(model_config).to(device)
     optimizer = torch.optim.Adam(model.parameters(), lr=config.lr)
     console.print(f"FutureRayPredictor: {count_parameters(model):,} trainable parameters")
+    if config.skip_base != "current":  # a function of the inputs: computed once, not per epoch
+        train, val = train.with_base(model.skip_field), val.with_base(model.skip_field)
+    n_static = int(train.static.sum())
+    if config.curriculum_static_epochs and n_static == 0:
+        raise TrainError(f"{config.dataset}/train: curriculum_static_epochs = "
+                         f"{config.curriculum_static_epochs}, but the split has no "
+                         "static-stratum samples")
 
     # --- Resume ---------------------------------------------------------------------------------
     # Epochs are 1-based here, and best_epoch 0 means "none yet".
@@ -264,11 +291,12 @@ def train_predictor(config: TrainConfig, *, on_epoch_end: EpochHook | None = Non
     with progress_display(enabled=config.progress, console=console, remaining=True,
                           transient=True) as progress:
         for epoch in range(start_epoch + 1, last_epoch + 1):
-            task = progress.add_task(f"epoch {epoch}/{config.epochs}",
-                                     total=math.ceil(len(train) / config.batch_size))
+            phase = curriculum_phase(config, epoch)
+            order = curriculum_order(config.seed, epoch - 1, train.static, phase=phase)
+            task = progress.add_task(f"epoch {epoch}/{config.epochs} ({phase})",
+                                     total=math.ceil(len(order) / config.batch_size))
             t0 = time.perf_counter()
             set_epoch_lr(optimizer, config, epoch)
-            order = epoch_order(config.seed, epoch - 1, len(train), device)
             losses = train_epoch(model, optimizer, train, order=order,
                                  batch_size=config.batch_size, settings=settings,
                                  on_batch=functools.partial(progress.advance, task))
@@ -279,12 +307,14 @@ def train_predictor(config: TrainConfig, *, on_epoch_end: EpochHook | None = Non
             progress.remove_task(task)
             val_metrics = evaluate(model, val, batch_size=config.eval_batch_size,
                                    settings=settings, static_fp_rate=config.static_fp_rate)
-            improved = stopper.update(val_metrics["val/loss"], epoch=epoch)
+            # Static-phase epochs are not candidates, so they neither improve nor count as bad.
+            improved = (phase == "mixture"
+                        and stopper.update(val_metrics["val/loss"], epoch=epoch))
             stopped = stopper.stop
             # The rate the optimizer used this epoch (set above), so a log shows the schedule.
-            record = {"epoch": epoch, "lr": optimizer.param_groups[0]["lr"], **losses,
-                      **val_metrics, "best": improved,
-                      "time/train_s": train_s, "time/samples_per_s": len(train) / train_s}
+            record = {"epoch": epoch, "lr": optimizer.param_groups[0]["lr"], "phase": phase,
+                      "train_samples": len(order), **losses, **val_metrics, "best": improved,
+                      "time/train_s": train_s, "time/samples_per_s": len(order) / train_s}
             if improved:
                 save_checkpoint(best_path, payload(epoch, record, resume_state=False))
             metrics_log.append(_json_safe(record))
@@ -334,5 +364,6 @@ def _check_resumable(state: dict[str, Any], *, config: TrainConfig, dataset_sha:
                  where=where)
 
 
-__all__ = ["TrainResult", "epoch_lr", "epoch_order", "evaluate", "persistence_mae",
+__all__ = ["PHASES", "TrainResult", "curriculum_order", "curriculum_phase", "epoch_lr",
+           "epoch_order", "evaluate", "persistence_mae",
            "train_epoch", "train_predictor"]
