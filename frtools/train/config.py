@@ -69,10 +69,13 @@ class TrainConfig:
     1..N train on the static-stratum train samples only, later epochs on the whole train split.
     Validation always scores the whole val split; early stopping and best.pt count mixture
     epochs only (a model that has seen no moving obstacle is not a candidate). 0: no curriculum."""
-    skip_base: str = "current"
-    """Output parametrisation (PredictorConfig.skip_base): the head predicts the change from
-    "current" (the current field repeated) or from "ego_warp" (the current field moved by a_t's
-    body velocity over each step; static world, no rotation)."""
+    skip_base: str = "ego_warp"
+    """Output parametrisation (PredictorConfig.skip_base; the paper leaves it open): the head
+    predicts the change from "ego_warp" (the current field seen from the later poses that a_t's
+    body velocity and the yaw rate matched from the history's fields give), "translate" (the
+    same without rotation) or "current" (the current field repeated). On go1 data the current
+    skip sits at persistence and ego_warp is about 0.73x persistence's MAE
+    (docs/training.md)."""
     softmin_temperature: float = 0.05
     """Soft-min temperature, metres: sharp enough to track the nearest rays within a few cm,
     soft enough that gradient reaches the rays tied near the minimum."""
