@@ -359,7 +359,9 @@ def _check_resumable(state: dict[str, Any], *, config: TrainConfig, dataset_sha:
         raise TrainError(f"{where}: trained on another dataset (manifest sha256 "
                          f"{str(state.get('dataset_sha256'))[:12]}, now {dataset_sha[:12]}); "
                          "resume needs the same dataset")
-    check_same_settings(state.get("config", {}), config, names=_RESUME_FIELDS, where=where)
+    # Runs saved before these fields existed trained without a curriculum, from the current field.
+    check_same_settings(state.get("config", {}), config, names=_RESUME_FIELDS, where=where,
+                        defaults={"curriculum_static_epochs": 0, "skip_base": "current"})
     require_keys(state, ("optimizer", "rng_state", "best_val_loss", "best_epoch", "bad_epochs"),
                  where=where)
 

@@ -141,3 +141,18 @@ def test_an_ego_warp_run_exports_an_onnx_model_that_matches(quick_config, tiny_d
     r_ox, _ = onnx_model.predict(s["history"], s["context"])
     assert float(np.abs(r_pt - r_ox).max()) < 1e-4
     assert torch_model.config["skip_base"] == "ego_warp"
+
+
+def test_resume_of_a_run_saved_before_skip_base_names_it(quick_config, tiny_dataset: Path,
+                                                         tmp_path: Path) -> None:
+    from frtools.errors import TrainError
+    from frtools.models.checkpoint import read_checkpoint, save_checkpoint
+
+    config = quick_config(tiny_dataset, tmp_path / "old", epochs=1, skip_base="current")
+    train_predictor(config)
+    state = read_checkpoint(tmp_path / "old" / "last.pt")
+    for name in ("skip_base", "curriculum_static_epochs"):  # as written before the fields
+        del state["config"][name]
+    save_checkpoint(tmp_path / "old" / "last.pt", state)
+    with pytest.raises(TrainError, match="skip_base = 'current'"):
+        train_predictor(quick_config(tiny_dataset, tmp_path / "old", epochs=2, resume=True))
