@@ -233,8 +233,12 @@ def planner_decision(t_ns: int, *, headings_rad: NDArray[np.floating],
                      clearance_m: NDArray[np.floating], speed_bound_mps: NDArray[np.floating],
                      utility: NDArray[np.floating], proximity: NDArray[np.bool_],
                      current_proximity: bool, chosen: int, braking: bool, realigning: bool,
-                     vx: float, vy: float, wz: float) -> Any:
-    """frtools_msgs/PlannerDecision. clearance_m: (M, K) per heading and step."""
+                     vx: float, vy: float, wz: float, field_source: str = "forecast",
+                     disagreement_m: float = float("nan"),
+                     conflict: NDArray[np.bool_] | None = None, risk_level: float = 0.0,
+                     slow_profile: bool = False) -> Any:
+    """frtools_msgs/PlannerDecision. clearance_m: (M, K) per heading and step; field_source:
+    forecast, persistence_far or persistence_invalid; conflict: (M,) per heading."""
     def f32(a: NDArray[np.floating]) -> NDArray[np.float32]:
         return np.ascontiguousarray(a, dtype=np.float32).reshape(-1)
 
@@ -244,6 +248,10 @@ def planner_decision(t_ns: int, *, headings_rad: NDArray[np.floating],
         proximity=np.ascontiguousarray(proximity, dtype=np.bool_).reshape(-1),
         current_proximity=bool(current_proximity), chosen=int(chosen), braking=bool(braking),
         realigning=bool(realigning), vx=float(vx), vy=float(vy), wz=float(wz),
+        field_source=str(field_source), disagreement=float(disagreement_m),
+        conflict=np.ascontiguousarray(np.zeros(0, dtype=bool) if conflict is None else conflict,
+                                      dtype=np.bool_).reshape(-1),
+        risk_level=float(risk_level), slow_profile=bool(slow_profile),
     )
 
 

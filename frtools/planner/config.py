@@ -25,7 +25,11 @@ class SpeedConfig:
     proximity_speed_factor: float
     """Speed factor along a heading flagged with predicted proximity."""
     risk_speed_slowdown: float
-    """Active risk q caps the speed at VX_MAX * (1 - slowdown * q)."""
+    """While the risk profile is on, the speed is capped at vx_max * (1 - slowdown * level)."""
+    risk_memory_s: float
+    """Time constant (s) of the held risk level's decay."""
+    risk_release_fraction: float
+    """The profile turns off once the held level is below this fraction of the threshold."""
     goal_speed_gain: float
     """v <= gain * distance to goal, 1/s."""
     realign_speed_mps: float
@@ -78,7 +82,30 @@ class UtilityWeights:
     w_proximity_flag: float
     w_yield: float
     w_heading_change: float
+    w_switch: float
     w_command_change: float
+
+
+@dataclass(frozen=True)
+class YieldingConfig:
+    """The conflict test of candidate motions against the forecast (frtools/planner/motion.py)."""
+
+    conflict_radius_m: float
+    """A forecast obstacle point this close to the rolled-out robot position is a conflict."""
+    slow_fraction: float
+    """The reduced-speed candidate along each heading, as a fraction of its speed bound."""
+    w_conflict: float
+    """Utility penalty of a conflict at the first step (falling linearly to the horizon)."""
+
+
+@dataclass(frozen=True)
+class ValidityConfig:
+    """The check of a learned forecast against the auxiliary Cartesian filter."""
+
+    disagreement_m: float
+    """Mean |c_forecast - c_filter| above which the forecast is not used, metres."""
+    cap_m: float
+    """Window minima are saturated here before comparing, metres."""
 
 
 @dataclass(frozen=True)
@@ -124,6 +151,8 @@ class PlannerConfig:
     yaw: YawConfig
     rate_limits: RateLimits
     utility: UtilityWeights
+    yielding: YieldingConfig
+    validity: ValidityConfig
     risk: RiskConfig
     kalman: KalmanConfig
     perturb: PerturbConfig

@@ -6,6 +6,10 @@ for /frtools/forecast and /frtools/planner. Runs of different forecasters on one
 paired: the planner itself draws no random numbers (only the data-collection mode does, from the
 episode seed), so the same scene and seed give the same obstacle motion for every forecaster.
 
+A learned forecaster (futureray) is checked at every tick against the Kalman rollout of the same
+history (the paper's auxiliary Cartesian filter, frtools/planner/validity.py); where they
+disagree the planner falls back to persistence and /frtools/planner says so (`field_source`).
+
 Data collection (`perturb=True`, `frtools record --controller planner --forecaster persistence
 --perturb`): the training cohorts are driven by the planner with persistence plus seeded command
 perturbations (pipelines/planner.toml [perturb]): every `hold_s` a command offset is drawn and
@@ -62,6 +66,10 @@ class PlannerController:
             if model_path is not None and self.model.name == "futureray" else None)
         """sha256 of the futureray model file (the run metadata's model checksum)."""
         self.privileged = bool(self.model.privileged)
+        self.checker: Forecaster | None = (
+            make_forecaster("kalman", config=self.config) if self.model.name == "futureray"
+            else None)
+        """The auxiliary Cartesian filter that checks a learned forecast (planner.validity)."""
         self.perturb = perturb
         self._state = PlannerState()
         self._poses: NDArray[np.float64] = np.zeros((C.HISTORY, 3))
@@ -105,6 +113,10 @@ class PlannerController:
         priv = [privileged] if (self.privileged and privileged is not None) else None
         ranges, risk = self.model.forecast(history[None], context[None], current[None], priv,
                                            poses=self._poses[None])
+        reference = None
+        if self.checker is not None:
+            reference = self.checker.forecast(history[None], context[None], current[None],
+                                              poses=self._poses[None])[0][0]
         if self.perturb:
             self._perturbation()
         decision = decide(current=current, forecast=ranges[0], risk=float(risk[0]),
@@ -112,7 +124,8 @@ class PlannerController:
                           goal_body=goal_in_body(pose, obs.goal), state=self._state,
                           config=self.config,
                           perturbation=self._offset if self.perturb else None,
-                          speed_relax=self._relax if self.perturb else 1.0)
+                          speed_relax=self._relax if self.perturb else 1.0,
+                          reference=reference)
         self._state = decision.next_state()
         self._ticks += 1
         forecast = ForecastRecord(forecaster=self.model.name, ranges=ranges[0],

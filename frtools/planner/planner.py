@@ -19,6 +19,8 @@ from numpy.typing import ArrayLike, NDArray
 
 from frtools import constants as C
 from frtools.planner.config import PlannerConfig, default_config
+from frtools.planner.motion import conflict_time, rollout
+from frtools.planner.validity import FieldSource, disagreement, select_field
 
 # --- Values the paper fixes -----------------------------------------------------------------------
 M = 11
@@ -182,6 +184,10 @@ class PlannerState:
     """Index of the previously chosen heading."""
     side_pressure: tuple[float, float] = (0.0, 0.0)
     """(left, right) obstacle-side pressure, decaying after an obstacle leaves the field."""
+    risk_level: float = 0.0
+    """Held risk: the risk score, or the previous level decayed by risk_memory_s if higher."""
+    slow_profile: bool = False
+    """The risk speed profile is on (hysteresis: on at the threshold, off well below it)."""
 
 
 @dataclass(frozen=True)
@@ -193,21 +199,32 @@ class Decision:
     window_min_m: NDArray[np.float64]
     """(M, K) c_mk, radial window minimum (step 1 includes current geometry)."""
     speed_bound_mps: NDArray[np.float64]
-    """(M,) speed along each heading after all bounds (lower-quartile eq. safe-speed first)."""
+    """(M,) speed chosen along each heading (after every bound and the conflict test)."""
     utility: NDArray[np.float64]
-    """(M,) candidate utility."""
+    """(M,) candidate utility (the best speed along each heading)."""
     proximity: NDArray[np.bool_]
     """(M,) predicted proximity."""
     current_proximity: bool
     chosen: int
     braking: bool
     realigning: bool
-    used_forecast: bool
-    """False when the minimum observed range was >= 5 m and persistence planned instead."""
     command: NDArray[np.float64]
     """(3,) vx, vy, wz issued, after component and rate limits."""
+    field_source: FieldSource = FieldSource.FORECAST
+    """Which field was planned on and why (forecast, persistence_far, persistence_invalid)."""
+    disagreement_m: float = float("nan")
+    """The learned forecast's disagreement with the auxiliary filter; NaN when not checked."""
+    conflict: NDArray[np.bool_] = field(default_factory=lambda: np.zeros(M, dtype=bool))
+    """(M,) the chosen speed along each heading meets a forecast obstacle within the horizon."""
     side_pressure: tuple[float, float] = (0.0, 0.0)
     """(left, right) obstacle-side pressure carried to the next tick."""
+    risk_level: float = 0.0
+    slow_profile: bool = False
+
+    @property
+    def used_forecast(self) -> bool:
+        """The forecaster's field was planned on (not persistence)."""
+        return self.field_source is FieldSource.FORECAST
 
     def record_fields(self) -> dict[str, Any]:
         """Keyword arguments of frtools.logs.messages.planner_decision (without t_ns)."""
@@ -217,17 +234,22 @@ class Decision:
             proximity=self.proximity, current_proximity=self.current_proximity,
             chosen=self.chosen, braking=self.braking, realigning=self.realigning,
             vx=float(self.command[0]), vy=float(self.command[1]), wz=float(self.command[2]),
+            field_source=self.field_source.value, disagreement_m=self.disagreement_m,
+            conflict=self.conflict, risk_level=self.risk_level, slow_profile=self.slow_profile,
         )
 
     def next_state(self) -> PlannerState:
         """The state to pass to the next tick's decide()."""
         return PlannerState(command=self.command, heading=self.chosen,
-                            side_pressure=self.side_pressure)
+                            side_pressure=self.side_pressure, risk_level=self.risk_level,
+                            slow_profile=self.slow_profile)
 
 
 _SIN_FWD = np.sin(np.deg2rad(C.FIELD_HALF_DEG))
 _COS_H = np.cos(HEADINGS_RAD)
 _SIN_H = np.sin(HEADINGS_RAD)
+_UNIT_H = np.stack([_COS_H, _SIN_H], axis=-1)
+"""(M, 2) unit vector of each heading."""
 
 
 @cache
@@ -239,38 +261,61 @@ def nominal_speeds(vx_max: float, vy_max: float) -> NDArray[np.float64]:
 
 
 _SIDE = np.sign(C.BEARINGS_RAD)
-SIDE_TIE = 0.1
-"""Side pressures closer than this count as equal when choosing a braking slide."""
+SIDE_TIE_M = 0.25
+"""Free corridor lengths toward the two sides closer than this count as equal when choosing a
+braking slide."""
+
+
+def speed_profile(risk: float, risk_threshold: float, state: PlannerState, *,
+                  config: PlannerConfig) -> tuple[float, bool]:
+    """The risk-dependent speed profile with hysteresis: (held risk level, profile on).
+
+    The level is the risk, or the previous level decayed with risk_memory_s if that is higher;
+    the profile turns on when the risk reaches its threshold and off only when the held level
+    has fallen below release_fraction x threshold, so a score flickering around the threshold
+    keeps it on instead of releasing the speed cap at every dip."""
+    s = config.speed
+    level = max(float(risk), state.risk_level * float(np.exp(-C.DT / s.risk_memory_s)))
+    if risk >= risk_threshold:
+        return level, True
+    return level, state.slow_profile and level >= s.risk_release_fraction * risk_threshold
 
 
 def decide(*, current: ArrayLike, forecast: ArrayLike, risk: float, risk_threshold: float,
            goal_body: ArrayLike, state: PlannerState | None = None,
            config: PlannerConfig | None = None, perturbation: ArrayLike | None = None,
-           speed_relax: float = 1.0) -> Decision:
+           speed_relax: float = 1.0, reference: ArrayLike | None = None) -> Decision:
     """One planner decision from one tick's inputs (pure).
 
     current: (J,) observed field; forecast: (K, J) the forecaster's field, step 1 first;
     risk in [0, 1] with the forecaster's activation threshold; goal_body: (2,) goal in the body
     frame (m); state: the previous tick's (zero command at the start); perturbation: (3,) offset
     added to the target command before limits (data collection only); speed_relax scales the
-    safe-speed bound (data collection only, 1 otherwise).
-    When min(current) >= 5 m the forecast is not used: persistence plans and risk is analytic.
+    safe-speed bound (data collection only, 1 otherwise); reference: (K, J) the auxiliary
+    filter's field to check a learned forecast against (None: not checked).
+    When min(current) >= 5 m, or the forecast fails the check, the current field is planned on
+    (persistence) with its analytic risk.
     """
     cfg = config or default_config()
     st = state or PlannerState()
     cur = np.asarray(current, dtype=np.float64)
-    used = bool(cur.min() < C.LEARNED_RANGE_GATE)
-    if used:
-        plan = np.asarray(forecast, dtype=np.float64)
-    else:
-        plan = np.broadcast_to(cur, (C.K, C.J))
+    win_half = cfg.speed.window_half_deg
+
+    # --- which field: forecast, or persistence beyond the gate / where the check fails --------
+    gap = float("nan")
+    if reference is not None and cur.min() < C.LEARNED_RANGE_GATE:
+        fc_c = window_minimum(forecast, window_half_deg=win_half)
+        ref_c = window_minimum(reference, window_half_deg=win_half)
+        gap = disagreement(fc_c, ref_c, cap_m=cfg.validity.cap_m)
+    source, plan = select_field(cur, forecast, valid=not gap > cfg.validity.disagreement_m)
+    if source is not FieldSource.FORECAST:
         risk = float(analytic_risk(cur[None], config=cfg)[0])
         risk_threshold = cfg.risk.analytic_threshold
     fields_m = np.concatenate([cur[None], plan], axis=0)  # (K + 1, J): current, then steps
 
     # --- corridor clearance and radial window minimum, (M, K) ---------------------------------
     corr = corridor_clearance(fields_m).T
-    win = window_minimum(fields_m, window_half_deg=cfg.speed.window_half_deg).T
+    win = window_minimum(fields_m, window_half_deg=win_half).T
     clearance = corr[:, 1:].copy()
     clearance[:, 0] = np.minimum(clearance[:, 0], corr[:, 0])
     c = win[:, 1:].copy()
@@ -282,69 +327,99 @@ def decide(*, current: ArrayLike, forecast: ArrayLike, risk: float, risk_thresho
     goal_dist = float(np.hypot(goal[0], goal[1]))
     goal_bearing = float(np.arctan2(goal[1], goal[0]))
     realigning = abs(goal_bearing) > np.deg2rad(C.FIELD_HALF_DEG)
+    level, slow = speed_profile(risk, risk_threshold, st, config=cfg)
     risk_active = risk >= risk_threshold
     speed = lower_quartile(safe_speed(c)) * speed_relax
     vx_max = cfg.command_limits[0]
     cap = min(vx_max, cfg.speed.goal_speed_gain * goal_dist)
-    if risk_active:
-        cap = min(cap, vx_max * (1.0 - cfg.speed.risk_speed_slowdown * risk))
+    if slow:
+        cap = min(cap, vx_max * (1.0 - cfg.speed.risk_speed_slowdown * level))
     if realigning:
         cap = min(cap, cfg.speed.realign_speed_mps)
     speed = np.minimum(np.minimum(speed, nominal_speeds(*cfg.command_limits)), cap)
     speed = np.where(proximity, speed * cfg.speed.proximity_speed_factor, speed)
 
-    # --- utility -------------------------------------------------------------------------------
+    # --- utility of each heading (terms that do not depend on the speed along it) -------------
     u = cfg.utility
     bearing_in_field = float(np.clip(goal_bearing, HEADINGS_RAD[0], HEADINGS_RAD[-1]))
-    vx_m, vy_m = speed * _COS_H, speed * _SIN_H
-    utility = u.w_goal * speed * np.cos(HEADINGS_RAD - bearing_in_field) / C.VX_MAX
-    utility += u.w_clearance * np.minimum(lower_quartile(clearance), u.clearance_cap_m) \
+    base = u.w_clearance * np.minimum(lower_quartile(clearance), u.clearance_cap_m) \
         / u.clearance_cap_m
     if risk_active:
-        utility -= u.w_risk * risk * _COS_H**2
+        base -= u.w_risk * risk * _COS_H**2
     near = np.exp(-cur / u.side_scale_m)
     keep = np.exp(-C.DT / u.side_memory_s)
     left = max(float(near[_SIDE > 0].max()), keep * st.side_pressure[0])
     right = max(float(near[_SIDE < 0].max()), keep * st.side_pressure[1])
-    utility -= u.w_side * (left * np.maximum(_SIN_H, 0.0) + right * np.maximum(-_SIN_H, 0.0)) \
+    base -= u.w_side * (left * np.maximum(_SIN_H, 0.0) + right * np.maximum(-_SIN_H, 0.0)) \
         / _SIN_FWD
-    utility -= u.w_proximity_term * discounted_proximity(c)
-    utility += u.w_trend * clearance_trend(c)
-    utility -= u.w_proximity_flag * proximity
+    base -= u.w_proximity_term * discounted_proximity(c)
+    base += u.w_trend * clearance_trend(c)
+    base -= u.w_proximity_flag * proximity
     if proximity[FORWARD]:
-        utility += u.w_yield * np.abs(_SIN_H) / _SIN_FWD
-    utility -= u.w_heading_change * np.abs(HEADINGS_RAD - HEADINGS_RAD[st.heading]) \
-        / np.deg2rad(C.FIELD_HALF_DEG)
-    utility -= u.w_command_change * np.hypot(vx_m - st.command[0], vy_m - st.command[1]) \
-        / C.VX_MAX
+        base += u.w_yield * np.abs(_SIN_H) / _SIN_FWD
+    turn = np.abs(HEADINGS_RAD - HEADINGS_RAD[st.heading])
+    base -= u.w_heading_change * turn / np.deg2rad(C.FIELD_HALF_DEG)
+    base -= u.w_switch * (turn > 0.0)
+
+    # --- candidates: each heading at full, reduced and zero speed, tested for conflicts -------
+    y = cfg.yielding
+    fractions = np.array([1.0, y.slow_fraction, 0.0])
+    v_mf = speed[:, None] * fractions[None, :]  # (M, F)
+    vel = v_mf[..., None] * _UNIT_H[:, None, :]  # (M, F, 2)
+    t_conflict = conflict_time(rollout(vel, st.command, config=cfg), plan,
+                               radius_m=y.conflict_radius_m)
+    horizon = C.K * C.DT
+    conflict_cost = np.clip((horizon + C.DT - t_conflict) / horizon, 0.0, None)
+    utility_mf = base[:, None] - y.w_conflict * conflict_cost
+    utility_mf += u.w_goal * v_mf * np.cos(HEADINGS_RAD - bearing_in_field)[:, None] / vx_max
+    utility_mf -= u.w_command_change * np.hypot(vel[..., 0] - st.command[0],
+                                                vel[..., 1] - st.command[1]) / vx_max
+    best_f = utility_mf.argmax(axis=1)
+    rows = np.arange(M)
+    utility = utility_mf[rows, best_f]
     chosen = int(np.argmax(utility))
+    speed_chosen = v_mf[rows, best_f]
+    conflict = np.isfinite(t_conflict[rows, best_f])
 
     # --- command ---------------------------------------------------------------------------------
     current_proximity = bool(corr[chosen, 0] <= cfg.speed.current_proximity_m)
     braking = current_proximity and not realigning
-    target = np.array([vx_m[chosen], vy_m[chosen], 0.0])
+    target = np.array([*vel[chosen, best_f[chosen]], 0.0])
     if braking:
-        # stop forward motion and slide sideways, so a wall across the route is followed
-        # instead of blocking forever: away from the side under more pressure; when both are
-        # alike (a wall square ahead), on in the direction of the slide under way, else toward
-        # the more open half of the field
         target[:2] = 0.0
-        if abs(left - right) > SIDE_TIE:
-            side_sign = 1.0 if left < right else -1.0
-        elif abs(st.command[1]) > 1e-6:
-            side_sign = float(np.sign(st.command[1]))
-        else:
-            side_sign = 1.0 if cur[_SIDE > 0].mean() >= cur[_SIDE < 0].mean() else -1.0
-        target[1] = side_sign * cfg.speed.brake_yield_mps
-    # yaw: toward the goal, blended with the chosen heading so the camera looks where the robot
-    # goes (a sidestep at 45 deg would otherwise walk into the unseen half of its corridor)
+        target[1] = _brake_side(corr[:, 0], clearance, plan, st, cfg) * cfg.speed.brake_yield_mps
+    # yaw: the paper's goal-alignment rule; heading_blend > 0 would also turn toward the chosen
+    # heading (measured on tune: pipelines/planner.toml [yaw])
     blend = 0.0 if realigning else cfg.yaw.heading_blend
     aim = (1.0 - blend) * goal_bearing + blend * HEADINGS_RAD[chosen]
     target[2] = np.clip(cfg.yaw.yaw_gain * aim, -cfg.yaw.wz_max_rps, cfg.yaw.wz_max_rps)
     if perturbation is not None:
         target = target + np.asarray(perturbation, dtype=np.float64)
     command = rate_limit(target, st.command, config=cfg)
-    return Decision(clearance_m=clearance, window_min_m=c, speed_bound_mps=speed,
+    return Decision(clearance_m=clearance, window_min_m=c, speed_bound_mps=speed_chosen,
                     utility=utility, proximity=proximity, current_proximity=current_proximity,
-                    chosen=chosen, braking=braking, realigning=realigning, used_forecast=used,
-                    command=command, side_pressure=(left, right))
+                    chosen=chosen, braking=braking, realigning=realigning, command=command,
+                    field_source=source, disagreement_m=gap, conflict=conflict,
+                    side_pressure=(left, right), risk_level=level, slow_profile=slow)
+
+
+def _brake_side(current_clearance: NDArray[np.float64], clearance: NDArray[np.float64],
+                plan: NDArray[np.float64], st: PlannerState, cfg: PlannerConfig) -> float:
+    """+1 (left) or -1 (right): the side of a braking slide.
+
+    Away from a forecast obstacle's path first (the slide whose rollout conflicts later); then
+    toward the side whose headings have the longer free corridor, now and over the horizon (the
+    gap of a staggered gate, not the closed end against the corridor wall); when both are alike,
+    on in the direction of a slide under way, else left."""
+    slides = np.array([[0.0, 1.0], [0.0, -1.0]]) * cfg.speed.brake_yield_mps
+    t = conflict_time(rollout(slides, st.command, config=cfg), plan,
+                      radius_m=cfg.yielding.conflict_radius_m)
+    if t[0] != t[1]:
+        return 1.0 if t[0] > t[1] else -1.0
+    free = np.minimum(current_clearance, clearance.min(axis=1))
+    room_left, room_right = float(free[FORWARD + 1:].max()), float(free[:FORWARD].max())
+    if abs(room_left - room_right) > SIDE_TIE_M:
+        return 1.0 if room_left > room_right else -1.0
+    if abs(st.command[1]) > 1e-6:
+        return float(np.sign(st.command[1]))
+    return 1.0

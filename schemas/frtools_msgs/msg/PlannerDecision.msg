@@ -20,3 +20,14 @@ bool realigning
 float32 vx
 float32 vy
 float32 wz
+# which field was planned on: forecast, persistence_far (nothing observed within the 5 m gate)
+# or persistence_invalid (the learned forecast failed the check against the auxiliary filter)
+string field_source
+# mean |window minimum| difference between the learned forecast and the auxiliary filter, metres
+# (NaN where no check ran: persistence, kalman, oracle, or beyond the gate)
+float32 disagreement
+# per heading: the chosen speed along it meets a forecast obstacle within the horizon
+bool[] conflict
+# held risk level and whether the risk speed profile is on (hysteresis)
+float32 risk_level
+bool slow_profile
