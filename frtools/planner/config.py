@@ -80,6 +80,7 @@ class UtilityWeights:
     w_proximity_term: float
     w_trend: float
     w_proximity_flag: float
+    w_open: float
     w_yield: float
     w_heading_change: float
     w_switch: float

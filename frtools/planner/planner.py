@@ -355,6 +355,11 @@ def decide(*, current: ArrayLike, forecast: ArrayLike, risk: float, risk_thresho
     base -= u.w_proximity_term * discounted_proximity(c)
     base += u.w_trend * clearance_trend(c)
     base -= u.w_proximity_flag * proximity
+    # seek the gap before the wall: a heading whose corridor stays free over the horizon as far
+    # as the clearance cap (or the goal) is worth a bonus over one that a wall closes earlier,
+    # so the robot turns toward a staggered gate's opening while there is room to reach it
+    need = min(u.clearance_cap_m, max(goal_dist - C.R_ROBOT, 0.0))
+    base += u.w_open * (clearance.min(axis=1) >= need)
     if proximity[FORWARD]:
         base += u.w_yield * np.abs(_SIN_H) / _SIN_FWD
     turn = np.abs(HEADINGS_RAD - HEADINGS_RAD[st.heading])
@@ -387,7 +392,8 @@ def decide(*, current: ArrayLike, forecast: ArrayLike, risk: float, risk_thresho
     target = np.array([*vel[chosen, best_f[chosen]], 0.0])
     if braking:
         target[:2] = 0.0
-        target[1] = _brake_side(corr[:, 0], clearance, plan, st, cfg) * cfg.speed.brake_yield_mps
+        target[1] = _brake_side(corr[:, 0], clearance, plan, st, cfg,
+                                goal_bearing=goal_bearing) * cfg.speed.brake_yield_mps
     # yaw: the paper's goal-alignment rule; heading_blend > 0 would also turn toward the chosen
     # heading (measured on tune: pipelines/planner.toml [yaw])
     blend = 0.0 if realigning else cfg.yaw.heading_blend
@@ -404,13 +410,14 @@ def decide(*, current: ArrayLike, forecast: ArrayLike, risk: float, risk_thresho
 
 
 def _brake_side(current_clearance: NDArray[np.float64], clearance: NDArray[np.float64],
-                plan: NDArray[np.float64], st: PlannerState, cfg: PlannerConfig) -> float:
+                plan: NDArray[np.float64], st: PlannerState, cfg: PlannerConfig, *,
+                goal_bearing: float) -> float:
     """+1 (left) or -1 (right): the side of a braking slide.
 
     Away from a forecast obstacle's path first (the slide whose rollout conflicts later); then
     toward the side whose headings have the longer free corridor, now and over the horizon (the
     gap of a staggered gate, not the closed end against the corridor wall); when both are alike,
-    on in the direction of a slide under way, else left."""
+    on in the direction of a slide under way, else toward the goal's side."""
     slides = np.array([[0.0, 1.0], [0.0, -1.0]]) * cfg.speed.brake_yield_mps
     t = conflict_time(rollout(slides, st.command, config=cfg), plan,
                       radius_m=cfg.yielding.conflict_radius_m)
@@ -422,4 +429,4 @@ def _brake_side(current_clearance: NDArray[np.float64], clearance: NDArray[np.fl
         return 1.0 if room_left > room_right else -1.0
     if abs(st.command[1]) > 1e-6:
         return float(np.sign(st.command[1]))
-    return 1.0
+    return 1.0 if goal_bearing >= 0.0 else -1.0

@@ -1,0 +1,196 @@
+"""The planner's failure modes of issue 15, each on a hand-built scene or field: a staggered gate
+passed without pinning, a crossing mover yielded to instead of waited for, a flickering risk that
+does not toggle the speed profile, and the validity check of a learned forecast."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from frtools import constants as C
+from frtools.core.scene import Obstacle, Scene, Segment
+from frtools.logs import read_log, topics
+from frtools.logs.reader import decode, decode_odometry
+from frtools.planner.config import default_config
+from frtools.planner.controller import PlannerController
+from frtools.planner.motion import conflict_time, rollout
+from frtools.planner.planner import FORWARD, PlannerState, decide
+from frtools.planner.validity import FieldSource
+from frtools.sim.episode import EpisodeOptions
+from frtools.sim.record import record_scene
+
+FAST = EpisodeOptions(depth=False)
+
+
+def disc_ranges(centre: tuple[float, float], radius_m: float) -> np.ndarray:
+    """(J,) ranges from the origin along the 90 bearings to a disc; R_MAX where a ray misses."""
+    cx, cy = centre
+    d = np.stack([np.cos(C.BEARINGS_RAD), np.sin(C.BEARINGS_RAD)], axis=-1)
+    along = d @ np.array([cx, cy])
+    miss2 = cx * cx + cy * cy - along**2
+    inside = radius_m**2 - miss2
+    hit = (inside >= 0.0) & (along > 0.0)
+    r = along - np.sqrt(np.maximum(inside, 0.0))
+    return np.where(hit, np.clip(r, 0.05, C.R_MAX), C.R_MAX)
+
+
+def mover_forecast(start: tuple[float, float], velocity: tuple[float, float],
+                   radius_m: float) -> tuple[np.ndarray, np.ndarray]:
+    """(current (J,), forecast (K, J)) of a disc moving at `velocity` from `start`, as the
+    oracle casts it from the current pose."""
+    cur = disc_ranges(start, radius_m)
+    steps = [disc_ranges((start[0] + velocity[0] * k * C.DT, start[1] + velocity[1] * k * C.DT),
+                         radius_m) for k in C.FUTURE_STEPS]
+    return cur, np.stack(steps)
+
+
+def run(scene: Scene, forecaster: str, out: Path) -> Path:
+    return record_scene(scene=scene, robot="base", out_dir=out, seed=0, options=FAST,
+                        controller=PlannerController(forecaster=forecaster))
+
+
+def decisions(path: Path) -> list:
+    log = read_log(path, topics_wanted=[topics.PLANNER])
+    return [decode(p, "frtools_msgs/msg/PlannerDecision") for _, p in log.require(topics.PLANNER)]
+
+
+# --- a staggered gate ----------------------------------------------------------------------------
+def gate_scene() -> Scene:
+    """A 3.6 m corridor with two staggered walls, each closing 2.1 m of it: the first from the
+    right at x = 3 m (gap on the left), the second from the left at x = 5.8 m."""
+    half, block, thick = 1.8, 2.1, 0.2
+    walls = [Obstacle(id=i, shape="box", size=(13.0, thick, 1.0), x0=4.5, y0=s * (half + thick / 2),
+                      role="wall") for i, s in enumerate((-1.0, 1.0))]
+    gates = [Obstacle(id=2 + i, shape="box", size=(block, thick, 1.0), x0=x,
+                      y0=s * (half - block / 2), yaw=math.pi / 2, role="wall")
+             for i, (x, s) in enumerate(((3.0, -1.0), (5.8, 1.0)))]
+    return Scene(scene_id="test-gate-0000", cohort="demo", split="train", index=0,
+                 family="slalom", stratum="static", start=(0.0, 0.0, 0.0), goal=(9.0, 0.0),
+                 obstacles=(*walls, *gates), seed=7, cruise_speed_mps=1.8)
+
+
+@pytest.mark.parametrize("forecaster", ["persistence", "oracle"])
+def test_a_staggered_gate_is_passed_without_pinning(tmp_path: Path, forecaster: str) -> None:
+    path = run(gate_scene(), forecaster, tmp_path)
+    log = read_log(path, topics_wanted=[topics.ODOM])
+    outcome = log.outcome()
+    assert outcome["completed"] and not outcome["collided"]
+    assert outcome["t_end"] < 11.0
+    decs = decisions(path)
+    # it seeks the gap before the wall: braking (stopped forward motion) on few ticks, never for
+    # a second in a row, so the robot is not pinned against a wall
+    braking = np.array([d.braking for d in decs])
+    assert braking.mean() < 0.1
+    longest = max((len(run) for run in "".join("b" if b else "." for b in braking).split(".")),
+                  default=0)
+    assert longest < 20
+    # and it keeps moving: the goal distance falls by at least 1 m in every 2 s
+    _, odom = decode_odometry(log.require(topics.ODOM))
+    dist = np.hypot(odom[:, 0] - 9.0, odom[:, 1])
+    every_2s = dist[:-100] - dist[100:]
+    assert every_2s.min() > 1.0
+
+
+# --- a crossing mover ----------------------------------------------------------------------------
+def test_stopping_in_a_movers_path_is_a_conflict_and_leaving_it_is_not() -> None:
+    cfg = default_config()
+    # a 0.25 m disc 1.3 m to the front left, walking at 1.2 m/s toward where the robot is
+    cur, fc = mover_forecast((0.9, 0.9), (-0.72, -0.96), 0.25)
+    previous = np.array([1.0, 0.0, 0.0])
+    stop, ahead = rollout(np.array([[0.0, 0.0], [1.0, 0.0]]), previous, config=cfg)
+    times = conflict_time(np.stack([stop, ahead]), fc, radius_m=cfg.yielding.conflict_radius_m)
+    np.testing.assert_allclose(times, [0.45, 0.35])  # stopping and going on both meet it
+    right = rollout(np.array([0.707, -0.707]), previous, config=cfg)
+    assert np.isinf(conflict_time(right, fc, radius_m=cfg.yielding.conflict_radius_m))
+    d = decide(current=cur, forecast=fc, risk=1.0, risk_threshold=0.5, goal_body=(8.0, 0.0),
+               state=PlannerState(command=previous), config=cfg)
+    assert d.chosen < FORWARD  # it leaves the path to the right, away from the mover
+    assert not d.conflict[d.chosen]
+    assert d.command[1] < 0.0
+    assert not d.braking
+
+
+def crossing_scene() -> Scene:
+    """A 0.45 m cylinder crossing the route from the right at 1 m/s, reaching it about when the
+    robot does (the planner's closed-loop test scene)."""
+    mover = Obstacle(id=0, shape="cylinder", size=(0.45, 1.0), x0=4.5, y0=-3.5, role="crossing",
+                     segments=(Segment(t0_s=0.0, duration_s=12.0, vx_mps=0.0, vy_mps=1.0),))
+    return Scene(scene_id="test-crossing-0000", cohort="demo", split="train", index=0,
+                 family="crossing", stratum="dynamic", start=(0.0, 0.0, 0.0), goal=(9.0, 0.0),
+                 obstacles=(mover,), seed=7, cruise_speed_mps=1.8)
+
+
+def test_a_crossing_mover_is_yielded_to_without_being_hit(tmp_path: Path) -> None:
+    path = run(crossing_scene(), "oracle", tmp_path)
+    outcome = read_log(path).outcome()
+    assert outcome["completed"] and not outcome["collided"]
+    assert outcome["min_clearance_m"] > 0.2
+    decs = decisions(path)
+    stopped = [d.vx < 0.05 and abs(d.vy) < 0.05 for d in decs[20:]]
+    assert not any(stopped)  # it never waited in the mover's path
+    assert not any(d.braking for d in decs)
+
+
+# --- a flickering risk ---------------------------------------------------------------------------
+def test_a_flickering_risk_does_not_toggle_the_speed_profile() -> None:
+    cfg = default_config()
+    field = np.full(C.J, 4.0)  # inside the 5 m gate, nothing near
+    fc = np.repeat(field[None], C.K, axis=0)
+    state = PlannerState()
+    on, vx = [], []
+    risks = [0.2] * 10 + [0.55, 0.45, 0.4, 0.58, 0.3, 0.52, 0.44, 0.35] * 5
+    for risk in risks:
+        d = decide(current=field, forecast=fc, risk=risk, risk_threshold=0.5,
+                   goal_body=(20.0, 0.0), state=state, config=cfg)
+        on.append(d.slow_profile)
+        vx.append(d.command[0])
+        state = d.next_state()
+    on_arr = np.array(on)
+    assert not on_arr[:10].any()
+    assert on_arr[10:].all()  # one switch on, no release at the dips
+    assert int(np.abs(np.diff(on_arr.astype(int))).sum()) == 1
+    # the cap holds through every dip (the held level never falls below 0.4 here): no
+    # re-acceleration toward the open-field 1.9 m/s
+    cap = cfg.command_limits[0] * (1 - cfg.speed.risk_speed_slowdown * 0.4)
+    assert max(vx[20:]) <= cap < cfg.command_limits[0] - 0.4
+    # a risk that stays low releases it within half a second
+    for _ in range(10):
+        d = decide(current=field, forecast=fc, risk=0.0, risk_threshold=0.5,
+                   goal_body=(20.0, 0.0), state=state, config=cfg)
+        state = d.next_state()
+    assert not state.slow_profile
+
+
+# --- the validity check --------------------------------------------------------------------------
+def wall(distance_m: float) -> np.ndarray:
+    return np.minimum(distance_m / np.cos(C.BEARINGS_RAD), C.R_MAX)
+
+
+def test_the_validity_check_rejects_a_forecast_that_disagrees_with_the_filter() -> None:
+    cur = wall(2.0)
+    filter_field = np.repeat(wall(1.9)[None], C.K, axis=0)  # the filter: the wall stays
+    vanished = np.full((C.K, C.J), C.R_MAX)  # a forecast that loses the wall
+    bad = decide(current=cur, forecast=vanished, risk=0.0, risk_threshold=0.5,
+                 goal_body=(8.0, 0.0), reference=filter_field)
+    assert bad.field_source is FieldSource.PERSISTENCE_INVALID
+    assert not bad.used_forecast
+    assert bad.disagreement_m > default_config().validity.disagreement_m
+    # planned on the current field: the same decision as persistence
+    persistence = decide(current=cur, forecast=np.repeat(cur[None], C.K, axis=0), risk=0.0,
+                         risk_threshold=0.5, goal_body=(8.0, 0.0))
+    np.testing.assert_allclose(bad.speed_bound_mps, persistence.speed_bound_mps)
+    assert bad.record_fields()["field_source"] == "persistence_invalid"
+    # an agreeing forecast is used, and beyond the gate nothing is checked
+    good = decide(current=cur, forecast=filter_field, risk=0.0, risk_threshold=0.5,
+                  goal_body=(8.0, 0.0), reference=filter_field)
+    assert good.field_source is FieldSource.FORECAST and good.disagreement_m == 0.0
+    far = decide(current=np.full(C.J, C.R_MAX), forecast=vanished, risk=0.0, risk_threshold=0.5,
+                 goal_body=(8.0, 0.0), reference=filter_field)
+    assert far.field_source is FieldSource.PERSISTENCE_FAR and math.isnan(far.disagreement_m)
+    # unchecked forecasters (no reference) are planned on as they are
+    unchecked = decide(current=cur, forecast=vanished, risk=0.0, risk_threshold=0.5,
+                       goal_body=(8.0, 0.0))
+    assert unchecked.field_source is FieldSource.FORECAST
