@@ -71,6 +71,7 @@ class UtilityWeights:
     """Weights and scales of the candidate utility."""
 
     w_goal: float
+    progress_horizon_s: float
     w_clearance: float
     clearance_cap_m: float
     w_risk: float

@@ -40,7 +40,7 @@ def rollout(target: ArrayLike, previous: ArrayLike, *, config: PlannerConfig) ->
     gap = tgt - prev
     up = np.array([rl.ax_accel, rl.ay]) * _T[:, None]  # (K, 2) the change reachable by t_k
     down = np.array([rl.ax_decel, rl.ay]) * _T[:, None]
-    vel = prev + np.clip(gap, -down, up)  # (..., K, 2) velocity at the end of each step
+    vel = prev + np.minimum(np.maximum(gap, -down), up)  # (..., K, 2) at the end of each step
     out: NDArray[np.float64] = np.cumsum(vel, axis=-2) * C.DT
     return out
 
@@ -60,13 +60,19 @@ def conflict_time(positions: ArrayLike, plan_m: ArrayLike, *,
     Returns (...) seconds in (0, K DT], inf where no step conflicts.
     """
     pos = np.asarray(positions, dtype=np.float64)
-    points, exists = obstacle_points(plan_m)
-    dx = points[..., 0] - pos[..., 0:1]  # (..., K, J)
-    dy = points[..., 1] - pos[..., 1:2]
-    near = ((dx * dx + dy * dy) <= radius_m * radius_m) & exists
-    hit = near.any(axis=-1)  # (..., K)
-    first = np.where(hit.any(axis=-1), hit.argmax(axis=-1), -1)
-    times: NDArray[np.float64] = np.where(first >= 0, _T[np.maximum(first, 0)], np.inf)
+    r = np.asarray(plan_m, dtype=np.float64)
+    # only points some candidate can reach at their step count: the rest are dropped before
+    # the pairwise distances (at the first steps the robot has hardly moved)
+    flat = pos.reshape(-1, C.K, 2)
+    reach = np.sqrt((flat * flat).sum(axis=-1).max(axis=0)) + radius_m  # (K,)
+    k, j = np.nonzero((r <= reach[:, None]) & (r < NO_RETURN_M))
+    if k.size == 0:
+        return np.full(pos.shape[:-2], np.inf)
+    px, py = r[k, j] * _COS_J[j], r[k, j] * _SIN_J[j]  # (P,)
+    dx = px - pos[..., k, 0]  # (..., P): each point against the robot at its own step
+    dy = py - pos[..., k, 1]
+    near = (dx * dx + dy * dy) <= radius_m * radius_m
+    times: NDArray[np.float64] = np.where(near, _T[k], np.inf).min(axis=-1)
     return times
 
 

@@ -145,11 +145,12 @@ def rate_limit(target: ArrayLike, previous: ArrayLike, *,
     rl = config.rate_limits
     lo = prev - np.array([rl.ax_decel, rl.ay, rl.ayaw]) * C.DT
     hi = prev + np.array([rl.ax_accel, rl.ay, rl.ayaw]) * C.DT
-    out = np.clip(tgt, lo, hi)
+    out = np.minimum(np.maximum(tgt, lo), hi)  # np.clip's dispatch costs more than the work
     wz = config.yaw.wz_max_rps
     vx_max, vy_max = config.command_limits
     lo_lim, hi_lim = [0.0, -vy_max, -wz], [vx_max, vy_max, wz]
-    return np.clip(out, lo_lim, hi_lim)
+    limited: NDArray[np.float64] = np.minimum(np.maximum(out, lo_lim), hi_lim)
+    return limited
 
 
 def goal_in_body(pose: ArrayLike, goal: ArrayLike) -> NDArray[np.float64]:
@@ -260,10 +261,16 @@ def nominal_speeds(vx_max: float, vy_max: float) -> NDArray[np.float64]:
     return np.minimum(vx_max / _COS_H, lateral)
 
 
-_SIDE = np.sign(C.BEARINGS_RAD)
+_LEFT = C.BEARINGS_RAD > 0.0
+_RIGHT = C.BEARINGS_RAD < 0.0
 SIDE_TIE_M = 0.25
 """Free corridor lengths toward the two sides closer than this count as equal when choosing a
 braking slide."""
+BLOCK_DEPTH_M = 0.3
+"""The returns that block a corridor: those within this of its nearest one, along it."""
+BLOCK_SIDE_M = 0.1
+"""Their mean lateral offset must exceed this for a braking slide to go the other way (a wall
+square across the corridor has none)."""
 
 
 def speed_profile(risk: float, risk_threshold: float, state: PlannerState, *,
@@ -341,15 +348,15 @@ def decide(*, current: ArrayLike, forecast: ArrayLike, risk: float, risk_thresho
 
     # --- utility of each heading (terms that do not depend on the speed along it) -------------
     u = cfg.utility
-    bearing_in_field = float(np.clip(goal_bearing, HEADINGS_RAD[0], HEADINGS_RAD[-1]))
-    base = u.w_clearance * np.minimum(lower_quartile(clearance), u.clearance_cap_m) \
-        / u.clearance_cap_m
+    bearing_in_field = min(max(goal_bearing, float(HEADINGS_RAD[0])), float(HEADINGS_RAD[-1]))
+    lq_clearance = lower_quartile(clearance)
+    base = u.w_clearance * np.minimum(lq_clearance, u.clearance_cap_m) / u.clearance_cap_m
     if risk_active:
         base -= u.w_risk * risk * _COS_H**2
     near = np.exp(-cur / u.side_scale_m)
     keep = np.exp(-C.DT / u.side_memory_s)
-    left = max(float(near[_SIDE > 0].max()), keep * st.side_pressure[0])
-    right = max(float(near[_SIDE < 0].max()), keep * st.side_pressure[1])
+    left = max(float(near[_LEFT].max()), keep * st.side_pressure[0])
+    right = max(float(near[_RIGHT].max()), keep * st.side_pressure[1])
     base -= u.w_side * (left * np.maximum(_SIN_H, 0.0) + right * np.maximum(-_SIN_H, 0.0)) \
         / _SIN_FWD
     base -= u.w_proximity_term * discounted_proximity(c)
@@ -371,12 +378,21 @@ def decide(*, current: ArrayLike, forecast: ArrayLike, risk: float, risk_thresho
     fractions = np.array([1.0, y.slow_fraction, 0.0])
     v_mf = speed[:, None] * fractions[None, :]  # (M, F)
     vel = v_mf[..., None] * _UNIT_H[:, None, :]  # (M, F, 2)
-    t_conflict = conflict_time(rollout(vel, st.command, config=cfg), plan,
-                               radius_m=y.conflict_radius_m)
+    # stopping is one motion whatever the heading: rolled out once, as the last candidate
+    motions = np.concatenate([vel[:, :2].reshape(-1, 2), np.zeros((1, 2))], axis=0)
+    t_all = conflict_time(rollout(motions, st.command, config=cfg), plan,
+                          radius_m=y.conflict_radius_m)
+    t_conflict = np.concatenate([t_all[:-1].reshape(M, 2), np.full((M, 1), t_all[-1])], axis=1)
     horizon = C.K * C.DT
-    conflict_cost = np.clip((horizon + C.DT - t_conflict) / horizon, 0.0, None)
+    conflict_cost = np.maximum((horizon + C.DT - t_conflict) / horizon, 0.0)
     utility_mf = base[:, None] - y.w_conflict * conflict_cost
-    utility_mf += u.w_goal * v_mf * np.cos(HEADINGS_RAD - bearing_in_field)[:, None] / vx_max
+    # goal progress that can be made along each heading within progress_horizon_s: at its speed,
+    # but no further than its corridor is free (lower quartile over the horizon, less the
+    # footprint), so a heading that a wall closes 2 m ahead is worth less than the gap beside it
+    free = np.maximum(lq_clearance - CORRIDOR_HALF_WIDTH, 0.0)
+    reach = np.minimum(v_mf * u.progress_horizon_s, free[:, None])
+    utility_mf += u.w_goal * reach * np.cos(HEADINGS_RAD - bearing_in_field)[:, None] \
+        / (vx_max * u.progress_horizon_s)
     utility_mf -= u.w_command_change * np.hypot(vel[..., 0] - st.command[0],
                                                 vel[..., 1] - st.command[1]) / vx_max
     best_f = utility_mf.argmax(axis=1)
@@ -392,13 +408,13 @@ def decide(*, current: ArrayLike, forecast: ArrayLike, risk: float, risk_thresho
     target = np.array([*vel[chosen, best_f[chosen]], 0.0])
     if braking:
         target[:2] = 0.0
-        target[1] = _brake_side(corr[:, 0], clearance, plan, st, cfg,
+        target[1] = _brake_side(cur, chosen, clearance, plan, st, cfg,
                                 goal_bearing=goal_bearing) * cfg.speed.brake_yield_mps
     # yaw: the paper's goal-alignment rule; heading_blend > 0 would also turn toward the chosen
     # heading (measured on tune: pipelines/planner.toml [yaw])
     blend = 0.0 if realigning else cfg.yaw.heading_blend
     aim = (1.0 - blend) * goal_bearing + blend * HEADINGS_RAD[chosen]
-    target[2] = np.clip(cfg.yaw.yaw_gain * aim, -cfg.yaw.wz_max_rps, cfg.yaw.wz_max_rps)
+    target[2] = min(max(cfg.yaw.yaw_gain * aim, -cfg.yaw.wz_max_rps), cfg.yaw.wz_max_rps)
     if perturbation is not None:
         target = target + np.asarray(perturbation, dtype=np.float64)
     command = rate_limit(target, st.command, config=cfg)
@@ -409,22 +425,33 @@ def decide(*, current: ArrayLike, forecast: ArrayLike, risk: float, risk_thresho
                     side_pressure=(left, right), risk_level=level, slow_profile=slow)
 
 
-def _brake_side(current_clearance: NDArray[np.float64], clearance: NDArray[np.float64],
+def _brake_side(current: NDArray[np.float64], chosen: int, clearance: NDArray[np.float64],
                 plan: NDArray[np.float64], st: PlannerState, cfg: PlannerConfig, *,
                 goal_bearing: float) -> float:
     """+1 (left) or -1 (right): the side of a braking slide.
 
     Away from a forecast obstacle's path first (the slide whose rollout conflicts later); then
-    toward the side whose headings have the longer free corridor, now and over the horizon (the
-    gap of a staggered gate, not the closed end against the corridor wall); when both are alike,
-    on in the direction of a slide under way, else toward the goal's side."""
+    away from what blocks the chosen corridor (the side of the corridor its nearest returns lie
+    on: a mover entering from the right, or a staggered gate closing it from the right, is
+    passed on the left); then toward the side whose headings have the longer free corridor (the
+    gate's opening, not its closed end against the corridor wall); when all are alike, on in the
+    direction of a slide under way, else toward the goal's side."""
     slides = np.array([[0.0, 1.0], [0.0, -1.0]]) * cfg.speed.brake_yield_mps
     t = conflict_time(rollout(slides, st.command, config=cfg), plan,
                       radius_m=cfg.yielding.conflict_radius_m)
     if t[0] != t[1]:
         return 1.0 if t[0] > t[1] else -1.0
-    free = np.minimum(current_clearance, clearance.min(axis=1))
-    room_left, room_right = float(free[FORWARD + 1:].max()), float(free[:FORWARD].max())
+    tables = _tables(0.0)
+    inside = tables.forward[chosen] & (current <= tables.max_range[chosen])
+    if inside.any():
+        along = current * tables.cos[chosen]
+        front = inside & (along <= along[inside].min() + BLOCK_DEPTH_M)
+        across = current * np.sin(C.BEARINGS_RAD - HEADINGS_RAD[chosen])
+        offset = float(across[front].mean())
+        if abs(offset) > BLOCK_SIDE_M:
+            return -1.0 if offset > 0.0 else 1.0
+    room = np.minimum(clearance[:, 0], clearance.min(axis=1))
+    room_left, room_right = float(room[FORWARD + 1:].max()), float(room[:FORWARD].max())
     if abs(room_left - room_right) > SIDE_TIE_M:
         return 1.0 if room_left > room_right else -1.0
     if abs(st.command[1]) > 1e-6:

@@ -222,6 +222,17 @@ def test_record_fields_build_a_planner_decision_message() -> None:
     assert len(msg.clearance) == 11 * C.K
     assert msg.chosen == d.chosen
     assert msg.vx == pytest.approx(d.command[0])
+    assert msg.field_source == "forecast"
+    assert np.isnan(msg.disagreement)  # no learned forecast checked
+    assert len(msg.conflict) == 11
+    assert msg.risk_level == pytest.approx(0.3)
+    assert not msg.slow_profile  # 0.3 is below the 0.5 threshold
+    checked = decide(current=wall_ahead(2.0), forecast=np.tile(OPEN, (C.K, 1)), risk=0.3,
+                     risk_threshold=0.5, goal_body=[6.0, 1.0],
+                     reference=np.tile(wall_ahead(1.8), (C.K, 1)))
+    back = messages.planner_decision(123, **checked.record_fields())
+    assert back.field_source == "persistence_invalid"
+    assert back.disagreement == pytest.approx(checked.disagreement_m, rel=1e-6)
 
 
 # --- config ---------------------------------------------------------------------------------------
