@@ -82,6 +82,7 @@ class UtilityWeights:
     w_trend: float
     w_proximity_flag: float
     w_open: float
+    open_range_m: float
     w_yield: float
     w_heading_change: float
     w_switch: float

@@ -268,9 +268,7 @@ SIDE_TIE_M = 0.25
 braking slide."""
 BLOCK_DEPTH_M = 0.3
 """The returns that block a corridor: those within this of its nearest one, along it."""
-BLOCK_SIDE_M = 0.1
-"""Their mean lateral offset must exceed this for a braking slide to go the other way (a wall
-square across the corridor has none)."""
+
 
 
 def speed_profile(risk: float, risk_threshold: float, state: PlannerState, *,
@@ -365,7 +363,7 @@ def decide(*, current: ArrayLike, forecast: ArrayLike, risk: float, risk_thresho
     # seek the gap before the wall: a heading whose corridor stays free over the horizon as far
     # as the clearance cap (or the goal) is worth a bonus over one that a wall closes earlier,
     # so the robot turns toward a staggered gate's opening while there is room to reach it
-    need = min(u.clearance_cap_m, max(goal_dist - C.R_ROBOT, 0.0))
+    need = min(u.open_range_m, max(goal_dist - C.R_ROBOT, 0.0))
     base += u.w_open * (clearance.min(axis=1) >= need)
     if proximity[FORWARD]:
         base += u.w_yield * np.abs(_SIN_H) / _SIN_FWD
@@ -430,26 +428,22 @@ def _brake_side(current: NDArray[np.float64], chosen: int, clearance: NDArray[np
                 goal_bearing: float) -> float:
     """+1 (left) or -1 (right): the side of a braking slide.
 
-    Away from a forecast obstacle's path first (the slide whose rollout conflicts later); then
-    away from what blocks the chosen corridor (the side of the corridor its nearest returns lie
-    on: a mover entering from the right, or a staggered gate closing it from the right, is
-    passed on the left); then toward the side whose headings have the longer free corridor (the
-    gate's opening, not its closed end against the corridor wall); when all are alike, on in the
-    direction of a slide under way, else toward the goal's side."""
-    slides = np.array([[0.0, 1.0], [0.0, -1.0]]) * cfg.speed.brake_yield_mps
+    Out of a forecast obstacle's path first, where standing still would meet it (the slide
+    whose rollout conflicts later); then around the nearer end of what blocks the chosen
+    corridor (a staggered gate closing it from the right ends on the left: its opening is
+    there, not at its closed end against the corridor wall); then toward the side whose
+    headings have the longer free corridor; when all are alike, on in the direction of a slide
+    under way, else toward the goal's side."""
+    slides = np.array([[0.0, 1.0], [0.0, -1.0], [0.0, 0.0]]) * cfg.speed.brake_yield_mps
     t = conflict_time(rollout(slides, st.command, config=cfg), plan,
                       radius_m=cfg.yielding.conflict_radius_m)
-    if t[0] != t[1]:
+    if np.isfinite(t[2]) and t[0] != t[1]:
+        # standing still would be hit: slide out of the path (a static corner beside the robot,
+        # which stopping does not meet, is left to the rules below)
         return 1.0 if t[0] > t[1] else -1.0
-    tables = _tables(0.0)
-    inside = tables.forward[chosen] & (current <= tables.max_range[chosen])
-    if inside.any():
-        along = current * tables.cos[chosen]
-        front = inside & (along <= along[inside].min() + BLOCK_DEPTH_M)
-        across = current * np.sin(C.BEARINGS_RAD - HEADINGS_RAD[chosen])
-        offset = float(across[front].mean())
-        if abs(offset) > BLOCK_SIDE_M:
-            return -1.0 if offset > 0.0 else 1.0
+    side = _around_the_block(current, chosen)
+    if side != 0.0:
+        return side
     room = np.minimum(clearance[:, 0], clearance.min(axis=1))
     room_left, room_right = float(room[FORWARD + 1:].max()), float(room[:FORWARD].max())
     if abs(room_left - room_right) > SIDE_TIE_M:
@@ -457,3 +451,30 @@ def _brake_side(current: NDArray[np.float64], chosen: int, clearance: NDArray[np
     if abs(st.command[1]) > 1e-6:
         return float(np.sign(st.command[1]))
     return 1.0 if goal_bearing >= 0.0 else -1.0
+
+
+def _around_the_block(current: NDArray[np.float64], chosen: int) -> float:
+    """+1 / -1: the side on which the surface blocking the chosen corridor ends nearer (within
+    the field of view); 0 when it ends on neither side in view, or nothing blocks it.
+
+    The blocking surface is the run of neighbouring returns, from the corridor's nearest one,
+    that lie within BLOCK_DEPTH_M of it along the heading; it ends on a side where a return
+    further away follows it before the edge of the field."""
+    tables = _tables(0.0)
+    inside = tables.forward[chosen] & (current <= tables.max_range[chosen])
+    if not inside.any():
+        return 0.0
+    along = current * tables.cos[chosen]
+    j0 = int(np.flatnonzero(inside)[np.argmin(along[inside])])
+    block = (along <= along[j0] + BLOCK_DEPTH_M) & (current < C.R_MAX - 1e-3)
+    across = current * np.sin(C.BEARINGS_RAD - HEADINGS_RAD[chosen])
+    ends_left = np.flatnonzero(~block[j0:])
+    ends_right = np.flatnonzero(~block[j0::-1])
+    # the slide that takes the corridor past each end: the end's lateral offset plus half a width
+    left = (float(across[j0 + ends_left[0] - 1]) + CORRIDOR_HALF_WIDTH if ends_left.size
+            else np.inf)
+    right = (CORRIDOR_HALF_WIDTH - float(across[j0 - ends_right[0] + 1]) if ends_right.size
+             else np.inf)
+    if np.isinf(left) and np.isinf(right):
+        return 0.0
+    return 1.0 if left < right else -1.0
