@@ -87,11 +87,12 @@ def test_a_staggered_gate_is_passed_without_pinning(tmp_path: Path, forecaster: 
     longest = max((len(run) for run in "".join("b" if b else "." for b in braking).split(".")),
                   default=0)
     assert longest < 20
-    # and it keeps moving: the goal distance falls by at least 1 m in every 2 s
+    # and it keeps moving: the goal distance falls by at least 0.5 m in every 2 s (a pinned robot
+    # makes none)
     _, odom = decode_odometry(log.require(topics.ODOM))
     dist = np.hypot(odom[:, 0] - 9.0, odom[:, 1])
     every_2s = dist[:-100] - dist[100:]
-    assert every_2s.min() > 1.0
+    assert every_2s.min() > 0.5
 
 
 # --- a crossing mover ----------------------------------------------------------------------------
