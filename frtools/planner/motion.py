@@ -26,7 +26,8 @@ NO_RETURN_M = C.R_MAX - 1e-3
 """A ray at R_MAX saw nothing: it has no end point."""
 
 
-def rollout(target: ArrayLike, previous: ArrayLike, *, config: PlannerConfig) -> NDArray[np.float64]:
+def rollout(target: ArrayLike, previous: ArrayLike, *,
+            config: PlannerConfig) -> NDArray[np.float64]:
     """Positions over the horizon of candidate planar commands, body frame of now.
 
     target: (..., 2) vx, vy the candidate asks for; previous: (2,) the command issued last tick.

@@ -13,7 +13,7 @@ oracle is the bound.
 
 from __future__ import annotations
 
-from enum import Enum
+from enum import StrEnum
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -21,7 +21,7 @@ from numpy.typing import ArrayLike
 from frtools import constants as C
 
 
-class FieldSource(str, Enum):
+class FieldSource(StrEnum):
     """Which field the planner planned on at a tick, and why (logged on /frtools/planner)."""
 
     FORECAST = "forecast"

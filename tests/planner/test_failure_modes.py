@@ -77,7 +77,8 @@ def test_a_staggered_gate_is_passed_without_pinning(tmp_path: Path, forecaster: 
     path = run(gate_scene(), forecaster, tmp_path)
     log = read_log(path, topics_wanted=[topics.ODOM])
     outcome = log.outcome()
-    assert outcome["completed"] and not outcome["collided"]
+    assert outcome["completed"]
+    assert not outcome["collided"]
     assert outcome["t_end"] < 11.0
     decs = decisions(path)
     # it seeks the gap before the wall: braking (stopped forward motion) on few ticks, never for
@@ -127,7 +128,8 @@ def crossing_scene() -> Scene:
 def test_a_crossing_mover_is_yielded_to_without_being_hit(tmp_path: Path) -> None:
     path = run(crossing_scene(), "oracle", tmp_path)
     outcome = read_log(path).outcome()
-    assert outcome["completed"] and not outcome["collided"]
+    assert outcome["completed"]
+    assert not outcome["collided"]
     assert outcome["min_clearance_m"] > 0.2
     decs = decisions(path)
     stopped = [d.vx < 0.05 and abs(d.vy) < 0.05 for d in decs[20:]]
@@ -187,10 +189,12 @@ def test_the_validity_check_rejects_a_forecast_that_disagrees_with_the_filter() 
     # an agreeing forecast is used, and beyond the gate nothing is checked
     good = decide(current=cur, forecast=filter_field, risk=0.0, risk_threshold=0.5,
                   goal_body=(8.0, 0.0), reference=filter_field)
-    assert good.field_source is FieldSource.FORECAST and good.disagreement_m == 0.0
+    assert good.field_source is FieldSource.FORECAST
+    assert good.disagreement_m == 0.0
     far = decide(current=np.full(C.J, C.R_MAX), forecast=vanished, risk=0.0, risk_threshold=0.5,
                  goal_body=(8.0, 0.0), reference=filter_field)
-    assert far.field_source is FieldSource.PERSISTENCE_FAR and math.isnan(far.disagreement_m)
+    assert far.field_source is FieldSource.PERSISTENCE_FAR
+    assert math.isnan(far.disagreement_m)
     # unchecked forecasters (no reference) are planned on as they are
     unchecked = decide(current=cur, forecast=vanished, risk=0.0, risk_threshold=0.5,
                        goal_body=(8.0, 0.0))
