@@ -189,6 +189,8 @@ class PlannerState:
     """Held risk: the risk score, or the previous level decayed by risk_memory_s if higher."""
     slow_profile: bool = False
     """The risk speed profile is on (hysteresis: on at the threshold, off well below it)."""
+    slide: float = 0.0
+    """+1 / -1: the side of the last tick's braking slide; 0 when it was not braking."""
 
 
 @dataclass(frozen=True)
@@ -221,6 +223,8 @@ class Decision:
     """(left, right) obstacle-side pressure carried to the next tick."""
     risk_level: float = 0.0
     slow_profile: bool = False
+    slide: float = 0.0
+    """+1 / -1: the side of a braking slide; 0 when not braking."""
 
     @property
     def used_forecast(self) -> bool:
@@ -243,7 +247,7 @@ class Decision:
         """The state to pass to the next tick's decide()."""
         return PlannerState(command=self.command, heading=self.chosen,
                             side_pressure=self.side_pressure, risk_level=self.risk_level,
-                            slow_profile=self.slow_profile)
+                            slow_profile=self.slow_profile, slide=self.slide)
 
 
 _SIN_FWD = np.sin(np.deg2rad(C.FIELD_HALF_DEG))
@@ -404,10 +408,10 @@ def decide(*, current: ArrayLike, forecast: ArrayLike, risk: float, risk_thresho
     current_proximity = bool(corr[chosen, 0] <= cfg.speed.current_proximity_m)
     braking = current_proximity and not realigning
     target = np.array([*vel[chosen, best_f[chosen]], 0.0])
+    slide = 0.0
     if braking:
-        target[:2] = 0.0
-        target[1] = _brake_side(cur, chosen, clearance, plan, st, cfg,
-                                goal_bearing=goal_bearing) * cfg.speed.brake_yield_mps
+        slide = _brake_side(cur, chosen, clearance, plan, st, cfg, goal_bearing=goal_bearing)
+        target[:2] = (0.0, slide * cfg.speed.brake_yield_mps)
     # yaw: the paper's goal-alignment rule; heading_blend > 0 would also turn toward the chosen
     # heading (measured on tune: pipelines/planner.toml [yaw])
     blend = 0.0 if realigning else cfg.yaw.heading_blend
@@ -420,7 +424,8 @@ def decide(*, current: ArrayLike, forecast: ArrayLike, risk: float, risk_thresho
                     utility=utility, proximity=proximity, current_proximity=current_proximity,
                     chosen=chosen, braking=braking, realigning=realigning, command=command,
                     field_source=source, disagreement_m=gap, conflict=conflict,
-                    side_pressure=(left, right), risk_level=level, slow_profile=slow)
+                    side_pressure=(left, right), risk_level=level, slow_profile=slow,
+                    slide=slide)
 
 
 def _brake_side(current: NDArray[np.float64], chosen: int, clearance: NDArray[np.float64],
@@ -429,11 +434,12 @@ def _brake_side(current: NDArray[np.float64], chosen: int, clearance: NDArray[np
     """+1 (left) or -1 (right): the side of a braking slide.
 
     Out of a forecast obstacle's path first, where standing still would meet it (the slide
-    whose rollout conflicts later); then around the nearer end of what blocks the chosen
-    corridor (a staggered gate closing it from the right ends on the left: its opening is
-    there, not at its closed end against the corridor wall); then toward the side whose
-    headings have the longer free corridor; when all are alike, on in the direction of a slide
-    under way, else toward the goal's side."""
+    whose rollout conflicts later); then on with the last tick's braking slide while that
+    slide meets nothing (so the robot does not rock in front of a gap); then around the nearer
+    end of what blocks the chosen corridor (a staggered gate closing it from the right ends on
+    the left: its opening is there, not at its closed end against the corridor wall); then
+    toward the side whose headings have the longer free corridor; then on in the direction of
+    a sidestep under way, else toward the goal's side."""
     slides = np.array([[0.0, 1.0], [0.0, -1.0], [0.0, 0.0]]) * cfg.speed.brake_yield_mps
     t = conflict_time(rollout(slides, st.command, config=cfg), plan,
                       radius_m=cfg.yielding.conflict_radius_m)
@@ -441,6 +447,10 @@ def _brake_side(current: NDArray[np.float64], chosen: int, clearance: NDArray[np
         # standing still would be hit: slide out of the path (a static corner beside the robot,
         # which stopping does not meet, is left to the rules below)
         return 1.0 if t[0] > t[1] else -1.0
+    if st.slide != 0.0 and np.isinf(t[0 if st.slide > 0 else 1]):
+        # keep the braking slide of the last tick while it meets nothing: re-deciding every
+        # tick from a field that changes as the robot slides makes it rock in front of a gap
+        return st.slide
     side = _around_the_block(current, chosen)
     if side != 0.0:
         return side
