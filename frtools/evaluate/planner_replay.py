@@ -12,7 +12,7 @@ times and false alarms follow frtools.evaluate.lead_time.
 from __future__ import annotations
 
 import itertools
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 from numpy.typing import NDArray
@@ -97,10 +97,10 @@ def replay_decisions(anchors: Anchors, ranges: NDArray[np.float32], risk: NDArra
         for i in range(run.start, run.stop):
             if logged is not None and logged.prev_chosen[i] >= 0:
                 # Open loop: the robot's state is what it logged (its previous command and
-                # heading); only the side-pressure memory chains through the replay.
-                state = PlannerState(command=logged.prev_command[i],
-                                     heading=int(logged.prev_chosen[i]),
-                                     side_pressure=state.side_pressure)
+                # heading); the planner's memories (side pressure, held risk and its speed
+                # profile, a braking slide) chain through the replay.
+                state = replace(state, command=logged.prev_command[i],
+                                heading=int(logged.prev_chosen[i]))
             d = decide(current=anchors.current[i], forecast=ranges[i], risk=float(risk[i]),
                        risk_threshold=risk_threshold, goal_body=goals[i], state=state,
                        config=config)
