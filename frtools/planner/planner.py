@@ -10,6 +10,7 @@ root, bearings and headings in the current body frame (REP-103: x forward, y lef
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from functools import cache, lru_cache
 from typing import Any
@@ -284,7 +285,7 @@ def speed_profile(risk: float, risk_threshold: float, state: PlannerState, *,
     has fallen below release_fraction x threshold, so a score flickering around the threshold
     keeps it on instead of releasing the speed cap at every dip."""
     s = config.speed
-    level = max(float(risk), state.risk_level * float(np.exp(-C.DT / s.risk_memory_s)))
+    level = max(float(risk), state.risk_level * math.exp(-C.DT / s.risk_memory_s))
     if risk >= risk_threshold:
         return level, True
     return level, state.slow_profile and level >= s.risk_release_fraction * risk_threshold
@@ -380,12 +381,20 @@ def decide(*, current: ArrayLike, forecast: ArrayLike, risk: float, risk_thresho
     fractions = np.array([1.0, y.slow_fraction, 0.0])
     v_mf = speed[:, None] * fractions[None, :]  # (M, F)
     vel = v_mf[..., None] * _UNIT_H[:, None, :]  # (M, F, 2)
-    # stopping is one motion whatever the heading: rolled out once, as the last candidate
-    motions = np.concatenate([vel[:, :2].reshape(-1, 2), np.zeros((1, 2))], axis=0)
-    t_all = conflict_time(rollout(motions, st.command, config=cfg), plan,
-                          radius_m=y.conflict_radius_m)
-    t_conflict = np.concatenate([t_all[:-1].reshape(M, 2), np.full((M, 1), t_all[-1])], axis=1)
     horizon = C.K * C.DT
+    # no candidate's velocity exceeds |previous| + |target| (each component moves between the
+    # two), which bounds how far any rollout gets
+    reach_m = (float(speed.max()) + float(np.hypot(*st.command[:2]))) * horizon \
+        + y.conflict_radius_m
+    if float(plan.min()) > reach_m:
+        t_conflict = np.full((M, fractions.size), np.inf)  # nothing the robot can reach
+    else:
+        # stopping is one motion whatever the heading: rolled out once, as the last candidate
+        motions = np.concatenate([vel[:, :2].reshape(-1, 2), np.zeros((1, 2))], axis=0)
+        t_all = conflict_time(rollout(motions, st.command, config=cfg), plan,
+                              radius_m=y.conflict_radius_m)
+        t_conflict = np.concatenate([t_all[:-1].reshape(M, 2), np.full((M, 1), t_all[-1])],
+                                    axis=1)
     conflict_cost = np.maximum((horizon + C.DT - t_conflict) / horizon, 0.0)
     utility_mf = base[:, None] - y.w_conflict * conflict_cost
     # goal progress that can be made along each heading within progress_horizon_s: at its speed,
