@@ -131,6 +131,7 @@ class KalmanConfig:
     init_vel_sigma_mps: float
     gate_m: float
     max_speed_mps: float
+    static_speed_mps: float
     segment_gap_m: float
 
 

@@ -116,6 +116,9 @@ def track(history: NDArray[np.float64], rel_poses: NDArray[np.float64], *,
         valid = zvalid
     speed = np.linalg.norm(vel, axis=-1, keepdims=True)
     vel = vel * np.minimum(1.0, config.max_speed_mps / np.maximum(speed, 1e-12))
+    # a deadband: five frames of range noise give a static surface a velocity of a few tenths
+    # of a m/s that flickers tick to tick; below it the point is taken as static
+    vel = np.where(speed >= config.static_speed_mps, vel, 0.0)
     return pos, np.where(valid[..., None], vel, 0.0), valid
 
 
