@@ -199,3 +199,21 @@ def test_the_validity_check_rejects_a_forecast_that_disagrees_with_the_filter() 
     unchecked = decide(current=cur, forecast=vanished, risk=0.0, risk_threshold=0.5,
                        goal_body=(8.0, 0.0))
     assert unchecked.field_source is FieldSource.FORECAST
+
+
+# --- normalisers from the robot's own limits -----------------------------------------------------
+def test_goal_progress_is_normalised_by_the_robots_own_speed_limit() -> None:
+    open_field = np.full(C.J, C.R_MAX)
+    fc = np.repeat(open_field[None], C.K, axis=0)
+    paper = default_config()
+    slow = paper.for_robot((1.2, 0.5, 1.0))
+    utilities = []
+    for cfg in (paper, slow):
+        cruising = PlannerState(command=np.array([cfg.command_limits[0], 0.0, 0.0]))
+        d = decide(current=open_field, forecast=fc, risk=0.0, risk_threshold=0.5,
+                   goal_body=(20.0, 0.0), state=cruising, config=cfg)
+        assert d.chosen == FORWARD
+        assert d.command[0] == pytest.approx(cfg.command_limits[0])
+        utilities.append(d.utility[FORWARD])
+    # full speed toward the goal is worth the same to a 1.2 m/s robot as to a 1.9 m/s one
+    assert utilities[1] == pytest.approx(utilities[0])
