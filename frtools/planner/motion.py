@@ -1,0 +1,80 @@
+"""Where each candidate command takes the robot over the horizon, and whether the forecast puts an
+obstacle there: the planner's test of a candidate against a mover's predicted path.
+
+The corridor clearance of the paper is measured from the current pose, so a robot that stops in
+a crossing mover's path keeps a free corridor ahead until the mover walks into its flank. Here
+each candidate (a heading and a speed along it, stopping included) is rolled out over the K steps
+from the previous command under the planner's rate limits, and every forecast step's obstacle
+points (the range field's end points in the current body frame) are checked against the robot's
+position at that step. A candidate whose footprint an obstacle reaches within the horizon is in
+*conflict*; the earlier, the worse. Vectorised over candidates x steps x bearings.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from frtools import constants as C
+from frtools.planner.config import PlannerConfig
+
+_COS_J = np.cos(C.BEARINGS_RAD)
+_SIN_J = np.sin(C.BEARINGS_RAD)
+_T = C.FUTURE_STEPS * C.DT
+"""(K,) time of each forecast step, s."""
+NO_RETURN_M = C.R_MAX - 1e-3
+"""A ray at R_MAX saw nothing: it has no end point."""
+
+
+def rollout(target: ArrayLike, previous: ArrayLike, *,
+            config: PlannerConfig) -> NDArray[np.float64]:
+    """Positions over the horizon of candidate planar commands, body frame of now.
+
+    target: (..., 2) vx, vy the candidate asks for; previous: (2,) the command issued last tick.
+    Each component moves from `previous` toward `target` at the planner's rate limits (forward
+    acceleration / deceleration, lateral acceleration), as the issued command would; yaw is
+    neglected over the 0.5 s horizon. Returns (..., K, 2) metres at each forecast step.
+    """
+    tgt = np.asarray(target, dtype=np.float64)[..., None, :]  # (..., 1, 2)
+    prev = np.asarray(previous, dtype=np.float64)[:2]
+    rl = config.rate_limits
+    gap = tgt - prev
+    up = np.array([rl.ax_accel, rl.ay]) * _T[:, None]  # (K, 2) the change reachable by t_k
+    down = np.array([rl.ax_decel, rl.ay]) * _T[:, None]
+    vel = prev + np.minimum(np.maximum(gap, -down), up)  # (..., K, 2) at the end of each step
+    out: NDArray[np.float64] = np.cumsum(vel, axis=-2) * C.DT
+    return out
+
+
+def obstacle_points(plan_m: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
+    """(K, J) forecast ranges -> (K, J, 2) end points in the body frame and (K, J) which exist."""
+    r = np.asarray(plan_m, dtype=np.float64)
+    points = np.stack([r * _COS_J, r * _SIN_J], axis=-1)
+    return points, r < NO_RETURN_M
+
+
+def conflict_time(positions: ArrayLike, plan_m: ArrayLike, *,
+                  radius_m: float) -> NDArray[np.float64]:
+    """The first forecast time at which an obstacle point lies within `radius_m` of the robot.
+
+    positions: (..., K, 2) from `rollout`; plan_m: (K, J) forecast ranges, step 1 first.
+    Returns (...) seconds in (0, K DT], inf where no step conflicts.
+    """
+    pos = np.asarray(positions, dtype=np.float64)
+    r = np.asarray(plan_m, dtype=np.float64)
+    # only points some candidate can reach at their step count: the rest are dropped before
+    # the pairwise distances (at the first steps the robot has hardly moved)
+    flat = pos.reshape(-1, C.K, 2)
+    reach = np.sqrt((flat * flat).sum(axis=-1).max(axis=0)) + radius_m  # (K,)
+    k, j = np.nonzero((r <= reach[:, None]) & (r < NO_RETURN_M))
+    if k.size == 0:
+        return np.full(pos.shape[:-2], np.inf)
+    px, py = r[k, j] * _COS_J[j], r[k, j] * _SIN_J[j]  # (P,)
+    dx = px - pos[..., k, 0]  # (..., P): each point against the robot at its own step
+    dy = py - pos[..., k, 1]
+    near = (dx * dx + dy * dy) <= radius_m * radius_m
+    times: NDArray[np.float64] = np.where(near, _T[k], np.inf).min(axis=-1)
+    return times
+
+
+__all__ = ["conflict_time", "obstacle_points", "rollout"]
