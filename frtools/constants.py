@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import numpy as np
 
-SCHEMA_VERSION = 1
+SCHEMA_VERSION = 2
 """Version of the log and table contract, bumped whenever the meaning of a topic or column
 changes."""
 

@@ -18,7 +18,7 @@ from frtools.logs import topics
 from frtools.logs.reader import LogContents, decode
 
 DECISION_TYPE = "frtools_msgs/msg/PlannerDecision"
-RISK_PROFILE_FIELD = "risk_profile"
+RISK_PROFILE_FIELD = "slow_profile"
 """The decision message's boolean "the risk-dependent speed profile is active" field; logs whose
 message has no such field report no risk-profile toggles."""
 

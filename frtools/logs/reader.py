@@ -439,8 +439,15 @@ def decode_depth_images(payloads: list[tuple[int, bytes]], *, where: str = ""
 
 
 def decode(data: bytes, typename: str) -> Any:
-    """Any contract message through rosbags' deserialiser."""
-    return typestore().deserialize_cdr(data, typename)
+    """Any contract message through rosbags' deserialiser.
+
+    Raises LogError naming the type when the bytes are not such a message (a message of another
+    definition, or cut short); callers add the file and topic."""
+    try:
+        return typestore().deserialize_cdr(data, typename)
+    except Exception as err:  # rosbags raises SerdeError, struct.error or IndexError here
+        raise LogError(f"a {typename} message does not decode ({len(data)} bytes): "
+                       f"{type(err).__name__}") from err
 
 
 def decode_odometry(payloads: list[tuple[int, bytes]]) -> tuple[NDArray[np.int64],

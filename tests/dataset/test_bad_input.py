@@ -172,9 +172,9 @@ def test_dataset_of_another_schema_version_is_refused(kit: Kit, logs_dir: Path,
     kit.write_log(logs_dir / "a__x.mcap", obs=kit.uniform(N, 3.0))
     kit.build(tmp_path / "ds", logs_dir)
     manifest_path = tmp_path / "ds" / "dataset.json"
-    manifest_path.write_text(manifest_path.read_text().replace('"schema_version": 1',
-                                                               '"schema_version": 2'))
-    with pytest.raises(DatasetError, match=f"{manifest_path}: schema_version 2"):
+    manifest_path.write_text(manifest_path.read_text().replace(
+        f'"schema_version": {C.SCHEMA_VERSION}', '"schema_version": 99'))
+    with pytest.raises(DatasetError, match=f"{manifest_path}: schema_version 99"):
         read_split(tmp_path / "ds", "train")
     with pytest.raises(DatasetError, match=r"dataset\.json: missing; not a finished dataset"):
         read_manifest(logs_dir)

@@ -11,6 +11,7 @@ from pathlib import Path
 
 import pytest
 
+from frtools import constants as C
 from frtools.cli import main
 from frtools.dataset.io import read_manifest
 from frtools.errors import DatasetError
@@ -47,7 +48,7 @@ def test_build_then_inspect(kit: Kit, tmp_path: Path, capsys: pytest.CaptureFixt
     assert manifest["options"]["seed"] == 3
     assert main(["inspect", str(tmp_path / "ds")]) == 0
     out = capsys.readouterr().out
-    assert "schema_version 1" in out
+    assert f"schema_version {C.SCHEMA_VERSION}" in out
     assert "dynamic" in out
     assert "/frtools/ranges_gt:after_log_end │      40" in out  # 4 logs x the last 10 frames
     assert "future min / sample" in out

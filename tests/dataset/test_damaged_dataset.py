@@ -107,7 +107,7 @@ def _null_history(table: pa.Table) -> pa.Table:
      "column 't_ns' has type double, expected int64"),
     (_null_history, "column 'history' holds 1 null value(s)"),
     (lambda t: t.replace_schema_metadata({}), "table schema_version missing, this frtools "
-                                              "reads 1"),
+                                              f"reads {C.SCHEMA_VERSION}"),
 ], ids=["missing_column", "wrong_list_size", "wrong_type", "null_row", "no_version"])
 def test_part_off_the_contract_names_file_and_column(
         dataset: Path, capsys: pytest.CaptureFixture[str],
@@ -146,8 +146,8 @@ def _edit(data: dict, path: str, value: object) -> None:
      "'../elsewhere.parquet' is not a relative path inside the dataset folder"),
     ("splits.val.perception_parts", ..., "field 'splits.val.perception_parts' missing"),
     ("schema_version", ..., "field 'schema_version' missing"),
-    ("schema_version", "1", "schema_version '1', this frtools reads 1"),
-    ("schema_version", 7, "schema_version 7, this frtools reads 1"),
+    ("schema_version", "1", f"schema_version '1', this frtools reads {C.SCHEMA_VERSION}"),
+    ("schema_version", 7, f"schema_version 7, this frtools reads {C.SCHEMA_VERSION}"),
 ])
 def test_bad_manifest_field_is_named_by_every_reader(
         dataset: Path, capsys: pytest.CaptureFixture[str], path: str, value: object,

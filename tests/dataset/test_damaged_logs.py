@@ -73,7 +73,7 @@ def test_anchors_near_a_damaged_chunk_are_left_out_and_recorded(
     ({"obs": np.full((N, 45), 3.0, np.float32)},
      "topic /frtools/ranges: scan at t=0 ns has 45 rays, expected 90"),
     ({"meta": {"schema_version": "999"}},
-     "frtools.run.schema_version 999 is unknown; this frtools reads 1"),
+     f"frtools.run.schema_version 999 is unknown; this frtools reads {C.SCHEMA_VERSION}"),
     ({"meta": {"stratum": "lunar"}},
      "frtools.run.stratum 'lunar' is not one of static, dynamic, high_dynamic, robot"),
 ])

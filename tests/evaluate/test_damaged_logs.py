@@ -71,7 +71,8 @@ def bench(tmp_path: Path, logs: Any, damage: Any) -> tuple[Path, dict[str, str]]
     cases = {"rays": ({"rays": 45}, "topic /frtools/ranges: scan at t=0 ns has 45 rays, "
                                     "expected 90"),
              "v999": ({"meta": {"schema_version": "999"}},
-                      "frtools.run.schema_version 999 is unknown; this frtools reads 1"),
+                      "frtools.run.schema_version 999 is unknown; this frtools reads "
+                      f"{C.SCHEMA_VERSION}"),
              "lunar": ({"stratum": "lunar"}, "frtools.run.stratum 'lunar' is not one of "
                                              "static, dynamic, high_dynamic, robot")}
     for name, (kw, problem) in cases.items():

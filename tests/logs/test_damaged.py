@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 from mcap.reader import make_reader
 
+from frtools import constants as C
 from frtools.cli import main
 from frtools.logs import messages as M
 from frtools.logs import topics as T
@@ -137,7 +138,7 @@ def test_a_damaged_summary_is_a_truncated_log_with_every_message(tmp_path: Path)
 @pytest.mark.parametrize(("kw", "problem"), [
     ({"rays": 45}, "topic /frtools/ranges: scan at t=10000000 ns has 45 rays, expected 90"),
     ({"meta": {"schema_version": "999"}},
-     "frtools.run.schema_version 999 is unknown; this frtools reads 1"),
+     f"frtools.run.schema_version 999 is unknown; this frtools reads {C.SCHEMA_VERSION}"),
     ({"meta": {"stratum": "lunar"}},
      "frtools.run.stratum 'lunar' is not one of static, dynamic, high_dynamic, robot"),
 ])

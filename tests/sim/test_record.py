@@ -97,7 +97,7 @@ def test_run_metadata_and_outcome(recorded) -> None:
     meta = log.run_meta()
     assert {k: meta[k] for k in ("schema_version", "cohort", "scene_id", "stratum", "seed",
                                  "robot", "controller", "forecaster", "ranges_source")} == {
-        "schema_version": 1, "cohort": "demo", "scene_id": "demo-bench-0001",
+        "schema_version": C.SCHEMA_VERSION, "cohort": "demo", "scene_id": "demo-bench-0001",
         "stratum": "dynamic", "seed": 3, "robot": "base", "controller": "goal_seek",
         "forecaster": None, "ranges_source": "geometry"}
     assert meta["goal"] == list(scene.goal)
