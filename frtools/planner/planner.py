@@ -56,6 +56,8 @@ class _Tables:
     """(M, J) largest range with |b| <= half-width (|b| = R |sin|); inf where sin = 0."""
     window: NDArray[np.bool_]
     """(M, J) bearings inside the radial window of each heading."""
+    all_forward: bool
+    """Every (heading, bearing) pair is forward (the field spans less than 180 degrees)."""
 
 
 @lru_cache(maxsize=8)
@@ -65,8 +67,9 @@ def _tables(window_half_deg: float) -> _Tables:
     with np.errstate(divide="ignore"):
         max_range = np.where(sin > 1e-12, CORRIDOR_HALF_WIDTH / sin, np.inf)
     window = np.abs(C.BEARINGS_DEG[None, :] - HEADINGS_DEG[:, None]) <= window_half_deg
-    return _Tables(cos=np.cos(delta), forward=np.cos(delta) > 0.0, max_range=max_range,
-                   window=window)
+    forward = np.cos(delta) > 0.0
+    return _Tables(cos=np.cos(delta), forward=forward, max_range=max_range, window=window,
+                   all_forward=bool(forward.all()))
 
 
 # --- The paper's equations ------------------------------------------------------------------------
@@ -87,16 +90,44 @@ def corridor_clearance(fields_m: ArrayLike) -> NDArray[np.float64]:
     """
     f = np.asarray(fields_m, dtype=np.float64)[..., None, :]
     t = _tables(0.0)
-    inside = t.forward & (f <= t.max_range)
-    clearance: NDArray[np.float64] = np.where(inside, f * t.cos, C.R_MAX).min(axis=-1)
+    inside = f <= t.max_range if t.all_forward else t.forward & (f <= t.max_range)
+    # the mask goes to the reduction instead of a np.where copy: the same minimum, one pass less
+    clearance: NDArray[np.float64] = np.minimum.reduce(f * t.cos, axis=-1, where=inside,
+                                                       initial=C.R_MAX)
     return clearance
+
+
+@lru_cache(maxsize=8)
+def _window_index(window_half_deg: float) -> NDArray[np.intp] | None:
+    """Start and end bearing of each heading's radial window, interleaved for
+    np.minimum.reduceat (the last heading's end left off where it is the field's edge); None
+    where a window is empty or not one run of bearings."""
+    window = _tables(window_half_deg).window
+    bounds: list[int] = []
+    for m in range(M):
+        idx = np.flatnonzero(window[m])
+        if idx.size == 0 or idx[-1] - idx[0] + 1 != idx.size:
+            return None
+        bounds += [int(idx[0]), int(idx[-1]) + 1]
+    if bounds[-1] == C.J:
+        bounds.pop()
+    if any(b >= C.J for b in bounds):
+        return None
+    return np.array(bounds, dtype=np.intp)
 
 
 def window_minimum(fields_m: ArrayLike, *, window_half_deg: float) -> NDArray[np.float64]:
     """c: the minimum range in the radial window around each heading. (..., J) -> (..., M)."""
-    f = np.asarray(fields_m, dtype=np.float64)[..., None, :]
+    f = np.asarray(fields_m, dtype=np.float64)
+    index = _window_index(window_half_deg)
+    if index is not None:
+        # reduced along the first axis of a contiguous (J, ...) copy: one vector op per index
+        rows = np.ascontiguousarray(np.moveaxis(f, -1, 0))
+        runs: NDArray[np.float64] = np.moveaxis(np.minimum.reduceat(rows, index, axis=0)[::2],
+                                                0, -1)
+        return runs
     t = _tables(window_half_deg)
-    minimum: NDArray[np.float64] = np.where(t.window, f, np.inf).min(axis=-1)
+    minimum: NDArray[np.float64] = np.where(t.window, f[..., None, :], np.inf).min(axis=-1)
     return minimum
 
 
