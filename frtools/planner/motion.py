@@ -12,6 +12,8 @@ position at that step. A candidate whose footprint an obstacle reaches within th
 
 from __future__ import annotations
 
+from functools import lru_cache
+
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
@@ -39,11 +41,20 @@ def rollout(target: ArrayLike, previous: ArrayLike, *,
     prev = np.asarray(previous, dtype=np.float64)[:2]
     rl = config.rate_limits
     gap = tgt - prev
-    up = np.array([rl.ax_accel, rl.ay]) * _T[:, None]  # (K, 2) the change reachable by t_k
-    down = np.array([rl.ax_decel, rl.ay]) * _T[:, None]
-    vel = prev + np.minimum(np.maximum(gap, -down), up)  # (..., K, 2) at the end of each step
+    down, up = _reachable_change(rl.ax_accel, rl.ax_decel, rl.ay)
+    vel = prev + np.minimum(np.maximum(gap, down), up)  # (..., K, 2) at the end of each step
     out: NDArray[np.float64] = np.cumsum(vel, axis=-2) * C.DT
     return out
+
+
+@lru_cache(maxsize=8)
+def _reachable_change(ax_accel: float, ax_decel: float, ay: float
+                      ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """(K, 2) the most negative and the most positive change of (vx, vy) reachable by each
+    step's time, per set of rate limits (read-only)."""
+    up = np.array([ax_accel, ay]) * _T[:, None]
+    down = -(np.array([ax_decel, ay]) * _T[:, None])
+    return down, up
 
 
 def obstacle_points(plan_m: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
@@ -73,7 +84,12 @@ def conflict_time(positions: ArrayLike, plan_m: ArrayLike, *,
     dx = px - pos[..., k, 0]  # (..., P): each point against the robot at its own step
     dy = py - pos[..., k, 1]
     near = (dx * dx + dy * dy) <= radius_m * radius_m
-    times: NDArray[np.float64] = np.where(near, _T[k], np.inf).min(axis=-1)
+    # the points come step by step (np.nonzero is row-major), so a candidate's first near point
+    # is at its earliest conflicting step
+    rows = near.reshape(-1, k.size)
+    first = rows.argmax(axis=-1)
+    hit = rows[np.arange(rows.shape[0]), first]
+    times: NDArray[np.float64] = np.where(hit, _T[k][first], np.inf).reshape(near.shape[:-1])
     return times
 
 

@@ -142,11 +142,17 @@ def predicted_proximity(clearance_m: ArrayLike) -> NDArray[np.bool_]:
 def lower_quartile(values: ArrayLike) -> NDArray[np.float64]:
     """The 25th percentile over the last axis (linear interpolation, as numpy's default)."""
     v = np.sort(np.asarray(values, dtype=np.float64), axis=-1)
-    pos = 0.25 * (v.shape[-1] - 1)
-    lo = int(np.floor(pos))
-    hi = min(lo + 1, v.shape[-1] - 1)
-    quartile: NDArray[np.float64] = v[..., lo] + (pos - lo) * (v[..., hi] - v[..., lo])
+    lo, hi, frac = _quartile_index(v.shape[-1])
+    quartile: NDArray[np.float64] = v[..., lo] + frac * (v[..., hi] - v[..., lo])
     return quartile
+
+
+@cache
+def _quartile_index(n: int) -> tuple[int, int, float]:
+    """The two neighbours of the lower quartile's position in n sorted values and its fraction."""
+    pos = 0.25 * (n - 1)
+    lo = int(np.floor(pos))
+    return lo, min(lo + 1, n - 1), pos - lo
 
 
 def discounted_proximity(c_m: ArrayLike) -> NDArray[np.float64]:
@@ -159,8 +165,9 @@ def discounted_proximity(c_m: ArrayLike) -> NDArray[np.float64]:
 def clearance_trend(c_m: ArrayLike) -> NDArray[np.float64]:
     """(mean c over the last 3 steps - mean over the first 3) / R_MAX. (..., K) -> (...)."""
     c = np.asarray(c_m, dtype=np.float64)
-    late = c[..., -TREND_STEPS:].mean(axis=-1)
-    early = c[..., :TREND_STEPS].mean(axis=-1)
+    # sum / count is what np.mean computes, without its dispatch
+    late = c[..., -TREND_STEPS:].sum(axis=-1) / TREND_STEPS
+    early = c[..., :TREND_STEPS].sum(axis=-1) / TREND_STEPS
     trend: NDArray[np.float64] = (late - early) / C.R_MAX
     return trend
 
@@ -175,14 +182,20 @@ def rate_limit(target: ArrayLike, previous: ArrayLike, *,
     tgt = np.asarray(target, dtype=np.float64)
     prev = np.asarray(previous, dtype=np.float64)
     rl = config.rate_limits
-    lo = prev - np.array([rl.ax_decel, rl.ay, rl.ayaw]) * C.DT
-    hi = prev + np.array([rl.ax_accel, rl.ay, rl.ayaw]) * C.DT
-    out = np.minimum(np.maximum(tgt, lo), hi)  # np.clip's dispatch costs more than the work
-    wz = config.yaw.wz_max_rps
-    vx_max, vy_max = config.command_limits
-    lo_lim, hi_lim = [0.0, -vy_max, -wz], [vx_max, vy_max, wz]
+    down, up, lo_lim, hi_lim = _rate_tables(rl.ax_accel, rl.ax_decel, rl.ay, rl.ayaw,
+                                            config.yaw.wz_max_rps, *config.command_limits)
+    out = np.minimum(np.maximum(tgt, prev - down), prev + up)  # np.clip's dispatch costs more
     limited: NDArray[np.float64] = np.minimum(np.maximum(out, lo_lim), hi_lim)
     return limited
+
+
+@lru_cache(maxsize=16)
+def _rate_tables(ax_accel: float, ax_decel: float, ay: float, ayaw: float, wz_max: float,
+                 vx_max: float, vy_max: float) -> tuple[NDArray[np.float64], ...]:
+    """(3,) arrays of rate_limit per set of limits (read-only): the largest fall and rise over
+    one tick, and the lower and upper command limits."""
+    return (np.array([ax_decel, ay, ayaw]) * C.DT, np.array([ax_accel, ay, ayaw]) * C.DT,
+            np.array([0.0, -vy_max, -wz_max]), np.array([vx_max, vy_max, wz_max]))
 
 
 def goal_in_body(pose: ArrayLike, goal: ArrayLike) -> NDArray[np.float64]:
@@ -287,6 +300,11 @@ _COS_H = np.cos(HEADINGS_RAD)
 _SIN_H = np.sin(HEADINGS_RAD)
 _UNIT_H = np.stack([_COS_H, _SIN_H], axis=-1)
 """(M, 2) unit vector of each heading."""
+_COS_H2 = _COS_H**2
+_ABS_SIN_H = np.abs(_SIN_H)
+_SIN_LEFT = np.maximum(_SIN_H, 0.0)
+_SIN_RIGHT = np.maximum(-_SIN_H, 0.0)
+_HALF_RAD = np.deg2rad(C.FIELD_HALF_DEG)
 
 
 @cache
@@ -356,7 +374,11 @@ def decide(*, current: ArrayLike, forecast: ArrayLike, risk: float, risk_thresho
 
     # --- corridor clearance and radial window minimum, (M, K) ---------------------------------
     corr = corridor_clearance(fields_m).T
-    win = window_minimum(fields_m, window_half_deg=win_half).T
+    index = _window_index(win_half)
+    if index is not None:  # window_minimum(fields_m).T, reduced along a contiguous (J, K + 1)
+        win = np.minimum.reduceat(np.ascontiguousarray(fields_m.T), index, axis=0)[::2]
+    else:
+        win = window_minimum(fields_m, window_half_deg=win_half).T
     clearance = corr[:, 1:].copy()
     clearance[:, 0] = np.minimum(clearance[:, 0], corr[:, 0])
     c = win[:, 1:].copy()
@@ -367,7 +389,7 @@ def decide(*, current: ArrayLike, forecast: ArrayLike, risk: float, risk_thresho
     goal = np.asarray(goal_body, dtype=np.float64)
     goal_dist = float(np.hypot(goal[0], goal[1]))
     goal_bearing = float(np.arctan2(goal[1], goal[0]))
-    realigning = abs(goal_bearing) > np.deg2rad(C.FIELD_HALF_DEG)
+    realigning = abs(goal_bearing) > _HALF_RAD
     level, slow = speed_profile(risk, risk_threshold, st, config=cfg)
     risk_active = risk >= risk_threshold
     speed = lower_quartile(safe_speed(c)) * speed_relax
@@ -386,13 +408,12 @@ def decide(*, current: ArrayLike, forecast: ArrayLike, risk: float, risk_thresho
     lq_clearance = lower_quartile(clearance)
     base = u.w_clearance * np.minimum(lq_clearance, u.clearance_cap_m) / u.clearance_cap_m
     if risk_active:
-        base -= u.w_risk * risk * _COS_H**2
+        base -= u.w_risk * risk * _COS_H2
     near = np.exp(-cur / u.side_scale_m)
     keep = np.exp(-C.DT / u.side_memory_s)
     left = max(float(near[_LEFT].max()), keep * st.side_pressure[0])
     right = max(float(near[_RIGHT].max()), keep * st.side_pressure[1])
-    base -= u.w_side * (left * np.maximum(_SIN_H, 0.0) + right * np.maximum(-_SIN_H, 0.0)) \
-        / _SIN_FWD
+    base -= u.w_side * (left * _SIN_LEFT + right * _SIN_RIGHT) / _SIN_FWD
     base -= u.w_proximity_term * discounted_proximity(c)
     base += u.w_trend * clearance_trend(c)
     base -= u.w_proximity_flag * proximity
@@ -402,9 +423,9 @@ def decide(*, current: ArrayLike, forecast: ArrayLike, risk: float, risk_thresho
     need = min(u.open_range_m, max(goal_dist - C.R_ROBOT, 0.0))
     base += u.w_open * (clearance.min(axis=1) >= need)
     if proximity[FORWARD]:
-        base += u.w_yield * np.abs(_SIN_H) / _SIN_FWD
+        base += u.w_yield * _ABS_SIN_H / _SIN_FWD
     turn = np.abs(HEADINGS_RAD - HEADINGS_RAD[st.heading])
-    base -= u.w_heading_change * turn / np.deg2rad(C.FIELD_HALF_DEG)
+    base -= u.w_heading_change * turn / _HALF_RAD
     base -= u.w_switch * (turn > 0.0)
 
     # --- candidates: each heading at full, reduced and zero speed, tested for conflicts -------
