@@ -434,19 +434,30 @@ def decide(*, current: ArrayLike, forecast: ArrayLike, risk: float, risk_thresho
     v_mf = speed[:, None] * fractions[None, :]  # (M, F)
     vel = v_mf[..., None] * _UNIT_H[:, None, :]  # (M, F, 2)
     horizon = C.K * C.DT
+    # a braking slide is possible only where some heading's current corridor is that short; its
+    # two slides are then rolled out with the candidates (a candidate's conflict time does not
+    # depend on the other motions tested with it)
+    brake_yield = cfg.speed.brake_yield_mps
+    may_brake = not realigning and float(corr[:, 0].min()) <= cfg.speed.current_proximity_m
     # no candidate's velocity exceeds |previous| + |target| (each component moves between the
     # two), which bounds how far any rollout gets
-    reach_m = (float(speed.max()) + float(np.hypot(*st.command[:2]))) * horizon \
-        + y.conflict_radius_m
+    top = max(float(speed.max()), brake_yield) if may_brake else float(speed.max())
+    reach_m = (top + float(np.hypot(*st.command[:2]))) * horizon + y.conflict_radius_m
+    slide_t = (np.inf, np.inf, np.inf)
     if float(plan.min()) > reach_m:
         t_conflict = np.full((M, fractions.size), np.inf)  # nothing the robot can reach
     else:
-        # stopping is one motion whatever the heading: rolled out once, as the last candidate
-        motions = np.concatenate([vel[:, :2].reshape(-1, 2), np.zeros((1, 2))], axis=0)
-        t_all = conflict_time(rollout(motions, st.command, config=cfg), plan,
-                              radius_m=y.conflict_radius_m)
-        t_conflict = np.concatenate([t_all[:-1].reshape(M, 2), np.full((M, 1), t_all[-1])],
+        # stopping is one motion whatever the heading: rolled out once, after the candidates
+        parts = [vel[:, :2].reshape(-1, 2), np.zeros((1, 2))]
+        if may_brake:
+            parts.append(_slide_targets(brake_yield)[:2])
+        t_all = conflict_time(rollout(np.concatenate(parts, axis=0), st.command, config=cfg),
+                              plan, radius_m=y.conflict_radius_m)
+        n_mf = 2 * M
+        t_conflict = np.concatenate([t_all[:n_mf].reshape(M, 2), np.full((M, 1), t_all[n_mf])],
                                     axis=1)
+        if may_brake:  # left, right, standing still
+            slide_t = (float(t_all[n_mf + 1]), float(t_all[n_mf + 2]), float(t_all[n_mf]))
     conflict_cost = np.maximum((horizon + C.DT - t_conflict) / horizon, 0.0)
     utility_mf = base[:, None] - y.w_conflict * conflict_cost
     # goal progress that can be made along each heading within progress_horizon_s: at its speed,
@@ -471,8 +482,8 @@ def decide(*, current: ArrayLike, forecast: ArrayLike, risk: float, risk_thresho
     target = np.array([*vel[chosen, best_f[chosen]], 0.0])
     slide = 0.0
     if braking:
-        slide = _brake_side(cur, chosen, clearance, plan, st, cfg, goal_bearing=goal_bearing)
-        target[:2] = (0.0, slide * cfg.speed.brake_yield_mps)
+        slide = _brake_side(cur, chosen, clearance, slide_t, st, goal_bearing=goal_bearing)
+        target[:2] = (0.0, slide * brake_yield)
     # yaw: the paper's goal-alignment rule; heading_blend > 0 would also turn toward the chosen
     # heading (measured on tune: pipelines/planner.toml [yaw])
     blend = 0.0 if realigning else cfg.yaw.heading_blend
@@ -489,9 +500,16 @@ def decide(*, current: ArrayLike, forecast: ArrayLike, risk: float, risk_thresho
                     slide=slide)
 
 
+@lru_cache(maxsize=8)
+def _slide_targets(brake_yield_mps: float) -> NDArray[np.float64]:
+    """(3, 2) the planar commands of a braking slide to the left, to the right, and of standing
+    still (read-only)."""
+    return np.array([[0.0, 1.0], [0.0, -1.0], [0.0, 0.0]]) * brake_yield_mps
+
+
 def _brake_side(current: NDArray[np.float64], chosen: int, clearance: NDArray[np.float64],
-                plan: NDArray[np.float64], st: PlannerState, cfg: PlannerConfig, *,
-                goal_bearing: float) -> float:
+                t: tuple[float, float, float], st: PlannerState, *, goal_bearing: float
+                ) -> float:
     """+1 (left) or -1 (right): the side of a braking slide.
 
     Out of a forecast obstacle's path first, where standing still would meet it (the slide
@@ -500,15 +518,15 @@ def _brake_side(current: NDArray[np.float64], chosen: int, clearance: NDArray[np
     end of what blocks the chosen corridor (a staggered gate closing it from the right ends on
     the left: its opening is there, not at its closed end against the corridor wall); then
     toward the side whose headings have the longer free corridor; then on in the direction of
-    a sidestep under way, else toward the goal's side."""
-    slides = np.array([[0.0, 1.0], [0.0, -1.0], [0.0, 0.0]]) * cfg.speed.brake_yield_mps
-    t = conflict_time(rollout(slides, st.command, config=cfg), plan,
-                      radius_m=cfg.yielding.conflict_radius_m)
-    if np.isfinite(t[2]) and t[0] != t[1]:
+    a sidestep under way, else toward the goal's side.
+
+    t: the conflict times (s, inf for none) of the slides to the left, to the right and of
+    standing still, rolled out from the last command (frtools/planner/motion.py)."""
+    if math.isfinite(t[2]) and t[0] != t[1]:
         # standing still would be hit: slide out of the path (a static corner beside the robot,
         # which stopping does not meet, is left to the rules below)
         return 1.0 if t[0] > t[1] else -1.0
-    if st.slide != 0.0 and np.isinf(t[0 if st.slide > 0 else 1]):
+    if st.slide != 0.0 and math.isinf(t[0 if st.slide > 0 else 1]):
         # keep the braking slide of the last tick while it meets nothing: re-deciding every
         # tick from a field that changes as the robot slides makes it rock in front of a gap
         return st.slide
