@@ -317,6 +317,31 @@ def nominal_speeds(vx_max: float, vy_max: float) -> NDArray[np.float64]:
 
 _LEFT = C.BEARINGS_RAD > 0.0
 _RIGHT = C.BEARINGS_RAD < 0.0
+_LEFT_RUN = slice(int(np.flatnonzero(_LEFT)[0]), int(np.flatnonzero(_LEFT)[-1]) + 1)
+_RIGHT_RUN = slice(int(np.flatnonzero(_RIGHT)[0]), int(np.flatnonzero(_RIGHT)[-1]) + 1)
+"""The bearings of each side as one run (the bearings ascend): a slice is cheaper than a mask."""
+_ROWS = np.arange(M)
+
+
+@lru_cache(maxsize=64)
+def _turn_terms(heading: int, w_heading_change: float, w_switch: float
+                ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """(M,) the heading-change and switch penalties from the previous heading (read-only)."""
+    turn = np.abs(HEADINGS_RAD - HEADINGS_RAD[heading])
+    return w_heading_change * turn / _HALF_RAD, w_switch * (turn > 0.0)
+
+
+@lru_cache(maxsize=8)
+def _yield_term(w_yield: float) -> NDArray[np.float64]:
+    """(M,) the bonus of turning aside when the forward heading predicts proximity."""
+    bonus: NDArray[np.float64] = w_yield * _ABS_SIN_H / _SIN_FWD
+    return bonus
+
+
+@lru_cache(maxsize=8)
+def _fractions(slow_fraction: float) -> NDArray[np.float64]:
+    """(F,) the candidate speeds along a heading, as fractions of its bound (read-only)."""
+    return np.array([1.0, slow_fraction, 0.0])
 SIDE_TIE_M = 0.25
 """Free corridor lengths toward the two sides closer than this count as equal when choosing a
 braking slide."""
@@ -411,8 +436,8 @@ def decide(*, current: ArrayLike, forecast: ArrayLike, risk: float, risk_thresho
         base -= u.w_risk * risk * _COS_H2
     near = np.exp(-cur / u.side_scale_m)
     keep = np.exp(-C.DT / u.side_memory_s)
-    left = max(float(near[_LEFT].max()), keep * st.side_pressure[0])
-    right = max(float(near[_RIGHT].max()), keep * st.side_pressure[1])
+    left = max(float(near[_LEFT_RUN].max()), keep * st.side_pressure[0])
+    right = max(float(near[_RIGHT_RUN].max()), keep * st.side_pressure[1])
     base -= u.w_side * (left * _SIN_LEFT + right * _SIN_RIGHT) / _SIN_FWD
     base -= u.w_proximity_term * discounted_proximity(c)
     base += u.w_trend * clearance_trend(c)
@@ -423,14 +448,14 @@ def decide(*, current: ArrayLike, forecast: ArrayLike, risk: float, risk_thresho
     need = min(u.open_range_m, max(goal_dist - C.R_ROBOT, 0.0))
     base += u.w_open * (clearance.min(axis=1) >= need)
     if proximity[FORWARD]:
-        base += u.w_yield * _ABS_SIN_H / _SIN_FWD
-    turn = np.abs(HEADINGS_RAD - HEADINGS_RAD[st.heading])
-    base -= u.w_heading_change * turn / _HALF_RAD
-    base -= u.w_switch * (turn > 0.0)
+        base += _yield_term(u.w_yield)
+    heading_change, switch = _turn_terms(st.heading, u.w_heading_change, u.w_switch)
+    base -= heading_change
+    base -= switch
 
     # --- candidates: each heading at full, reduced and zero speed, tested for conflicts -------
     y = cfg.yielding
-    fractions = np.array([1.0, y.slow_fraction, 0.0])
+    fractions = _fractions(y.slow_fraction)
     v_mf = speed[:, None] * fractions[None, :]  # (M, F)
     vel = v_mf[..., None] * _UNIT_H[:, None, :]  # (M, F, 2)
     horizon = C.K * C.DT
@@ -470,7 +495,7 @@ def decide(*, current: ArrayLike, forecast: ArrayLike, risk: float, risk_thresho
     utility_mf -= u.w_command_change * np.hypot(vel[..., 0] - st.command[0],
                                                 vel[..., 1] - st.command[1]) / vx_max
     best_f = utility_mf.argmax(axis=1)
-    rows = np.arange(M)
+    rows = _ROWS
     utility = utility_mf[rows, best_f]
     chosen = int(np.argmax(utility))
     speed_chosen = v_mf[rows, best_f]
