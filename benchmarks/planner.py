@@ -28,7 +28,8 @@ from frtools.core.control import Privileged
 from frtools.features import context_features
 from frtools.planner.controller import PlannerController
 from frtools.planner.forecasters import make_forecaster
-from frtools.planner.planner import PlannerState, _tables, decide, goal_in_body
+from frtools.planner.geometry import tables
+from frtools.planner.planner import PlannerState, decide, goal_in_body
 from frtools.sim.episode import EpisodeOptions, run_episode
 from frtools.sim.robots import make_robot
 from frtools.sim.scenes import make_scene
@@ -93,11 +94,11 @@ def main() -> None:
                    goal_body=goals[j], state=state)
         state = d.next_state()
 
-    tables = _tables(5.0)
+    geo = tables(5.0)
 
     def bare_corridor(i: int) -> None:
         f = np.concatenate([hist[i % n, -1:], fc[i % n]], axis=0)[:, None, :].astype(np.float64)
-        np.where(tables.forward & (f <= tables.max_range), f * tables.cos, C.R_MAX).min(axis=-1)
+        np.where(geo.forward & (f <= geo.max_range), f * geo.cos, C.R_MAX).min(axis=-1)
 
     per_decision = best_of(one_decision, 2000)
     per_corridor = best_of(bare_corridor, 2000)

@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from functools import cache, lru_cache
 from typing import Any
 
 import numpy as np
@@ -20,17 +19,33 @@ from numpy.typing import ArrayLike, NDArray
 
 from frtools import constants as C
 from frtools.planner.config import PlannerConfig, default_config
+from frtools.planner.geometry import CORRIDOR_HALF_WIDTH as CORRIDOR_HALF_WIDTH
+from frtools.planner.geometry import COS_H2 as _COS_H2
+from frtools.planner.geometry import FORWARD as FORWARD
+from frtools.planner.geometry import HALF_RAD as _HALF_RAD
+from frtools.planner.geometry import HEADINGS_DEG as HEADINGS_DEG
+from frtools.planner.geometry import HEADINGS_RAD as HEADINGS_RAD
+from frtools.planner.geometry import LEFT_RUN as _LEFT_RUN
+from frtools.planner.geometry import RIGHT_RUN as _RIGHT_RUN
+from frtools.planner.geometry import ROWS as _ROWS
+from frtools.planner.geometry import SIN_FWD as _SIN_FWD
+from frtools.planner.geometry import SIN_LEFT as _SIN_LEFT
+from frtools.planner.geometry import SIN_RIGHT as _SIN_RIGHT
+from frtools.planner.geometry import UNIT_H as _UNIT_H
+from frtools.planner.geometry import M as M
+from frtools.planner.geometry import nominal_speeds as nominal_speeds
+from frtools.planner.geometry import quartile_index as _quartile_index
+from frtools.planner.geometry import rate_tables as _rate_tables
+from frtools.planner.geometry import slide_targets as _slide_targets
+from frtools.planner.geometry import speed_fractions as _fractions
+from frtools.planner.geometry import tables as _tables
+from frtools.planner.geometry import turn_terms as _turn_terms
+from frtools.planner.geometry import window_index as _window_index
+from frtools.planner.geometry import yield_term as _yield_term
 from frtools.planner.motion import conflict_time, rollout
 from frtools.planner.validity import FieldSource, disagreement, select_field
 
 # --- Values the paper fixes -----------------------------------------------------------------------
-M = 11
-HEADINGS_DEG = np.linspace(-C.FIELD_HALF_DEG, C.FIELD_HALF_DEG, M)
-"""(11,) candidate translation headings, degrees, ascending (index 5 is straight ahead)."""
-HEADINGS_RAD = np.deg2rad(HEADINGS_DEG)
-FORWARD = M // 2
-CORRIDOR_HALF_WIDTH = C.R_ROBOT + C.M_C
-"""|b| <= r_robot + m_c (eq. corridor), metres."""
 EARLY_STEPS = 3
 EARLY_HITS = 2
 """Predicted proximity: clearance <= PROXIMITY_CLEARANCE in >= 2 of the first 3 steps."""
@@ -44,32 +59,6 @@ ALPHA = np.exp(-C.FUTURE_STEPS * C.DT / O_TIME_SCALE_S)
 ALPHA = ALPHA / ALPHA.sum()
 """(K,) alpha_k of O_m, normalised to sum 1."""
 
-
-# --- Geometry tables ------------------------------------------------------------------------------
-@dataclass(frozen=True)
-class _Tables:
-    cos: NDArray[np.float64]
-    """(M, J) cos(phi_j - theta_m)."""
-    forward: NDArray[np.bool_]
-    """(M, J) cos > 0 (l > 0 for any positive range)."""
-    max_range: NDArray[np.float64]
-    """(M, J) largest range with |b| <= half-width (|b| = R |sin|); inf where sin = 0."""
-    window: NDArray[np.bool_]
-    """(M, J) bearings inside the radial window of each heading."""
-    all_forward: bool
-    """Every (heading, bearing) pair is forward (the field spans less than 180 degrees)."""
-
-
-@lru_cache(maxsize=8)
-def _tables(window_half_deg: float) -> _Tables:
-    delta = C.BEARINGS_RAD[None, :] - HEADINGS_RAD[:, None]
-    sin = np.abs(np.sin(delta))
-    with np.errstate(divide="ignore"):
-        max_range = np.where(sin > 1e-12, CORRIDOR_HALF_WIDTH / sin, np.inf)
-    window = np.abs(C.BEARINGS_DEG[None, :] - HEADINGS_DEG[:, None]) <= window_half_deg
-    forward = np.cos(delta) > 0.0
-    return _Tables(cos=np.cos(delta), forward=forward, max_range=max_range, window=window,
-                   all_forward=bool(forward.all()))
 
 
 # --- The paper's equations ------------------------------------------------------------------------
@@ -96,24 +85,6 @@ def corridor_clearance(fields_m: ArrayLike) -> NDArray[np.float64]:
                                                        initial=C.R_MAX)
     return clearance
 
-
-@lru_cache(maxsize=8)
-def _window_index(window_half_deg: float) -> NDArray[np.intp] | None:
-    """Start and end bearing of each heading's radial window, interleaved for
-    np.minimum.reduceat (the last heading's end left off where it is the field's edge); None
-    where a window is empty or not one run of bearings."""
-    window = _tables(window_half_deg).window
-    bounds: list[int] = []
-    for m in range(M):
-        idx = np.flatnonzero(window[m])
-        if idx.size == 0 or idx[-1] - idx[0] + 1 != idx.size:
-            return None
-        bounds += [int(idx[0]), int(idx[-1]) + 1]
-    if bounds[-1] == C.J:
-        bounds.pop()
-    if any(b >= C.J for b in bounds):
-        return None
-    return np.array(bounds, dtype=np.intp)
 
 
 def window_minimum(fields_m: ArrayLike, *, window_half_deg: float) -> NDArray[np.float64]:
@@ -146,13 +117,6 @@ def lower_quartile(values: ArrayLike) -> NDArray[np.float64]:
     quartile: NDArray[np.float64] = v[..., lo] + frac * (v[..., hi] - v[..., lo])
     return quartile
 
-
-@cache
-def _quartile_index(n: int) -> tuple[int, int, float]:
-    """The two neighbours of the lower quartile's position in n sorted values and its fraction."""
-    pos = 0.25 * (n - 1)
-    lo = int(np.floor(pos))
-    return lo, min(lo + 1, n - 1), pos - lo
 
 
 def discounted_proximity(c_m: ArrayLike) -> NDArray[np.float64]:
@@ -188,14 +152,6 @@ def rate_limit(target: ArrayLike, previous: ArrayLike, *,
     limited: NDArray[np.float64] = np.minimum(np.maximum(out, lo_lim), hi_lim)
     return limited
 
-
-@lru_cache(maxsize=16)
-def _rate_tables(ax_accel: float, ax_decel: float, ay: float, ayaw: float, wz_max: float,
-                 vx_max: float, vy_max: float) -> tuple[NDArray[np.float64], ...]:
-    """(3,) arrays of rate_limit per set of limits (read-only): the largest fall and rise over
-    one tick, and the lower and upper command limits."""
-    return (np.array([ax_decel, ay, ayaw]) * C.DT, np.array([ax_accel, ay, ayaw]) * C.DT,
-            np.array([0.0, -vy_max, -wz_max]), np.array([vx_max, vy_max, wz_max]))
 
 
 def goal_in_body(pose: ArrayLike, goal: ArrayLike) -> NDArray[np.float64]:
@@ -295,53 +251,6 @@ class Decision:
                             slow_profile=self.slow_profile, slide=self.slide)
 
 
-_SIN_FWD = np.sin(np.deg2rad(C.FIELD_HALF_DEG))
-_COS_H = np.cos(HEADINGS_RAD)
-_SIN_H = np.sin(HEADINGS_RAD)
-_UNIT_H = np.stack([_COS_H, _SIN_H], axis=-1)
-"""(M, 2) unit vector of each heading."""
-_COS_H2 = _COS_H**2
-_ABS_SIN_H = np.abs(_SIN_H)
-_SIN_LEFT = np.maximum(_SIN_H, 0.0)
-_SIN_RIGHT = np.maximum(-_SIN_H, 0.0)
-_HALF_RAD = np.deg2rad(C.FIELD_HALF_DEG)
-
-
-@cache
-def nominal_speeds(vx_max: float, vy_max: float) -> NDArray[np.float64]:
-    """(M,) the largest speed along each heading within the forward / lateral limits (m/s);
-    cached per pair of limits (read-only: do not modify the array)."""
-    lateral = np.where(np.abs(_SIN_H) > 1e-9, vy_max / np.maximum(np.abs(_SIN_H), 1e-9), np.inf)
-    return np.minimum(vx_max / _COS_H, lateral)
-
-
-_LEFT = C.BEARINGS_RAD > 0.0
-_RIGHT = C.BEARINGS_RAD < 0.0
-_LEFT_RUN = slice(int(np.flatnonzero(_LEFT)[0]), int(np.flatnonzero(_LEFT)[-1]) + 1)
-_RIGHT_RUN = slice(int(np.flatnonzero(_RIGHT)[0]), int(np.flatnonzero(_RIGHT)[-1]) + 1)
-"""The bearings of each side as one run (the bearings ascend): a slice is cheaper than a mask."""
-_ROWS = np.arange(M)
-
-
-@lru_cache(maxsize=64)
-def _turn_terms(heading: int, w_heading_change: float, w_switch: float
-                ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """(M,) the heading-change and switch penalties from the previous heading (read-only)."""
-    turn = np.abs(HEADINGS_RAD - HEADINGS_RAD[heading])
-    return w_heading_change * turn / _HALF_RAD, w_switch * (turn > 0.0)
-
-
-@lru_cache(maxsize=8)
-def _yield_term(w_yield: float) -> NDArray[np.float64]:
-    """(M,) the bonus of turning aside when the forward heading predicts proximity."""
-    bonus: NDArray[np.float64] = w_yield * _ABS_SIN_H / _SIN_FWD
-    return bonus
-
-
-@lru_cache(maxsize=8)
-def _fractions(slow_fraction: float) -> NDArray[np.float64]:
-    """(F,) the candidate speeds along a heading, as fractions of its bound (read-only)."""
-    return np.array([1.0, slow_fraction, 0.0])
 SIDE_TIE_M = 0.25
 """Free corridor lengths toward the two sides closer than this count as equal when choosing a
 braking slide."""
@@ -524,12 +433,6 @@ def decide(*, current: ArrayLike, forecast: ArrayLike, risk: float, risk_thresho
                     side_pressure=(left, right), risk_level=level, slow_profile=slow,
                     slide=slide)
 
-
-@lru_cache(maxsize=8)
-def _slide_targets(brake_yield_mps: float) -> NDArray[np.float64]:
-    """(3, 2) the planar commands of a braking slide to the left, to the right, and of standing
-    still (read-only)."""
-    return np.array([[0.0, 1.0], [0.0, -1.0], [0.0, 0.0]]) * brake_yield_mps
 
 
 def _brake_side(current: NDArray[np.float64], chosen: int, clearance: NDArray[np.float64],
