@@ -217,3 +217,24 @@ def test_goal_progress_is_normalised_by_the_robots_own_speed_limit() -> None:
         utilities.append(d.utility[FORWARD])
     # full speed toward the goal is worth the same to a 1.2 m/s robot as to a 1.9 m/s one
     assert utilities[1] == pytest.approx(utilities[0])
+
+
+def test_conflict_time_is_the_first_step_whose_points_reach_the_footprint() -> None:
+    # the pairwise test after the reach pruning and the first-step argmax equals the brute-force
+    # definition: every candidate against every obstacle point at its own step
+    cfg = default_config()
+    radius = cfg.yielding.conflict_radius_m
+    rng = np.random.default_rng(5)
+    plan = rng.uniform(0.6, 2.0, size=(C.K, C.J))
+    plan[rng.random((C.K, C.J)) < 0.9] = C.R_MAX
+    targets = np.concatenate([rng.uniform(-1.0, 1.9, size=(30, 2)), np.zeros((1, 2))])
+    pos = rollout(targets, [0.8, 0.0, 0.0], config=cfg)  # (31, K, 2)
+    px = plan * np.cos(C.BEARINGS_RAD)
+    py = plan * np.sin(C.BEARINGS_RAD)
+    d2 = (px[None] - pos[..., 0:1]) ** 2 + (py[None] - pos[..., 1:2]) ** 2  # (31, K, J)
+    hit = ((d2 <= radius * radius) & (plan < C.R_MAX - 1e-3)).any(axis=-1)  # (31, K)
+    brute = np.where(hit.any(axis=1), (hit.argmax(axis=1) + 1) * C.DT, np.inf)
+    times = conflict_time(pos, plan, radius_m=radius)
+    assert np.isinf(times).any()
+    assert len(set(times[np.isfinite(times)])) > 1
+    np.testing.assert_allclose(times, brute, rtol=0, atol=1e-12)

@@ -255,3 +255,22 @@ def test_config_is_frozen_and_complete() -> None:
     with pytest.raises(dataclasses.FrozenInstanceError):
         cfg.speed.window_half_deg = 1.0  # type: ignore[misc]  # frozen: this must raise
     assert cfg.rate_limits.ax_decel >= C.A_B  # the braking model must be reachable
+
+
+def test_corridor_and_window_tables_equal_their_definitions_bit_for_bit() -> None:
+    # the reductions are rewritten for speed (masked reduce, reduceat over each window's run of
+    # bearings): on fields with near walls, gaps and no-returns they give the same floats as
+    # the definitions over every heading x bearing pair
+    from frtools.planner.geometry import tables
+
+    rng = np.random.default_rng(3)
+    fields = rng.uniform(0.2, C.R_MAX, size=(4, 11, C.J)).astype(np.float32)
+    fields[..., rng.random(fields.shape) < 0.3] = C.R_MAX
+    f = fields.astype(np.float64)[..., None, :]
+    t = tables(0.0)
+    corridor = np.where(t.forward & (f <= t.max_range), f * t.cos, C.R_MAX).min(axis=-1)
+    assert corridor_clearance(fields).tobytes() == corridor.tobytes()
+    for half in (0.0, 5.0, 12.0, 60.0):
+        w = tables(half).window
+        window = np.where(w, f, np.inf).min(axis=-1)
+        assert window_minimum(fields, window_half_deg=half).tobytes() == window.tobytes()
