@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from functools import cache, lru_cache
 from typing import Any
 
 import numpy as np
@@ -20,17 +19,33 @@ from numpy.typing import ArrayLike, NDArray
 
 from frtools import constants as C
 from frtools.planner.config import PlannerConfig, default_config
+from frtools.planner.geometry import CORRIDOR_HALF_WIDTH as CORRIDOR_HALF_WIDTH
+from frtools.planner.geometry import COS_H2 as _COS_H2
+from frtools.planner.geometry import FORWARD as FORWARD
+from frtools.planner.geometry import HALF_RAD as _HALF_RAD
+from frtools.planner.geometry import HEADINGS_DEG as HEADINGS_DEG
+from frtools.planner.geometry import HEADINGS_RAD as HEADINGS_RAD
+from frtools.planner.geometry import LEFT_RUN as _LEFT_RUN
+from frtools.planner.geometry import RIGHT_RUN as _RIGHT_RUN
+from frtools.planner.geometry import ROWS as _ROWS
+from frtools.planner.geometry import SIN_FWD as _SIN_FWD
+from frtools.planner.geometry import SIN_LEFT as _SIN_LEFT
+from frtools.planner.geometry import SIN_RIGHT as _SIN_RIGHT
+from frtools.planner.geometry import UNIT_H as _UNIT_H
+from frtools.planner.geometry import M as M
+from frtools.planner.geometry import nominal_speeds as nominal_speeds
+from frtools.planner.geometry import quartile_index as _quartile_index
+from frtools.planner.geometry import rate_tables as _rate_tables
+from frtools.planner.geometry import slide_targets as _slide_targets
+from frtools.planner.geometry import speed_fractions as _fractions
+from frtools.planner.geometry import tables as _tables
+from frtools.planner.geometry import turn_terms as _turn_terms
+from frtools.planner.geometry import window_index as _window_index
+from frtools.planner.geometry import yield_term as _yield_term
 from frtools.planner.motion import conflict_time, rollout
 from frtools.planner.validity import FieldSource, disagreement, select_field
 
 # --- Values the paper fixes -----------------------------------------------------------------------
-M = 11
-HEADINGS_DEG = np.linspace(-C.FIELD_HALF_DEG, C.FIELD_HALF_DEG, M)
-"""(11,) candidate translation headings, degrees, ascending (index 5 is straight ahead)."""
-HEADINGS_RAD = np.deg2rad(HEADINGS_DEG)
-FORWARD = M // 2
-CORRIDOR_HALF_WIDTH = C.R_ROBOT + C.M_C
-"""|b| <= r_robot + m_c (eq. corridor), metres."""
 EARLY_STEPS = 3
 EARLY_HITS = 2
 """Predicted proximity: clearance <= PROXIMITY_CLEARANCE in >= 2 of the first 3 steps."""
@@ -44,29 +59,6 @@ ALPHA = np.exp(-C.FUTURE_STEPS * C.DT / O_TIME_SCALE_S)
 ALPHA = ALPHA / ALPHA.sum()
 """(K,) alpha_k of O_m, normalised to sum 1."""
 
-
-# --- Geometry tables ------------------------------------------------------------------------------
-@dataclass(frozen=True)
-class _Tables:
-    cos: NDArray[np.float64]
-    """(M, J) cos(phi_j - theta_m)."""
-    forward: NDArray[np.bool_]
-    """(M, J) cos > 0 (l > 0 for any positive range)."""
-    max_range: NDArray[np.float64]
-    """(M, J) largest range with |b| <= half-width (|b| = R |sin|); inf where sin = 0."""
-    window: NDArray[np.bool_]
-    """(M, J) bearings inside the radial window of each heading."""
-
-
-@lru_cache(maxsize=8)
-def _tables(window_half_deg: float) -> _Tables:
-    delta = C.BEARINGS_RAD[None, :] - HEADINGS_RAD[:, None]
-    sin = np.abs(np.sin(delta))
-    with np.errstate(divide="ignore"):
-        max_range = np.where(sin > 1e-12, CORRIDOR_HALF_WIDTH / sin, np.inf)
-    window = np.abs(C.BEARINGS_DEG[None, :] - HEADINGS_DEG[:, None]) <= window_half_deg
-    return _Tables(cos=np.cos(delta), forward=np.cos(delta) > 0.0, max_range=max_range,
-                   window=window)
 
 
 # --- The paper's equations ------------------------------------------------------------------------
@@ -87,16 +79,26 @@ def corridor_clearance(fields_m: ArrayLike) -> NDArray[np.float64]:
     """
     f = np.asarray(fields_m, dtype=np.float64)[..., None, :]
     t = _tables(0.0)
-    inside = t.forward & (f <= t.max_range)
-    clearance: NDArray[np.float64] = np.where(inside, f * t.cos, C.R_MAX).min(axis=-1)
+    inside = f <= t.max_range if t.all_forward else t.forward & (f <= t.max_range)
+    # the mask goes to the reduction instead of a np.where copy: the same minimum, one pass less
+    clearance: NDArray[np.float64] = np.minimum.reduce(f * t.cos, axis=-1, where=inside,
+                                                       initial=C.R_MAX)
     return clearance
+
 
 
 def window_minimum(fields_m: ArrayLike, *, window_half_deg: float) -> NDArray[np.float64]:
     """c: the minimum range in the radial window around each heading. (..., J) -> (..., M)."""
-    f = np.asarray(fields_m, dtype=np.float64)[..., None, :]
+    f = np.asarray(fields_m, dtype=np.float64)
+    index = _window_index(window_half_deg)
+    if index is not None:
+        # reduced along the first axis of a contiguous (J, ...) copy: one vector op per index
+        rows = np.ascontiguousarray(np.moveaxis(f, -1, 0))
+        runs: NDArray[np.float64] = np.moveaxis(np.minimum.reduceat(rows, index, axis=0)[::2],
+                                                0, -1)
+        return runs
     t = _tables(window_half_deg)
-    minimum: NDArray[np.float64] = np.where(t.window, f, np.inf).min(axis=-1)
+    minimum: NDArray[np.float64] = np.where(t.window, f[..., None, :], np.inf).min(axis=-1)
     return minimum
 
 
@@ -111,11 +113,10 @@ def predicted_proximity(clearance_m: ArrayLike) -> NDArray[np.bool_]:
 def lower_quartile(values: ArrayLike) -> NDArray[np.float64]:
     """The 25th percentile over the last axis (linear interpolation, as numpy's default)."""
     v = np.sort(np.asarray(values, dtype=np.float64), axis=-1)
-    pos = 0.25 * (v.shape[-1] - 1)
-    lo = int(np.floor(pos))
-    hi = min(lo + 1, v.shape[-1] - 1)
-    quartile: NDArray[np.float64] = v[..., lo] + (pos - lo) * (v[..., hi] - v[..., lo])
+    lo, hi, frac = _quartile_index(v.shape[-1])
+    quartile: NDArray[np.float64] = v[..., lo] + frac * (v[..., hi] - v[..., lo])
     return quartile
+
 
 
 def discounted_proximity(c_m: ArrayLike) -> NDArray[np.float64]:
@@ -128,8 +129,9 @@ def discounted_proximity(c_m: ArrayLike) -> NDArray[np.float64]:
 def clearance_trend(c_m: ArrayLike) -> NDArray[np.float64]:
     """(mean c over the last 3 steps - mean over the first 3) / R_MAX. (..., K) -> (...)."""
     c = np.asarray(c_m, dtype=np.float64)
-    late = c[..., -TREND_STEPS:].mean(axis=-1)
-    early = c[..., :TREND_STEPS].mean(axis=-1)
+    # sum / count is what np.mean computes, without its dispatch
+    late = c[..., -TREND_STEPS:].sum(axis=-1) / TREND_STEPS
+    early = c[..., :TREND_STEPS].sum(axis=-1) / TREND_STEPS
     trend: NDArray[np.float64] = (late - early) / C.R_MAX
     return trend
 
@@ -144,14 +146,12 @@ def rate_limit(target: ArrayLike, previous: ArrayLike, *,
     tgt = np.asarray(target, dtype=np.float64)
     prev = np.asarray(previous, dtype=np.float64)
     rl = config.rate_limits
-    lo = prev - np.array([rl.ax_decel, rl.ay, rl.ayaw]) * C.DT
-    hi = prev + np.array([rl.ax_accel, rl.ay, rl.ayaw]) * C.DT
-    out = np.minimum(np.maximum(tgt, lo), hi)  # np.clip's dispatch costs more than the work
-    wz = config.yaw.wz_max_rps
-    vx_max, vy_max = config.command_limits
-    lo_lim, hi_lim = [0.0, -vy_max, -wz], [vx_max, vy_max, wz]
+    down, up, lo_lim, hi_lim = _rate_tables(rl.ax_accel, rl.ax_decel, rl.ay, rl.ayaw,
+                                            config.yaw.wz_max_rps, *config.command_limits)
+    out = np.minimum(np.maximum(tgt, prev - down), prev + up)  # np.clip's dispatch costs more
     limited: NDArray[np.float64] = np.minimum(np.maximum(out, lo_lim), hi_lim)
     return limited
+
 
 
 def goal_in_body(pose: ArrayLike, goal: ArrayLike) -> NDArray[np.float64]:
@@ -251,23 +251,6 @@ class Decision:
                             slow_profile=self.slow_profile, slide=self.slide)
 
 
-_SIN_FWD = np.sin(np.deg2rad(C.FIELD_HALF_DEG))
-_COS_H = np.cos(HEADINGS_RAD)
-_SIN_H = np.sin(HEADINGS_RAD)
-_UNIT_H = np.stack([_COS_H, _SIN_H], axis=-1)
-"""(M, 2) unit vector of each heading."""
-
-
-@cache
-def nominal_speeds(vx_max: float, vy_max: float) -> NDArray[np.float64]:
-    """(M,) the largest speed along each heading within the forward / lateral limits (m/s);
-    cached per pair of limits (read-only: do not modify the array)."""
-    lateral = np.where(np.abs(_SIN_H) > 1e-9, vy_max / np.maximum(np.abs(_SIN_H), 1e-9), np.inf)
-    return np.minimum(vx_max / _COS_H, lateral)
-
-
-_LEFT = C.BEARINGS_RAD > 0.0
-_RIGHT = C.BEARINGS_RAD < 0.0
 SIDE_TIE_M = 0.25
 """Free corridor lengths toward the two sides closer than this count as equal when choosing a
 braking slide."""
@@ -325,7 +308,11 @@ def decide(*, current: ArrayLike, forecast: ArrayLike, risk: float, risk_thresho
 
     # --- corridor clearance and radial window minimum, (M, K) ---------------------------------
     corr = corridor_clearance(fields_m).T
-    win = window_minimum(fields_m, window_half_deg=win_half).T
+    index = _window_index(win_half)
+    if index is not None:  # window_minimum(fields_m).T, reduced along a contiguous (J, K + 1)
+        win = np.minimum.reduceat(np.ascontiguousarray(fields_m.T), index, axis=0)[::2]
+    else:
+        win = window_minimum(fields_m, window_half_deg=win_half).T
     clearance = corr[:, 1:].copy()
     clearance[:, 0] = np.minimum(clearance[:, 0], corr[:, 0])
     c = win[:, 1:].copy()
@@ -336,7 +323,7 @@ def decide(*, current: ArrayLike, forecast: ArrayLike, risk: float, risk_thresho
     goal = np.asarray(goal_body, dtype=np.float64)
     goal_dist = float(np.hypot(goal[0], goal[1]))
     goal_bearing = float(np.arctan2(goal[1], goal[0]))
-    realigning = abs(goal_bearing) > np.deg2rad(C.FIELD_HALF_DEG)
+    realigning = abs(goal_bearing) > _HALF_RAD
     level, slow = speed_profile(risk, risk_threshold, st, config=cfg)
     risk_active = risk >= risk_threshold
     speed = lower_quartile(safe_speed(c)) * speed_relax
@@ -355,13 +342,12 @@ def decide(*, current: ArrayLike, forecast: ArrayLike, risk: float, risk_thresho
     lq_clearance = lower_quartile(clearance)
     base = u.w_clearance * np.minimum(lq_clearance, u.clearance_cap_m) / u.clearance_cap_m
     if risk_active:
-        base -= u.w_risk * risk * _COS_H**2
+        base -= u.w_risk * risk * _COS_H2
     near = np.exp(-cur / u.side_scale_m)
     keep = np.exp(-C.DT / u.side_memory_s)
-    left = max(float(near[_LEFT].max()), keep * st.side_pressure[0])
-    right = max(float(near[_RIGHT].max()), keep * st.side_pressure[1])
-    base -= u.w_side * (left * np.maximum(_SIN_H, 0.0) + right * np.maximum(-_SIN_H, 0.0)) \
-        / _SIN_FWD
+    left = max(float(near[_LEFT_RUN].max()), keep * st.side_pressure[0])
+    right = max(float(near[_RIGHT_RUN].max()), keep * st.side_pressure[1])
+    base -= u.w_side * (left * _SIN_LEFT + right * _SIN_RIGHT) / _SIN_FWD
     base -= u.w_proximity_term * discounted_proximity(c)
     base += u.w_trend * clearance_trend(c)
     base -= u.w_proximity_flag * proximity
@@ -371,30 +357,41 @@ def decide(*, current: ArrayLike, forecast: ArrayLike, risk: float, risk_thresho
     need = min(u.open_range_m, max(goal_dist - C.R_ROBOT, 0.0))
     base += u.w_open * (clearance.min(axis=1) >= need)
     if proximity[FORWARD]:
-        base += u.w_yield * np.abs(_SIN_H) / _SIN_FWD
-    turn = np.abs(HEADINGS_RAD - HEADINGS_RAD[st.heading])
-    base -= u.w_heading_change * turn / np.deg2rad(C.FIELD_HALF_DEG)
-    base -= u.w_switch * (turn > 0.0)
+        base += _yield_term(u.w_yield)
+    heading_change, switch = _turn_terms(st.heading, u.w_heading_change, u.w_switch)
+    base -= heading_change
+    base -= switch
 
     # --- candidates: each heading at full, reduced and zero speed, tested for conflicts -------
     y = cfg.yielding
-    fractions = np.array([1.0, y.slow_fraction, 0.0])
+    fractions = _fractions(y.slow_fraction)
     v_mf = speed[:, None] * fractions[None, :]  # (M, F)
     vel = v_mf[..., None] * _UNIT_H[:, None, :]  # (M, F, 2)
     horizon = C.K * C.DT
+    # a braking slide is possible only where some heading's current corridor is that short; its
+    # two slides are then rolled out with the candidates (a candidate's conflict time does not
+    # depend on the other motions tested with it)
+    brake_yield = cfg.speed.brake_yield_mps
+    may_brake = not realigning and float(corr[:, 0].min()) <= cfg.speed.current_proximity_m
     # no candidate's velocity exceeds |previous| + |target| (each component moves between the
     # two), which bounds how far any rollout gets
-    reach_m = (float(speed.max()) + float(np.hypot(*st.command[:2]))) * horizon \
-        + y.conflict_radius_m
+    top = max(float(speed.max()), brake_yield) if may_brake else float(speed.max())
+    reach_m = (top + float(np.hypot(*st.command[:2]))) * horizon + y.conflict_radius_m
+    slide_t = (np.inf, np.inf, np.inf)
     if float(plan.min()) > reach_m:
         t_conflict = np.full((M, fractions.size), np.inf)  # nothing the robot can reach
     else:
-        # stopping is one motion whatever the heading: rolled out once, as the last candidate
-        motions = np.concatenate([vel[:, :2].reshape(-1, 2), np.zeros((1, 2))], axis=0)
-        t_all = conflict_time(rollout(motions, st.command, config=cfg), plan,
-                              radius_m=y.conflict_radius_m)
-        t_conflict = np.concatenate([t_all[:-1].reshape(M, 2), np.full((M, 1), t_all[-1])],
+        # stopping is one motion whatever the heading: rolled out once, after the candidates
+        parts = [vel[:, :2].reshape(-1, 2), np.zeros((1, 2))]
+        if may_brake:
+            parts.append(_slide_targets(brake_yield)[:2])
+        t_all = conflict_time(rollout(np.concatenate(parts, axis=0), st.command, config=cfg),
+                              plan, radius_m=y.conflict_radius_m)
+        n_mf = 2 * M
+        t_conflict = np.concatenate([t_all[:n_mf].reshape(M, 2), np.full((M, 1), t_all[n_mf])],
                                     axis=1)
+        if may_brake:  # left, right, standing still
+            slide_t = (float(t_all[n_mf + 1]), float(t_all[n_mf + 2]), float(t_all[n_mf]))
     conflict_cost = np.maximum((horizon + C.DT - t_conflict) / horizon, 0.0)
     utility_mf = base[:, None] - y.w_conflict * conflict_cost
     # goal progress that can be made along each heading within progress_horizon_s: at its speed,
@@ -407,7 +404,7 @@ def decide(*, current: ArrayLike, forecast: ArrayLike, risk: float, risk_thresho
     utility_mf -= u.w_command_change * np.hypot(vel[..., 0] - st.command[0],
                                                 vel[..., 1] - st.command[1]) / vx_max
     best_f = utility_mf.argmax(axis=1)
-    rows = np.arange(M)
+    rows = _ROWS
     utility = utility_mf[rows, best_f]
     chosen = int(np.argmax(utility))
     speed_chosen = v_mf[rows, best_f]
@@ -419,8 +416,8 @@ def decide(*, current: ArrayLike, forecast: ArrayLike, risk: float, risk_thresho
     target = np.array([*vel[chosen, best_f[chosen]], 0.0])
     slide = 0.0
     if braking:
-        slide = _brake_side(cur, chosen, clearance, plan, st, cfg, goal_bearing=goal_bearing)
-        target[:2] = (0.0, slide * cfg.speed.brake_yield_mps)
+        slide = _brake_side(cur, chosen, clearance, slide_t, st, goal_bearing=goal_bearing)
+        target[:2] = (0.0, slide * brake_yield)
     # yaw: the paper's goal-alignment rule; heading_blend > 0 would also turn toward the chosen
     # heading (measured on tune: pipelines/planner.toml [yaw])
     blend = 0.0 if realigning else cfg.yaw.heading_blend
@@ -437,9 +434,10 @@ def decide(*, current: ArrayLike, forecast: ArrayLike, risk: float, risk_thresho
                     slide=slide)
 
 
+
 def _brake_side(current: NDArray[np.float64], chosen: int, clearance: NDArray[np.float64],
-                plan: NDArray[np.float64], st: PlannerState, cfg: PlannerConfig, *,
-                goal_bearing: float) -> float:
+                t: tuple[float, float, float], st: PlannerState, *, goal_bearing: float
+                ) -> float:
     """+1 (left) or -1 (right): the side of a braking slide.
 
     Out of a forecast obstacle's path first, where standing still would meet it (the slide
@@ -448,15 +446,15 @@ def _brake_side(current: NDArray[np.float64], chosen: int, clearance: NDArray[np
     end of what blocks the chosen corridor (a staggered gate closing it from the right ends on
     the left: its opening is there, not at its closed end against the corridor wall); then
     toward the side whose headings have the longer free corridor; then on in the direction of
-    a sidestep under way, else toward the goal's side."""
-    slides = np.array([[0.0, 1.0], [0.0, -1.0], [0.0, 0.0]]) * cfg.speed.brake_yield_mps
-    t = conflict_time(rollout(slides, st.command, config=cfg), plan,
-                      radius_m=cfg.yielding.conflict_radius_m)
-    if np.isfinite(t[2]) and t[0] != t[1]:
+    a sidestep under way, else toward the goal's side.
+
+    t: the conflict times (s, inf for none) of the slides to the left, to the right and of
+    standing still, rolled out from the last command (frtools/planner/motion.py)."""
+    if math.isfinite(t[2]) and t[0] != t[1]:
         # standing still would be hit: slide out of the path (a static corner beside the robot,
         # which stopping does not meet, is left to the rules below)
         return 1.0 if t[0] > t[1] else -1.0
-    if st.slide != 0.0 and np.isinf(t[0 if st.slide > 0 else 1]):
+    if st.slide != 0.0 and math.isinf(t[0 if st.slide > 0 else 1]):
         # keep the braking slide of the last tick while it meets nothing: re-deciding every
         # tick from a field that changes as the robot slides makes it rock in front of a gap
         return st.slide
