@@ -55,7 +55,9 @@ class PlannerController:
                  model_path: str | Path | None = None, perturb: bool = False,
                  config: PlannerConfig | None = None) -> None:
         self.config = config or default_config()
-        self.model = (make_forecaster(forecaster, model_path=model_path, config=self.config)
+        # kalman plans on its field cast from the current pose, the frame decide() reads
+        self.model = (make_forecaster(forecaster, model_path=model_path, config=self.config,
+                                      kalman_frame="current")
                       if isinstance(forecaster, str) else forecaster)
         if perturb and self.model.privileged:
             raise UsageError("--perturb is for data collection; it cannot be used with the "

@@ -34,6 +34,8 @@ from frtools.planner.planner import analytic_risk
 
 FORECASTERS = ("persistence", "kalman", "futureray", "oracle")
 """Names accepted by make_forecaster (and `frtools record --forecaster`)."""
+KALMAN_FRAMES = ("later", "current")
+"""Where the Kalman forecaster casts step k from: the predicted later pose, or the current one."""
 
 
 class Forecaster(Protocol):
@@ -92,10 +94,25 @@ class PersistenceForecaster(_AnalyticRisk):
 
 
 class KalmanForecaster(_AnalyticRisk):
-    """Causal Cartesian Kalman rollout (frtools/planner/kalman.py); analytic risk."""
+    """Causal Cartesian Kalman rollout (frtools/planner/kalman.py); analytic risk.
+
+    frame "later" (the default) casts each step from the robot's predicted later pose, the
+    labels' definition (docs/format.md section 3), so its forecast error compares with the
+    learned forecaster's and it can check a learned forecast (planner.validity). frame "current"
+    casts every step from the current pose, the frame the planner reads a forecast in: the
+    closed-loop controller plans on that one (as the oracle casts from the current pose in
+    closed loop). Planning on the later-pose field counted the robot's own motion twice (once
+    in the field, once in the planner's rollouts and corridors from the current pose), and
+    since that motion follows the chosen heading, each choice changed the next tick's field."""
 
     name = "kalman"
     privileged = False
+
+    def __init__(self, config: PlannerConfig, *, frame: str = "later") -> None:
+        super().__init__(config)
+        if frame not in KALMAN_FRAMES:
+            raise UsageError(f"kalman frame {frame!r}: expected one of {', '.join(KALMAN_FRAMES)}")
+        self.frame = frame
 
     def forecast(self, history: ArrayLike, context: ArrayLike, current: ArrayLike,
                  privileged: list[Privileged] | None = None, *,
@@ -113,7 +130,8 @@ class KalmanForecaster(_AnalyticRisk):
             rel = relative_poses(p)
             wz = -rel[:, -2, 2] / C.DT  # yaw of the previous frame relative to now
         twist = np.stack([c[:, 0].astype(np.float64), c[:, 1].astype(np.float64), wz], axis=-1)
-        ranges = kalman_forecast(h, rel_poses=rel, twist=twist, config=self.config.kalman)
+        ranges = kalman_forecast(h, rel_poses=rel, twist=twist, config=self.config.kalman,
+                                 ego=self.frame == "later")
         return ranges, analytic_risk(ranges, config=self.config)
 
 
@@ -183,13 +201,14 @@ class OracleForecaster(_AnalyticRisk):
 
 
 def make_forecaster(name: str, *, model_path: str | Path | None = None,
-                    config: PlannerConfig | None = None) -> Forecaster:
-    """The forecaster called `name` (one of FORECASTERS); futureray needs model_path."""
+                    config: PlannerConfig | None = None, kalman_frame: str = "later") -> Forecaster:
+    """The forecaster called `name` (one of FORECASTERS); futureray needs model_path;
+    kalman_frame is KalmanForecaster's frame (ignored by the others)."""
     cfg = config or default_config()
     if name == "persistence":
         return PersistenceForecaster(cfg)
     if name == "kalman":
-        return KalmanForecaster(cfg)
+        return KalmanForecaster(cfg, frame=kalman_frame)
     if name == "oracle":
         return OracleForecaster(cfg)
     if name == "futureray":
@@ -199,5 +218,5 @@ def make_forecaster(name: str, *, model_path: str | Path | None = None,
     raise UsageError(f"unknown forecaster {name!r}; expected one of {', '.join(FORECASTERS)}")
 
 
-__all__ = ["FORECASTERS", "Forecaster", "FutureRayForecaster", "KalmanForecaster",
+__all__ = ["FORECASTERS", "KALMAN_FRAMES", "Forecaster", "FutureRayForecaster", "KalmanForecaster",
            "OracleForecaster", "PersistenceForecaster", "make_forecaster"]

@@ -13,9 +13,11 @@ What it does, per batch element, using only the five observed fields and odometr
    track in the gate starts a track at rest with a wide velocity prior. The filter restarts every
    tick from the five-frame window, so it is a pure function of (history, poses) and gives the
    same forecast online and offline.
-3. Rollout: the tracked points move at their filtered velocities for k * DT, k = 1..K; the robot
-   moves at its current body velocity and yaw rate; points are taken into the predicted body
-   frame of each step.
+3. Rollout: the tracked points move at their filtered velocities for k * DT, k = 1..K. With
+   `ego=True` (the labels' frame: each later field seen from the robot's later pose) the robot
+   moves at its current body velocity and yaw rate and the points are taken into the predicted
+   body frame of each step; with `ego=False` they stay in the current body frame, the frame the
+   planner reads every step in (its corridors and rollouts start at the current pose).
 4. Cast back: neighbouring end points of the current frame (range step below `segment_gap_m`)
    form surface segments, an isolated point a short patch one bearing wide; each of the 90 rays
    takes the nearest segment it crosses, R_MAX if none.
@@ -158,11 +160,14 @@ def cast_segments(a: NDArray[np.float64], b: NDArray[np.float64],
 
 
 def kalman_forecast(history: NDArray[np.float32], *, rel_poses: NDArray[np.float64],
-                    twist: NDArray[np.float64], config: KalmanConfig) -> NDArray[np.float32]:
+                    twist: NDArray[np.float64], config: KalmanConfig,
+                    ego: bool = True) -> NDArray[np.float32]:
     """The Kalman rollout: (B, HISTORY, J) observed fields -> (B, K, J) forecast ranges (m).
 
     rel_poses: (B, HISTORY, 3) pose of each history frame in the current body frame;
-    twist: (B, 3) current body vx, vy (m/s), wz (rad/s) for the robot's own predicted motion.
+    twist: (B, 3) current body vx, vy (m/s), wz (rad/s) for the robot's own predicted motion;
+    ego: cast each step from the robot's predicted pose (True, the labels' frame) or from the
+    current pose (False, the planner's frame; twist is then unused).
     """
     h = np.asarray(history, dtype=np.float64)
     pos, vel, valid = track(h, rel_poses, config=config)
@@ -177,9 +182,10 @@ def kalman_forecast(history: NDArray[np.float32], *, rel_poses: NDArray[np.float
 
     steps = C.FUTURE_STEPS[None, :, None, None] * C.DT
     moved = pos[:, None] + vel[:, None] * steps  # (B, K, J, 2)
-    ego = _ego_rollout(np.asarray(twist, dtype=np.float64))  # (B, K, 3)
-    c, s = np.cos(ego[..., 2])[..., None], np.sin(ego[..., 2])[..., None]
-    rx, ry = moved[..., 0] - ego[..., 0:1], moved[..., 1] - ego[..., 1:2]
+    tw = np.asarray(twist, dtype=np.float64)
+    at = _ego_rollout(tw if ego else np.zeros_like(tw))  # (B, K, 3) where each step is cast from
+    c, s = np.cos(at[..., 2])[..., None], np.sin(at[..., 2])[..., None]
+    rx, ry = moved[..., 0] - at[..., 0:1], moved[..., 1] - at[..., 1:2]
     local = np.stack([c * rx + s * ry, -s * rx + c * ry], axis=-1)  # (B, K, J, 2)
     # rotate the patch tangents into each step's frame too
     tx, ty = tangent[:, None, :, 0], tangent[:, None, :, 1]

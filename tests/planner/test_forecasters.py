@@ -82,6 +82,36 @@ def test_kalman_moves_a_static_wall_with_the_robot(with_poses: bool) -> None:
     assert 0.0 <= risk[0] <= 1.0
 
 
+def test_kalman_in_the_current_frame_keeps_a_static_wall_where_it_is() -> None:
+    # the planner's frame: the robot drives at the wall, but every step is cast from the
+    # current pose, so the static wall stays at the current field's ranges
+    poses, ranges, _ = drive(scene_with(WALL), vx=1.0)
+    h, ctx, cur, p = inputs(ranges, poses, vx=1.0)
+    out, _ = make_forecaster("kalman", kalman_frame="current").forecast(h, ctx, cur, poses=p)
+    assert np.abs(out[0] - np.tile(cur[0], (C.K, 1))).mean() < 0.02
+    later, _ = make_forecaster("kalman").forecast(h, ctx, cur, poses=p)
+    assert later[0, -1, CENTER_J] < out[0, -1, CENTER_J] - 0.4  # 0.5 s at 1 m/s closer
+    with pytest.raises(UsageError, match="kalman frame 'body'"):
+        make_forecaster("kalman", kalman_frame="body")
+
+
+def test_kalman_in_the_current_frame_is_the_future_geometry_from_the_current_pose() -> None:
+    # the robot drives at 1 m/s toward a cylinder closing at 1.5 m/s: the current-frame rollout
+    # is where the cylinder will be, seen from where the robot is now (the robot's own motion
+    # is the planner's to roll out, not the field's)
+    mover = Obstacle(id=0, shape="cylinder", size=(0.4, 1.0), x0=5.0, y0=0.0, role="crossing",
+                     segments=(Segment(t0_s=0.0, duration_s=10.0, vx_mps=-1.5, vy_mps=0.0),))
+    scene = scene_with(mover)
+    poses, ranges, t = drive(scene, vx=1.0)
+    h, ctx, cur, p = inputs(ranges, poses, vx=1.0)
+    out, _ = make_forecaster("kalman", kalman_frame="current").forecast(h, ctx, cur, poses=p)
+    now = np.repeat(poses[C.HISTORY - 1:C.HISTORY], C.K, axis=0)
+    truth = planar_ranges(scene, t[C.HISTORY:], now, C.BEARINGS_RAD)
+    np.testing.assert_allclose(out[0, :, CENTER_J], truth[:, CENTER_J], atol=0.08)
+    # 1.5 m/s, not the 2.5 m/s closing speed the robot's own motion adds
+    assert out[0, 0, CENTER_J] - out[0, -1, CENTER_J] == pytest.approx(0.675, abs=0.08)
+
+
 def test_kalman_uses_odometry_yaw_rate_when_turning() -> None:
     poses, ranges, _ = drive(scene_with(WALL), vx=0.5, wz=0.8)
     h, ctx, cur, p = inputs(ranges, poses, vx=0.5)
