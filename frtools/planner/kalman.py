@@ -18,7 +18,9 @@ What it does, per batch element, using only the five observed fields and odometr
    moves at its current body velocity and yaw rate and the points are taken into the predicted
    body frame of each step; with `ego=False` they stay in the current body frame, the frame the
    planner reads every step in (its corridors and rollouts start at the current pose).
-4. Cast back: neighbouring end points of the current frame (range step below `segment_gap_m`)
+4. Velocity along a surface is dropped except at its silhouette ends (surface_velocity: an end
+   point slides along a surface as the robot moves, which association reads as motion).
+5. Cast back: neighbouring end points of the current frame (range step below `segment_gap_m`)
    form surface segments, an isolated point a short patch one bearing wide; each of the 90 rays
    takes the nearest segment it crosses, R_MAX if none.
 Noise and gate values are in pipelines/planner.toml [kalman] with their reasons.
@@ -159,6 +161,45 @@ def cast_segments(a: NDArray[np.float64], b: NDArray[np.float64],
     return clipped
 
 
+def surface_velocity(pos: NDArray[np.float64], vel: NDArray[np.float64],
+                     cur: NDArray[np.float64], link: NDArray[np.bool_]) -> NDArray[np.float64]:
+    """Drop the velocity along a surface where it is not observable (the aperture problem).
+
+    A ray's end point is where the ray meets a surface, not a point of the surface: as the robot
+    approaches a wall, the end points of fixed bearings slide along it toward the axis (up to
+    ~1 m/s at the field's edges at 1 m/s), and nearest-neighbour association reads that slide
+    as motion. Rolled out, the wall's points slid inward off the edge rays, which then read
+    R_MAX: openings at the field's edges that were not there, later in the horizon, moving with
+    every tick. Motion along a surface shows only at its material ends, so the component along
+    the local surface (from the neighbouring end points) is kept only at a segment's end that
+    is a silhouette (its unlinked neighbour farther away or no return, not the field's edge and
+    not an occluding nearer surface) and at isolated points; the component across the surface
+    is kept everywhere. pos, vel: (B, J, 2); cur: (B, J) current ranges; link: (B, J - 1)."""
+    b, j = cur.shape
+    left = np.zeros((b, j), dtype=bool)  # linked to the neighbour at j - 1
+    right = np.zeros((b, j), dtype=bool)  # linked to j + 1
+    left[:, 1:] = link
+    right[:, :-1] = link
+    prev_p = np.concatenate([pos[:, :1], pos[:, :-1]], axis=1)
+    next_p = np.concatenate([pos[:, 1:], pos[:, -1:]], axis=1)
+    tangent = np.where(right[..., None], next_p, pos) - np.where(left[..., None], prev_p, pos)
+    norm = np.linalg.norm(tangent, axis=-1, keepdims=True)
+    has_surface = (left | right)[..., None] & (norm > 1e-9)
+    unit = np.where(has_surface, tangent / np.maximum(norm, 1e-9), 0.0)
+    along = (vel * unit).sum(axis=-1, keepdims=True)
+    # a silhouette end: exactly one link, not at the field's edge, the other neighbour farther
+    far_prev = np.ones((b, j), dtype=bool)
+    far_next = np.ones((b, j), dtype=bool)
+    far_prev[:, 1:] = cur[:, :-1] > cur[:, 1:]
+    far_next[:, :-1] = cur[:, 1:] > cur[:, :-1]
+    edge = np.zeros(j, dtype=bool)
+    edge[[0, -1]] = True
+    silhouette = ((right & ~left & far_prev) | (left & ~right & far_next)) & ~edge[None, :]
+    keep = ~has_surface[..., 0] | silhouette
+    out: NDArray[np.float64] = np.where(keep[..., None], vel, vel - along * unit)
+    return out
+
+
 def kalman_forecast(history: NDArray[np.float32], *, rel_poses: NDArray[np.float64],
                     twist: NDArray[np.float64], config: KalmanConfig,
                     ego: bool = True) -> NDArray[np.float32]:
@@ -178,6 +219,7 @@ def kalman_forecast(history: NDArray[np.float32], *, rel_poses: NDArray[np.float
     linked[:, :-1] |= link
     linked[:, 1:] |= link
     isolated = valid & ~linked
+    vel = surface_velocity(pos, vel, cur, link)
     tangent = np.stack([-_SIN, _COS], axis=-1) * (cur * np.tan(_HALF_STEP))[..., None]
 
     steps = C.FUTURE_STEPS[None, :, None, None] * C.DT
