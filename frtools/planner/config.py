@@ -133,6 +133,8 @@ class KalmanConfig:
     max_speed_mps: float
     static_speed_mps: float
     segment_gap_m: float
+    smooth_rays: float
+    """Half-width (rays) of the velocity average along a surface, before the deadband."""
 
 
 @dataclass(frozen=True)

@@ -19,7 +19,9 @@ What it does, per batch element, using only the five observed fields and odometr
    body frame of each step; with `ego=False` they stay in the current body frame, the frame the
    planner reads every step in (its corridors and rollouts start at the current pose).
 4. Velocity along a surface is dropped except at its silhouette ends (surface_velocity: an end
-   point slides along a surface as the robot moves, which association reads as motion).
+   point slides along a surface as the robot moves, which association reads as motion); the
+   velocities of one surface are averaged over neighbouring rays and the slow ones zeroed
+   (settle: per-point velocity noise is a few tenths of a m/s).
 5. Cast back: neighbouring end points of the current frame (range step below `segment_gap_m`)
    form surface segments, an isolated point a short patch one bearing wide; each of the 90 rays
    takes the nearest segment it crosses, R_MAX if none.
@@ -120,10 +122,34 @@ def track(history: NDArray[np.float64], rel_poses: NDArray[np.float64], *,
         valid = zvalid
     speed = np.linalg.norm(vel, axis=-1, keepdims=True)
     vel = vel * np.minimum(1.0, config.max_speed_mps / np.maximum(speed, 1e-12))
-    # a deadband: five frames of range noise give a static surface a velocity of a few tenths
-    # of a m/s that flickers tick to tick; below it the point is taken as static
-    vel = np.where(speed >= config.static_speed_mps, vel, 0.0)
     return pos, np.where(valid[..., None], vel, 0.0), valid
+
+
+def settle(vel: NDArray[np.float64], link: NDArray[np.bool_], *,
+           config: KalmanConfig) -> NDArray[np.float64]:
+    """Average the velocities along each surface (the deadband comes after surface_velocity).
+
+    Five frames of range noise give each end point of a static surface an independent velocity
+    of a few tenths of a m/s (about 0.3 m/s at 3 m) that changes every tick; rolled out over
+    0.5 s it bent the far steps of the field by tens of centimetres and made the planner's
+    clearance trend flicker. The points of one surface move together, so each velocity is
+    averaged with those of its neighbours on the same surface (linked end points) within
+    config.smooth_rays, which divides that noise by the square root of their number.
+    vel: (B, J, 2); link: (B, J - 1)."""
+    w = int(config.smooth_rays)
+    b, j = link.shape[0], link.shape[1] + 1
+    surface = np.concatenate([np.zeros((b, 1), dtype=np.int64),
+                              np.cumsum(~link, axis=1)], axis=1)  # (B, J) surface id per ray
+    total = vel.copy()
+    count = np.ones((b, j, 1))
+    for off in range(1, w + 1):
+        pairs = ((slice(off, None), slice(None, -off)), (slice(None, -off), slice(off, None)))
+        for lo, hi in pairs:
+            same = (surface[:, lo] == surface[:, hi])[..., None]
+            total[:, lo] += np.where(same, vel[:, hi], 0.0)
+            count[:, lo] += same
+    mean: NDArray[np.float64] = total / count
+    return mean
 
 
 def _ego_rollout(twist: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -219,7 +245,10 @@ def kalman_forecast(history: NDArray[np.float32], *, rel_poses: NDArray[np.float
     linked[:, :-1] |= link
     linked[:, 1:] |= link
     isolated = valid & ~linked
-    vel = surface_velocity(pos, vel, cur, link)
+    vel = surface_velocity(pos, settle(vel, link, config=config), cur, link)
+    # a deadband: what is left below static_speed_mps is noise on a static surface
+    speed = np.linalg.norm(vel, axis=-1, keepdims=True)
+    vel = np.where(speed >= config.static_speed_mps, vel, 0.0)
     tangent = np.stack([-_SIN, _COS], axis=-1) * (cur * np.tan(_HALF_STEP))[..., None]
 
     steps = C.FUTURE_STEPS[None, :, None, None] * C.DT

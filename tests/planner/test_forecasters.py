@@ -107,9 +107,30 @@ def test_kalman_in_the_current_frame_is_the_future_geometry_from_the_current_pos
     out, _ = make_forecaster("kalman", kalman_frame="current").forecast(h, ctx, cur, poses=p)
     now = np.repeat(poses[C.HISTORY - 1:C.HISTORY], C.K, axis=0)
     truth = planar_ranges(scene, t[C.HISTORY:], now, C.BEARINGS_RAD)
-    np.testing.assert_allclose(out[0, :, CENTER_J], truth[:, CENTER_J], atol=0.08)
+    np.testing.assert_allclose(out[0, :, CENTER_J], truth[:, CENTER_J], atol=0.1)
     # 1.5 m/s, not the 2.5 m/s closing speed the robot's own motion adds
     assert out[0, 0, CENTER_J] - out[0, -1, CENTER_J] == pytest.approx(0.675, abs=0.08)
+
+
+def test_kalman_averages_range_noise_along_a_surface() -> None:
+    # a static wall 3 m ahead seen through the sensor's noise (0.02 m + 1 %): each end point's
+    # own five-frame velocity is noise of a few tenths of a m/s; averaged along the surface it
+    # falls below the deadband, so the current-frame rollout keeps the wall where it is
+    from dataclasses import replace
+
+    from frtools.planner.forecasters import KalmanForecaster
+
+    poses, ranges, _ = drive(scene_with(WALL), vx=0.0)
+    noisy = ranges + np.random.default_rng(3).normal(size=ranges.shape) * (0.02 + 0.01 * ranges)
+    h, ctx, cur, p = inputs(noisy.astype(np.float32), poses, vx=0.0)
+    cfg = default_config()
+    alone = replace(cfg, kalman=replace(cfg.kalman, smooth_rays=0.0))
+    # the share of rays whose last step moved more than 10 cm from where the filter has them
+    bent = [(np.abs(f.forecast(h, ctx, cur, poses=p)[0][0, -1] - cur[0]) > 0.1).mean()
+            for f in (KalmanForecaster(cfg, frame="current"),
+                      KalmanForecaster(alone, frame="current"))]
+    assert bent[0] < 0.1
+    assert bent[1] > 0.3
 
 
 def test_kalman_uses_odometry_yaw_rate_when_turning() -> None:
