@@ -13,10 +13,16 @@ What it does, per batch element, using only the five observed fields and odometr
    track in the gate starts a track at rest with a wide velocity prior. The filter restarts every
    tick from the five-frame window, so it is a pure function of (history, poses) and gives the
    same forecast online and offline.
-3. Rollout: the tracked points move at their filtered velocities for k * DT, k = 1..K; the robot
-   moves at its current body velocity and yaw rate; points are taken into the predicted body
-   frame of each step.
-4. Cast back: neighbouring end points of the current frame (range step below `segment_gap_m`)
+3. Rollout: the tracked points move at their filtered velocities for k * DT, k = 1..K. With
+   `ego=True` (the labels' frame: each later field seen from the robot's later pose) the robot
+   moves at its current body velocity and yaw rate and the points are taken into the predicted
+   body frame of each step; with `ego=False` they stay in the current body frame, the frame the
+   planner reads every step in (its corridors and rollouts start at the current pose).
+4. Velocity along a surface is dropped except at its silhouette ends (surface_velocity: an end
+   point slides along a surface as the robot moves, which association reads as motion); the
+   velocities of one surface are averaged over neighbouring rays and the slow ones zeroed
+   (settle: per-point velocity noise is a few tenths of a m/s).
+5. Cast back: neighbouring end points of the current frame (range step below `segment_gap_m`)
    form surface segments, an isolated point a short patch one bearing wide; each of the 90 rays
    takes the nearest segment it crosses, R_MAX if none.
 Noise and gate values are in pipelines/planner.toml [kalman] with their reasons.
@@ -116,10 +122,34 @@ def track(history: NDArray[np.float64], rel_poses: NDArray[np.float64], *,
         valid = zvalid
     speed = np.linalg.norm(vel, axis=-1, keepdims=True)
     vel = vel * np.minimum(1.0, config.max_speed_mps / np.maximum(speed, 1e-12))
-    # a deadband: five frames of range noise give a static surface a velocity of a few tenths
-    # of a m/s that flickers tick to tick; below it the point is taken as static
-    vel = np.where(speed >= config.static_speed_mps, vel, 0.0)
     return pos, np.where(valid[..., None], vel, 0.0), valid
+
+
+def settle(vel: NDArray[np.float64], link: NDArray[np.bool_], *,
+           config: KalmanConfig) -> NDArray[np.float64]:
+    """Average the velocities along each surface (the deadband comes after surface_velocity).
+
+    Five frames of range noise give each end point of a static surface an independent velocity
+    of a few tenths of a m/s (about 0.3 m/s at 3 m) that changes every tick; rolled out over
+    0.5 s it bent the far steps of the field by tens of centimetres and made the planner's
+    clearance trend flicker. The points of one surface move together, so each velocity is
+    averaged with those of its neighbours on the same surface (linked end points) within
+    config.smooth_rays, which divides that noise by the square root of their number.
+    vel: (B, J, 2); link: (B, J - 1)."""
+    w = int(config.smooth_rays)
+    b, j = link.shape[0], link.shape[1] + 1
+    surface = np.concatenate([np.zeros((b, 1), dtype=np.int64),
+                              np.cumsum(~link, axis=1)], axis=1)  # (B, J) surface id per ray
+    total = vel.copy()
+    count = np.ones((b, j, 1))
+    for off in range(1, w + 1):
+        pairs = ((slice(off, None), slice(None, -off)), (slice(None, -off), slice(off, None)))
+        for lo, hi in pairs:
+            same = (surface[:, lo] == surface[:, hi])[..., None]
+            total[:, lo] += np.where(same, vel[:, hi], 0.0)
+            count[:, lo] += same
+    mean: NDArray[np.float64] = total / count
+    return mean
 
 
 def _ego_rollout(twist: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -157,12 +187,54 @@ def cast_segments(a: NDArray[np.float64], b: NDArray[np.float64],
     return clipped
 
 
+def surface_velocity(pos: NDArray[np.float64], vel: NDArray[np.float64],
+                     cur: NDArray[np.float64], link: NDArray[np.bool_]) -> NDArray[np.float64]:
+    """Drop the velocity along a surface where it is not observable (the aperture problem).
+
+    A ray's end point is where the ray meets a surface, not a point of the surface: as the robot
+    approaches a wall, the end points of fixed bearings slide along it toward the axis (up to
+    ~1 m/s at the field's edges at 1 m/s), and nearest-neighbour association reads that slide
+    as motion. Rolled out, the wall's points slid inward off the edge rays, which then read
+    R_MAX: openings at the field's edges that were not there, later in the horizon, moving with
+    every tick. Motion along a surface shows only at its material ends, so the component along
+    the local surface (from the neighbouring end points) is kept only at a segment's end that
+    is a silhouette (its unlinked neighbour farther away or no return, not the field's edge and
+    not an occluding nearer surface) and at isolated points; the component across the surface
+    is kept everywhere. pos, vel: (B, J, 2); cur: (B, J) current ranges; link: (B, J - 1)."""
+    b, j = cur.shape
+    left = np.zeros((b, j), dtype=bool)  # linked to the neighbour at j - 1
+    right = np.zeros((b, j), dtype=bool)  # linked to j + 1
+    left[:, 1:] = link
+    right[:, :-1] = link
+    prev_p = np.concatenate([pos[:, :1], pos[:, :-1]], axis=1)
+    next_p = np.concatenate([pos[:, 1:], pos[:, -1:]], axis=1)
+    tangent = np.where(right[..., None], next_p, pos) - np.where(left[..., None], prev_p, pos)
+    norm = np.linalg.norm(tangent, axis=-1, keepdims=True)
+    has_surface = (left | right)[..., None] & (norm > 1e-9)
+    unit = np.where(has_surface, tangent / np.maximum(norm, 1e-9), 0.0)
+    along = (vel * unit).sum(axis=-1, keepdims=True)
+    # a silhouette end: exactly one link, not at the field's edge, the other neighbour farther
+    far_prev = np.ones((b, j), dtype=bool)
+    far_next = np.ones((b, j), dtype=bool)
+    far_prev[:, 1:] = cur[:, :-1] > cur[:, 1:]
+    far_next[:, :-1] = cur[:, 1:] > cur[:, :-1]
+    edge = np.zeros(j, dtype=bool)
+    edge[[0, -1]] = True
+    silhouette = ((right & ~left & far_prev) | (left & ~right & far_next)) & ~edge[None, :]
+    keep = ~has_surface[..., 0] | silhouette
+    out: NDArray[np.float64] = np.where(keep[..., None], vel, vel - along * unit)
+    return out
+
+
 def kalman_forecast(history: NDArray[np.float32], *, rel_poses: NDArray[np.float64],
-                    twist: NDArray[np.float64], config: KalmanConfig) -> NDArray[np.float32]:
+                    twist: NDArray[np.float64], config: KalmanConfig,
+                    ego: bool = True) -> NDArray[np.float32]:
     """The Kalman rollout: (B, HISTORY, J) observed fields -> (B, K, J) forecast ranges (m).
 
     rel_poses: (B, HISTORY, 3) pose of each history frame in the current body frame;
-    twist: (B, 3) current body vx, vy (m/s), wz (rad/s) for the robot's own predicted motion.
+    twist: (B, 3) current body vx, vy (m/s), wz (rad/s) for the robot's own predicted motion;
+    ego: cast each step from the robot's predicted pose (True, the labels' frame) or from the
+    current pose (False, the planner's frame; twist is then unused).
     """
     h = np.asarray(history, dtype=np.float64)
     pos, vel, valid = track(h, rel_poses, config=config)
@@ -173,13 +245,18 @@ def kalman_forecast(history: NDArray[np.float32], *, rel_poses: NDArray[np.float
     linked[:, :-1] |= link
     linked[:, 1:] |= link
     isolated = valid & ~linked
+    vel = surface_velocity(pos, settle(vel, link, config=config), cur, link)
+    # a deadband: what is left below static_speed_mps is noise on a static surface
+    speed = np.linalg.norm(vel, axis=-1, keepdims=True)
+    vel = np.where(speed >= config.static_speed_mps, vel, 0.0)
     tangent = np.stack([-_SIN, _COS], axis=-1) * (cur * np.tan(_HALF_STEP))[..., None]
 
     steps = C.FUTURE_STEPS[None, :, None, None] * C.DT
     moved = pos[:, None] + vel[:, None] * steps  # (B, K, J, 2)
-    ego = _ego_rollout(np.asarray(twist, dtype=np.float64))  # (B, K, 3)
-    c, s = np.cos(ego[..., 2])[..., None], np.sin(ego[..., 2])[..., None]
-    rx, ry = moved[..., 0] - ego[..., 0:1], moved[..., 1] - ego[..., 1:2]
+    tw = np.asarray(twist, dtype=np.float64)
+    at = _ego_rollout(tw if ego else np.zeros_like(tw))  # (B, K, 3) where each step is cast from
+    c, s = np.cos(at[..., 2])[..., None], np.sin(at[..., 2])[..., None]
+    rx, ry = moved[..., 0] - at[..., 0:1], moved[..., 1] - at[..., 1:2]
     local = np.stack([c * rx + s * ry, -s * rx + c * ry], axis=-1)  # (B, K, J, 2)
     # rotate the patch tangents into each step's frame too
     tx, ty = tangent[:, None, :, 0], tangent[:, None, :, 1]
