@@ -50,7 +50,7 @@ from frtools.logs.contract import check_log
 from frtools.logs.files import find_logs
 from frtools.logs.reader import LogContents
 from frtools.paths import staged_folder
-from frtools.planner.forecasters import Forecaster, make_forecaster
+from frtools.planner.forecasters import Forecaster, as_planned, make_forecaster
 
 HEATMAP_TICKS = 3
 """Ticks shown as Figure 3(a) heatmaps: those where the geometry closes in the most."""
@@ -180,6 +180,9 @@ class _Run:
             if getattr(fc, "privileged", False):  # the planner saw the closed-loop oracle
                 online, online_risk = run_forecaster(fc, anchors, online=True)
                 self.planner.add(fc, anchors, online, online_risk, goal=anchors.goal)
+            elif (planned := as_planned(fc)) is not fc:  # kalman planned in the current frame
+                p_ranges, p_risk = run_forecaster(planned, anchors)
+                self.planner.add(fc, anchors, p_ranges, p_risk, goal=anchors.goal)
             else:
                 self.planner.add(fc, anchors, ranges, risk, goal=anchors.goal)
             for fields, i in zip(per_pick, picks, strict=True):

@@ -200,6 +200,14 @@ class OracleForecaster(_AnalyticRisk):
         return ranges, analytic_risk(ranges, config=self.config)
 
 
+def as_planned(forecaster: Forecaster) -> Forecaster:
+    """The forecaster as the closed-loop planner runs it (PlannerController): Kalman casts from
+    the current pose there; every other forecaster is the same object."""
+    if isinstance(forecaster, KalmanForecaster) and forecaster.frame != "current":
+        return KalmanForecaster(forecaster.config, frame="current")
+    return forecaster
+
+
 def make_forecaster(name: str, *, model_path: str | Path | None = None,
                     config: PlannerConfig | None = None, kalman_frame: str = "later") -> Forecaster:
     """The forecaster called `name` (one of FORECASTERS); futureray needs model_path;
@@ -218,5 +226,14 @@ def make_forecaster(name: str, *, model_path: str | Path | None = None,
     raise UsageError(f"unknown forecaster {name!r}; expected one of {', '.join(FORECASTERS)}")
 
 
-__all__ = ["FORECASTERS", "KALMAN_FRAMES", "Forecaster", "FutureRayForecaster", "KalmanForecaster",
-           "OracleForecaster", "PersistenceForecaster", "make_forecaster"]
+__all__ = [
+    "FORECASTERS",
+    "KALMAN_FRAMES",
+    "Forecaster",
+    "FutureRayForecaster",
+    "KalmanForecaster",
+    "OracleForecaster",
+    "PersistenceForecaster",
+    "as_planned",
+    "make_forecaster",
+]

@@ -225,10 +225,11 @@ def test_replayed_switches_follow_the_logged_ones_where_the_replay_agrees(
     from frtools.evaluate.anchors import load_anchors
     from frtools.evaluate.forecast_replay import run_forecaster
     from frtools.evaluate.planner_replay import PlannerReplay
-    from frtools.planner.forecasters import make_forecaster
+    from frtools.planner.forecasters import as_planned, make_forecaster
 
     anchors = load_anchors(recorded["crossing_kalman"])
-    kalman = make_forecaster("kalman")
+    kalman = as_planned(make_forecaster("kalman"))  # the current-pose field it planned on
+    assert kalman.name == "kalman"
     ranges, risk = run_forecaster(kalman, anchors)
     replay = PlannerReplay()
     dec = replay.add(kalman, anchors, ranges, risk, goal=anchors.goal)

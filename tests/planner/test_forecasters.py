@@ -219,3 +219,20 @@ def test_futureray_runs_a_checkpoint_and_its_onnx_export(tmp_path: Path) -> None
         ref, logit = model(torch.from_numpy(h), torch.from_numpy(ctx))
     np.testing.assert_allclose(out, ref.numpy(), rtol=1e-5, atol=1e-5)
     assert risk[0] == pytest.approx(float(torch.sigmoid(logit)[0]), abs=1e-6)
+
+
+def test_as_planned_is_the_closed_loop_controllers_forecaster() -> None:
+    from frtools.planner.controller import PlannerController
+    from frtools.planner.forecasters import KalmanForecaster, as_planned, make_forecaster
+
+    later = make_forecaster("kalman")
+    assert isinstance(later, KalmanForecaster)
+    assert later.frame == "later"
+    planned = as_planned(later)
+    assert isinstance(planned, KalmanForecaster)
+    assert planned.frame == "current"
+    controller_model = PlannerController(forecaster="kalman").model
+    assert isinstance(controller_model, KalmanForecaster)
+    assert controller_model.frame == planned.frame
+    persistence = make_forecaster("persistence")
+    assert as_planned(persistence) is persistence
