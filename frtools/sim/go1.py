@@ -205,30 +205,17 @@ class Go1Robot(LeggedState):
 
     def bind(self, model: mujoco.MjModel, data: mujoco.MjData) -> None:
         """Resolve joint, actuator, site and geom ids; views into `data` are kept."""
-        if abs(model.opt.timestep - TIMESTEP) > 1e-12:
-            raise SimError(f"robot go1: model timestep {model.opt.timestep} s, the policy needs "
-                           f"{TIMESTEP} s (attach() sets it; do not override it afterwards)")
-        trunk = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, ROOT_BODY)
-        if trunk < 0:
-            raise SimError(f"robot go1: body {ROOT_BODY!r} not in the model (was attach() called?)")
-        joints = np.array([model.joint(GO1_PREFIX + n).id for n in JOINT_NAMES])
-        qadr, dadr = model.jnt_qposadr[joints], model.jnt_dofadr[joints]
-        actuator_of = {int(model.actuator_trnid[a, 0]): a for a in range(model.nu)}
-        acts = np.array([actuator_of[int(j)] for j in joints])
+        trunk, qadr, dadr, acts = self._resolve_joints(
+            model, timestep=TIMESTEP, root_body=ROOT_BODY, prefix=GO1_PREFIX,
+            joint_names=JOINT_NAMES)
         q0, d0, a0 = int(qadr[0]), int(dadr[0]), int(acts[0])
         span = np.arange(12)
         if not (np.array_equal(qadr, q0 + span) and np.array_equal(dadr, d0 + span)
                 and np.array_equal(acts, a0 + span)):
             raise SimError("robot go1: joints or actuators are not contiguous in policy order")
-        free = int(model.body_jntadr[trunk])
-        self._trunk = trunk
-        self._base_q = int(model.jnt_qposadr[free])
-        self._base_d = int(model.jnt_dofadr[free])
-        self._joint_q0, self._joint_d0, self._act0 = q0, d0, a0
-        self._dofs = slice(self._base_d, d0 + 12)
+        self._set_layout(model, trunk=trunk, q0=q0, d0=d0, a0=a0)
         self._imu_pos = model.site_pos[model.site(GO1_PREFIX + IMU_SITE).id].copy()
         self._imu = tuple(float(x) for x in self._imu_pos)
-        self._bodies = frozenset(int(b) for b in np.flatnonzero(model.body_rootid == trunk))
         fall_bodies = {trunk, *(model.body(GO1_PREFIX + b).id for b in FALL_BODIES[1:])}
         self._fall_geoms = frozenset(int(g) for g in np.flatnonzero(
             np.isin(model.geom_bodyid, sorted(fall_bodies))))

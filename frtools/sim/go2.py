@@ -215,16 +215,9 @@ class Go2Robot(LeggedState):
 
     def bind(self, model: mujoco.MjModel, data: mujoco.MjData) -> None:
         """Resolve joint, actuator and body ids; views into `data` are kept for the substeps."""
-        if abs(model.opt.timestep - TIMESTEP) > 1e-12:
-            raise SimError(f"robot go2: model timestep {model.opt.timestep} s, the policy needs "
-                           f"{TIMESTEP} s (attach() sets it; do not override it afterwards)")
-        trunk = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, ROOT_BODY)
-        if trunk < 0:
-            raise SimError(f"robot go2: body {ROOT_BODY!r} not in the model (was attach() called?)")
-        joints = np.array([model.joint(GO2_PREFIX + n).id for n in JOINT_NAMES])
-        qadr, dadr = model.jnt_qposadr[joints], model.jnt_dofadr[joints]
-        actuator_of = {int(model.actuator_trnid[a, 0]): a for a in range(model.nu)}
-        acts = np.array([actuator_of[int(j)] for j in joints])
+        trunk, qadr, dadr, acts = self._resolve_joints(
+            model, timestep=TIMESTEP, root_body=ROOT_BODY, prefix=GO2_PREFIX,
+            joint_names=JOINT_NAMES)
         # The substep loop works on contiguous slices in the model's own joint order; the policy
         # order is a permutation of it, applied once per policy step.
         order = np.argsort(qadr)
@@ -235,15 +228,9 @@ class Go2Robot(LeggedState):
                 and np.array_equal(dadr[order], d0 + np.arange(12))
                 and np.array_equal(acts[order], a0 + np.arange(12))):
             raise SimError("robot go2: joints or actuators are not contiguous in the model")
-        free = int(model.body_jntadr[trunk])
-        self._trunk = trunk
-        self._base_q = int(model.jnt_qposadr[free])
-        self._base_d = int(model.jnt_dofadr[free])
-        self._joint_q0, self._joint_d0, self._act0 = q0, d0, a0
-        self._dofs = slice(self._base_d, d0 + 12)
+        self._set_layout(model, trunk=trunk, q0=q0, d0=d0, a0=a0)
         limit = model.actuator_ctrlrange[a0:a0 + 12, 1].copy()
         self._torque_lo, self._torque_hi = -limit, limit
-        self._bodies = frozenset(int(b) for b in np.flatnonzero(model.body_rootid == trunk))
         self._base_geoms = frozenset(
             int(g) for g in np.flatnonzero(model.geom_bodyid == trunk)
             if model.geom_contype[g] or model.geom_conaffinity[g])

@@ -1,9 +1,9 @@
 """What the two legged robots (go1, go2) share: finding their model package without importing
 it, and the state of a floating trunk with 12 leg joints read through numpy views of MjData.
 
-A subclass sets `name`, `_bound`, `_data`, `_bodies` and the qpos/qvel/ctrl addresses
-(`_joint_q0`, `_joint_d0`, `_act0`, `_base_q`, `_base_d`) when it binds to a compiled model,
-then calls `_view(data)`.
+A subclass binds to a compiled model with `_resolve_joints` (the trunk and its 12 joints'
+addresses), checks the joints' order its own way, records the layout with `_set_layout`
+(`_trunk`, `_bodies` and the qpos/qvel/ctrl addresses), then calls `_view(data)`.
 """
 
 from __future__ import annotations
@@ -47,6 +47,37 @@ class LeggedState:
     _act0: int
     _base_q: int
     _base_d: int
+
+    def _resolve_joints(self, model: mujoco.MjModel, *, timestep: float, root_body: str,
+                        prefix: str, joint_names: tuple[str, ...]
+                        ) -> tuple[int, NDArray[np.int64], NDArray[np.int64], NDArray[np.int64]]:
+        """(trunk body id, qpos addresses, dof addresses, actuator ids) of the joints in
+        `joint_names` order; SimError when the timestep is not the policy's or the trunk is
+        missing."""
+        if abs(model.opt.timestep - timestep) > 1e-12:
+            raise SimError(f"robot {self.name}: model timestep {model.opt.timestep} s, the "
+                           f"policy needs {timestep} s (attach() sets it; do not override it "
+                           "afterwards)")
+        trunk = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, root_body)
+        if trunk < 0:
+            raise SimError(f"robot {self.name}: body {root_body!r} not in the model (was "
+                           "attach() called?)")
+        joints = np.array([model.joint(prefix + n).id for n in joint_names])
+        actuator_of = {int(model.actuator_trnid[a, 0]): a for a in range(model.nu)}
+        acts = np.array([actuator_of[int(j)] for j in joints])
+        return trunk, model.jnt_qposadr[joints], model.jnt_dofadr[joints], acts
+
+    def _set_layout(self, model: mujoco.MjModel, *, trunk: int, q0: int, d0: int,
+                    a0: int) -> None:
+        """Record the trunk, its free joint's and the 12 contiguous joints' addresses, the
+        dofs from the free joint to the last leg joint, and every body of the robot's tree."""
+        free = int(model.body_jntadr[trunk])
+        self._trunk = trunk
+        self._base_q = int(model.jnt_qposadr[free])
+        self._base_d = int(model.jnt_dofadr[free])
+        self._joint_q0, self._joint_d0, self._act0 = q0, d0, a0
+        self._dofs = slice(self._base_d, d0 + 12)
+        self._bodies = frozenset(int(b) for b in np.flatnonzero(model.body_rootid == trunk))
 
     def _view(self, data: mujoco.MjData) -> None:
         """Keep numpy views of `data`'s robot state (again when handed a new MjData)."""
