@@ -7,8 +7,12 @@
 # in ROOT/runs/NAME/wall_times.tsv.
 #
 #   bash pipelines/paper.sh [--config TOML] [--executor local|ray] [--ray-address ADDR]
-#        [--workers N] [--root DIR] [--scenes A:B] [--robot go1|go2|base] [--epochs N] [--dry-run]
+#        [--workers N] [--root DIR] [--scenes A:B] [--robot go1|go2|base] [--epochs N]
+#        [--steps LIST] [--dry-run]
 #
+# --steps runs only the named steps, comma-separated from record, dataset, train, bench, eval
+# (default: all five, in that order), so a run that stopped resumes where it stopped; the wall
+# times of the steps run are appended to wall_times.tsv (a full run starts it afresh).
 # --scenes A:B records only that index range of every split (a smoke check; the sample counts
 # are then not the paper's); --dry-run prints the commands without running them.
 set -euo pipefail
@@ -18,6 +22,7 @@ FRTOOLS=${FRTOOLS:-.venv/bin/frtools}
 PYTHON=${PYTHON:-.venv/bin/python}
 CONFIG=pipelines/paper.toml
 DRY=0
+STEPS=record,dataset,train,bench,eval
 SCENES="" EXECUTOR="" RAY_ADDRESS="" WORKERS="" ROOT="" ROBOT="" EPOCHS=""
 
 while [ $# -gt 0 ]; do
@@ -30,11 +35,22 @@ while [ $# -gt 0 ]; do
     --scenes) SCENES=$2; shift 2 ;;
     --robot) ROBOT=$2; shift 2 ;;
     --epochs) EPOCHS=$2; shift 2 ;;
+    --steps) STEPS=$2; shift 2 ;;
     --dry-run) DRY=1; shift ;;
-    -h|--help) sed -n '2,14p' "$0" | sed 's/^# \{0,1\}//'; exit 0 ;;
+    -h|--help) sed -n '2,18p' "$0" | sed 's/^# \{0,1\}//'; exit 0 ;;
     *) echo "paper.sh: unknown option $1 (see --help)" >&2; exit 2 ;;
   esac
 done
+
+for name in ${STEPS//,/ }; do
+  case "$name" in
+    record|dataset|train|bench|eval) ;;
+    *) echo "paper.sh: --steps: unknown step '$name' (record, dataset, train, bench, eval)" >&2
+       exit 2 ;;
+  esac
+done
+# wanted STEP: whether --steps names it.
+wanted() { case ",$STEPS," in *",$1,"*) return 0 ;; *) return 1 ;; esac; }
 
 # cfg KEY.PATH: one value of the config (lists space-separated, booleans as true/false).
 cfg() {
@@ -90,9 +106,12 @@ run() {
 
 if [ "$DRY" = 0 ]; then
   mkdir -p "$RUNS"
-  printf 'step\twall_s\tcommand\n' > "$TIMES"
+  if [ "$STEPS" = record,dataset,train,bench,eval ] || [ ! -s "$TIMES" ]; then
+    printf 'step\twall_s\tcommand\n' > "$TIMES"
+  fi
 fi
 
+if wanted record; then
 step "1/5 record the $COHORT cohort's training and validation scenes ($ROBOT, $EXECUTOR x $WORKERS)"
 for split in $(cfg record.splits); do
   run "record-$split" "$FRTOOLS" record --cohort "$COHORT" --split "$split" \
@@ -100,7 +119,9 @@ for split in $(cfg record.splits); do
     --forecaster "$(cfg record.forecaster)" "${PERTURB[@]}" "${SCENE_OPTS[@]}" \
     "${EXEC_OPTS[@]}" --seed "$SEED"
 done
+fi
 
+if wanted dataset; then
 step "2/5 build the Parquet sample tables ($(cfg build_dataset.samples_per_log) anchors per log)"
 run build-dataset "$FRTOOLS" build-dataset --train "$RUNS/train" --val "$RUNS/val" \
   --out "$DATA" --samples-per-log "$(cfg build_dataset.samples_per_log)" "${PERCEPTION[@]}" \
@@ -116,12 +137,16 @@ for name, want in zip(("train", "val"), map(int, sys.argv[2:4])):
     print(f"{name}: {got} samples ({note})")
 PY
 fi
+fi
 
+if wanted train; then
 step "3/5 train FutureRay (Adam $(cfg train.lr), batch $(cfg train.batch_size), $EPOCHS epochs at most, patience $(cfg train.patience))"
 run train "$FRTOOLS" train "$DATA" --out "$MODELS" --config "$(cfg train.config)" \
   --epochs "$EPOCHS" --patience "$(cfg train.patience)" --batch-size "$(cfg train.batch_size)" \
   --lr "$(cfg train.lr)" --device "$(cfg train.device)" --seed "$SEED"
+fi
 
+if wanted bench; then
 BENCH_SEEDS=$(cfg bench.seeds)
 step "4/5 closed-loop bench runs: the same $(cfg bench.split) scenes under each forecaster, simulator seeds ${BENCH_SEEDS// /, }"
 # One folder per simulator seed (the log names are the same for every seed); replay-eval reads
@@ -136,13 +161,16 @@ for bench_seed in $BENCH_SEEDS; do
       "${SCENE_OPTS[@]}" "${EXEC_OPTS[@]}" --seed "$bench_seed"
   done
 done
+fi
 
+if wanted eval; then
 step "5/5 replay-eval: Tables I and II per seed and pooled, the forecast figures, the paired bootstrap"
 FORECASTERS=$(cfg replay_eval.forecasters)
 run replay-eval "$FRTOOLS" replay-eval "$RUNS/bench" --out "$REPORTS" \
   --model "$MODELS/best.pt" --forecasters "${FORECASTERS// /,}" \
   --reference "$(cfg replay_eval.reference)" --bootstrap "$(cfg replay_eval.bootstrap)" \
   --workers "$WORKERS" --seed "$SEED"
+fi
 
 [ "$DRY" = 1 ] && exit 0
 cat <<MSG
