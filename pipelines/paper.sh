@@ -146,8 +146,8 @@ run train "$FRTOOLS" train "$DATA" --out "$MODELS" --config "$(cfg train.config)
   --lr "$(cfg train.lr)" --device "$(cfg train.device)" --seed "$SEED"
 fi
 
-if wanted bench; then
 BENCH_SEEDS=$(cfg bench.seeds)
+if wanted bench; then
 step "4/5 closed-loop bench runs: the same $(cfg bench.split) scenes under each forecaster, simulator seeds ${BENCH_SEEDS// /, }"
 # One folder per simulator seed (the log names are the same for every seed); replay-eval reads
 # each log's seed from its metadata and reports every seed and their pool.
