@@ -174,19 +174,20 @@ class FutureRayPredictor(nn.Module):
 
 
 def _pull(field: torch.Tensor, dx: torch.Tensor, dy: torch.Tensor, yaw: torch.Tensor, *,
-          iterations: int = WARP_ITERATIONS) -> torch.Tensor:
+          iterations: int = WARP_ITERATIONS, fill: torch.Tensor | None = None) -> torch.Tensor:
     """`field` (B, J) seen from poses (dx, dy, yaw) in its own frame, each (B, M, 1) -> (B, M, J).
 
     Each ray j of a pose, at bearing phi_j + yaw in the field's frame, looks up the field at the
-    bearing of its end point (nearest ray; outside the field, the edge ray), `iterations`
-    times, and reads the distance from the pose to that end point. A no-return (R_MAX) stays
-    R_MAX.
+    bearing of its end point (nearest ray; outside the field, the edge ray, or `fill` (B, M, J)
+    where given), `iterations` times, and reads the distance from the pose to that end point. A
+    no-return (R_MAX) stays R_MAX.
     """
     phi = torch.as_tensor(C.BEARINGS_RAD, dtype=field.dtype, device=field.device)
     lo, step = float(C.BEARINGS_RAD[0]), math.radians(C.BEARING_STEP_DEG)
     cos, sin = torch.cos(phi + yaw), torch.sin(phi + yaw)            # (B, M, J)
     table = field[:, None, :].expand(-1, dx.shape[1], -1)
     r, looked = table, table
+    beta = phi.expand_as(table)
     for _ in range(iterations):
         beta = torch.atan2(dy + r * sin, dx + r * cos)
         idx = torch.round((beta - lo) / step).clamp(0, C.J - 1).long()
@@ -194,7 +195,11 @@ def _pull(field: torch.Tensor, dx: torch.Tensor, dy: torch.Tensor, yaw: torch.Te
         px, py = looked * torch.cos(beta) - dx, looked * torch.sin(beta) - dy
         r = torch.sqrt(px * px + py * py)
     far = looked >= C.R_MAX - 1e-3
-    return torch.where(far, torch.full_like(r, C.R_MAX), r).clamp(RANGE_FLOOR, C.R_MAX)
+    out = torch.where(far, torch.full_like(r, C.R_MAX), r).clamp(RANGE_FLOOR, C.R_MAX)
+    if fill is None:
+        return out
+    half = C.FIELD_HALF_DEG * math.pi / 180.0
+    return torch.where(beta.abs() > half, fill, out)
 
 
 def _match_cost(old: torch.Tensor, cur: torch.Tensor, context: torch.Tensor,
@@ -230,24 +235,59 @@ def history_yaw(history: torch.Tensor, context: torch.Tensor) -> torch.Tensor:
     return cand.gather(1, _match_cost(old, cur, context, cand).argmin(1, keepdim=True))[:, 0]
 
 
+def later_poses(history: torch.Tensor, context: torch.Tensor, *, rotate: bool = True
+                ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """The robot's later poses the model assumes, in the current body frame: (dx, dy, yaw), each
+    (B, K, 1) metres / rad at t + k DT, k = 1..K: a_t's body velocity (context[:, 0:2], m/s)
+    held along a straight line and, with `rotate`, the history's yaw rate (history_yaw over the
+    window) held; yaw 0 without."""
+    with torch.no_grad():
+        steps = torch.arange(1, C.K + 1, dtype=history.dtype, device=history.device) * C.DT
+        dx = context[:, 0, None, None] * steps[None, :, None]          # (B, K, 1)
+        dy = context[:, 1, None, None] * steps[None, :, None]
+        if not rotate:
+            return dx, dy, torch.zeros_like(dx)
+        rate = history_yaw(history.clamp(RANGE_FLOOR, C.R_MAX), context) \
+            / ((C.HISTORY - 1) * C.DT)
+        return dx, dy, rate[:, None, None] * steps[None, :, None]
+
+
 def ego_warp(history: torch.Tensor, context: torch.Tensor, *,
              rotate: bool = True) -> torch.Tensor:
     """The current field (last of history (B, 5, J)) seen from the robot's later poses ->
-    (B, K, J) metres: a static world, a_t's body velocity (vx, vy, m/s) held and, with
-    `rotate`, the history's yaw rate (history_yaw over the window) held. No gradient flows
-    through it (it is the skip's base, like the current field)."""
+    (B, K, J) metres: a static world and the poses of later_poses (a_t's body velocity held
+    and, with `rotate`, the history's yaw rate held). No gradient flows through it (it is the
+    skip's base, like the current field)."""
     with torch.no_grad():
         cur = history[:, -1, :].clamp(RANGE_FLOOR, C.R_MAX)
-        steps = torch.arange(1, C.K + 1, dtype=cur.dtype, device=cur.device) * C.DT
-        dx = context[:, 0, None, None] * steps[None, :, None]          # (B, K, 1)
-        dy = context[:, 1, None, None] * steps[None, :, None]
-        if rotate:
-            rate = history_yaw(history.clamp(RANGE_FLOOR, C.R_MAX), context) \
-                / ((C.HISTORY - 1) * C.DT)
-            yaw = rate[:, None, None] * steps[None, :, None]
-        else:
-            yaw = torch.zeros_like(dx)
-        return _pull(cur, dx, dy, yaw)
+        return _pull(cur, *later_poses(history, context, rotate=rotate))
+
+
+def ego_unwarp(ranges: torch.Tensor, history: torch.Tensor, context: torch.Tensor, *,
+               rotate: bool = True) -> torch.Tensor:
+    """Fields seen from the robot's later poses -> the same geometry seen from the current pose.
+
+    ranges: (B, K, J) metres, step k seen from the k-th pose of later_poses(history, context)
+    (the labels' frame, which the model forecasts in); history (B, 5, J) metres; context (B, 6)
+    a_t. Returns (B, K, J) metres, step k still the geometry at t + k DT but every ray cast from
+    the current pose, the frame the planner reads: each step is looked up (as ego_warp does) from
+    the current pose expressed in that step's later pose, the inverse of the pose ego_warp uses,
+    so the ego-motion taken out is the one the model assumed. A ray whose end point lies outside
+    the later pose's field of view (beside the robot once it has moved on) keeps the current
+    field's range there: the later field says nothing about it. Occlusion edges (seen from one
+    pose, hidden from the other) are not recovered. Zero velocity and zero yaw rate return
+    `ranges` unchanged. No gradient."""
+    with torch.no_grad():
+        b, k = ranges.shape[0], ranges.shape[1]
+        dx, dy, yaw = later_poses(history, context, rotate=rotate)    # (B, K, 1) each
+        c, s = torch.cos(yaw), torch.sin(yaw)
+        # the current pose seen from the later pose (x, y, yaw): R(-yaw) (-x, -y), -yaw
+        bx, by = -(c * dx + s * dy), s * dx - c * dy
+        cur = history[:, -1:, :].clamp(RANGE_FLOOR, C.R_MAX).expand(-1, k, -1)
+        out = _pull(ranges.reshape(b * k, C.J).clamp(RANGE_FLOOR, C.R_MAX),
+                    bx.reshape(b * k, 1, 1), by.reshape(b * k, 1, 1), -yaw.reshape(b * k, 1, 1),
+                    fill=cur.reshape(b * k, 1, C.J))
+        return out.reshape(b, k, C.J)
 
 
 def count_parameters(model: nn.Module) -> int:
@@ -257,4 +297,4 @@ def count_parameters(model: nn.Module) -> int:
 
 __all__ = ["CLIPS", "EXPECTED_PARAMETERS", "RANGE_FLOOR", "SKIP_BASES", "SOFT_CLIP_BETA",
            "WARP_ITERATIONS", "YAW_SEARCH_DEG", "FutureRayPredictor", "PredictorConfig",
-           "count_parameters", "ego_warp", "history_yaw"]
+           "count_parameters", "ego_unwarp", "ego_warp", "history_yaw", "later_poses"]

@@ -92,3 +92,96 @@ def test_hard_clip_passes_the_gradient_of_a_ray_pushed_past_the_range_limit():
 def test_unknown_clip_is_refused():
     with pytest.raises(ValueError, match="clip"):
         FutureRayPredictor(PredictorConfig(clip="tanh"))
+
+
+# --- ego_unwarp: later-pose fields back to the current pose -------------------------------------
+
+def _static_drive(*obstacles: object, vx: float, wz: float):
+    """History (1, 5, J) and context (1, 6) of a robot driving at body (vx, 0, wz) through a
+    static scene of `obstacles`; also the scene and the last history pose and time."""
+    import numpy as np
+
+    from frtools.core.geometry import planar_ranges
+    from frtools.core.scene import Scene
+    from frtools.features import context_features
+
+    scene = Scene(scene_id="test-0000", cohort="demo", split="train", index=0,
+                  family="crossing", stratum="static", start=(0.0, 0.0, 0.0), goal=(10.0, 0.0),
+                  obstacles=tuple(obstacles), seed=1, cruise_speed_mps=1.8)  # type: ignore[arg-type]
+    poses = [np.zeros(3)]
+    for _ in range(C.HISTORY - 1):
+        x, y, yaw = poses[-1]
+        poses.append(np.array([x + vx * np.cos(yaw) * C.DT, y + vx * np.sin(yaw) * C.DT,
+                               yaw + wz * C.DT]))
+    p = np.stack(poses)
+    t = np.arange(C.HISTORY) * C.DT
+    h = planar_ranges(scene, t, p, C.BEARINGS_RAD).astype(np.float32)[None]
+    ctx = context_features(h, vx=vx, vy=0.0, yaw=p[-1, 2])
+    context = torch.from_numpy(ctx.reshape(1, -1).astype(np.float32))
+    return torch.from_numpy(h), context, scene, p[-1], t[-1]
+
+
+def _later_fields(scene, pose, t_s, history, context):
+    """The exact fields of the static scene seen from the later poses the model assumes."""
+    import numpy as np
+
+    from frtools.core.geometry import planar_ranges
+    from frtools.models.predictor import later_poses
+
+    dx, dy, yaw = (v[0, :, 0].numpy().astype(np.float64) for v in later_poses(history, context))
+    x0, y0, th0 = pose
+    later = np.stack([x0 + np.cos(th0) * dx - np.sin(th0) * dy,
+                      y0 + np.sin(th0) * dx + np.cos(th0) * dy, th0 + yaw], axis=-1)
+    fields = planar_ranges(scene, np.full(C.K, t_s), later, C.BEARINGS_RAD)
+    return torch.from_numpy(fields.astype(np.float32))[None]
+
+
+def _wall():
+    from frtools.core.scene import Obstacle
+
+    # a flat wall whose face is 3.0 m ahead of the start
+    return Obstacle(id=0, shape="box", size=(0.2, 20.0, 1.0), x0=3.1, y0=0.0, role="wall")
+
+
+@pytest.mark.parametrize(("vx", "wz"), [(1.0, 0.0), (1.9, 0.0), (1.0, 0.6), (0.5, -0.9)])
+def test_ego_unwarp_of_a_static_walls_later_fields_is_the_current_field(vx, wz):
+    from frtools.models.predictor import ego_unwarp
+
+    history, context, scene, pose, t_s = _static_drive(_wall(), vx=vx, wz=wz)
+    later = _later_fields(scene, pose, t_s, history, context)
+    current = history[:, -1:, :].expand(-1, C.K, -1)
+    # what the planner would count twice: the wall 5 to 95 cm closer, or turned
+    assert float((later - current).abs().mean()) > 0.25
+    back = ego_unwarp(later, history, context)
+    err = (back - current).abs()
+    assert back.shape == (1, C.K, C.J)
+    # the nearest-ray lookup's sawtooth on an oblique wall (1 deg rays) is the whole error
+    assert float(err.mean()) < 0.01
+    assert float(err.max()) < 0.08
+
+
+def test_ego_unwarp_misses_only_occlusion_edges_behind_a_cylinder():
+    from frtools.core.scene import Obstacle
+    from frtools.models.predictor import ego_unwarp
+
+    post = Obstacle(id=1, shape="cylinder", size=(0.4, 1.0), x0=2.0, y0=0.6, role="static")
+    history, context, scene, pose, t_s = _static_drive(_wall(), post, vx=1.0, wz=0.0)
+    later = _later_fields(scene, pose, t_s, history, context)
+    current = history[:, -1:, :].expand(-1, C.K, -1)
+    err = (ego_unwarp(later, history, context) - current).abs()
+    assert float((later - current).abs().mean()) > 0.3
+    assert float(err.quantile(0.9)) < 0.03
+    # the wall the cylinder hides from one pose but not the other: a few rays per step
+    assert float((err > 0.05).float().mean()) < 0.1
+
+
+def test_ego_unwarp_of_a_stationary_robot_changes_nothing():
+    from frtools.models.predictor import ego_unwarp, later_poses
+
+    torch.manual_seed(0)
+    history = (0.5 + torch.rand(1, C.J) * 5.5).expand(3, C.HISTORY, C.J).contiguous()
+    ranges = 0.5 + torch.rand(3, C.K, C.J) * 5.4
+    ranges[:, :, :7] = C.R_MAX                                   # no-return rays stay so
+    context = torch.zeros(3, C.CONTEXT_DIM)
+    assert float(later_poses(history, context)[2].abs().max()) == 0.0   # no turn matched
+    assert float((ego_unwarp(ranges, history, context) - ranges).abs().max()) < 1e-5
