@@ -180,7 +180,7 @@ class _Run:
             if getattr(fc, "privileged", False):  # the planner saw the closed-loop oracle
                 online, online_risk = run_forecaster(fc, anchors, online=True)
                 self.planner.add(fc, anchors, online, online_risk, goal=anchors.goal)
-            elif (planned := as_planned(fc)) is not fc:  # kalman planned in the current frame
+            elif (planned := as_planned(fc)) is not fc:  # kalman, futureray: the current frame
                 p_ranges, p_risk = run_forecaster(planned, anchors)
                 self.planner.add(fc, anchors, p_ranges, p_risk, goal=anchors.goal)
             else:

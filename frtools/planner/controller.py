@@ -6,9 +6,12 @@ for /frtools/forecast and /frtools/planner. Runs of different forecasters on one
 paired: the planner itself draws no random numbers (only the data-collection mode does, from the
 episode seed), so the same scene and seed give the same obstacle motion for every forecaster.
 
-A learned forecaster (futureray) is checked at every tick against the Kalman rollout of the same
-history (the paper's auxiliary Cartesian filter, frtools/planner/validity.py); where they
-disagree the planner falls back to persistence and /frtools/planner says so (`field_source`).
+kalman and futureray plan in the current-pose frame, the one decide() reads every step in
+(frtools/planner/forecasters.py, "Frames"). A learned forecaster (futureray) is checked at every
+tick against the Kalman rollout of the same history (the paper's auxiliary Cartesian filter,
+frtools/planner/validity.py), both in the labels' later-pose frame, where the check's threshold
+was set; where they disagree the planner falls back to persistence and /frtools/planner says so
+(`field_source`). /frtools/forecast logs the field planned on (the current-pose one).
 
 Data collection (`perturb=True`, `frtools record --controller planner --forecaster persistence
 --perturb`): the training cohorts are driven by the planner with persistence plus seeded command
@@ -38,7 +41,7 @@ from frtools.core.control import (
 from frtools.errors import UsageError
 from frtools.features import context_features
 from frtools.planner.config import PlannerConfig, default_config
-from frtools.planner.forecasters import Forecaster, make_forecaster
+from frtools.planner.forecasters import Forecaster, FutureRayForecaster, make_forecaster
 from frtools.planner.planner import PlannerState, decide, goal_in_body
 from frtools.seeding import rng
 
@@ -55,9 +58,9 @@ class PlannerController:
                  model_path: str | Path | None = None, perturb: bool = False,
                  config: PlannerConfig | None = None) -> None:
         self.config = config or default_config()
-        # kalman plans on its field cast from the current pose, the frame decide() reads
+        # kalman and futureray plan on their fields seen from the current pose, decide()'s frame
         self.model = (make_forecaster(forecaster, model_path=model_path, config=self.config,
-                                      kalman_frame="current")
+                                      frame="current")
                       if isinstance(forecaster, str) else forecaster)
         if perturb and self.model.privileged:
             raise UsageError("--perturb is for data collection; it cannot be used with the "
@@ -113,8 +116,14 @@ class PlannerController:
         current = history[-1]
         context = context_features(history, vx=obs.twist[0], vy=obs.twist[1], yaw=pose[2])
         priv = [privileged] if (self.privileged and privileged is not None) else None
-        ranges, risk = self.model.forecast(history[None], context[None], current[None], priv,
-                                           poses=self._poses[None])
+        if isinstance(self.model, FutureRayForecaster):
+            frames = self.model.forecast_frames(history[None], context[None], current[None])
+            ranges = frames.current if self.model.frame == "current" else frames.later
+            risk, checked = frames.risk, frames.later
+        else:
+            ranges, risk = self.model.forecast(history[None], context[None], current[None], priv,
+                                               poses=self._poses[None])
+            checked = ranges
         reference = None
         if self.checker is not None:
             reference = self.checker.forecast(history[None], context[None], current[None],
@@ -127,7 +136,7 @@ class PlannerController:
                           config=self.config,
                           perturbation=self._offset if self.perturb else None,
                           speed_relax=self._relax if self.perturb else 1.0,
-                          reference=reference)
+                          reference=reference, checked=checked[0])
         self._state = decision.next_state()
         self._ticks += 1
         forecast = ForecastRecord(forecaster=self.model.name, ranges=ranges[0],

@@ -11,6 +11,14 @@
 - oracle: PRIVILEGED. Obstacles at their future positions (scene geometry), cast from the current
   pose; analytic risk. An upper bound for diagnostics, never an online method in a comparison.
 
+Frames. The labels (docs/format.md section 3) see step k from the robot's later pose at
+t + k DT; the planner reads every step from the current pose. kalman and futureray forecast in
+either frame (`frame="later"`, the default, is the labels' frame: forecast error is measured
+there and the validity check compares the two there); the closed-loop controller plans on
+frame "current" (`as_planned`), as the oracle casts from the current pose. Planning on a
+later-pose field counts the robot's own motion twice: once in the field, once in the
+planner's rollouts from the current pose.
+
 `poses` (B, HISTORY, 3) are the odometry poses (world x, y, yaw) of the history frames, oldest
 first: kalman uses them for ego-motion compensation (without them it assumes constant body
 velocity from the context), oracle needs the last one. Analytic risk is
@@ -19,8 +27,9 @@ sigmoid((1.65 m - field minimum) / 0.15 m) (planner.analytic_risk; pipelines/pla
 
 from __future__ import annotations
 
+import copy
 from pathlib import Path
-from typing import Protocol
+from typing import NamedTuple, Protocol
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -34,8 +43,15 @@ from frtools.planner.planner import analytic_risk
 
 FORECASTERS = ("persistence", "kalman", "futureray", "oracle")
 """Names accepted by make_forecaster (and `frtools record --forecaster`)."""
-KALMAN_FRAMES = ("later", "current")
-"""Where the Kalman forecaster casts step k from: the predicted later pose, or the current one."""
+FRAMES = ("later", "current")
+"""Where kalman and futureray see step k from: the robot's later pose (the labels' frame), or
+the current pose (the planner's)."""
+
+
+def _check_frame(name: str, frame: str) -> str:
+    if frame not in FRAMES:
+        raise UsageError(f"{name} frame {frame!r}: expected one of {', '.join(FRAMES)}")
+    return frame
 
 
 class Forecaster(Protocol):
@@ -110,9 +126,7 @@ class KalmanForecaster(_AnalyticRisk):
 
     def __init__(self, config: PlannerConfig, *, frame: str = "later") -> None:
         super().__init__(config)
-        if frame not in KALMAN_FRAMES:
-            raise UsageError(f"kalman frame {frame!r}: expected one of {', '.join(KALMAN_FRAMES)}")
-        self.frame = frame
+        self.frame = _check_frame("kalman", frame)
 
     def forecast(self, history: ArrayLike, context: ArrayLike, current: ArrayLike,
                  privileged: list[Privileged] | None = None, *,
@@ -135,15 +149,33 @@ class KalmanForecaster(_AnalyticRisk):
         return ranges, analytic_risk(ranges, config=self.config)
 
 
+class FutureRayFrames(NamedTuple):
+    """One FutureRay forecast in both frames."""
+
+    later: NDArray[np.float32]
+    """(B, K, J) metres, step k seen from the robot's later pose: the model's own output."""
+    current: NDArray[np.float32]
+    """(B, K, J) metres, the same forecast seen from the current pose (ego_unwarp)."""
+    risk: NDArray[np.float32]
+    """(B,) the risk head's probability."""
+
+
 class FutureRayForecaster:
-    """The trained predictor; its risk head and the risk threshold chosen in training."""
+    """The trained predictor; its risk head and the risk threshold chosen in training.
+
+    The model forecasts in the labels' frame, step k seen from the robot's later pose. frame
+    "current" converts each step to the current pose with frtools.models.predictor.ego_unwarp:
+    the inverse of the ego-motion the model's ego_warp assumes (a_t's body velocity and the
+    history's yaw rate held). The closed-loop controller plans on that field and checks the
+    later one against the later-frame Kalman rollout (planner.validity)."""
 
     name = "futureray"
     privileged = False
 
-    def __init__(self, model_path: str | Path) -> None:
+    def __init__(self, model_path: str | Path, *, frame: str = "later") -> None:
         from frtools.models.checkpoint import load_predictor  # torch only when asked for
 
+        self.frame = _check_frame("futureray", frame)
         self.loaded = load_predictor(model_path)
         self.model_path = Path(model_path)
         # One forecast per 20 Hz tick is a few small matmuls: with more than one intra-op thread,
@@ -154,11 +186,35 @@ class FutureRayForecaster:
         torch.set_num_threads(1)
         self.risk_threshold = float(self.loaded.risk_threshold)
 
+    def in_frame(self, frame: str) -> FutureRayForecaster:
+        """This forecaster (sharing the loaded model) in another frame."""
+        other = copy.copy(self)
+        other.frame = _check_frame("futureray", frame)
+        return other
+
+    def forecast_frames(self, history: ArrayLike, context: ArrayLike,
+                        current: ArrayLike) -> FutureRayFrames:
+        """Run the model on (history, context); its field in both frames."""
+        import torch
+
+        from frtools.models.predictor import ego_unwarp
+
+        h, c, _ = _check(history, context, current)
+        ranges, risk = self.loaded.predict(h, c)
+        later = np.clip(np.asarray(ranges, dtype=np.float32), 1e-3, C.R_MAX)
+        here = ego_unwarp(torch.from_numpy(later), torch.from_numpy(h), torch.from_numpy(c))
+        return FutureRayFrames(later=later, current=here.numpy().astype(np.float32),
+                               risk=np.clip(np.asarray(risk, dtype=np.float32).reshape(-1),
+                                            0.0, 1.0))
+
     def forecast(self, history: ArrayLike, context: ArrayLike, current: ArrayLike,
                  privileged: list[Privileged] | None = None, *,
                  poses: ArrayLike | None = None) -> tuple[NDArray[np.float32],
                                                           NDArray[np.float32]]:
-        """Run the model on (history, context)."""
+        """Run the model on (history, context); its field in this forecaster's frame."""
+        if self.frame == "current":
+            both = self.forecast_frames(history, context, current)
+            return both.current, both.risk
         h, c, _ = _check(history, context, current)
         ranges, risk = self.loaded.predict(h, c)
         ranges = np.clip(np.asarray(ranges, dtype=np.float32), 1e-3, C.R_MAX)
@@ -201,36 +257,39 @@ class OracleForecaster(_AnalyticRisk):
 
 
 def as_planned(forecaster: Forecaster) -> Forecaster:
-    """The forecaster as the closed-loop planner runs it (PlannerController): Kalman casts from
-    the current pose there; every other forecaster is the same object."""
+    """The forecaster as the closed-loop planner runs it (PlannerController): kalman and
+    futureray in the current-pose frame there; every other forecaster is the same object."""
     if isinstance(forecaster, KalmanForecaster) and forecaster.frame != "current":
         return KalmanForecaster(forecaster.config, frame="current")
+    if isinstance(forecaster, FutureRayForecaster) and forecaster.frame != "current":
+        return forecaster.in_frame("current")
     return forecaster
 
 
 def make_forecaster(name: str, *, model_path: str | Path | None = None,
-                    config: PlannerConfig | None = None, kalman_frame: str = "later") -> Forecaster:
-    """The forecaster called `name` (one of FORECASTERS); futureray needs model_path;
-    kalman_frame is KalmanForecaster's frame (ignored by the others)."""
+                    config: PlannerConfig | None = None, frame: str = "later") -> Forecaster:
+    """The forecaster called `name` (one of FORECASTERS); futureray needs model_path; frame
+    (FRAMES) is kalman's and futureray's (ignored by the others)."""
     cfg = config or default_config()
     if name == "persistence":
         return PersistenceForecaster(cfg)
     if name == "kalman":
-        return KalmanForecaster(cfg, frame=kalman_frame)
+        return KalmanForecaster(cfg, frame=frame)
     if name == "oracle":
         return OracleForecaster(cfg)
     if name == "futureray":
         if model_path is None:
             raise UsageError("the futureray forecaster needs --model PATH (best.pt or best.onnx)")
-        return FutureRayForecaster(model_path)
+        return FutureRayForecaster(model_path, frame=frame)
     raise UsageError(f"unknown forecaster {name!r}; expected one of {', '.join(FORECASTERS)}")
 
 
 __all__ = [
     "FORECASTERS",
-    "KALMAN_FRAMES",
+    "FRAMES",
     "Forecaster",
     "FutureRayForecaster",
+    "FutureRayFrames",
     "KalmanForecaster",
     "OracleForecaster",
     "PersistenceForecaster",

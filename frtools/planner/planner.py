@@ -277,7 +277,8 @@ def speed_profile(risk: float, risk_threshold: float, state: PlannerState, *,
 def decide(*, current: ArrayLike, forecast: ArrayLike, risk: float, risk_threshold: float,
            goal_body: ArrayLike, state: PlannerState | None = None,
            config: PlannerConfig | None = None, perturbation: ArrayLike | None = None,
-           speed_relax: float = 1.0, reference: ArrayLike | None = None) -> Decision:
+           speed_relax: float = 1.0, reference: ArrayLike | None = None,
+           checked: ArrayLike | None = None) -> Decision:
     """One planner decision from one tick's inputs (pure).
 
     current: (J,) observed field; forecast: (K, J) the forecaster's field, step 1 first;
@@ -285,7 +286,8 @@ def decide(*, current: ArrayLike, forecast: ArrayLike, risk: float, risk_thresho
     frame (m); state: the previous tick's (zero command at the start); perturbation: (3,) offset
     added to the target command before limits (data collection only); speed_relax scales the
     safe-speed bound (data collection only, 1 otherwise); reference: (K, J) the auxiliary
-    filter's field to check a learned forecast against (None: not checked).
+    filter's field to check a learned forecast against (None: not checked); checked: (K, J) the
+    forecast in the reference's frame, compared in its place (None: forecast itself).
     When min(current) >= 5 m, or the forecast fails the check, the current field is planned on
     (persistence) with its analytic risk.
     """
@@ -297,7 +299,7 @@ def decide(*, current: ArrayLike, forecast: ArrayLike, risk: float, risk_thresho
     # --- which field: forecast, or persistence beyond the gate / where the check fails --------
     gap = float("nan")
     if reference is not None and cur.min() < C.LEARNED_RANGE_GATE:
-        fc_c = window_minimum(forecast, window_half_deg=win_half)
+        fc_c = window_minimum(forecast if checked is None else checked, window_half_deg=win_half)
         ref_c = window_minimum(reference, window_half_deg=win_half)
         gap = disagreement(fc_c, ref_c, cap_m=cfg.validity.cap_m)
     source, plan = select_field(cur, forecast, valid=not gap > cfg.validity.disagreement_m)

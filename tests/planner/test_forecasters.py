@@ -87,12 +87,12 @@ def test_kalman_in_the_current_frame_keeps_a_static_wall_where_it_is() -> None:
     # current pose, so the static wall stays at the current field's ranges
     poses, ranges, _ = drive(scene_with(WALL), vx=1.0)
     h, ctx, cur, p = inputs(ranges, poses, vx=1.0)
-    out, _ = make_forecaster("kalman", kalman_frame="current").forecast(h, ctx, cur, poses=p)
+    out, _ = make_forecaster("kalman", frame="current").forecast(h, ctx, cur, poses=p)
     assert np.abs(out[0] - np.tile(cur[0], (C.K, 1))).mean() < 0.02
     later, _ = make_forecaster("kalman").forecast(h, ctx, cur, poses=p)
     assert later[0, -1, CENTER_J] < out[0, -1, CENTER_J] - 0.4  # 0.5 s at 1 m/s closer
     with pytest.raises(UsageError, match="kalman frame 'body'"):
-        make_forecaster("kalman", kalman_frame="body")
+        make_forecaster("kalman", frame="body")
 
 
 def test_kalman_in_the_current_frame_is_the_future_geometry_from_the_current_pose() -> None:
@@ -104,7 +104,7 @@ def test_kalman_in_the_current_frame_is_the_future_geometry_from_the_current_pos
     scene = scene_with(mover)
     poses, ranges, t = drive(scene, vx=1.0)
     h, ctx, cur, p = inputs(ranges, poses, vx=1.0)
-    out, _ = make_forecaster("kalman", kalman_frame="current").forecast(h, ctx, cur, poses=p)
+    out, _ = make_forecaster("kalman", frame="current").forecast(h, ctx, cur, poses=p)
     now = np.repeat(poses[C.HISTORY - 1:C.HISTORY], C.K, axis=0)
     truth = planar_ranges(scene, t[C.HISTORY:], now, C.BEARINGS_RAD)
     np.testing.assert_allclose(out[0, :, CENTER_J], truth[:, CENTER_J], atol=0.1)
@@ -236,3 +236,96 @@ def test_as_planned_is_the_closed_loop_controllers_forecaster() -> None:
     assert controller_model.frame == planned.frame
     persistence = make_forecaster("persistence")
     assert as_planned(persistence) is persistence
+
+
+def warp_checkpoint(path: Path) -> Path:
+    """A tiny ego_warp predictor with a silent range head: its later-pose forecast is the
+    current field seen from the later poses, the static-world forecast; risk ~0."""
+    import torch
+
+    from frtools.models.checkpoint import FORMAT, save_checkpoint
+    from frtools.models.predictor import FutureRayPredictor, PredictorConfig
+
+    torch.manual_seed(0)
+    cfg = PredictorConfig(frame_hidden=16, frame_embed=8, gru_hidden=8, context_hidden=16,
+                          range_hidden=16, risk_hidden=8, skip_base="ego_warp")
+    model = FutureRayPredictor(cfg).eval()
+    with torch.no_grad():
+        model.range_head[-1].weight.zero_()
+        model.range_head[-1].bias.zero_()
+        model.risk_head[-1].weight.zero_()
+        model.risk_head[-1].bias.fill_(-5.0)
+    return save_checkpoint(path, {
+        "format": FORMAT, "schema_version": C.SCHEMA_VERSION, "model": model.state_dict(),
+        "model_config": cfg.to_dict(), "config": {}, "risk_threshold": 0.5,
+    })
+
+
+def test_futureray_in_the_current_frame_keeps_a_static_wall_where_it_is(tmp_path: Path) -> None:
+    import torch
+
+    from frtools.models.predictor import ego_unwarp
+    from frtools.planner.forecasters import FutureRayForecaster, as_planned
+
+    path = warp_checkpoint(tmp_path / "best.pt")
+    poses, ranges, _ = drive(scene_with(WALL), vx=1.5)
+    h, ctx, cur, p = inputs(ranges, poses, vx=1.5)
+    later = make_forecaster("futureray", model_path=path)
+    assert isinstance(later, FutureRayForecaster)
+    assert later.frame == "later"
+    out_later, risk_later = later.forecast(h, ctx, cur, poses=p)
+    # the labels' frame: the wall 7.5 cm closer per step, 0.75 m at the horizon
+    assert out_later[0, 0, CENTER_J] - out_later[0, -1, CENTER_J] == pytest.approx(0.675,
+                                                                                   abs=0.03)
+    here = as_planned(later)
+    assert isinstance(here, FutureRayForecaster)
+    assert here.frame == "current"
+    assert here.loaded is later.loaded  # the same model, not loaded twice
+    out_here, risk_here = here.forecast(h, ctx, cur, poses=p)
+    np.testing.assert_array_equal(risk_here, risk_later)
+    np.testing.assert_allclose(out_here, ego_unwarp(torch.from_numpy(out_later),
+                                                    torch.from_numpy(h),
+                                                    torch.from_numpy(ctx)).numpy(), atol=1e-6)
+    # the planner's frame: the static wall stays at the current field's ranges
+    assert np.abs(out_here[0] - np.tile(cur[0], (C.K, 1))).max() < 0.08
+    assert np.abs(out_here[0] - np.tile(cur[0], (C.K, 1))).mean() < 0.01
+    with pytest.raises(UsageError, match="futureray frame 'body'"):
+        make_forecaster("futureray", model_path=path, frame="body")
+
+
+def test_the_controller_plans_futureray_in_the_current_frame(tmp_path: Path) -> None:
+    # driving at 1.8 m/s toward a wall 3 m ahead: on the later-pose field the planner sees the
+    # wall closing at twice its speed and swerves; on the current-pose one it holds the route.
+    # Both check the same later-pose field against the later-pose Kalman rollout.
+    from frtools.core.control import Observation
+    from frtools.planner.controller import PlannerController
+    from frtools.planner.forecasters import FutureRayForecaster
+    from frtools.planner.planner import FORWARD
+
+    path = warp_checkpoint(tmp_path / "best.pt")
+    poses, ranges, _ = drive(scene_with(WALL), vx=1.8, n=6)
+    runs = {}
+    for frame, ctl in (("current", PlannerController(forecaster="futureray", model_path=path)),
+                       ("later", PlannerController(
+                           forecaster=FutureRayForecaster(path, frame="later")))):
+        assert isinstance(ctl.model, FutureRayForecaster)
+        assert ctl.model.frame == frame
+        ticks = []
+        for i in range(len(poses)):
+            seen = ranges[max(0, i - C.HISTORY + 1):i + 1]
+            history = np.concatenate([np.repeat(seen[:1], C.HISTORY - len(seen), 0), seen])
+            out = ctl.act(Observation(t_s=i * C.DT, history=history, pose=poses[i],
+                                      twist=np.array([1.8, 0.0, 0.0]),
+                                      goal=np.array([10.0, 0.0])))
+            assert out.forecast is not None
+            assert out.decision is not None
+            ticks.append((out.decision.fields, out.forecast.ranges, ranges[i]))
+        runs[frame] = ticks
+    for fields, logged, now in runs["current"]:
+        assert fields["chosen"] == FORWARD
+        assert fields["field_source"] == "forecast"
+        # /frtools/forecast logs the field planned on: the wall where it is now
+        assert abs(logged[-1, CENTER_J] - now[CENTER_J]) < 0.03
+    assert any(f["chosen"] != FORWARD for f, _, _ in runs["later"])
+    assert [f["disagreement_m"] for f, _, _ in runs["current"]] == \
+        [f["disagreement_m"] for f, _, _ in runs["later"]]
