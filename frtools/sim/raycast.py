@@ -39,6 +39,10 @@ _PIXEL_MARGIN = 1
 ray (exactness is the intersection's job; the culling only has to keep every ray that can hit)."""
 _TILT_TOL = 1e-9
 """An obstacle's z axis must be vertical to this tolerance to be cast as a vertical prism."""
+_WITHIN_M = 1e-300
+"""The camera is within a prism's height when it is this far inside both z faces: far enough
+that a z entry (a face's offset over a ray's z component, at most about 1.6 in size) can never
+round to zero."""
 _SIGNS = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)],
                   dtype=np.float64)
 """The 8 corners of a box as signs of its half extents."""
@@ -87,36 +91,47 @@ class GridCaster:
 
         pnt: (3,) the rays' origin; rot: (3, 3) the camera body's rotation (world from body)."""
         # Ray z components: R[2] . (1, -a, -b), for the whole grid as an outer sum.
-        vz = ((rot[2, 0] - self._b * rot[2, 2])[:, None] - (self._a * rot[2, 1])[None, :])
-        vz = vz.reshape(-1)
+        vz_image = (rot[2, 0] - self._b * rot[2, 2])[:, None] - (self._a * rot[2, 1])[None, :]
+        vz = vz_image.reshape(-1)
         # The ground z = 0, met from above only (MuJoCo: rays with vz > -MINVAL miss it).
-        if pnt[2] >= 0.0:
-            with np.errstate(divide="ignore", invalid="ignore"):
-                dist: NDArray[np.float64] = np.where(vz < -MINVAL, -pnt[2] / vz, np.inf)
-        else:  # a camera below the ground meets it behind every ray
-            dist = np.full(vz.shape, np.inf)
+        dist: NDArray[np.float64] = np.full(vz.shape, np.inf)
+        if pnt[2] >= 0.0:  # (a camera below the ground meets it behind every ray)
+            np.divide(-pnt[2], vz, out=dist, where=vz < -MINVAL)
         if float(np.hypot(pnt[0], pnt[1])) + self._reach_m > min(self._ground_half):
             for axis in (0, 1):  # the plane's edge may be in reach
                 v = ((rot[axis, 0] - self._b * rot[axis, 2])[:, None]
                      - (self._a * rot[axis, 1])[None, :]).reshape(-1)
                 dist[np.abs(pnt[axis] + dist * v) > self._ground_half[axis]] = np.inf
         if len(self._ids):
-            self._obstacles(data, pnt, rot, dist)
+            self._obstacles(data, pnt, rot, dist, vz_image)
         return dist
 
     def _obstacles(self, data: mujoco.MjData, pnt: NDArray[np.float64], rot: NDArray[np.float64],
-                   dist: NDArray[np.float64]) -> None:
+                   dist: NDArray[np.float64], vz_image: NDArray[np.float64]) -> None:
         """Lower `dist` where a ray meets an obstacle first, one prism's image rectangle at a
         time (a handful are in view: the loop costs less than gathering ragged candidates).
-        Per-prism scalars are Python floats: numpy's cost per call exceeds their arithmetic."""
+        Per-prism scalars are Python floats: numpy's cost per call exceeds their arithmetic.
+        vz_image: (H, W) the rays' world z components, as cast() computed them for the ground."""
         mat = data.geom_xmat[self._ids].reshape(-1, 3, 3)
         dif = pnt - data.geom_xpos[self._ids]  # (M, 3) camera relative to each prism's centre
         rectangles = self._rectangles(mat, dif, rot)
         if not rectangles:
             return
         local = np.einsum("mji,mj->mi", mat, dif).tolist()  # the camera in each prism's frame
-        # A ray's direction in the prism's frame: C (1, -a, -b), C = mat^T rot.
-        coef = np.einsum("mji,jk->mik", mat, rot).tolist()
+        # A ray's direction in the prism's frame: C (1, -a, -b), C = mat^T rot, component k
+        # (C[k, 0] - C[k, 2] b) - C[k, 1] a: its row and column terms for every prism at once
+        # (elementwise, so the same floats as per rectangle; a numpy call per term and
+        # rectangle costs more than the whole image's terms).
+        coef_array = np.einsum("mji,jk->mik", mat, rot)
+        coef = coef_array.tolist()
+        row_term = coef_array[:, :, 0, None] - coef_array[:, :, 2, None] * self._b  # (M, 3, H)
+        col_term = coef_array[:, :, 1, None] * self._a  # (M, 3, W)
+        # A prism turned about z only has C's last row equal to R's (mat's z column is exactly
+        # (0, 0, 1)): its rays' z components are then the ground's, the same floats from the
+        # same operations, so the rectangle's are a view of vz_image. Not where R's row holds a
+        # zero, whose sign C's sum could flip.
+        rot_z = rot[2].tolist()
+        shared_z = all(rot_z)
         image = dist.reshape(self._height, self._width)
         steep = abs(float(rot[2, 0])) >= self._steep_cos
         with np.errstate(divide="ignore", invalid="ignore"):  # parallel rays, missed discs
@@ -128,18 +143,34 @@ class GridCaster:
                     inside = disc_c <= 0.0 and abs(l2) <= h2
                 else:
                     inside = abs(l0) <= h0 and abs(l1) <= h1 and abs(l2) <= h2
-                a = self._a[None, u0:u1 + 1]
-                b = self._b[v0:v1 + 1, None]
-                (cx0, cx1, cx2), (cy0, cy1, cy2), (cz0, cz1, cz2) = coef[m]
-                lvx = (cx0 - cx2 * b) - cx1 * a  # (h, w)
-                lvy = (cy0 - cy2 * b) - cy1 * a
-                lvz = (cz0 - cz2 * b) - cz1 * a
+                rows, cols = slice(v0, v1 + 1), slice(u0, u1 + 1)
+                lvx = row_term[m, 0, rows, None] - col_term[m, 0, None, cols]  # (h, w)
+                lvy = row_term[m, 1, rows, None] - col_term[m, 1, None, cols]
+                if shared_z and coef[m][2] == rot_z:
+                    lvz = vz_image[rows, cols]
+                else:
+                    lvz = row_term[m, 2, rows, None] - col_term[m, 2, None, cols]
                 if m < self._ncyl:
                     enter, leave = _disc(l0, l1, disc_c, lvx, lvy, steep=steep)
                 else:
                     ex, lx = _slab(neg[0], pos[0], lvx)
                     ey, ly = _slab(neg[1], pos[1], lvy)
-                    enter, leave = np.maximum(ex, ey), np.minimum(lx, ly)
+                    enter, leave = np.maximum(ex, ey, out=ex), np.minimum(lx, ly, out=lx)
+                view = image[rows, cols]
+                if not inside and neg[2] < -_WITHIN_M and pos[2] > _WITHIN_M:
+                    # The usual case: the camera outside the prism but within its height. Every
+                    # ray then enters the z slab behind the camera (its entry is < 0), so the
+                    # entry into the prism, max(entry into the x-y section, z entry), is the x-y
+                    # entry wherever that is >= 0, the only entries kept: the same hits as below,
+                    # without the z entry.
+                    lz = np.divide(neg[2], lvz)
+                    np.maximum(lz, np.divide(pos[2], lvz), out=lz)
+                    np.minimum(leave, lz, out=leave)
+                    hit = enter >= 0.0
+                    hit &= enter <= leave
+                    # (np.minimum's where= argument is several times slower than np.where.)
+                    np.minimum(view, np.where(hit, enter, np.inf), out=view)
+                    continue
                 ez, lz = _slab(neg[2], pos[2], lvz)
                 enter = np.maximum(enter, ez)  # NaN (a missed disc) stays NaN and compares False
                 leave = np.minimum(leave, lz)
@@ -148,7 +179,6 @@ class GridCaster:
                                  np.where(enter >= 0.0, enter, leave), np.inf)
                 else:  # from outside, a ray that meets the prism enters it ahead of the camera
                     x = np.where((enter <= leave) & (enter >= 0.0), enter, np.inf)
-                view = image[v0:v1 + 1, u0:u1 + 1]
                 np.minimum(view, x, out=view)
 
     def _rectangles(self, mat: NDArray[np.float64], dif: NDArray[np.float64],
