@@ -12,7 +12,13 @@ repeats, so that load from other processes inflates neither side of a ratio; the
 factors are given on wall time (the targets) and on this process's CPU time (less sensitive to a
 busy machine, still slowed by one sharing the core's caches). `load_average` says how busy the
 machine was; the wall figures mean what the targets mean only on a quiet one. Robots, controllers
-and ONNX sessions are made outside the timed region: the figures are the episode's.
+and ONNX sessions are made outside the timed region, and one untimed episode of each robot and
+controller runs first (a process's first episode costs about twice a later one: the robot model
+prepared once, the policy's first runs, lazy imports): the figures are the episode's.
+`record_cpu_spread` is the slowest recorded repeat's CPU time over the fastest: a sustained load
+(another process on the other core, sharing the caches) slows every repeat alike, so that the
+best-of figures of two runs can differ by far more than this spread within one run (the same
+go1 episode took 0.55 s of CPU on a quiet machine and 1.05 s at a load average of 12 on two cores).
 
 Depth frames (`depth_frame`): every frame of the go1 episode, replayed in its own state by a sink
 that renders it (the analytic caster, frtools/sim/raycast.py) and casts the same rays through
@@ -187,8 +193,11 @@ def main() -> int:
             sim = 0.0
             walls = {"bare": 0.0, "rec": 0.0}
             cpus = {"bare": 0.0, "rec": 0.0}
+            rec_cpus: list[float] = []
             for cohort, split, index in ids:
                 scene = make_scene(cohort, split, index, robot=robot)
+                if not sim:  # untimed: the first episode's one-off costs
+                    _bare(scene, robot, entry)
                 best = {"bare": (float("inf"), float("inf")), "rec": (float("inf"), float("inf"))}
                 for _ in range(REPEATS):
                     s_bare, w_bare, c_bare = _bare(scene, robot, entry)
@@ -197,6 +206,7 @@ def main() -> int:
                         raise SystemExit(f"{scene.scene_id}: recorded and bare episodes differ")
                     best["bare"] = (min(best["bare"][0], w_bare), min(best["bare"][1], c_bare))
                     best["rec"] = (min(best["rec"][0], w_rec), min(best["rec"][1], c_rec))
+                    rec_cpus.append(c_rec)
                 sim += s_bare
                 for kind in ("bare", "rec"):
                     walls[kind] += best[kind][0]
@@ -211,6 +221,7 @@ def main() -> int:
                 "logging_overhead": round(walls["rec"] / walls["bare"], 3),
                 "record_realtime_factor_cpu": round(sim / cpus["rec"], 2),
                 "logging_overhead_cpu": round(cpus["rec"] / cpus["bare"], 3),
+                "record_cpu_spread": round(max(rec_cpus) / min(rec_cpus), 3),
             }
     report["logging_overhead"] = round(max(overheads), 3) if overheads else None
     frames: dict[str, Any] = {"stress_30_cylinders": _stress_frame()}

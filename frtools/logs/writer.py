@@ -7,6 +7,7 @@ once per second of log time, so a recorder killed mid-run loses at most about on
 
 from __future__ import annotations
 
+import functools
 import json
 import os
 import struct
@@ -88,6 +89,15 @@ class _Writer(Writer):
         buffer.write(data)
         if buffer.tell() > self._chunk_bytes:
             self._finalize()
+
+
+@functools.cache
+def _schema_text(typename: str) -> tuple[bytes, str]:
+    """(ros2msg definition, RIHS01 type hash) of a message type: the same for every log, and
+    generating them costs more per log than a second of its messages."""
+    store = typestore()
+    msgdef, _ = store.generate_msgdef(typename, ros_version=2)
+    return msgdef.encode(), store.hash_rihs01(typename)
 
 
 def _meta_value(value: Any) -> str:
@@ -183,11 +193,11 @@ class LogWriter:
         if channel is not None:
             return channel
         assert self._writer is not None
+        msgdef, type_hash = _schema_text(typename)
         schema = self._schemas.get(typename)
         if schema is None:
-            msgdef, _ = self._store.generate_msgdef(typename, ros_version=2)
             schema = self._writer.register_schema(name=typename, encoding="ros2msg",
-                                                  data=msgdef.encode())
+                                                  data=msgdef)
             self._schemas[typename] = schema
         qos = ""
         if topic == topics.TF_STATIC:
@@ -200,7 +210,7 @@ class LogWriter:
         channel = self._writer.register_channel(
             topic=topic, message_encoding="cdr", schema_id=schema,
             metadata={"offered_qos_profiles": qos,
-                      "topic_type_hash": self._store.hash_rihs01(typename)},
+                      "topic_type_hash": type_hash},
         )
         self._channels[topic] = channel
         return channel

@@ -270,8 +270,11 @@ def _disc(px: float, py: float, c: float, vx: NDArray[np.float64], vy: NDArray[n
     a = vx * vx + vy * vy
     b = vx * px + vy * py
     root = np.sqrt(b * b - a * c)  # NaN where the trace misses the disc
-    enter = (-b - root) / a
-    leave = (-b + root) / a
+    np.negative(b, out=b)
+    enter = b - root
+    enter /= a
+    leave = np.add(b, root, out=root)
+    leave /= a
     if not steep:
         return enter, leave
     vertical = a < MINVAL

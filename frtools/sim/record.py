@@ -170,7 +170,10 @@ class LogSink:
                            t)
         if frame.depth_m is not None:
             depth = frame.depth_m
-            mm = np.rint(depth * 1000.0).astype("<u2")  # depth is 0 (no return) or 0.1-6 m
+            # depth is 0 (no return) or 0.1-6 m: whole millimetres, cast to uint16 exactly by
+            # the template's copy
+            mm = depth * 1000.0
+            np.rint(mm, out=mm)
             w(T.DEPTH, self._depth.typename, self._depth.render(t, tail=mm), t)
         w(T.RANGES, self._scan90.typename, self._scan90.render(t, tail=frame.ranges), t)
         w(T.RANGES_GT, self._scan90.typename,
