@@ -67,6 +67,7 @@ COMMAND_LIMIT = np.array([1.9, 0.8, 1.2])
 plans within them. 1.9 / 0.8 m/s are the paper's envelope: the policy tracks 1.9 m/s forward to
 within 0.01 m/s (trained to 1.5) and 0.8 m/s lateral; 1.2 rad/s is its training yaw range.
 benchmarks/locomotion.py measures tracking and falls over this envelope."""
+_COMMAND_LOW = -COMMAND_LIMIT
 
 # --- Composition ----------------------------------------------------------------------------------
 GO1_PREFIX = "go1/"
@@ -255,7 +256,7 @@ class Go1Robot(LeggedState):
         if data is not self._data:
             self._view(data)
         # np.minimum(np.maximum()) is np.clip without its Python-level dispatch.
-        wanted = np.minimum(np.maximum(np.asarray(command, dtype=np.float64), -COMMAND_LIMIT),
+        wanted = np.minimum(np.maximum(np.asarray(command, dtype=np.float64), _COMMAND_LOW),
                             COMMAND_LIMIT)
         action = self._act(wanted)
         np.multiply(action, ACTION_SCALE, out=self._ctrl)

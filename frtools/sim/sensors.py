@@ -188,7 +188,7 @@ class GeometryRanges:
         sigma = RANGE_NOISE_SIGMA_M + RANGE_NOISE_REL * ranges_gt
         noisy = ranges_gt + sigma * self._rng.standard_normal(ranges_gt.shape)
         out = np.where(ranges_gt >= C.R_MAX, C.R_MAX,
-                       np.clip(noisy, RANGE_NOISE_MIN_M, C.R_MAX))
+                       np.minimum(np.maximum(noisy, RANGE_NOISE_MIN_M), C.R_MAX))  # = np.clip
         return out.astype(np.float32)
 
 

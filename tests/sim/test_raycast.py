@@ -168,3 +168,32 @@ def test_the_culling_rectangles_of_prisms_wholly_ahead_are_those_of_the_clipped_
         assert got == want
         compared += len(want)
     assert compared > 40  # many prisms in view over the frames
+
+
+def test_skipping_the_z_entry_within_a_prisms_height_gives_the_same_floats(
+        mixed_scene: Scene, monkeypatch: pytest.MonkeyPatch) -> None:
+    # Outside a prism but within its height, the caster drops the z slab's entry (always behind
+    # the camera there): every distance must be bit for bit that of the full slab test.
+    from frtools.sim import raycast
+
+    world = build_world(mixed_scene, make_robot("base"))
+    camera = DepthCamera(world)
+    caster = camera._caster
+    assert caster is not None
+    gen = np.random.default_rng(11)
+    hits = 0
+    for t_s in np.linspace(0.0, 4.0, 12):
+        world.move_obstacles(float(t_s))
+        mujoco.mj_kinematics(world.model, world.data)
+        _pose_camera(camera, world, x=float(gen.uniform(-0.5, 2.0)),
+                     y=float(gen.uniform(-1.0, 1.0)), z=float(gen.choice([0.29, 0.6])),
+                     roll=float(gen.uniform(-0.3, 0.3)), pitch=float(gen.uniform(-0.3, 0.4)),
+                     yaw=float(gen.uniform(-1.0, 1.0)))
+        pnt, rot = camera.position(), world.root_xmat()
+        fast = caster.cast(world.data, pnt, rot).copy()
+        with monkeypatch.context() as patch:
+            patch.setattr(raycast, "_WITHIN_M", math.inf)  # every prism through the full test
+            full = caster.cast(world.data, pnt, rot)
+        np.testing.assert_array_equal(fast.view(np.int64), full.view(np.int64))
+        hits += int((fast < 5.0).sum())
+    assert hits > 12 * 2000
