@@ -38,7 +38,8 @@ from frtools.planner.config import KalmanConfig
 
 _COS = np.cos(C.BEARINGS_RAD)
 _SIN = np.sin(C.BEARINGS_RAD)
-_HALF_STEP = np.deg2rad(C.BEARING_STEP_DEG) / 2
+_STEP_RAD = np.deg2rad(C.BEARING_STEP_DEG)
+_HALF_STEP = _STEP_RAD / 2
 _NO_RETURN = C.R_MAX - 1e-3
 _MIN_RANGE = 0.05
 """Cast ranges are kept in (0, R_MAX]: a point the rollout puts on the robot reads 5 cm."""
@@ -173,18 +174,58 @@ def cast_segments(a: NDArray[np.float64], b: NDArray[np.float64],
 
     a, b: (..., S, 2) segment ends in the frame of the rays; ok: (..., S) which segments exist.
     Returns (..., J) the nearest crossing, R_MAX where a ray crosses nothing.
+
+    A segment can only be crossed by the rays inside the angle it subtends at the origin, a
+    bearing or two for the short segments of a field, so each is tested against those rays
+    (widened by a bearing each side) instead of all 90: the crossing test itself is the same
+    arithmetic on the same numbers, so the ranges are the ones a test of every pair gives.
+    Segments whose angle is ill-defined (an end at the origin, ends nearly in line with it, a
+    non-finite end) are tested against every ray.
     """
-    ex, ey = b[..., 0] - a[..., 0], b[..., 1] - a[..., 1]  # (..., S)
-    ax, ay = a[..., 0], a[..., 1]
-    dx, dy = _COS[:, None], _SIN[:, None]  # (J, 1)
-    denom = dx * ey[..., None, :] - dy * ex[..., None, :]  # (..., J, S)
+    lead, s = ok.shape[:-1], ok.shape[-1]
+    n = int(np.prod(lead, dtype=np.int64))
+    a2 = np.broadcast_to(a, (*lead, s, 2)).reshape(n, s, 2)
+    b2 = np.broadcast_to(b, (*lead, s, 2)).reshape(n, s, 2)
+    rows, segs = np.nonzero(ok.reshape(n, s))
+    ax, ay = a2[rows, segs, 0], a2[rows, segs, 1]
+    ex, ey = b2[rows, segs, 0] - ax, b2[rows, segs, 1] - ay
+    lo, count = _candidate_rays(ax, ay, b2[rows, segs, 0], b2[rows, segs, 1])
+    first = np.cumsum(count) - count
+    pair = np.repeat(np.arange(len(count)), count)  # segment of each (segment, ray) pair
+    ray = lo[pair] + np.arange(len(pair)) - first[pair]
+    cj, sj, pax, pay, pex, pey = _COS[ray], _SIN[ray], ax[pair], ay[pair], ex[pair], ey[pair]
+    denom = cj * pey - sj * pex
     safe = np.where(np.abs(denom) > 1e-12, denom, np.inf)
-    t = (ax * ey - ay * ex)[..., None, :] / safe
-    u = (ax[..., None, :] * dy - ay[..., None, :] * dx) / safe
-    hit = ok[..., None, :] & (t > 0.0) & (u >= 0.0) & (u <= 1.0)
-    rng = np.where(hit, t, C.R_MAX).min(axis=-1, initial=C.R_MAX)
-    clipped: NDArray[np.float64] = np.clip(rng, _MIN_RANGE, C.R_MAX)
+    t = (pax * pey - pay * pex) / safe
+    u = (pax * sj - pay * cj) / safe
+    hit = (t > 0.0) & (u >= 0.0) & (u <= 1.0)
+    out = np.full(n * C.J, C.R_MAX)
+    np.minimum.at(out, rows[pair[hit]] * C.J + ray[hit], t[hit])
+    clipped: NDArray[np.float64] = np.clip(out.reshape(*lead, C.J), _MIN_RANGE, C.R_MAX)
     return clipped
+
+
+def _candidate_rays(ax: NDArray[np.float64], ay: NDArray[np.float64], bx: NDArray[np.float64],
+                    by: NDArray[np.float64]) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
+    """(first ray, number of rays) that may cross each segment a -> b (N,): the bearings inside
+    the angle it subtends, one bearing wider on each side; every ray for an ill-defined angle."""
+    cross = ax * by - ay * bx
+    dot = ax * bx + ay * by
+    size = np.hypot(ax, ay) + np.hypot(bx, by)
+    with np.errstate(invalid="ignore"):
+        defined = np.abs(cross) > 1e-8 * size * size  # False for NaN too
+    # the sector from `start`, counter-clockwise over `width` (< pi), widened by one bearing
+    start = np.where(cross > 0.0, np.arctan2(ay, ax), np.arctan2(by, bx)) - _STEP_RAD
+    width = np.arctan2(np.abs(cross), dot) + 2.0 * _STEP_RAD
+    low, high = C.BEARINGS_RAD[0], C.BEARINGS_RAD[-1]
+    start = low - np.mod(np.where(defined, low - start, 0.0), 2.0 * np.pi)  # in (low - 2pi, low]
+    wraps = start + width < low  # the sector may meet the field only one turn later
+    start = np.where(wraps, start + 2.0 * np.pi, start)
+    lo = np.ceil((np.maximum(start, low) - low) / _STEP_RAD)
+    hi = np.floor((np.minimum(start + width, high) - low) / _STEP_RAD)
+    lo = np.where(defined, lo, 0.0).astype(np.int64)
+    hi = np.where(defined, hi, C.J - 1.0).astype(np.int64)
+    return lo, np.maximum(hi - lo + 1, 0)
 
 
 def surface_velocity(pos: NDArray[np.float64], vel: NDArray[np.float64],

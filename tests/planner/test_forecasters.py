@@ -15,6 +15,7 @@ from frtools.errors import UsageError
 from frtools.features import context_features
 from frtools.planner.config import default_config
 from frtools.planner.forecasters import FORECASTERS, make_forecaster
+from frtools.planner.kalman import cast_segments
 from frtools.planner.planner import analytic_risk
 
 CENTER_J = 45
@@ -185,6 +186,57 @@ def test_kalman_of_an_empty_field_is_empty() -> None:
     out, risk = make_forecaster("kalman").forecast(h, ctx, h[:, -1])
     np.testing.assert_array_equal(out, np.full((1, C.K, C.J), C.R_MAX, dtype=np.float32))
     assert risk[0] < 1e-6
+
+
+def _cast_every_pair(a: np.ndarray, b: np.ndarray, ok: np.ndarray) -> np.ndarray:
+    """cast_segments' crossing test over every (ray, segment) pair: the reference it must equal."""
+    cos, sin = np.cos(C.BEARINGS_RAD)[:, None], np.sin(C.BEARINGS_RAD)[:, None]
+    ex, ey = b[..., 0] - a[..., 0], b[..., 1] - a[..., 1]
+    ax, ay = a[..., 0], a[..., 1]
+    denom = cos * ey[..., None, :] - sin * ex[..., None, :]
+    safe = np.where(np.abs(denom) > 1e-12, denom, np.inf)
+    t = (ax * ey - ay * ex)[..., None, :] / safe
+    u = (ax[..., None, :] * sin - ay[..., None, :] * cos) / safe
+    hit = ok[..., None, :] & (t > 0.0) & (u >= 0.0) & (u <= 1.0)
+    nearest: np.ndarray = np.where(hit, t, C.R_MAX).min(axis=-1, initial=C.R_MAX)
+    clipped: np.ndarray = np.clip(nearest, 0.05, C.R_MAX)
+    return clipped
+
+
+def test_kalman_cast_tests_only_nearby_rays_and_finds_every_crossing() -> None:
+    # Segments of a field (ends on neighbouring bearings), random ones anywhere (behind the
+    # robot too), ends exactly on rays, zero-length ones, ones through and nearly through the
+    # origin, an end at the origin and non-finite ends: the ranges equal the every-pair test's
+    # bit for bit.
+    g = np.random.default_rng(3)
+    r = g.uniform(0.05, 6.0, (6, 40))
+    th = g.uniform(-1.0, 1.0, (6, 40))
+    th2 = th + g.choice([-1.0, 1.0], (6, 40)) * np.deg2rad(C.BEARING_STEP_DEG)
+    r2 = r + g.normal(0.0, 0.2, (6, 40))
+    field_a = np.stack([r * np.cos(th), r * np.sin(th)], axis=-1)
+    field_b = np.stack([r2 * np.cos(th2), r2 * np.sin(th2)], axis=-1)
+    anywhere_a = g.uniform(-8.0, 8.0, (6, 40, 2))
+    anywhere_b = anywhere_a + g.normal(0.0, 2.0, (6, 40, 2))
+    j = g.integers(0, C.J, (6, 40))
+    on_ray_a = np.stack([r * np.cos(C.BEARINGS_RAD[j]), r * np.sin(C.BEARINGS_RAD[j])], axis=-1)
+    on_ray_b = on_ray_a.copy()
+    nxt = (j + 1) % C.J
+    on_ray_b[:, ::2] = np.stack([r * np.cos(C.BEARINGS_RAD[nxt]),
+                                 r * np.sin(C.BEARINGS_RAD[nxt])], axis=-1)[:, ::2]
+    through_a = g.uniform(-3.0, 3.0, (6, 40, 2))
+    through_b = -through_a * g.uniform(0.0, 2.0, (6, 40, 1)) + g.normal(0.0, 1e-9, (6, 40, 2))
+    a = np.concatenate([field_a, anywhere_a, on_ray_a, through_a])  # (24, 40, 2)
+    b = np.concatenate([field_b, anywhere_b, on_ray_b, through_b])
+    a[6, 0] = 0.0
+    a[7, 1, 1] = np.nan
+    b[8, 2, 0] = np.inf
+    ok = g.random(a.shape[:-1]) > 0.2
+    expected = _cast_every_pair(a, b, ok)
+    assert ((expected > 0.05) & (expected < C.R_MAX)).sum() > 500  # crossings, not only clips
+    np.testing.assert_array_equal(cast_segments(a, b, ok), expected)
+    none = np.zeros((3, 0, 2))
+    np.testing.assert_array_equal(cast_segments(none, none, np.zeros((3, 0), bool)),
+                                  np.full((3, C.J), C.R_MAX))
 
 
 def test_bad_shapes_name_the_expected_shapes() -> None:
