@@ -80,7 +80,6 @@ def anchors_from_contents(contents: LogContents, *, log_name: str | None = None,
         goal=goal_of(run, scene), scene_json=scene,
         log_forecaster=str(run.get("forecaster") or "") or None,
         command_limits=_limits(run.get("planner_command_limits")),
-        min_speed_mps=_min_speed(run.get("planner_min_speed_mps")),
         logged=logged_decisions(contents, samples.t_ns),
     )
 
@@ -90,12 +89,6 @@ def _limits(value: Any) -> tuple[float, float, float] | None:
     if not isinstance(value, list) or len(value) != 3:
         return None
     return (float(value[0]), float(value[1]), float(value[2]))
-
-
-def _min_speed(value: Any) -> float:
-    """planner_min_speed_mps of the run metadata; 0 (any speed) if absent or malformed."""
-    return float(value) if isinstance(value, (int, float)) and not isinstance(value, bool) \
-        else 0.0
 
 
 def interpolate_poses(odom: A.Stream, t_ns: NDArray[np.int64]) -> NDArray[np.float64]:

@@ -72,8 +72,6 @@ class Anchors:
     """The forecaster the log was recorded with (frtools.run), None for other controllers."""
     command_limits: tuple[float, float, float] | None = None
     """The (vx, vy, wz) limits a planner run planned within (frtools.run), None for others."""
-    min_speed_mps: float = 0.0
-    """The smallest planar speed a planner run issued (the robot's walking minimum; 0: any)."""
     logged: LoggedDecisions | None = None
     """The planner decisions the log recorded on /frtools/planner, matched to the anchors."""
 

@@ -80,8 +80,6 @@ class UtilityWeights:
     side_memory_s: float
     w_proximity_term: float
     w_trend: float
-    trend_floor_m: float
-    """Clearance trends (late minus early c, metres) are shrunk toward 0 by this much."""
     w_proximity_flag: float
     w_open: float
     open_range_m: float
@@ -170,28 +168,19 @@ class PlannerConfig:
                                                 metadata=spec(in_file=False))
     """Forward and lateral command limits (m/s): the paper's 1.9 / 0.8, lowered by for_robot()
     to what the robot's locomotion can follow."""
-    min_speed_mps: float = field(default=0.0, metadata=spec(in_file=False))
-    """The smallest planar command speed (m/s) the robot walks at (0: it follows any); set by
-    for_robot() from the robot's locomotion."""
 
-    def for_robot(self, max_command: tuple[float, float, float] | None, *,
-                  min_speed_mps: float = 0.0) -> PlannerConfig:
-        """This config with its command limits lowered to a robot's (vx, vy, wz) limits, and the
-        robot's smallest walking speed.
+    def for_robot(self, max_command: tuple[float, float, float] | None) -> PlannerConfig:
+        """This config with its command limits lowered to a robot's (vx, vy, wz) limits.
 
         A command the robot cannot follow is clipped inside the locomotion layer, where the
         planner's rate limits no longer see it: braking from a logged 1.9 m/s to a real 1.3 m/s
-        would then start late. None (a robot without limits) keeps the paper's. Below
-        min_speed_mps a legged policy stands still (go1's stands at 0.2 m/s), so the planner
-        issues either that speed or none (planner.walkable)."""
-        cfg = self if min_speed_mps == self.min_speed_mps else replace(
-            self, min_speed_mps=float(min_speed_mps))
+        would then start late. None (a robot without limits) keeps the paper's."""
         if max_command is None:
-            return cfg
+            return self
         vx, vy, wz = (float(v) for v in max_command)
-        return replace(cfg, command_limits=(min(cfg.command_limits[0], vx),
-                                            min(cfg.command_limits[1], vy)),
-                       yaw=replace(cfg.yaw, wz_max_rps=min(cfg.yaw.wz_max_rps, wz)))
+        return replace(self, command_limits=(min(self.command_limits[0], vx),
+                                             min(self.command_limits[1], vy)),
+                       yaw=replace(self.yaw, wz_max_rps=min(self.yaw.wz_max_rps, wz)))
 
 
 PLANNER_WORDING = Wording(

@@ -12,7 +12,6 @@ position at that step. A candidate whose footprint an obstacle reaches within th
 
 from __future__ import annotations
 
-import math
 from functools import lru_cache
 
 import numpy as np
@@ -94,24 +93,4 @@ def conflict_time(positions: ArrayLike, plan_m: ArrayLike, *,
     return times
 
 
-def walkable(command: NDArray[np.float64], target: NDArray[np.float64], *,
-             min_speed_mps: float) -> NDArray[np.float64]:
-    """The rate-limited command as one the robot walks at: a planar speed below min_speed_mps
-    (where a legged policy stands still) becomes min_speed_mps along its direction when the
-    target asks for at least half of it, else no translation (the yaw rate is kept).
-
-    Without it a slow braking slide or a ramp through the deadband leaves go1 standing in
-    front of the obstacle it is meant to slide past. command, target: (3,) vx, vy, wz."""
-    if min_speed_mps <= 0.0:
-        return command
-    speed = math.hypot(command[0], command[1])
-    if speed >= min_speed_mps or speed == 0.0:
-        return command
-    out = command.copy()
-    scale = min_speed_mps / speed if math.hypot(target[0], target[1]) >= 0.5 * min_speed_mps \
-        else 0.0
-    out[:2] *= scale
-    return out
-
-
-__all__ = ["conflict_time", "obstacle_points", "rollout", "walkable"]
+__all__ = ["conflict_time", "obstacle_points", "rollout"]

@@ -42,7 +42,7 @@ from frtools.planner.geometry import tables as _tables
 from frtools.planner.geometry import turn_terms as _turn_terms
 from frtools.planner.geometry import window_index as _window_index
 from frtools.planner.geometry import yield_term as _yield_term
-from frtools.planner.motion import conflict_time, rollout, walkable
+from frtools.planner.motion import conflict_time, rollout
 from frtools.planner.validity import FieldSource, disagreement, select_field
 
 # --- Values the paper fixes -----------------------------------------------------------------------
@@ -126,15 +126,13 @@ def discounted_proximity(c_m: ArrayLike) -> NDArray[np.float64]:
     return weighted
 
 
-def clearance_trend(c_m: ArrayLike, *, floor_m: float = 0.0) -> NDArray[np.float64]:
-    """(mean c over the last 3 steps - mean over the first 3, shrunk toward 0 by floor_m metres
-    so late-step jitter does not steer) / R_MAX. (..., K) -> (...)."""
+def clearance_trend(c_m: ArrayLike) -> NDArray[np.float64]:
+    """(mean c over the last 3 steps - mean over the first 3) / R_MAX. (..., K) -> (...)."""
     c = np.asarray(c_m, dtype=np.float64)
     # sum / count is what np.mean computes, without its dispatch
-    diff = (c[..., -TREND_STEPS:].sum(axis=-1) - c[..., :TREND_STEPS].sum(axis=-1)) / TREND_STEPS
-    if floor_m > 0.0:
-        diff = np.sign(diff) * np.maximum(np.abs(diff) - floor_m, 0.0)
-    trend: NDArray[np.float64] = diff / C.R_MAX
+    late = c[..., -TREND_STEPS:].sum(axis=-1) / TREND_STEPS
+    early = c[..., :TREND_STEPS].sum(axis=-1) / TREND_STEPS
+    trend: NDArray[np.float64] = (late - early) / C.R_MAX
     return trend
 
 
@@ -351,7 +349,7 @@ def decide(*, current: ArrayLike, forecast: ArrayLike, risk: float, risk_thresho
     right = max(float(near[_RIGHT_RUN].max()), keep * st.side_pressure[1])
     base -= u.w_side * (left * _SIN_LEFT + right * _SIN_RIGHT) / _SIN_FWD
     base -= u.w_proximity_term * discounted_proximity(c)
-    base += u.w_trend * clearance_trend(c, floor_m=u.trend_floor_m)
+    base += u.w_trend * clearance_trend(c)
     base -= u.w_proximity_flag * proximity
     # seek the gap before the wall: a heading whose corridor stays free over the horizon as far
     # as the clearance cap (or the goal) is worth a bonus over one that a wall closes earlier,
@@ -373,7 +371,7 @@ def decide(*, current: ArrayLike, forecast: ArrayLike, risk: float, risk_thresho
     # a braking slide is possible only where some heading's current corridor is that short; its
     # two slides are then rolled out with the candidates (a candidate's conflict time does not
     # depend on the other motions tested with it)
-    brake_yield = max(cfg.speed.brake_yield_mps, cfg.min_speed_mps)  # a slide go1 walks at
+    brake_yield = cfg.speed.brake_yield_mps
     may_brake = not realigning and float(corr[:, 0].min()) <= cfg.speed.current_proximity_m
     # no candidate's velocity exceeds |previous| + |target| (each component moves between the
     # two), which bounds how far any rollout gets
@@ -427,8 +425,7 @@ def decide(*, current: ArrayLike, forecast: ArrayLike, risk: float, risk_thresho
     target[2] = min(max(cfg.yaw.yaw_gain * aim, -cfg.yaw.wz_max_rps), cfg.yaw.wz_max_rps)
     if perturbation is not None:
         target = target + np.asarray(perturbation, dtype=np.float64)
-    command = walkable(rate_limit(target, st.command, config=cfg), target,
-                       min_speed_mps=cfg.min_speed_mps)
+    command = rate_limit(target, st.command, config=cfg)
     return Decision(clearance_m=clearance, window_min_m=c, speed_bound_mps=speed_chosen,
                     utility=utility, proximity=proximity, current_proximity=current_proximity,
                     chosen=chosen, braking=braking, realigning=realigning, command=command,

@@ -63,11 +63,6 @@ FLOOR_FRICTION = (0.6, 0.6, 0.005, 0.0001, 0.0001)
 
 # --- Commands -------------------------------------------------------------------------------------
 COMMAND_LIMIT = np.array([1.9, 0.8, 1.2])
-MIN_SPEED_MPS = 0.4
-"""Smallest planar command speed the policy walks at: below it it stands (trained to stand at
-small commands). Measured on open ground, steady mean over seconds 2-4 of a 4 s walk: commands of
-0.1 and 0.2 m/s (forward or lateral) give 0.00 m/s, 0.3 m/s gives 0.22 forward / 0.15 lateral,
-0.4 m/s 0.38 / 0.36 and 0.45 m/s 0.44 / 0.41 (base and go2 follow 0.1 m/s)."""
 """Largest command per axis (vx m/s, vy m/s, wz rad/s); larger ones are clipped, and the planner
 plans within them. 1.9 / 0.8 m/s are the paper's envelope: the policy tracks 1.9 m/s forward to
 within 0.01 m/s (trained to 1.5) and 0.8 m/s lateral; 1.2 rad/s is its training yaw range.
@@ -156,8 +151,6 @@ class Go1Robot(LeggedState):
     name = "go1"
     max_command = tuple(float(v) for v in COMMAND_LIMIT)
     """(vx m/s, vy m/s, wz rad/s) per-axis limits step() clips commands to."""
-    min_speed_mps = MIN_SPEED_MPS
-    """The smallest planar command speed it walks at (the planner issues that or none)."""
     camera_forward_m = CAMERA_FORWARD_M
     camera_height_m = STAND_HEIGHT_M + CAMERA_UP_M
 

@@ -12,7 +12,6 @@ from frtools import constants as C
 from frtools.errors import ConfigError
 from frtools.logs import messages
 from frtools.planner.config import DEFAULT_PATH, default_config, load_planner_config
-from frtools.planner.motion import walkable
 from frtools.planner.planner import (
     ALPHA,
     FORWARD,
@@ -123,17 +122,6 @@ def test_clearance_trend_and_lower_quartile() -> None:
     assert lower_quartile(v) == pytest.approx(np.quantile(v, 0.25))
 
 
-def test_a_clearance_trend_within_the_noise_floor_counts_as_none() -> None:
-    # a static wall whose late steps jitter by 0.1 m (a Kalman rollout) has no trend beyond a
-    # 0.15 m floor; a mover closing 2.4 m keeps all of its trend but the floor
-    jitter = np.array([2.0, 2.0, 2.0, 2.0, 2.0, 2.0, 2.0, 1.9, 1.9, 1.9])
-    closing = np.array([3.0, 3.0, 3.0, 2.5, 2.0, 1.5, 1.0, 0.6, 0.6, 0.6])
-    assert clearance_trend(jitter) == pytest.approx(-0.1 / C.R_MAX)
-    np.testing.assert_allclose(clearance_trend(np.stack([jitter, closing, closing[::-1]]),
-                                               floor_m=0.15),
-                               [0.0, (0.15 - 2.4) / C.R_MAX, (2.4 - 0.15) / C.R_MAX])
-
-
 def test_analytic_risk_is_one_half_at_the_encounter_range() -> None:
     field = OPEN.copy()
     field[10] = C.ENCOUNTER_RANGE
@@ -178,44 +166,6 @@ def test_planner_ramps_up_on_an_open_field_within_limits() -> None:
         assert not d.realigning
     np.testing.assert_allclose(speeds[:19], np.arange(1, 20) * cfg.rate_limits.ax_accel * C.DT)
     assert speeds[-1] == pytest.approx(C.VX_MAX)
-
-
-def test_walkable_issues_the_robots_minimum_speed_or_none() -> None:
-    # go1 stands below 0.4 m/s: a ramp toward a 0.3 m/s target jumps to 0.4 along its
-    # direction, a ramp toward a standstill stops, the yaw rate is kept either way
-    lifted = walkable(np.array([0.06, -0.08, 0.2]), np.array([0.0, -0.3, 0.0]),
-                      min_speed_mps=0.4)
-    np.testing.assert_allclose(lifted, [0.24, -0.32, 0.2])
-    stopped = walkable(np.array([0.1, 0.0, 0.2]), np.array([0.0, 0.0, 0.0]), min_speed_mps=0.4)
-    np.testing.assert_allclose(stopped, [0.0, 0.0, 0.2])
-    fast = np.array([0.5, 0.1, 0.0])
-    assert walkable(fast, fast, min_speed_mps=0.4) is fast
-    slow = np.array([0.1, 0.0, 0.0])
-    assert walkable(slow, slow, min_speed_mps=0.0) is slow
-
-
-def test_a_braking_slide_is_at_least_the_robots_minimum_speed() -> None:
-    # a wall 0.5 m ahead across the whole field: the planner brakes and slides; on a robot that
-    # stands below 0.4 m/s the slide is issued at 0.4 from the first tick, elsewhere at 0.3
-    wall = np.minimum(0.5 / np.maximum(np.cos(C.BEARINGS_RAD), 1e-3), C.R_MAX)
-    paper = default_config()
-    go1 = paper.for_robot((1.9, 0.8, 1.2), min_speed_mps=0.4)
-    assert go1.min_speed_mps == 0.4
-    assert paper.for_robot(None).min_speed_mps == 0.0
-    for cfg, slide in ((paper, paper.speed.brake_yield_mps), (go1, 0.4)):
-        state = PlannerState()
-        lateral = []
-        for _ in range(6):
-            d = decide(current=wall, forecast=np.tile(wall, (C.K, 1)), risk=0.0,
-                       risk_threshold=0.5, goal_body=[6.0, 0.0], state=state, config=cfg)
-            assert d.braking
-            state = d.next_state()
-            lateral.append(abs(d.command[1]))
-        assert lateral[-1] == pytest.approx(slide)
-        if cfg is go1:
-            assert min(lateral) == pytest.approx(0.4)
-        else:
-            assert lateral[0] < 0.4 * slide
 
 
 def test_planner_plans_within_a_slower_robots_limits() -> None:

@@ -17,7 +17,6 @@ from frtools.sim.go1 import (
     COMMAND_LIMIT,
     DEFAULT_POSE,
     GO1_PREFIX,
-    MIN_SPEED_MPS,
     STAND_HEIGHT_M,
     SUBSTEPS,
     TIMESTEP,
@@ -91,19 +90,6 @@ def test_walks_6_5_m_in_5_s_at_1_5_mps_without_falling(open_world: World) -> Non
     assert not world.monitor.fell
     assert not world.monitor.collided
     assert 0.22 < world.root_pos()[2] < 0.34
-
-
-def test_below_its_minimum_speed_it_stands_and_at_it_walks(open_world: World) -> None:
-    # The policy stands at small commands: what the planner's minimum speed is for (a 0.3 m/s
-    # braking slide left go1 standing in front of a gate on the tune split).
-    world = open_world
-    assert make_robot("go1").min_speed_mps == MIN_SPEED_MPS
-    for command, least, most in (((0.0, -0.5 * MIN_SPEED_MPS, 0.0), 0.0, 0.05),
-                                 ((0.0, -MIN_SPEED_MPS, 0.0), 0.45, 1.0)):
-        world.reset()
-        drive(world, command, 2.0)
-        _, y, _ = world.robot.pose(world.data)
-        assert least <= -y <= most
 
 
 def test_reset_stands_on_its_feet_with_the_training_physics(open_world: World) -> None:
