@@ -4,6 +4,7 @@ does not toggle the speed profile, and the validity check of a learned forecast.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from pathlib import Path
 
@@ -14,7 +15,7 @@ from frtools import constants as C
 from frtools.core.scene import Obstacle, Scene, Segment
 from frtools.logs import read_log, topics
 from frtools.logs.reader import decode, decode_odometry
-from frtools.planner.config import default_config
+from frtools.planner.config import PlannerConfig, default_config
 from frtools.planner.controller import PlannerController
 from frtools.planner.motion import conflict_time, rollout
 from frtools.planner.planner import FORWARD, PlannerState, decide
@@ -238,3 +239,28 @@ def test_conflict_time_is_the_first_step_whose_points_reach_the_footprint() -> N
     assert np.isinf(times).any()
     assert len(set(times[np.isfinite(times)])) > 1
     np.testing.assert_allclose(times, brute, rtol=0, atol=1e-12)
+
+
+# --- a jittering rollout -------------------------------------------------------------------------
+def test_a_rollout_jittering_at_its_late_steps_does_not_switch_heading_every_tick() -> None:
+    # a static wall 3 m ahead whose forecast's steps 4-10 jitter by 0.2 m tick to tick (a Kalman
+    # rollout's five-frame velocity noise): the switch cost keeps the heading; with the old,
+    # smaller cost the same jitter switches it every few ticks
+    base = default_config()
+    wall = np.minimum(3.0 / np.maximum(np.cos(C.BEARINGS_RAD), 1e-3), C.R_MAX)
+
+    def switches(cfg: PlannerConfig) -> int:
+        rng = np.random.default_rng(3)
+        state, count = PlannerState(command=np.array([1.0, 0.0, 0.0])), 0
+        for _ in range(60):
+            fc = np.tile(wall, (C.K, 1))
+            fc[3:] += rng.normal(0.0, 0.2, size=(C.K - 3, C.J))
+            d = decide(current=wall, forecast=np.clip(fc, 0.05, C.R_MAX), risk=0.0,
+                       risk_threshold=0.5, goal_body=(8.0, 0.5), state=state, config=cfg)
+            count += d.chosen != state.heading
+            state = d.next_state()
+        return count
+
+    old = dataclasses.replace(base, utility=dataclasses.replace(base.utility, w_switch=0.05))
+    assert switches(base) <= 1
+    assert switches(old) >= 8
