@@ -9,6 +9,7 @@ Shapes: M = 11 headings, J = 90 bearings.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from functools import cache, lru_cache
 
@@ -16,6 +17,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from frtools import constants as C
+from frtools.planner.config import PlannerConfig
 
 # --- Values the paper fixes -----------------------------------------------------------------------
 M = 11
@@ -144,3 +146,76 @@ def slide_targets(brake_yield_mps: float) -> NDArray[np.float64]:
     """(3, 2) the planar commands of a braking slide to the left, to the right, and of standing
     still (read-only)."""
     return np.array([[0.0, 1.0], [0.0, -1.0], [0.0, 0.0]]) * brake_yield_mps
+
+
+# --- Per-config tables of decide() ----------------------------------------------------------------
+@dataclass(frozen=True)
+class DecisionTables:
+    """What one decision needs that depends only on its config, built once per config object.
+
+    Scalars fold a term's weight and normaliser into one factor; (M,) arrays are read-only."""
+
+    window_index: NDArray[np.intp] | None
+    """window_index(window_half_deg) of the radial window."""
+    nominal: NDArray[np.float64]
+    """(M,) nominal_speeds of the command limits."""
+    fractions: NDArray[np.float64]
+    """(F,) speed_fractions(slow_fraction)."""
+    turn: NDArray[np.float64]
+    """(M, M) heading-change plus switch penalty of each heading (column) from each previous
+    heading (row)."""
+    yield_bonus: NDArray[np.float64]
+    """(M,) yield_term(w_yield)."""
+    risk_cos: NDArray[np.float64]
+    """(M,) w_risk cos(heading)^2: the risk penalty per unit of risk."""
+    side_left: NDArray[np.float64]
+    """(M,) w_side sin+(heading) / sin(45 deg): the penalty per unit of left-side pressure."""
+    side_right: NDArray[np.float64]
+    """(M,) the same per unit of right-side pressure."""
+    clearance_scale: float
+    """w_clearance / clearance_cap_m."""
+    goal_scale: float
+    """w_goal / (vx_max progress_horizon_s)."""
+    command_scale: float
+    """w_command_change / vx_max."""
+    side_keep: float
+    """exp(-DT / side_memory_s): one tick's decay of the side pressure."""
+    risk_keep: float
+    """exp(-DT / risk_memory_s): one tick's decay of the held risk level."""
+
+
+def _decision_tables(config: PlannerConfig) -> DecisionTables:
+    u = config.utility
+    vx_max, vy_max = config.command_limits
+    change, switch = (np.stack(t) for t in zip(*(turn_terms(h, u.w_heading_change, u.w_switch)
+                                                  for h in range(M)), strict=True))
+    tables_ = DecisionTables(
+        window_index=window_index(config.speed.window_half_deg),
+        nominal=nominal_speeds(vx_max, vy_max),
+        fractions=speed_fractions(config.yielding.slow_fraction),
+        turn=change + switch, yield_bonus=yield_term(u.w_yield), risk_cos=u.w_risk * COS_H2,
+        side_left=u.w_side * SIN_LEFT / SIN_FWD, side_right=u.w_side * SIN_RIGHT / SIN_FWD,
+        clearance_scale=u.w_clearance / u.clearance_cap_m,
+        goal_scale=u.w_goal / (vx_max * u.progress_horizon_s),
+        command_scale=u.w_command_change / vx_max,
+        side_keep=math.exp(-C.DT / u.side_memory_s),
+        risk_keep=math.exp(-C.DT / config.speed.risk_memory_s))
+    for value in vars(tables_).values():
+        if isinstance(value, np.ndarray):
+            value.flags.writeable = False
+    return tables_
+
+
+_BY_CONFIG: dict[int, tuple[PlannerConfig, DecisionTables]] = {}
+
+
+def decision_tables(config: PlannerConfig) -> DecisionTables:
+    """The DecisionTables of a config, cached by the config object's identity: hashing a frozen
+    config's sixty fields would cost more than a decision's smaller steps."""
+    hit = _BY_CONFIG.get(id(config))
+    if hit is None or hit[0] is not config:
+        if len(_BY_CONFIG) >= 64:
+            _BY_CONFIG.clear()
+        hit = (config, _decision_tables(config))
+        _BY_CONFIG[id(config)] = hit
+    return hit[1]

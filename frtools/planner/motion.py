@@ -26,6 +26,12 @@ _T = C.FUTURE_STEPS * C.DT
 """(K,) time of each forecast step, s."""
 NO_RETURN_M = C.R_MAX - 1e-3
 """A ray at R_MAX saw nothing: it has no end point."""
+_BELOW_NO_RETURN = float(np.nextafter(NO_RETURN_M, -np.inf))
+"""The largest range below NO_RETURN_M: r <= it is r < NO_RETURN_M."""
+_COS_SIN_J = np.stack([_COS_J, _SIN_J], axis=-1)
+"""(J, 2) cos and sin of each bearing."""
+_STEP = np.repeat(np.arange(C.K), C.J).reshape(C.K, C.J)
+"""(K, J) the step index of each forecast range."""
 
 
 def rollout(target: ArrayLike, previous: ArrayLike, *,
@@ -73,23 +79,27 @@ def conflict_time(positions: ArrayLike, plan_m: ArrayLike, *,
     """
     pos = np.asarray(positions, dtype=np.float64)
     r = np.asarray(plan_m, dtype=np.float64)
+    flat = np.ascontiguousarray(pos.reshape(-1, C.K, 2))
+    x, y = flat[..., 0], flat[..., 1]  # (N, K)
     # only points some candidate can reach at their step count: the rest are dropped before
-    # the pairwise distances (at the first steps the robot has hardly moved)
-    flat = pos.reshape(-1, C.K, 2)
-    reach = np.sqrt((flat * flat).sum(axis=-1).max(axis=0)) + radius_m  # (K,)
-    k, j = np.nonzero((r <= reach[:, None]) & (r < NO_RETURN_M))
-    if k.size == 0:
+    # the pairwise distances (at the first steps the robot has hardly moved); a ray that saw
+    # nothing (r >= NO_RETURN_M) has no point, so the bound stays below it
+    reach = np.minimum(np.sqrt((x * x + y * y).max(axis=0)) + radius_m, _BELOW_NO_RETURN)
+    mask = r <= reach[:, None]  # (K, J)
+    if not mask.any():
         return np.full(pos.shape[:-2], np.inf)
-    px, py = r[k, j] * _COS_J[j], r[k, j] * _SIN_J[j]  # (P,)
-    dx = px - pos[..., k, 0]  # (..., P): each point against the robot at its own step
-    dy = py - pos[..., k, 1]
+    k = _STEP[mask]  # (P,) step of each point, ascending (boolean indexing is row-major)
+    # x + iy: one gather and one subtraction give both components (the same floats)
+    points = (r[..., None] * _COS_SIN_J).view(np.complex128)[..., 0][mask]  # (P,)
+    # (N, P): each point against the robot at its own step
+    d = points - flat.view(np.complex128)[..., 0][:, k]
+    dx, dy = d.real, d.imag
     near = (dx * dx + dy * dy) <= radius_m * radius_m
-    # the points come step by step (np.nonzero is row-major), so a candidate's first near point
-    # is at its earliest conflicting step
-    rows = near.reshape(-1, k.size)
-    first = rows.argmax(axis=-1)
-    hit = rows[np.arange(rows.shape[0]), first]
-    times: NDArray[np.float64] = np.where(hit, _T[k][first], np.inf).reshape(near.shape[:-1])
+    # the points come step by step, so a candidate's first near point is at its earliest
+    # conflicting step
+    first = near.argmax(axis=-1)
+    hit = near[np.arange(near.shape[0]), first]
+    times: NDArray[np.float64] = np.where(hit, _T[k[first]], np.inf).reshape(pos.shape[:-2])
     return times
 
 

@@ -18,9 +18,10 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from frtools import constants as C
+from frtools.planner.braking import brake_side
 from frtools.planner.config import PlannerConfig, default_config
 from frtools.planner.geometry import CORRIDOR_HALF_WIDTH as CORRIDOR_HALF_WIDTH
-from frtools.planner.geometry import COS_H2 as _COS_H2
+from frtools.planner.geometry import COS_H as _COS_H
 from frtools.planner.geometry import FORWARD as FORWARD
 from frtools.planner.geometry import HALF_RAD as _HALF_RAD
 from frtools.planner.geometry import HEADINGS_DEG as HEADINGS_DEG
@@ -28,20 +29,15 @@ from frtools.planner.geometry import HEADINGS_RAD as HEADINGS_RAD
 from frtools.planner.geometry import LEFT_RUN as _LEFT_RUN
 from frtools.planner.geometry import RIGHT_RUN as _RIGHT_RUN
 from frtools.planner.geometry import ROWS as _ROWS
-from frtools.planner.geometry import SIN_FWD as _SIN_FWD
-from frtools.planner.geometry import SIN_LEFT as _SIN_LEFT
-from frtools.planner.geometry import SIN_RIGHT as _SIN_RIGHT
-from frtools.planner.geometry import UNIT_H as _UNIT_H
+from frtools.planner.geometry import SIN_H as _SIN_H
 from frtools.planner.geometry import M as M
+from frtools.planner.geometry import decision_tables
 from frtools.planner.geometry import nominal_speeds as nominal_speeds
 from frtools.planner.geometry import quartile_index as _quartile_index
 from frtools.planner.geometry import rate_tables as _rate_tables
 from frtools.planner.geometry import slide_targets as _slide_targets
-from frtools.planner.geometry import speed_fractions as _fractions
 from frtools.planner.geometry import tables as _tables
-from frtools.planner.geometry import turn_terms as _turn_terms
 from frtools.planner.geometry import window_index as _window_index
-from frtools.planner.geometry import yield_term as _yield_term
 from frtools.planner.motion import conflict_time, rollout
 from frtools.planner.validity import FieldSource, disagreement, select_field
 
@@ -251,14 +247,6 @@ class Decision:
                             slow_profile=self.slow_profile, slide=self.slide)
 
 
-SIDE_TIE_M = 0.25
-"""Free corridor lengths toward the two sides closer than this count as equal when choosing a
-braking slide."""
-BLOCK_DEPTH_M = 0.3
-"""The returns that block a corridor: those within this of its nearest one, along it."""
-
-
-
 def speed_profile(risk: float, risk_threshold: float, state: PlannerState, *,
                   config: PlannerConfig) -> tuple[float, bool]:
     """The risk-dependent speed profile with hysteresis: (held risk level, profile on).
@@ -291,6 +279,7 @@ def decide(*, current: ArrayLike, forecast: ArrayLike, risk: float, risk_thresho
     """
     cfg = config or default_config()
     st = state or PlannerState()
+    tab = decision_tables(cfg)
     cur = np.asarray(current, dtype=np.float64)
     win_half = cfg.speed.window_half_deg
 
@@ -307,47 +296,51 @@ def decide(*, current: ArrayLike, forecast: ArrayLike, risk: float, risk_thresho
     fields_m = np.concatenate([cur[None], plan], axis=0)  # (K + 1, J): current, then steps
 
     # --- corridor clearance and radial window minimum, (M, K) ---------------------------------
-    corr = corridor_clearance(fields_m).T
-    index = _window_index(win_half)
-    if index is not None:  # window_minimum(fields_m).T, reduced along a contiguous (J, K + 1)
-        win = np.minimum.reduceat(np.ascontiguousarray(fields_m.T), index, axis=0)[::2]
-    else:
-        win = window_minimum(fields_m, window_half_deg=win_half).T
-    clearance = corr[:, 1:].copy()
-    clearance[:, 0] = np.minimum(clearance[:, 0], corr[:, 0])
-    c = win[:, 1:].copy()
-    c[:, 0] = np.minimum(c[:, 0], win[:, 0])
+    tables_mk = _clearance_tables(fields_m, tab.window_index, window_half_deg=win_half)
+    corr_now = tables_mk[0, :, 0]  # (M,) the current field's corridor clearance
+    # step 1 takes in the current geometry: both tables at once, in place
+    np.minimum(tables_mk[:, :, 1], tables_mk[:, :, 0], out=tables_mk[:, :, 1])
+    clearance, c = tables_mk[0, :, 1:], tables_mk[1, :, 1:]
     proximity = predicted_proximity(clearance)
+    # lower quartiles from one sort of both tables; safe_speed is monotone, so the quartile of
+    # the speeds is the speed curve between the two sorted neighbours of the quartile
+    ordered = np.sort(tables_mk[:, :, 1:], axis=-1)
+    lo, hi, frac = _quartile_index(C.K)
+    lq_clearance = ordered[0, :, lo] + frac * (ordered[0, :, hi] - ordered[0, :, lo])
+    v_lo, v_hi = safe_speed(ordered[1, :, lo:hi + 1]).T
 
     # --- speed per heading ---------------------------------------------------------------------
-    goal = np.asarray(goal_body, dtype=np.float64)
-    goal_dist = float(np.hypot(goal[0], goal[1]))
-    goal_bearing = float(np.arctan2(goal[1], goal[0]))
+    goal_x, goal_y = np.asarray(goal_body, dtype=np.float64).tolist()  # (2,) body frame
+    goal_dist = math.hypot(goal_x, goal_y)
+    goal_bearing = math.atan2(goal_y, goal_x)
     realigning = abs(goal_bearing) > _HALF_RAD
     level, slow = speed_profile(risk, risk_threshold, st, config=cfg)
     risk_active = risk >= risk_threshold
-    speed = lower_quartile(safe_speed(c)) * speed_relax
+    speed = v_lo + frac * (v_hi - v_lo)
+    if speed_relax != 1.0:
+        speed *= speed_relax
     vx_max = cfg.command_limits[0]
     cap = min(vx_max, cfg.speed.goal_speed_gain * goal_dist)
     if slow:
         cap = min(cap, vx_max * (1.0 - cfg.speed.risk_speed_slowdown * level))
     if realigning:
         cap = min(cap, cfg.speed.realign_speed_mps)
-    speed = np.minimum(np.minimum(speed, nominal_speeds(*cfg.command_limits)), cap)
-    speed = np.where(proximity, speed * cfg.speed.proximity_speed_factor, speed)
+    np.minimum(speed, tab.nominal, out=speed)
+    np.minimum(speed, cap, out=speed)
+    speed[proximity] *= cfg.speed.proximity_speed_factor
 
     # --- utility of each heading (terms that do not depend on the speed along it) -------------
     u = cfg.utility
     bearing_in_field = min(max(goal_bearing, float(HEADINGS_RAD[0])), float(HEADINGS_RAD[-1]))
-    lq_clearance = lower_quartile(clearance)
-    base = u.w_clearance * np.minimum(lq_clearance, u.clearance_cap_m) / u.clearance_cap_m
+    base = np.minimum(lq_clearance, u.clearance_cap_m) * tab.clearance_scale
     if risk_active:
-        base -= u.w_risk * risk * _COS_H2
-    near = np.exp(-cur / u.side_scale_m)
-    keep = np.exp(-C.DT / u.side_memory_s)
-    left = max(float(near[_LEFT_RUN].max()), keep * st.side_pressure[0])
-    right = max(float(near[_RIGHT_RUN].max()), keep * st.side_pressure[1])
-    base -= u.w_side * (left * _SIN_LEFT + right * _SIN_RIGHT) / _SIN_FWD
+        base -= risk * tab.risk_cos
+    # the side pressure is exp(-R / scale) of the side's nearest return (exp is decreasing)
+    left = max(math.exp(-float(cur[_LEFT_RUN].min()) / u.side_scale_m),
+               tab.side_keep * st.side_pressure[0])
+    right = max(math.exp(-float(cur[_RIGHT_RUN].min()) / u.side_scale_m),
+                tab.side_keep * st.side_pressure[1])
+    base -= left * tab.side_left + right * tab.side_right
     base -= u.w_proximity_term * discounted_proximity(c)
     base += u.w_trend * clearance_trend(c)
     base -= u.w_proximity_flag * proximity
@@ -355,76 +348,87 @@ def decide(*, current: ArrayLike, forecast: ArrayLike, risk: float, risk_thresho
     # as the clearance cap (or the goal) is worth a bonus over one that a wall closes earlier,
     # so the robot turns toward a staggered gate's opening while there is room to reach it
     need = min(u.open_range_m, max(goal_dist - C.R_ROBOT, 0.0))
-    base += u.w_open * (clearance.min(axis=1) >= need)
+    base += u.w_open * (ordered[0, :, 0] >= need)  # the sorted clearances' first: their minimum
     if proximity[FORWARD]:
-        base += _yield_term(u.w_yield)
-    heading_change, switch = _turn_terms(st.heading, u.w_heading_change, u.w_switch)
-    base -= heading_change
-    base -= switch
+        base += tab.yield_bonus
+    base -= tab.turn[st.heading]
 
     # --- candidates: each heading at full, reduced and zero speed, tested for conflicts -------
     y = cfg.yielding
-    fractions = _fractions(y.slow_fraction)
-    v_mf = speed[:, None] * fractions[None, :]  # (M, F)
-    vel = v_mf[..., None] * _UNIT_H[:, None, :]  # (M, F, 2)
+    fractions = tab.fractions
+    n_f = fractions.size
+    v_mf = speed[:, None] * fractions  # (M, F)
+    vel_x, vel_y = v_mf * _COS_H[:, None], v_mf * _SIN_H[:, None]  # (M, F) each
     horizon = C.K * C.DT
     # a braking slide is possible only where some heading's current corridor is that short; its
     # two slides are then rolled out with the candidates (a candidate's conflict time does not
     # depend on the other motions tested with it)
     brake_yield = cfg.speed.brake_yield_mps
-    may_brake = not realigning and float(corr[:, 0].min()) <= cfg.speed.current_proximity_m
+    may_brake = not realigning and float(corr_now.min()) <= cfg.speed.current_proximity_m
     # no candidate's velocity exceeds |previous| + |target| (each component moves between the
     # two), which bounds how far any rollout gets
-    top = max(float(speed.max()), brake_yield) if may_brake else float(speed.max())
-    reach_m = (top + float(np.hypot(*st.command[:2]))) * horizon + y.conflict_radius_m
-    slide_t = (np.inf, np.inf, np.inf)
-    if float(plan.min()) > reach_m:
-        t_conflict = np.full((M, fractions.size), np.inf)  # nothing the robot can reach
+    top = float(speed.max())
+    if may_brake:
+        top = max(top, brake_yield)
+    prev_x, prev_y = float(st.command[0]), float(st.command[1])
+    reach_m = (top + math.hypot(prev_x, prev_y)) * horizon + y.conflict_radius_m
+    slide_t = (math.inf, math.inf, math.inf)
+    if float(fields_m[1:].min()) > reach_m:
+        t_conflict = None  # nothing the robot can reach
     else:
-        # stopping is one motion whatever the heading: rolled out once, after the candidates
-        parts = [vel[:, :2].reshape(-1, 2), np.zeros((1, 2))]
-        if may_brake:
-            parts.append(_slide_targets(brake_yield)[:2])
-        t_all = conflict_time(rollout(np.concatenate(parts, axis=0), st.command, config=cfg),
-                              plan, radius_m=y.conflict_radius_m)
+        # stopping is one motion whatever the heading: rolled out once, after the moving
+        # candidates (full speed of every heading, then reduced speed), then the two slides
         n_mf = 2 * M
-        t_conflict = np.concatenate([t_all[:n_mf].reshape(M, 2), np.full((M, 1), t_all[n_mf])],
-                                    axis=1)
+        targets = np.zeros((n_mf + 3 if may_brake else n_mf + 1, 2))
+        targets[:n_mf, 0] = vel_x[:, :2].T.reshape(-1)
+        targets[:n_mf, 1] = vel_y[:, :2].T.reshape(-1)
+        if may_brake:
+            targets[n_mf + 1:] = _slide_targets(brake_yield)[:2]
+        t_all = conflict_time(rollout(targets, st.command, config=cfg), plan,
+                              radius_m=y.conflict_radius_m)
+        t_conflict = np.empty((M, n_f))
+        t_conflict[:, :2] = t_all[:n_mf].reshape(2, M).T
+        t_conflict[:, 2:] = t_all[n_mf]
         if may_brake:  # left, right, standing still
             slide_t = (float(t_all[n_mf + 1]), float(t_all[n_mf + 2]), float(t_all[n_mf]))
-    conflict_cost = np.maximum((horizon + C.DT - t_conflict) / horizon, 0.0)
-    utility_mf = base[:, None] - y.w_conflict * conflict_cost
     # goal progress that can be made along each heading within progress_horizon_s: at its speed,
     # but no further than its corridor is free (lower quartile over the horizon, less the
     # footprint), so a heading that a wall closes 2 m ahead is worth less than the gap beside it
     free = np.maximum(lq_clearance - CORRIDOR_HALF_WIDTH, 0.0)
     reach = np.minimum(v_mf * u.progress_horizon_s, free[:, None])
-    utility_mf += u.w_goal * reach * np.cos(HEADINGS_RAD - bearing_in_field)[:, None] \
-        / (vx_max * u.progress_horizon_s)
-    utility_mf -= u.w_command_change * np.hypot(vel[..., 0] - st.command[0],
-                                                vel[..., 1] - st.command[1]) / vx_max
+    goal_gain = np.cos(HEADINGS_RAD - bearing_in_field) * tab.goal_scale
+    utility_mf = reach * goal_gain[:, None]
+    utility_mf += base[:, None]
+    utility_mf -= np.hypot(vel_x - prev_x, vel_y - prev_y) * tab.command_scale
+    if t_conflict is not None:
+        conflict_cost = np.maximum((horizon + C.DT - t_conflict) / horizon, 0.0)
+        utility_mf -= y.w_conflict * conflict_cost
     best_f = utility_mf.argmax(axis=1)
     rows = _ROWS
     utility = utility_mf[rows, best_f]
-    chosen = int(np.argmax(utility))
+    chosen = int(utility.argmax())
     speed_chosen = v_mf[rows, best_f]
-    conflict = np.isfinite(t_conflict[rows, best_f])
+    conflict = (np.zeros(M, dtype=bool) if t_conflict is None
+                else np.isfinite(t_conflict[rows, best_f]))
 
     # --- command ---------------------------------------------------------------------------------
-    current_proximity = bool(corr[chosen, 0] <= cfg.speed.current_proximity_m)
+    current_proximity = bool(corr_now[chosen] <= cfg.speed.current_proximity_m)
     braking = current_proximity and not realigning
-    target = np.array([*vel[chosen, best_f[chosen]], 0.0])
+    f_chosen = int(best_f[chosen])
+    target = [float(vel_x[chosen, f_chosen]), float(vel_y[chosen, f_chosen]), 0.0]
     slide = 0.0
     if braking:
-        slide = _brake_side(cur, chosen, clearance, slide_t, st, goal_bearing=goal_bearing)
+        slide = brake_side(cur, chosen, clearance, slide_t, last_slide=st.slide,
+                           lateral_mps=float(st.command[1]), goal_bearing=goal_bearing)
         target[:2] = (0.0, slide * brake_yield)
     # yaw: the paper's goal-alignment rule; heading_blend > 0 would also turn toward the chosen
     # heading (measured on tune: pipelines/planner.toml [yaw])
     blend = 0.0 if realigning else cfg.yaw.heading_blend
-    aim = (1.0 - blend) * goal_bearing + blend * HEADINGS_RAD[chosen]
+    aim = (1.0 - blend) * goal_bearing + blend * float(HEADINGS_RAD[chosen])
     target[2] = min(max(cfg.yaw.yaw_gain * aim, -cfg.yaw.wz_max_rps), cfg.yaw.wz_max_rps)
     if perturbation is not None:
-        target = target + np.asarray(perturbation, dtype=np.float64)
+        target = [t + float(p) for t, p in zip(target, np.asarray(perturbation, dtype=np.float64),
+                                               strict=True)]
     command = rate_limit(target, st.command, config=cfg)
     return Decision(clearance_m=clearance, window_min_m=c, speed_bound_mps=speed_chosen,
                     utility=utility, proximity=proximity, current_proximity=current_proximity,
@@ -434,64 +438,19 @@ def decide(*, current: ArrayLike, forecast: ArrayLike, risk: float, risk_thresho
                     slide=slide)
 
 
-
-def _brake_side(current: NDArray[np.float64], chosen: int, clearance: NDArray[np.float64],
-                t: tuple[float, float, float], st: PlannerState, *, goal_bearing: float
-                ) -> float:
-    """+1 (left) or -1 (right): the side of a braking slide.
-
-    Out of a forecast obstacle's path first, where standing still would meet it (the slide
-    whose rollout conflicts later); then on with the last tick's braking slide while that
-    slide meets nothing (so the robot does not rock in front of a gap); then around the nearer
-    end of what blocks the chosen corridor (a staggered gate closing it from the right ends on
-    the left: its opening is there, not at its closed end against the corridor wall); then
-    toward the side whose headings have the longer free corridor; then on in the direction of
-    a sidestep under way, else toward the goal's side.
-
-    t: the conflict times (s, inf for none) of the slides to the left, to the right and of
-    standing still, rolled out from the last command (frtools/planner/motion.py)."""
-    if math.isfinite(t[2]) and t[0] != t[1]:
-        # standing still would be hit: slide out of the path (a static corner beside the robot,
-        # which stopping does not meet, is left to the rules below)
-        return 1.0 if t[0] > t[1] else -1.0
-    if st.slide != 0.0 and math.isinf(t[0 if st.slide > 0 else 1]):
-        # keep the braking slide of the last tick while it meets nothing: re-deciding every
-        # tick from a field that changes as the robot slides makes it rock in front of a gap
-        return st.slide
-    side = _around_the_block(current, chosen)
-    if side != 0.0:
-        return side
-    room = np.minimum(clearance[:, 0], clearance.min(axis=1))
-    room_left, room_right = float(room[FORWARD + 1:].max()), float(room[:FORWARD].max())
-    if abs(room_left - room_right) > SIDE_TIE_M:
-        return 1.0 if room_left > room_right else -1.0
-    if abs(st.command[1]) > 1e-6:
-        return float(np.sign(st.command[1]))
-    return 1.0 if goal_bearing >= 0.0 else -1.0
-
-
-def _around_the_block(current: NDArray[np.float64], chosen: int) -> float:
-    """+1 / -1: the side on which the surface blocking the chosen corridor ends nearer (within
-    the field of view); 0 when it ends on neither side in view, or nothing blocks it.
-
-    The blocking surface is the run of neighbouring returns, from the corridor's nearest one,
-    that lie within BLOCK_DEPTH_M of it along the heading; it ends on a side where a return
-    further away follows it before the edge of the field."""
-    tables = _tables(0.0)
-    inside = tables.forward[chosen] & (current <= tables.max_range[chosen])
-    if not inside.any():
-        return 0.0
-    along = current * tables.cos[chosen]
-    j0 = int(np.flatnonzero(inside)[np.argmin(along[inside])])
-    block = (along <= along[j0] + BLOCK_DEPTH_M) & (current < C.R_MAX - 1e-3)
-    across = current * np.sin(C.BEARINGS_RAD - HEADINGS_RAD[chosen])
-    ends_left = np.flatnonzero(~block[j0:])
-    ends_right = np.flatnonzero(~block[j0::-1])
-    # the slide that takes the corridor past each end: the end's lateral offset plus half a width
-    left = (float(across[j0 + ends_left[0] - 1]) + CORRIDOR_HALF_WIDTH if ends_left.size
-            else np.inf)
-    right = (CORRIDOR_HALF_WIDTH - float(across[j0 - ends_right[0] + 1]) if ends_right.size
-             else np.inf)
-    if np.isinf(left) and np.isinf(right):
-        return 0.0
-    return 1.0 if left < right else -1.0
+def _clearance_tables(fields_m: NDArray[np.float64], index: NDArray[np.intp] | None, *,
+                      window_half_deg: float) -> NDArray[np.float64]:
+    """(K + 1, J) fields -> (2, M, K + 1): corridor clearance, then radial window minimum, per
+    heading and field (corridor_clearance and window_minimum, transposed, in one array)."""
+    out = np.empty((2, M, fields_m.shape[0]))
+    t = _tables(0.0)
+    inside = fields_m <= t.max_range[:, None, :]  # (M, K + 1, J)
+    if not t.all_forward:
+        inside &= t.forward[:, None, :]
+    np.minimum.reduce(fields_m * t.cos[:, None, :], axis=-1, where=inside, initial=C.R_MAX,
+                      out=out[0])
+    if index is not None:  # reduced along a contiguous (J, K + 1) copy: one vector op per index
+        out[1] = np.minimum.reduceat(np.ascontiguousarray(fields_m.T), index, axis=0)[::2]
+    else:
+        out[1] = window_minimum(fields_m, window_half_deg=window_half_deg).T
+    return out

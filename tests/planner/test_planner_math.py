@@ -274,3 +274,24 @@ def test_corridor_and_window_tables_equal_their_definitions_bit_for_bit() -> Non
         w = tables(half).window
         window = np.where(w, f, np.inf).min(axis=-1)
         assert window_minimum(fields, window_half_deg=half).tobytes() == window.tobytes()
+
+
+def test_decision_tables_equal_corridor_and_window_definitions() -> None:
+    # decide() builds both tables in one (2, M, K + 1) array, step 1 folded in place: on near
+    # walls, gaps, no-returns and an open field, its clearance and window minima are those of
+    # corridor_clearance / window_minimum over current + forecast, bit for bit
+    rng = np.random.default_rng(5)
+    half = default_config().speed.window_half_deg
+    for case in range(4):
+        fields = rng.uniform(0.2, C.R_MAX, size=(C.K + 1, C.J))
+        fields[rng.random(fields.shape) < 0.4] = C.R_MAX
+        if case == 3:
+            fields[:] = C.R_MAX
+        d = decide(current=fields[0], forecast=fields[1:], risk=0.0, risk_threshold=0.5,
+                   goal_body=[5.0, 0.0])
+        corridor = corridor_clearance(fields).T
+        window = window_minimum(fields, window_half_deg=half).T
+        for got, table in ((d.clearance_m, corridor), (d.window_min_m, window)):
+            want = table[:, 1:].copy()
+            want[:, 0] = np.minimum(want[:, 0], table[:, 0])
+            assert got.tobytes() == np.ascontiguousarray(want).tobytes()
