@@ -249,12 +249,20 @@ class _Run:
         self.replay_s += other.replay_s
 
     def heatmaps(self) -> list[HeatmapTick]:
-        """The chosen ticks in log order, else the HEATMAP_TICKS best (earlier logs win ties)."""
+        """The chosen ticks in log order, else the HEATMAP_TICKS best (earlier logs win ties),
+        one per scene: a scene's other ticks, methods and simulator seeds (the same log name
+        in another seed folder) would show the same encounter again."""
         if self.cfg.ticks:
             return list(self.candidates)
         order = sorted(range(len(self.candidates)),
                        key=lambda i: (-self.candidates[i].score, i))
-        return [self.candidates[i] for i in order[:HEATMAP_TICKS]]
+        shown: dict[str, HeatmapTick] = {}
+        for i in order:
+            scene = Path(self.candidates[i].log).name.split("__")[0]
+            shown.setdefault(scene, self.candidates[i])
+            if len(shown) == HEATMAP_TICKS:
+                break
+        return list(shown.values())
 
 
 # --- worker processes ----------------------------------------------------------------------------

@@ -166,6 +166,14 @@ def test_seed_files_hold_every_seed_and_the_pool(pooled: ReplayEvalResult) -> No
     assert set(doc["seeds"]["per_seed"]) == {"0", "1"}
 
 
+def test_the_forecast_heatmaps_show_each_scene_once(pooled: ReplayEvalResult) -> None:
+    # two scenes, each under two methods and two seeds: four logs per scene, several ticks each
+    scenes = [Path(tick.log).name.split("__")[0] for tick in pooled.heatmaps]
+    assert len(scenes) == len(set(scenes)) == len(SCENES)
+    scores = [tick.score for tick in pooled.heatmaps]
+    assert scores == sorted(scores, reverse=True)  # the most closing scene first
+
+
 def test_a_single_seed_report_is_as_before(bench: Path, tmp_path: Path) -> None:
     result = _single(bench, 0, tmp_path / "r")
     out = tmp_path / "r"
