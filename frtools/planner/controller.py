@@ -116,10 +116,10 @@ class PlannerController:
         current = history[-1]
         context = context_features(history, vx=obs.twist[0], vy=obs.twist[1], yaw=pose[2])
         priv = [privileged] if (self.privileged and privileged is not None) else None
-        if isinstance(self.model, FutureRayForecaster):
+        if isinstance(self.model, FutureRayForecaster) and self.model.frame == "current":
+            # plan on the current-pose field, check the model's own later-pose one
             frames = self.model.forecast_frames(history[None], context[None], current[None])
-            ranges = frames.current if self.model.frame == "current" else frames.later
-            risk, checked = frames.risk, frames.later
+            ranges, risk, checked = frames.current, frames.risk, frames.later
         else:
             ranges, risk = self.model.forecast(history[None], context[None], current[None], priv,
                                                poses=self._poses[None])

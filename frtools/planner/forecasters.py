@@ -192,6 +192,13 @@ class FutureRayForecaster:
         other.frame = _check_frame("futureray", frame)
         return other
 
+    def _predict(self, h: NDArray[np.float32], c: NDArray[np.float32]
+                 ) -> tuple[NDArray[np.float32], NDArray[np.float32]]:
+        """The model's field in its own (later-pose) frame and its risk, both clipped."""
+        ranges, risk = self.loaded.predict(h, c)
+        return (np.clip(np.asarray(ranges, dtype=np.float32), 1e-3, C.R_MAX),
+                np.clip(np.asarray(risk, dtype=np.float32).reshape(-1), 0.0, 1.0))
+
     def forecast_frames(self, history: ArrayLike, context: ArrayLike,
                         current: ArrayLike) -> FutureRayFrames:
         """Run the model on (history, context); its field in both frames."""
@@ -200,12 +207,9 @@ class FutureRayForecaster:
         from frtools.models.predictor import ego_unwarp
 
         h, c, _ = _check(history, context, current)
-        ranges, risk = self.loaded.predict(h, c)
-        later = np.clip(np.asarray(ranges, dtype=np.float32), 1e-3, C.R_MAX)
+        later, risk = self._predict(h, c)
         here = ego_unwarp(torch.from_numpy(later), torch.from_numpy(h), torch.from_numpy(c))
-        return FutureRayFrames(later=later, current=here.numpy().astype(np.float32),
-                               risk=np.clip(np.asarray(risk, dtype=np.float32).reshape(-1),
-                                            0.0, 1.0))
+        return FutureRayFrames(later=later, current=here.numpy().astype(np.float32), risk=risk)
 
     def forecast(self, history: ArrayLike, context: ArrayLike, current: ArrayLike,
                  privileged: list[Privileged] | None = None, *,
@@ -216,9 +220,7 @@ class FutureRayForecaster:
             both = self.forecast_frames(history, context, current)
             return both.current, both.risk
         h, c, _ = _check(history, context, current)
-        ranges, risk = self.loaded.predict(h, c)
-        ranges = np.clip(np.asarray(ranges, dtype=np.float32), 1e-3, C.R_MAX)
-        return ranges, np.clip(np.asarray(risk, dtype=np.float32).reshape(-1), 0.0, 1.0)
+        return self._predict(h, c)
 
 
 class OracleForecaster(_AnalyticRisk):
