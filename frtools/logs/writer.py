@@ -7,14 +7,18 @@ once per second of log time, so a recorder killed mid-run loses at most about on
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import json
 import os
 import struct
+from collections.abc import Iterator
 from pathlib import Path
 from types import TracebackType
 from typing import Any
 
+import mcap.writer as mcap_writer
+import zstandard
 from mcap.opcode import Opcode
 from mcap.records import MessageIndex
 from mcap.writer import CompressionType, Writer
@@ -29,6 +33,11 @@ PARTIAL_SUFFIX = ".partial"
 FLUSH_EVERY_NS = 1_000_000_000
 CHUNK_BYTES = 8 * 1024 * 1024
 """Big enough that chunks close on the one-second flush, not on size."""
+ZSTD_LEVEL = 1
+"""zstd level of the chunks. mcap's Writer compresses at zstd's default level 3 with a fresh
+context per chunk; level 1 with one context per log compresses a recorded go1 episode's chunks
+(7.7 s, 5.2 MB of messages, mostly depth images) in 9 ms instead of 17 ms, about an eighth of
+what logging costs, for a file 7 % larger (0.89 against 0.83 MB)."""
 
 
 _MESSAGE_HEAD = struct.Struct("<BQHIQQ")
@@ -36,17 +45,30 @@ _MESSAGE_HEAD = struct.Struct("<BQHIQQ")
 _MESSAGE_FIELDS_BYTES = 2 + 4 + 8 + 8
 
 
+class _Compressor:
+    """Stands in for the zstandard module inside mcap.writer while a _Writer finishes a chunk
+    (mcap.writer calls `zstandard.compress(data)`, with no option for the level)."""
+
+    def __init__(self, level: int) -> None:
+        self._compressor = zstandard.ZstdCompressor(level=level)
+
+    def compress(self, data: bytes) -> bytes:
+        return self._compressor.compress(data)
+
+
 class _Writer(Writer):
     """mcap's Writer with a cheaper add_message for chunked files: the same bytes, the same
     statistics and message indexes, without a Message object and five small stream writes per
-    message (most of the Python cost of writing a log).
+    message (most of the Python cost of writing a log), and chunks compressed at ZSTD_LEVEL.
 
     It reaches into the Writer's chunk builder and statistics; if an mcap release names them
-    differently, `fast` is False and messages go through the public add_message.
+    differently, `fast` is False and messages go through the public add_message. If mcap.writer
+    no longer compresses through its `zstandard` module global, chunks keep mcap's own level.
     """
 
     def __init__(self, *args: Any, **kwargs: Any) -> None:
         super().__init__(*args, **kwargs)
+        self._compressor = _Compressor(ZSTD_LEVEL)
         self._stats: Any = getattr(self, "_Writer__statistics", None)
         self._builder: Any = getattr(self, "_Writer__chunk_builder", None)
         self._chunk_bytes: int = getattr(self, "_Writer__chunk_size", 0)
@@ -57,12 +79,35 @@ class _Writer(Writer):
                 "num_messages", "message_start_time", "message_end_time", "message_indices")) \
             and hasattr(self._stats, "channel_message_counts")
 
+    @contextlib.contextmanager
+    def _compressing(self) -> Iterator[None]:
+        """mcap.writer compresses with this writer's compressor inside the block."""
+        if getattr(mcap_writer, "zstandard", None) is not zstandard:
+            yield
+            return
+        setattr(mcap_writer, "zstandard", self._compressor)  # noqa: B010  (not exported)
+        try:
+            yield
+        finally:
+            setattr(mcap_writer, "zstandard", zstandard)  # noqa: B010
+
+    def flush(self) -> None:
+        """Writer.flush (finishes the chunk in progress) at ZSTD_LEVEL."""
+        with self._compressing():
+            super().flush()  # type: ignore[no-untyped-call]  # mcap's Writer is unannotated
+
+    def finish(self) -> None:
+        """Writer.finish (the last chunk and the summary) at ZSTD_LEVEL."""
+        with self._compressing():
+            super().finish()  # type: ignore[no-untyped-call]  # mcap's Writer is unannotated
+
     def add_message(self, channel_id: int, log_time: int, data: bytes | bytearray,
                     publish_time: int, sequence: int = 0) -> None:
         """What Writer.add_message does for a chunked file, in fewer Python steps."""
         if not self.fast:
-            super().add_message(channel_id=channel_id, log_time=log_time, data=bytes(data),
-                                publish_time=publish_time, sequence=sequence)
+            with self._compressing():
+                super().add_message(channel_id=channel_id, log_time=log_time, data=bytes(data),
+                                    publish_time=publish_time, sequence=sequence)
             return
         stats, chunk = self._stats, self._builder
         if stats.message_count == 0 or log_time < stats.message_start_time:
@@ -88,7 +133,8 @@ class _Writer(Writer):
                                         channel_id, sequence, log_time, publish_time))
         buffer.write(data)
         if buffer.tell() > self._chunk_bytes:
-            self._finalize()
+            with self._compressing():
+                self._finalize()
 
 
 @functools.cache
@@ -164,7 +210,7 @@ class LogWriter:
             self._writer.add_attachment(create_time=0, log_time=0,
                                         name=topics.SCENE_ATTACHMENT, media_type="application/json",
                                         data=self._scene_json.encode())
-        self._writer.flush()  # type: ignore[no-untyped-call]  # mcap's Writer is unannotated
+        self._writer.flush()
 
     def close(self, *, complete: bool = True) -> Path:
         """Write the outcome metadata and the summary; rename into place if `complete`."""
@@ -173,7 +219,7 @@ class LogWriter:
         if self._outcome is not None:
             self._writer.add_metadata(topics.META_OUTCOME,
                                       {k: _meta_value(v) for k, v in self._outcome.items()})
-        self._writer.finish()  # type: ignore[no-untyped-call]  # mcap's Writer is unannotated
+        self._writer.finish()
         self._stream.flush()
         os.fsync(self._stream.fileno())
         self._stream.close()
@@ -242,5 +288,5 @@ class LogWriter:
         if self._last_flush_ns is None:
             self._last_flush_ns = t_ns
         elif t_ns - self._last_flush_ns >= self._flush_every_ns:
-            writer.flush()  # type: ignore[no-untyped-call]  # mcap's Writer is unannotated
+            writer.flush()
             self._last_flush_ns = t_ns

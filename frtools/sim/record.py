@@ -69,7 +69,9 @@ class _Template:
     """A CDR payload serialised once with sentinels, then patched per message.
 
     Float64 slots are found by their sentinel values; every header stamp by the sentinel stamp.
-    An optional trailing array (scan ranges, image pixels) is patched in place.
+    An optional trailing array (scan ranges, image pixels) is patched in place. A render that
+    fills every slot and the trailing array patches the template's own buffer (no copy of the
+    28.8 kB depth payload per frame): write it out before the next render.
     """
 
     def __init__(self, msg: Any, *, slots: int = 0, tail: tuple[str, int] | None = None,
@@ -99,25 +101,41 @@ class _Template:
             nbytes = np.dtype(dtype).itemsize * count
             trailing = 4 if self.typename == "sensor_msgs/msg/LaserScan" else 0  # intensities[]
             self._tail = (len(data) - trailing - nbytes, dtype, count)
+        self._buf = bytearray(data)
+        self._f8_view, self._tail_view = self._views(self._buf)
+
+    def _views(self, buf: bytearray) -> tuple[NDArray[Any] | None, NDArray[Any] | None]:
+        """numpy views of `buf`'s float64 words (many slots only) and of its trailing array."""
+        f8 = np.frombuffer(buf, dtype="<f8", offset=4, count=(len(buf) - 4) // 8) \
+            if len(self._f8_off) > _FEW_SLOTS else None
+        if self._tail is None:
+            return f8, None
+        off, dtype, count = self._tail
+        return f8, np.frombuffer(buf, dtype=dtype, count=count, offset=off)
 
     def render(self, t_ns: int, values: Sequence[float] | NDArray[np.float64] | None = None,
                tail: NDArray[Any] | None = None) -> bytearray:
-        """The payload for time t_ns with the float slots and trailing array filled in."""
-        buf = bytearray(self.base)
+        """The payload for time t_ns with the float slots and trailing array filled in.
+
+        When `values` and `tail` fill everything the template varies, the result is the
+        template's own buffer, valid until the next render; otherwise a fresh copy."""
+        if (values is not None or not self._f8_off) and (tail is not None or self._tail is None):
+            buf, (f8, pixels) = self._buf, (self._f8_view, self._tail_view)
+        else:
+            buf = bytearray(self.base)
+            f8, pixels = self._views(buf)
         # struct.pack_into at known offsets: a few slots cost less than numpy views of the buffer.
         sec, nsec = divmod(t_ns, 1_000_000_000)
         for off in self._stamp_off:
             _STAMP_STRUCT.pack_into(buf, off, sec, nsec)
         if values is not None and self._f8_off:
-            if len(self._f8_off) <= _FEW_SLOTS:
+            if f8 is None:
                 for off, value in zip(self._f8_off, values, strict=True):
                     _F8_STRUCT.pack_into(buf, off, value)
             else:
-                f8 = np.frombuffer(buf, dtype="<f8", offset=4, count=(len(buf) - 4) // 8)
                 f8[self._f8_idx] = values
-        if tail is not None and self._tail is not None:
-            off, dtype, count = self._tail
-            np.frombuffer(buf, dtype=dtype, count=count, offset=off)[:] = tail.reshape(-1)
+        if tail is not None and pixels is not None:
+            pixels[:] = tail.reshape(-1)
         return buf
 
 

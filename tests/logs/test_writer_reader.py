@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -60,11 +61,41 @@ def test_the_fast_message_path_writes_what_mcaps_own_writer_writes(
         assert log._writer is not None
         assert log._writer.fast  # this mcap release: the fast path is what runs
     _write(fast)
-    monkeypatch.setattr(writer._Writer, "add_message", Writer.add_message)
+
+    def mcaps_add_message(self: writer._Writer, *args: Any, **kwargs: Any) -> None:
+        with self._compressing():  # chunks closed on size: at the same level
+            Writer.add_message(self, *args, **kwargs)
+
+    monkeypatch.setattr(writer._Writer, "add_message", mcaps_add_message)
     _write(slow)
     assert fast.read_bytes() == slow.read_bytes()
     read = read_log(fast, topics_wanted=[topics.DEPTH])
     assert len(read.messages[topics.DEPTH]) == 60
+
+
+def test_chunks_are_zstd_at_the_writers_level_and_mcap_is_left_as_it_was(
+        tmp_path: Path) -> None:
+    import mcap.writer
+    import zstandard
+    from mcap.records import Chunk
+    from mcap.stream_reader import StreamReader
+
+    from frtools.logs import writer
+
+    path = tmp_path / "s0__goal_seek.mcap"
+    _write(path)
+    assert mcap.writer.zstandard is zstandard  # swapped only while a chunk is finished
+    chunks = [r for r in StreamReader(open(path, "rb"), skip_magic=False,  # noqa: SIM115
+                                      emit_chunks=True).records if isinstance(r, Chunk)]
+    assert len(chunks) >= 3  # one per second of log time
+    level = zstandard.ZstdCompressor(level=writer.ZSTD_LEVEL)
+    for chunk in chunks:
+        assert chunk.compression == "zstd"
+        raw = zstandard.ZstdDecompressor().decompress(chunk.data,
+                                                      max_output_size=chunk.uncompressed_size)
+        assert len(raw) == chunk.uncompressed_size
+        assert level.compress(raw) == chunk.data
+        assert zstandard.compress(raw) != chunk.data  # not mcap's default level 3
 
 
 def test_a_failed_run_keeps_its_partial_name(tmp_path: Path) -> None:
