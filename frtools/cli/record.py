@@ -40,9 +40,10 @@ def record_command(
     split: Annotated[str | None, typer.Option(
         "--split", help="train, val, tune (where planner values are chosen) or bench "
         "(evaluated only).")] = None,
-    robot: Annotated[str, typer.Option("--robot", help="go2 or go1 (legged, ONNX policies; "
-                                       "go1 follows the paper's 1.9 / 0.8 m/s) or base.")]
-    = "go2",
+    robot: Annotated[str, typer.Option("--robot", help="go1 (the paper's legged robot: "
+                                       "follows 1.9 / 0.8 m/s), go2 (legged, within 1.2 / "
+                                       "0.5 m/s) or base (a fast planar body).")]
+    = "go1",
     scenes: Annotated[str | None, typer.Option(
         "--scenes", help="Index range START:STOP of the split (half-open); default all.")]
     = None,

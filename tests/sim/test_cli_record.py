@@ -39,6 +39,17 @@ def test_record_writes_logs_and_says_where(tmp_path, capsys) -> None:
     assert [p.name for p in out.iterdir()] == ["demo-val-0003__goal_seek.mcap"]
 
 
+def test_the_default_robot_is_the_papers_go1(tmp_path, capsys) -> None:
+    from frtools.logs import read_log
+
+    out = tmp_path / "runs"
+    assert main(["record", "--cohort", "demo", "--split", "val", "--out", str(out),
+                 "--scenes", "3:4", "--seed", "2"]) == 0
+    capsys.readouterr()
+    (log,) = out.iterdir()
+    assert read_log(log).run_meta()["robot"] == "go1"
+
+
 @pytest.mark.parametrize(("args", "message"), [
     (["--cohort", "nope", "--split", "val"], "unknown cohort 'nope' (known: paper, demo)"),
     (["--cohort", "demo", "--split", "test"],
