@@ -25,16 +25,35 @@ What it does, per batch element, using only the five observed fields and odometr
 5. Cast back: neighbouring end points of the current frame (range step below `segment_gap_m`)
    form surface segments, an isolated point a short patch one bearing wide; each of the 90 rays
    takes the nearest segment it crosses, R_MAX if none.
-Noise and gate values are in pipelines/planner.toml [kalman] with their reasons.
+Noise and gate values are in pipelines/planner.toml [kalman] with their reasons. It sits on the
+lowest floor (frtools.core) because both the planner's baseline and the predictor's "kalman" skip
+base (frtools/models/predictor.py) run it.
 """
 
 from __future__ import annotations
+
+from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
 
 from frtools import constants as C
-from frtools.planner.config import KalmanConfig
+
+
+@dataclass(frozen=True)
+class KalmanConfig:
+    """Noise and association of the Cartesian Kalman rollout (pipelines/planner.toml [kalman])."""
+
+    meas_sigma_m: float
+    meas_sigma_rel: float
+    accel_sigma_mps2: float
+    init_vel_sigma_mps: float
+    gate_m: float
+    max_speed_mps: float
+    static_speed_mps: float
+    segment_gap_m: float
+    smooth_rays: float
+    """Half-width (rays) of the velocity average along a surface, before the deadband."""
 
 _COS = np.cos(C.BEARINGS_RAD)
 _SIN = np.sin(C.BEARINGS_RAD)

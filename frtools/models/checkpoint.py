@@ -18,7 +18,7 @@ import json
 import os
 import pickle
 import re
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -28,7 +28,7 @@ from numpy.typing import NDArray
 
 from frtools import constants as C
 from frtools.errors import ModelError
-from frtools.models.predictor import FutureRayPredictor, PredictorConfig
+from frtools.models.predictor import FutureRayPredictor, PredictorConfig, kalman_base
 
 FORMAT = "frtools.predictor"
 
@@ -125,6 +125,8 @@ class LoadedPredictor:
     """The training config the model came from."""
     schema_version: int
     path: Path
+    model_config: PredictorConfig = field(default_factory=PredictorConfig)
+    """The architecture, with its skip base (what the forecaster's frame conversion assumes)."""
 
     def predict(self, history: NDArray[np.floating],
                 context: NDArray[np.floating]) -> tuple[NDArray[np.float32], NDArray[np.float32]]:
@@ -144,7 +146,12 @@ class LoadedPredictor:
             ranges = ranges_t.numpy()
             risk = torch.sigmoid(logit).numpy()
         else:
-            ranges, risk = self.model.run(None, {"history": h, "context": c})
+            feed = {"history": h, "context": c}
+            if self.model_config.skip_base == "kalman":  # the base is an input of the graph
+                assert self.model_config.kalman is not None
+                feed["base"] = kalman_base(torch.from_numpy(h), torch.from_numpy(c),
+                                           self.model_config.kalman).numpy()
+            ranges, risk = self.model.run(None, feed)
         ranges = np.asarray(ranges, dtype=np.float32)
         risk = np.asarray(risk, dtype=np.float32)
         return (ranges[0], risk[0]) if single else (ranges, risk)
@@ -156,13 +163,16 @@ def load_predictor(path: Path | str) -> LoadedPredictor:
     if path.suffix == ".onnx":
         return _load_onnx(path)
     data = read_checkpoint(path)
-    return LoadedPredictor(model=model_from_checkpoint(data, where=str(path)),
+    model = model_from_checkpoint(data, where=str(path))
+    return LoadedPredictor(model=model,
                            risk_threshold=float(data.get("risk_threshold", 0.5)),
                            config=dict(data.get("config", {})),
-                           schema_version=int(data["schema_version"]), path=path)
+                           schema_version=int(data["schema_version"]), path=path,
+                           model_config=model.config)
 
 
-def open_onnx(path: Path, *, input_names: tuple[str, ...], threads: int = 1
+def open_onnx(path: Path, *, input_names: tuple[str, ...] | tuple[tuple[str, ...], ...],
+              threads: int = 1
               ) -> tuple[Any, dict[str, str], int]:
     """(onnxruntime session, frtools metadata, schema version) of an exported model; ModelError
     naming the file if it is missing, not loadable, has other inputs or another schema version.
@@ -182,8 +192,11 @@ def open_onnx(path: Path, *, input_names: tuple[str, ...], threads: int = 1
         raise ModelError(f"{path}: not a loadable ONNX model ({err})") from err
     meta = dict(session.get_modelmeta().custom_metadata_map)
     names = tuple(i.name for i in session.get_inputs())
-    if names != input_names:
-        raise ModelError(f"{path}: inputs {list(names)}, expected {list(input_names)}")
+    allowed = input_names if input_names and isinstance(input_names[0], tuple) \
+        else (input_names,)
+    if names not in allowed:
+        expected = " or ".join(str(list(a)) for a in allowed)
+        raise ModelError(f"{path}: inputs {list(names)}, expected {expected}")
     try:
         version = int(meta.get("frtools.schema_version", "-1"))
     except ValueError:
@@ -195,11 +208,20 @@ def open_onnx(path: Path, *, input_names: tuple[str, ...], threads: int = 1
 
 
 def _load_onnx(path: Path) -> LoadedPredictor:
-    session, meta, version = open_onnx(path, input_names=("history", "context"))
+    session, meta, version = open_onnx(path, input_names=(("history", "context"),
+                                                          ("history", "context", "base")))
+    config = json.loads(meta.get("frtools.config", "{}"))
+    stored = meta.get("frtools.model_config")  # exports before it: the training config's base
+    model_config = PredictorConfig.from_dict(json.loads(stored)) if stored is not None \
+        else PredictorConfig(skip_base=str(config.get("skip_base", "current")))
+    with_base = len(session.get_inputs()) == 3
+    if with_base != (model_config.skip_base == "kalman"):
+        raise ModelError(f"{path}: a model with skip base {model_config.skip_base!r} "
+                         f"{'does not take' if with_base else 'needs'} a 'base' input")
     return LoadedPredictor(model=session,
                            risk_threshold=float(meta.get("frtools.risk_threshold", "0.5")),
-                           config=json.loads(meta.get("frtools.config", "{}")),
-                           schema_version=version, path=path)
+                           config=config, schema_version=version, path=path,
+                           model_config=model_config)
 
 
 __all__ = ["FORMAT", "LoadedPredictor", "load_predictor", "model_from_checkpoint", "open_onnx",

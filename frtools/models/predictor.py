@@ -9,7 +9,8 @@ exactly the 504,709 trainable parameters the paper states.
 Output parametrisation (the paper fixes only the range, (0, 6] m): with `skip=True` (the
 default) the range head predicts the change in metres from the current field, y = R_t + delta,
 so an untrained head forecasts persistence and training learns the motion; this adds no
-parameters. y is then clipped into [RANGE_FLOOR, R_MAX]. With `clip="hard"` (the default) the
+parameters (skip_base chooses what the change is added to; see PredictorConfig). y is then
+clipped into [RANGE_FLOOR, R_MAX]. With `clip="hard"` (the default) the
 forward pass clamps and the backward pass is the identity (straight-through): a far ray can
 forecast exactly 6.0 m, and an entry the head has pushed past 6 m still gets the gradient that
 pulls it back when an obstacle appears there. The earlier `clip="soft"` (two softplus clips of
@@ -39,13 +40,17 @@ SOFT_CLIP_BETA = 50.0
 
 CLIPS = ("hard", "soft")
 """PredictorConfig.clip values."""
-SKIP_BASES = ("current", "translate", "ego_warp")
+SKIP_BASES = ("current", "translate", "ego_warp", "kalman")
 """PredictorConfig.skip_base values."""
 YAW_SEARCH_DEG = 16.0
 """history_yaw searches yaw changes over the 0.2 s history within +-this: it covers the 1 rad/s
 yaw-rate limit (11.5 deg) with room for the gait's sway."""
 WARP_ITERATIONS = 2
 """Fixed-point passes of ego_warp's lookup (one pass leaves ~1 deg at 1 m; two settle it)."""
+
+KALMAN_BASE_CHUNK = 256
+"""Samples per numpy call of the "kalman" skip base (its segment-cast temporaries grow as
+batch x K x J x segments)."""
 
 EXPECTED_PARAMETERS = 504_709
 """The paper's count of trainable parameters."""
@@ -77,8 +82,18 @@ class PredictorConfig:
     skip_base: str = "current"
     """What the skip adds the head's change to: "current" (the current field repeated),
     "translate" (the current field seen from where a_t's body velocity puts the robot at each
-    step) or "ego_warp" (the same plus the yaw rate matched from the history's own fields);
-    ego_warp has the details. No parameters either way."""
+    step), "ego_warp" (the same plus the yaw rate matched from the history's own fields;
+    ego_warp has the details) or "kalman" (the Cartesian Kalman rollout of the history's end
+    points from the same inputs; kalman_base has the details). No parameters either way."""
+    kalman: dict[str, float] | None = None
+    """The "kalman" base's KalmanConfig fields (frtools/core/kalman.py), kept with the model
+    so that it keeps the base it was trained on whatever planner.toml says later."""
+
+    @property
+    def rotates(self) -> bool:
+        """Whether the later poses the skip base assumes turn (later_poses' `rotate`): the
+        ego-motion that ego_unwarp takes out again."""
+        return self.skip_base == "ego_warp"
 
     def to_dict(self) -> dict[str, Any]:
         """Plain dict for checkpoints and JSON."""
@@ -110,6 +125,9 @@ class FutureRayPredictor(nn.Module):
         if cfg.skip_base not in SKIP_BASES:
             raise ValueError(f"PredictorConfig.skip_base = {cfg.skip_base!r}: must be one of "
                              f"{SKIP_BASES}")
+        if cfg.skip_base == "kalman" and cfg.kalman is None:
+            raise ValueError("PredictorConfig.skip_base = 'kalman' needs PredictorConfig.kalman "
+                             "(the KalmanConfig fields of the base)")
         self.config = cfg
         self.frame_encoder = nn.Sequential(
             nn.Linear(C.J, cfg.frame_hidden), nn.LayerNorm(cfg.frame_hidden), nn.GELU(),
@@ -137,12 +155,21 @@ class FutureRayPredictor(nn.Module):
         self.register_buffer("context_scale", torch.tensor(
             [1.0, 1.0, 1.0, 1.0, 1.0, 1.0 / C.RATE_CLIP], dtype=torch.float32), persistent=False)
 
+    @property
+    def needs_base(self) -> bool:
+        """Whether the skip base is computed outside the model's graph ("kalman": numpy), so
+        that an exported graph takes it as a third input."""
+        return self.config.skip and self.config.skip_base == "kalman"
+
     def skip_field(self, history: torch.Tensor, context: torch.Tensor) -> torch.Tensor:
         """The skip's base (B, 10, 90) metres for config.skip_base (no gradient, no parameters):
         a trainer may compute it once per sample and pass it to forward."""
         if self.config.skip_base == "current":
             return history[:, -1:, :].expand(-1, C.K, -1)
-        return ego_warp(history, context, rotate=self.config.skip_base == "ego_warp")
+        if self.config.skip_base == "kalman":
+            assert self.config.kalman is not None
+            return kalman_base(history, context, self.config.kalman)
+        return ego_warp(history, context, rotate=self.config.rotates)
 
     def forward(self, history: torch.Tensor, context: torch.Tensor,
                 base: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
@@ -263,6 +290,32 @@ def ego_warp(history: torch.Tensor, context: torch.Tensor, *,
         return _pull(cur, *later_poses(history, context, rotate=rotate))
 
 
+def kalman_base(history: torch.Tensor, context: torch.Tensor,
+                kalman: dict[str, float]) -> torch.Tensor:
+    """The "kalman" skip base (B, K, J) metres: frtools.core.kalman's rollout of the
+    history's ray end points (tracked with a constant-velocity filter each, moved at their
+    filtered velocities, cast back as surface segments) with the history frames placed by a_t's
+    body velocity alone (poses_from_context: no odometry poses, no yaw rate, so the model's
+    inputs are still only the five fields and a_t) and each step cast from where that velocity
+    puts the robot: later_poses(rotate=False), a straight line. `kalman` holds the KalmanConfig
+    fields. Computed in numpy in chunks, outside the autograd and ONNX graphs."""
+    import numpy as np
+
+    from frtools.core.kalman import KalmanConfig, kalman_forecast, poses_from_context
+
+    config = KalmanConfig(**kalman)
+    h = history.detach().cpu().numpy().astype(np.float32)
+    c = context.detach().cpu().numpy().astype(np.float32)
+    twist = np.zeros((len(c), 3))
+    twist[:, :2] = c[:, :2]
+    out = np.empty((len(c), C.K, C.J), dtype=np.float32)
+    for i in range(0, len(c), KALMAN_BASE_CHUNK):
+        part = slice(i, i + KALMAN_BASE_CHUNK)
+        out[part] = kalman_forecast(h[part], rel_poses=poses_from_context(c[part]),
+                                    twist=twist[part], config=config, ego=True)
+    return torch.from_numpy(out).to(device=history.device, dtype=history.dtype)
+
+
 def ego_unwarp(ranges: torch.Tensor, history: torch.Tensor, context: torch.Tensor, *,
                rotate: bool = True) -> torch.Tensor:
     """Fields seen from the robot's later poses -> the same geometry seen from the current pose.
@@ -297,4 +350,5 @@ def count_parameters(model: nn.Module) -> int:
 
 __all__ = ["CLIPS", "EXPECTED_PARAMETERS", "RANGE_FLOOR", "SKIP_BASES", "SOFT_CLIP_BETA",
            "WARP_ITERATIONS", "YAW_SEARCH_DEG", "FutureRayPredictor", "PredictorConfig",
-           "count_parameters", "ego_unwarp", "ego_warp", "history_yaw", "later_poses"]
+           "count_parameters", "ego_unwarp", "ego_warp", "history_yaw", "kalman_base",
+           "later_poses"]

@@ -11,6 +11,7 @@ from pathlib import Path
 
 from frtools import constants as C
 from frtools.config import Wording, coerce, read_toml, spec
+from frtools.core.kalman import KalmanConfig
 
 DEFAULT_PATH = Path(__file__).resolve().parents[2] / "pipelines" / "planner.toml"
 """pipelines/planner.toml of the source tree (the package is installed editable)."""
@@ -119,22 +120,6 @@ class RiskConfig:
     """Sigmoid scale around the encounter range, metres."""
     analytic_threshold: float
     """Risk at or above this is active."""
-
-
-@dataclass(frozen=True)
-class KalmanConfig:
-    """Noise and association of the Cartesian Kalman rollout."""
-
-    meas_sigma_m: float
-    meas_sigma_rel: float
-    accel_sigma_mps2: float
-    init_vel_sigma_mps: float
-    gate_m: float
-    max_speed_mps: float
-    static_speed_mps: float
-    segment_gap_m: float
-    smooth_rays: float
-    """Half-width (rays) of the velocity average along a surface, before the deadband."""
 
 
 @dataclass(frozen=True)

@@ -4,7 +4,7 @@
  -> (ranges (B, 10, 90) float32 metres in (0, 6], risk (B,) float32 in [0, 1])`
 
 - persistence: the current field repeated; analytic risk.
-- kalman: causal Cartesian Kalman rollout of the observed end points (frtools/planner/kalman.py);
+- kalman: causal Cartesian Kalman rollout of the observed end points (frtools/core/kalman.py);
   analytic risk of its field.
 - futureray: the trained predictor (a train checkpoint or its ONNX export); its risk head, with
   the risk threshold chosen in training.
@@ -36,9 +36,9 @@ from numpy.typing import ArrayLike, NDArray
 
 from frtools import constants as C
 from frtools.core.control import Privileged
+from frtools.core.kalman import kalman_forecast, poses_from_context, relative_poses
 from frtools.errors import UsageError
 from frtools.planner.config import PlannerConfig, default_config
-from frtools.planner.kalman import kalman_forecast, poses_from_context, relative_poses
 from frtools.planner.planner import analytic_risk
 
 FORECASTERS = ("persistence", "kalman", "futureray", "oracle")
@@ -110,7 +110,7 @@ class PersistenceForecaster(_AnalyticRisk):
 
 
 class KalmanForecaster(_AnalyticRisk):
-    """Causal Cartesian Kalman rollout (frtools/planner/kalman.py); analytic risk.
+    """Causal Cartesian Kalman rollout (frtools/core/kalman.py); analytic risk.
 
     frame "later" (the default) casts each step from the robot's predicted later pose, the
     labels' definition (docs/format.md section 3), so its forecast error compares with the
@@ -165,9 +165,10 @@ class FutureRayForecaster:
 
     The model forecasts in the labels' frame, step k seen from the robot's later pose. frame
     "current" converts each step to the current pose with frtools.models.predictor.ego_unwarp:
-    the inverse of the ego-motion the model's ego_warp assumes (a_t's body velocity and the
-    history's yaw rate held). The closed-loop controller plans on that field and checks the
-    later one against the later-frame Kalman rollout (planner.validity)."""
+    the inverse of the ego-motion the model's skip base assumes (a_t's body velocity held along
+    a straight line; with the ego_warp base also the history's matched yaw rate). The
+    closed-loop controller plans on that field and checks the later one against the
+    later-frame Kalman rollout (planner.validity)."""
 
     name = "futureray"
     privileged = False
@@ -208,7 +209,8 @@ class FutureRayForecaster:
 
         h, c, _ = _check(history, context, current)
         later, risk = self._predict(h, c)
-        here = ego_unwarp(torch.from_numpy(later), torch.from_numpy(h), torch.from_numpy(c))
+        here = ego_unwarp(torch.from_numpy(later), torch.from_numpy(h), torch.from_numpy(c),
+                          rotate=self.loaded.model_config.rotates)
         return FutureRayFrames(later=later, current=here.numpy().astype(np.float32), risk=risk)
 
     def forecast(self, history: ArrayLike, context: ArrayLike, current: ArrayLike,

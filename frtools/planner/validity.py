@@ -2,7 +2,7 @@
 
 The paper: "an auxiliary Cartesian filter checks the validity of FutureRay predictions but does
 not provide ranges for candidate motions". The filter is the Kalman rollout of
-frtools/planner/kalman.py, run on the same history. Where the learned forecast and the filter
+frtools/core/kalman.py, run on the same history. Where the learned forecast and the filter
 disagree on what the planner reads (the radial window minima c_mk over headings and steps, both
 saturated at the range that can still change a decision), the forecast is not used and the
 planner falls back to persistence. The filter's field itself is never planned on.

@@ -73,9 +73,11 @@ class TrainConfig:
     """Output parametrisation (PredictorConfig.skip_base; the paper leaves it open): the head
     predicts the change from "ego_warp" (the current field seen from the later poses that a_t's
     body velocity and the yaw rate matched from the history's fields give), "translate" (the
-    same without rotation) or "current" (the current field repeated). On go1 data the current
-    skip sits at persistence and ego_warp is about 0.73x persistence's MAE
-    (docs/training.md)."""
+    same without rotation), "current" (the current field repeated) or "kalman" (the Cartesian
+    Kalman rollout of the history's end points from the model's own inputs). On go1 at the
+    paper's scale the current skip sits at persistence and ego_warp reaches 0.73x
+    persistence's validation MAE; kalman reaches 0.68x and forecasts better open loop, but the
+    planner on it completes 33 of 60 tune scenes against ego_warp's 50 (docs/training.md)."""
     softmin_temperature: float = 0.05
     """Soft-min temperature, metres: sharp enough to track the nearest rays within a few cm,
     soft enough that gradient reaches the rays tied near the minimum."""

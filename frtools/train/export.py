@@ -1,4 +1,5 @@
-"""ONNX export of a trained predictor: inputs history, context; outputs ranges, risk.
+"""ONNX export of a trained predictor: inputs history, context (and base, the skip base, for a
+model whose base is computed outside the graph: skip_base "kalman"); outputs ranges, risk.
 
 `risk` in the ONNX graph is the probability sigmoid(risk_logit), so the file is self-contained
 for inference (input normalisation is inside the model too). Run metadata (schema version,
@@ -19,6 +20,8 @@ from torch import nn
 from frtools import constants as C
 
 INPUT_NAMES = ("history", "context")
+BASE_INPUT_NAMES = (*INPUT_NAMES, "base")
+"""The inputs of a model whose skip base is computed outside the graph (needs_base)."""
 OUTPUT_NAMES = ("ranges", "risk")
 
 
@@ -29,9 +32,9 @@ class _WithRiskProbability(nn.Module):
         super().__init__()
         self.model = model
 
-    def forward(self, history: torch.Tensor,
-                context: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        ranges, risk_logit = self.model(history, context)
+    def forward(self, history: torch.Tensor, context: torch.Tensor,
+                base: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+        ranges, risk_logit = self.model(history, context, base)
         return ranges, torch.sigmoid(risk_logit)
 
 
@@ -42,12 +45,16 @@ def export_onnx(model: nn.Module, path: Path, *, opset: int = 17,
     metadata values are stored as strings (dicts and lists as JSON) under 'frtools.<key>'.
     """
     device = next(model.parameters()).device
-    example = (torch.zeros(2, C.HISTORY, C.J, device=device) + C.R_MAX,
-               torch.zeros(2, C.CONTEXT_DIM, device=device))
+    example: tuple[torch.Tensor, ...] = (torch.zeros(2, C.HISTORY, C.J, device=device) + C.R_MAX,
+                                         torch.zeros(2, C.CONTEXT_DIM, device=device))
+    names: tuple[str, ...] = INPUT_NAMES
+    if getattr(model, "needs_base", False):
+        example, names = (*example, torch.zeros(2, C.K, C.J, device=device) + C.R_MAX), \
+            BASE_INPUT_NAMES
     # The legacy exporter warns about GRU batch sizes; the export is checked against PyTorch
     # at other batch sizes in tests/train/test_export.py.
     return write_onnx(_WithRiskProbability(model).eval(), example, path,
-                      input_names=INPUT_NAMES, output_names=OUTPUT_NAMES, opset=opset,
+                      input_names=names, output_names=OUTPUT_NAMES, opset=opset,
                       metadata=metadata or {})
 
 
@@ -77,4 +84,4 @@ def write_onnx(module: nn.Module, example: tuple[torch.Tensor, ...], path: Path,
     return path
 
 
-__all__ = ["INPUT_NAMES", "OUTPUT_NAMES", "export_onnx", "write_onnx"]
+__all__ = ["BASE_INPUT_NAMES", "INPUT_NAMES", "OUTPUT_NAMES", "export_onnx", "write_onnx"]

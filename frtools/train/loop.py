@@ -17,7 +17,7 @@ import json
 import math
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -28,6 +28,7 @@ from frtools.console import make_console
 from frtools.errors import TrainError
 from frtools.models.checkpoint import FORMAT, read_checkpoint, save_checkpoint
 from frtools.models.predictor import FutureRayPredictor, PredictorConfig, count_parameters
+from frtools.planner.config import default_config as default_planner_config
 from frtools.seeding import derive_seed, seed_torch
 from frtools.train.config import TrainConfig, scheduled_lr
 from frtools.train.data import SampleTensors, load_split, manifest_sha256, read_manifest
@@ -231,7 +232,9 @@ def train_predictor(config: TrainConfig, *, on_epoch_end: EpochHook | None = Non
                   f"{baseline['val/trigger_spec']:.1%}; device {device}")
 
     # --- Model and optimizer --------------------------------------------------------------------
-    model_config = PredictorConfig(skip_base=config.skip_base)
+    model_config = PredictorConfig(
+        skip_base=config.skip_base,
+        kalman=asdict(default_planner_config().kalman) if config.skip_base == "kalman" else None)
     model = FutureRayPredictor(model_config).to(device)
     optimizer = torch.optim.Adam(model.parameters(), lr=config.lr)
     console.print(f"FutureRayPredictor: {count_parameters(model):,} trainable parameters")
@@ -336,7 +339,7 @@ def train_predictor(config: TrainConfig, *, on_epoch_end: EpochHook | None = Non
     export_onnx(model.cpu(), out / "best.onnx", opset=config.onnx_opset, metadata={
         "schema_version": C.SCHEMA_VERSION, "risk_threshold": best["risk_threshold"],
         "config": config.to_dict(), "dataset_sha256": dataset_sha, "epoch": best["epoch"],
-        "seed": config.seed})
+        "seed": config.seed, "model_config": model.config.to_dict()})
     result = TrainResult(out=out, best_epoch=int(best["epoch"]), epochs_run=epoch,
                          stopped_early=stopped, metrics=dict(best["metrics"]),
                          risk_threshold=float(best["risk_threshold"]),

@@ -63,7 +63,7 @@ def bench(tmp_path: Path, logs: Any, damage: Any) -> tuple[Path, dict[str, str]]
     for forecaster in ("persistence", "kalman"):
         _log(folder, logs, scene_id="g-0", forecaster=forecaster)
     bad: dict[str, str] = {}
-    for mode in ("bit", "bytes16"):  # here: a CRC mismatch, and data zstd cannot decode
+    for mode in ("bit", "frame"):  # a CRC mismatch, and a zstd frame that cannot decode
         path = _log(folder, logs, scene_id=f"d-{mode}", forecaster="kalman")
         damage.chunk(path, 1, mode=mode)  # log time 1.00 .. 2.00 s
         bad[path.name] = (f"{path}: damaged chunk at byte {damage.chunks(path)[1].offset} "

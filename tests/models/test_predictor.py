@@ -185,3 +185,42 @@ def test_ego_unwarp_of_a_stationary_robot_changes_nothing():
     context = torch.zeros(3, C.CONTEXT_DIM)
     assert float(later_poses(history, context)[2].abs().max()) == 0.0   # no turn matched
     assert float((ego_unwarp(ranges, history, context) - ranges).abs().max()) < 1e-5
+
+
+# --- the "kalman" skip base ------------------------------------------------------------------
+
+def _kalman_model():
+    from dataclasses import asdict
+
+    from frtools.planner.config import default_config
+
+    model = FutureRayPredictor(PredictorConfig(
+        skip_base="kalman", kalman=asdict(default_config().kalman))).eval()
+    with torch.no_grad():  # a silent head: the model forecasts its skip base
+        model.range_head[-1].weight.zero_()
+        model.range_head[-1].bias.zero_()
+    return model
+
+
+def test_the_kalman_base_is_the_kalman_rollout_of_the_models_own_inputs_only():
+    import numpy as np
+
+    from frtools.core.kalman import kalman_forecast, poses_from_context
+    from frtools.planner.config import default_config
+
+    history, context, *_ = _static_drive(_wall(), vx=1.2, wz=0.0)
+    history, context = history.expand(3, -1, -1).clone(), context.expand(3, -1).clone()
+    context[1, 1] = 0.4                                 # sideways too
+    context[2, :2] = 0.0                                # standing
+    with torch.no_grad():
+        ranges, _ = _kalman_model()(history, context)
+    h, c = history.numpy(), context.numpy()
+    twist = np.stack([c[:, 0], c[:, 1], np.zeros(3)], axis=-1).astype(np.float64)
+    expected = kalman_forecast(h, rel_poses=poses_from_context(c), twist=twist,
+                               config=default_config().kalman, ego=True)
+    assert torch.equal(ranges, torch.from_numpy(expected).clamp(RANGE_FLOOR, C.R_MAX))
+
+
+def test_a_kalman_base_without_its_filter_settings_is_refused():
+    with pytest.raises(ValueError, match="kalman"):
+        FutureRayPredictor(PredictorConfig(skip_base="kalman"))

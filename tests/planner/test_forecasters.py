@@ -10,12 +10,12 @@ import pytest
 from frtools import constants as C
 from frtools.core.control import Privileged
 from frtools.core.geometry import planar_ranges
+from frtools.core.kalman import cast_segments
 from frtools.core.scene import Obstacle, Scene, Segment
 from frtools.errors import UsageError
 from frtools.features import context_features
 from frtools.planner.config import default_config
 from frtools.planner.forecasters import FORECASTERS, make_forecaster
-from frtools.planner.kalman import cast_segments
 from frtools.planner.planner import analytic_risk
 
 CENTER_J = 45

@@ -69,3 +69,30 @@ def test_not_a_checkpoint_is_refused(tmp_path: Path) -> None:
         load_predictor(tmp_path / "other.pt")
     with pytest.raises(ModelError, match="not found"):
         load_predictor(tmp_path / "missing.onnx")
+
+
+def test_a_kalman_base_model_exports_its_base_as_an_input_and_matches_pytorch(
+        tiny_dataset: Path, quick_config, tmp_path: Path) -> None:
+    import onnxruntime as ort
+
+    from frtools.planner.forecasters import FutureRayForecaster
+    from frtools.train.loop import train_predictor
+
+    run = train_predictor(quick_config(tiny_dataset, tmp_path / "model", epochs=1,
+                                       skip_base="kalman"))
+    session = ort.InferenceSession(str(run.out / "best.onnx"), providers=["CPUExecutionProvider"])
+    assert [i.name for i in session.get_inputs()] == ["history", "context", "base"]
+    torch_model = load_predictor(run.out / "best.pt")
+    onnx_model = load_predictor(run.out / "best.onnx")
+    assert onnx_model.model_config == torch_model.model_config
+    assert onnx_model.model_config.kalman is not None  # the filter settings travel with it
+    history, context = _inputs(9)
+    r_pt, q_pt = torch_model.predict(history, context)
+    r_ox, q_ox = onnx_model.predict(history, context)
+    assert float(np.abs(r_pt - r_ox).max()) < 1e-4
+    assert float(np.abs(q_pt - q_ox).max()) < 1e-4
+    # the frame conversion takes out the ego-motion this base assumed: a straight line
+    assert not onnx_model.model_config.rotates
+    both = FutureRayForecaster(run.out / "best.onnx").forecast_frames(
+        history, context, history[:, -1])
+    np.testing.assert_allclose(both.later, r_ox, atol=1e-6)
