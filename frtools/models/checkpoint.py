@@ -128,10 +128,23 @@ class LoadedPredictor:
     model_config: PredictorConfig = field(default_factory=PredictorConfig)
     """The architecture, with its skip base (what the forecaster's frame conversion assumes)."""
 
-    def predict(self, history: NDArray[np.floating],
-                context: NDArray[np.floating]) -> tuple[NDArray[np.float32], NDArray[np.float32]]:
+    def skip_field(self, history: NDArray[np.floating],
+                   context: NDArray[np.floating]) -> NDArray[np.float32] | None:
+        """(B, 10, 90) the skip base that predict() would compute outside the graph ("kalman"
+        models), None for a model that computes its own inside."""
+        cfg = self.model_config
+        if cfg.skip_base != "kalman" or cfg.kalman is None:
+            return None
+        h = torch.from_numpy(np.ascontiguousarray(history, dtype=np.float32))
+        c = torch.from_numpy(np.ascontiguousarray(context, dtype=np.float32))
+        return kalman_base(h, c, cfg.kalman).numpy()
+
+    def predict(self, history: NDArray[np.floating], context: NDArray[np.floating],
+                base: NDArray[np.floating] | None = None
+                ) -> tuple[NDArray[np.float32], NDArray[np.float32]]:
         """history (B, 5, 90) metres, context (B, 6) -> ranges (B, 10, 90) metres, risk (B,)
-        probability. Unbatched (5, 90) and (6,) inputs give (10, 90) and a 0-d risk."""
+        probability. Unbatched (5, 90) and (6,) inputs give (10, 90) and a 0-d risk. base: the
+        batched skip_field of the same inputs where the caller has it already."""
         h = np.ascontiguousarray(history, dtype=np.float32)
         c = np.ascontiguousarray(context, dtype=np.float32)
         single = h.ndim == 2
@@ -140,17 +153,18 @@ class LoadedPredictor:
         if h.shape[1:] != (C.HISTORY, C.J) or c.shape != (h.shape[0], C.CONTEXT_DIM):
             raise ModelError(f"{self.path}: predict() wants history (B, {C.HISTORY}, {C.J}) "
                              f"and context (B, {C.CONTEXT_DIM}); got {h.shape} and {c.shape}")
+        b = self.skip_field(h, c) if base is None \
+            else np.ascontiguousarray(base, dtype=np.float32).reshape(len(h), C.K, C.J)
         if isinstance(self.model, torch.nn.Module):
             with torch.no_grad():
-                ranges_t, logit = self.model(torch.from_numpy(h), torch.from_numpy(c))
+                ranges_t, logit = self.model(torch.from_numpy(h), torch.from_numpy(c),
+                                             None if b is None else torch.from_numpy(b))
             ranges = ranges_t.numpy()
             risk = torch.sigmoid(logit).numpy()
         else:
             feed = {"history": h, "context": c}
-            if self.model_config.skip_base == "kalman":  # the base is an input of the graph
-                assert self.model_config.kalman is not None
-                feed["base"] = kalman_base(torch.from_numpy(h), torch.from_numpy(c),
-                                           self.model_config.kalman).numpy()
+            if b is not None:  # the base is an input of the graph
+                feed["base"] = b
             ranges, risk = self.model.run(None, feed)
         ranges = np.asarray(ranges, dtype=np.float32)
         risk = np.asarray(risk, dtype=np.float32)

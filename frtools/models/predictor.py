@@ -291,7 +291,7 @@ def ego_warp(history: torch.Tensor, context: torch.Tensor, *,
 
 
 def kalman_base(history: torch.Tensor, context: torch.Tensor,
-                kalman: dict[str, float]) -> torch.Tensor:
+                kalman: dict[str, float], *, ego: bool = True) -> torch.Tensor:
     """The "kalman" skip base (B, K, J) metres: frtools.core.kalman's rollout of the
     history's ray end points (tracked with a constant-velocity filter each, moved at their
     filtered velocities, cast back as surface segments) with the history frames placed by a_t's
@@ -312,7 +312,7 @@ def kalman_base(history: torch.Tensor, context: torch.Tensor,
     for i in range(0, len(c), KALMAN_BASE_CHUNK):
         part = slice(i, i + KALMAN_BASE_CHUNK)
         out[part] = kalman_forecast(h[part], rel_poses=poses_from_context(c[part]),
-                                    twist=twist[part], config=config, ego=True)
+                                    twist=twist[part], config=config, ego=ego)
     return torch.from_numpy(out).to(device=history.device, dtype=history.dtype)
 
 

@@ -193,10 +193,11 @@ class FutureRayForecaster:
         other.frame = _check_frame("futureray", frame)
         return other
 
-    def _predict(self, h: NDArray[np.float32], c: NDArray[np.float32]
+    def _predict(self, h: NDArray[np.float32], c: NDArray[np.float32],
+                 base: NDArray[np.float32] | None = None
                  ) -> tuple[NDArray[np.float32], NDArray[np.float32]]:
         """The model's field in its own (later-pose) frame and its risk, both clipped."""
-        ranges, risk = self.loaded.predict(h, c)
+        ranges, risk = self.loaded.predict(h, c, base)
         return (np.clip(np.asarray(ranges, dtype=np.float32), 1e-3, C.R_MAX),
                 np.clip(np.asarray(risk, dtype=np.float32).reshape(-1), 0.0, 1.0))
 
@@ -208,9 +209,23 @@ class FutureRayForecaster:
         from frtools.models.predictor import ego_unwarp
 
         h, c, _ = _check(history, context, current)
-        later, risk = self._predict(h, c)
+        cfg = self.loaded.model_config
+        base = self.loaded.skip_field(h, c)
+        later, risk = self._predict(h, c, base)
+        if base is not None and cfg.kalman is not None:
+            # The Kalman base cast again from the current pose, plus the learned change taken
+            # into the current frame: converting the later-pose Kalman field itself moved the
+            # holes its segment cast leaves at range jumps, so the corridors flickered.
+            from frtools.models.predictor import kalman_base
+
+            ht, ct = torch.from_numpy(h), torch.from_numpy(c)
+            change = (ego_unwarp(torch.from_numpy(later), ht, ct, rotate=False)
+                      - ego_unwarp(torch.from_numpy(base), ht, ct, rotate=False)).numpy()
+            here_np = kalman_base(ht, ct, cfg.kalman, ego=False).numpy() + change
+            return FutureRayFrames(later=later, risk=risk, current=np.clip(
+                here_np, 1e-3, C.R_MAX).astype(np.float32))
         here = ego_unwarp(torch.from_numpy(later), torch.from_numpy(h), torch.from_numpy(c),
-                          rotate=self.loaded.model_config.rotates)
+                          rotate=cfg.rotates)
         return FutureRayFrames(later=later, current=here.numpy().astype(np.float32), risk=risk)
 
     def forecast(self, history: ArrayLike, context: ArrayLike, current: ArrayLike,

@@ -77,7 +77,8 @@ class TrainConfig:
     Kalman rollout of the history's end points from the model's own inputs). On go1 at the
     paper's scale the current skip sits at persistence and ego_warp reaches 0.73x
     persistence's validation MAE; kalman reaches 0.68x and forecasts better open loop, but the
-    planner on it completes 33 of 60 tune scenes against ego_warp's 50 (docs/training.md)."""
+    planner on it completes 47 of 60 tune scenes with 9 collisions against ego_warp's 50
+    with 3 (docs/training.md)."""
     softmin_temperature: float = 0.05
     """Soft-min temperature, metres: sharp enough to track the nearest rays within a few cm,
     soft enough that gradient reaches the rays tied near the minimum."""

@@ -93,6 +93,13 @@ def test_a_kalman_base_model_exports_its_base_as_an_input_and_matches_pytorch(
     assert float(np.abs(q_pt - q_ox).max()) < 1e-4
     # the frame conversion takes out the ego-motion this base assumed: a straight line
     assert not onnx_model.model_config.rotates
-    both = FutureRayForecaster(run.out / "best.onnx").forecast_frames(
-        history, context, history[:, -1])
+    forecaster = FutureRayForecaster(run.out / "best.onnx")
+    both = forecaster.forecast_frames(history, context, history[:, -1])
     np.testing.assert_allclose(both.later, r_ox, atol=1e-6)
+    assert float(np.abs(both.current - both.later).mean()) > 0.01  # a moving robot: frames differ
+    # a robot standing still: the later poses are the current pose, so the two frames agree
+    # (the Kalman base cast from the current pose plus the same learned change)
+    still = context.copy()
+    still[:, :2] = 0.0
+    both = forecaster.forecast_frames(history, still, history[:, -1])
+    np.testing.assert_allclose(both.current, both.later, atol=1e-3)  # far rays read 6.0 m
