@@ -133,7 +133,7 @@ class LoadedPredictor:
         """(B, 10, 90) the skip base that predict() would compute outside the graph ("kalman"
         models), None for a model that computes its own inside."""
         cfg = self.model_config
-        if cfg.skip_base != "kalman" or cfg.kalman is None:
+        if not cfg.needs_base or cfg.kalman is None:
             return None
         h = torch.from_numpy(np.ascontiguousarray(history, dtype=np.float32))
         c = torch.from_numpy(np.ascontiguousarray(context, dtype=np.float32))
@@ -185,12 +185,12 @@ def load_predictor(path: Path | str) -> LoadedPredictor:
                            model_config=model.config)
 
 
-def open_onnx(path: Path, *, input_names: tuple[str, ...] | tuple[tuple[str, ...], ...],
-              threads: int = 1
+def open_onnx(path: Path, *, input_names: tuple[tuple[str, ...], ...], threads: int = 1
               ) -> tuple[Any, dict[str, str], int]:
     """(onnxruntime session, frtools metadata, schema version) of an exported model; ModelError
     naming the file if it is missing, not loadable, has other inputs or another schema version.
 
+    input_names: the input-name tuples the graph may have (one of them must match).
     threads: intra-op threads (0 = onnxruntime's default of one per core). One is the default:
     inference runs beside the simulator, and more threads spin-wait for the same cores."""
     import onnxruntime as ort
@@ -206,10 +206,8 @@ def open_onnx(path: Path, *, input_names: tuple[str, ...] | tuple[tuple[str, ...
         raise ModelError(f"{path}: not a loadable ONNX model ({err})") from err
     meta = dict(session.get_modelmeta().custom_metadata_map)
     names = tuple(i.name for i in session.get_inputs())
-    allowed = input_names if input_names and isinstance(input_names[0], tuple) \
-        else (input_names,)
-    if names not in allowed:
-        expected = " or ".join(str(list(a)) for a in allowed)
+    if names not in input_names:
+        expected = " or ".join(str(list(a)) for a in input_names)
         raise ModelError(f"{path}: inputs {list(names)}, expected {expected}")
     try:
         version = int(meta.get("frtools.schema_version", "-1"))
@@ -229,7 +227,7 @@ def _load_onnx(path: Path) -> LoadedPredictor:
     model_config = PredictorConfig.from_dict(json.loads(stored)) if stored is not None \
         else PredictorConfig(skip_base=str(config.get("skip_base", "current")))
     with_base = len(session.get_inputs()) == 3
-    if with_base != (model_config.skip_base == "kalman"):
+    if with_base != model_config.needs_base:
         raise ModelError(f"{path}: a model with skip base {model_config.skip_base!r} "
                          f"{'does not take' if with_base else 'needs'} a 'base' input")
     return LoadedPredictor(model=session,

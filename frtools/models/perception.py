@@ -269,7 +269,7 @@ def load_perception(path: Path | str, *, batch_size: int = DEFAULT_BATCH,
 def _load_onnx(path: Path, *, batch_size: int, threads: int) -> LoadedPerception:
     from frtools.logs.reader import decode_metadata
 
-    session, meta, version = open_onnx(path, input_names=tuple(INPUT_NAMES), threads=threads)
+    session, meta, version = open_onnx(path, input_names=(tuple(INPUT_NAMES),), threads=threads)
     if meta.get("frtools.format") != FORMAT:
         raise ModelError(f"{path}: not an frtools perception model "
                          f"(format {meta.get('frtools.format')!r})")

@@ -27,11 +27,13 @@ import math
 from dataclasses import asdict, dataclass
 from typing import Any
 
+import numpy as np
 import torch
 import torch.nn.functional as F
 from torch import nn
 
 from frtools import constants as C
+from frtools.core.kalman import KalmanConfig, kalman_forecast, poses_from_context
 
 RANGE_FLOOR = 1e-3
 """Smallest range the model outputs, metres; keeps the output inside (0, R_MAX]."""
@@ -95,6 +97,12 @@ class PredictorConfig:
         ego-motion that ego_unwarp takes out again."""
         return self.skip_base == "ego_warp"
 
+    @property
+    def needs_base(self) -> bool:
+        """Whether the skip base is computed outside the model's graph ("kalman": numpy), so
+        that an exported graph takes it as a third input and inference hands it in."""
+        return self.skip and self.skip_base == "kalman"
+
     def to_dict(self) -> dict[str, Any]:
         """Plain dict for checkpoints and JSON."""
         return asdict(self)
@@ -154,12 +162,6 @@ class FutureRayPredictor(nn.Module):
             last.weight.data.mul_(0.1)
         self.register_buffer("context_scale", torch.tensor(
             [1.0, 1.0, 1.0, 1.0, 1.0, 1.0 / C.RATE_CLIP], dtype=torch.float32), persistent=False)
-
-    @property
-    def needs_base(self) -> bool:
-        """Whether the skip base is computed outside the model's graph ("kalman": numpy), so
-        that an exported graph takes it as a third input."""
-        return self.config.skip and self.config.skip_base == "kalman"
 
     def skip_field(self, history: torch.Tensor, context: torch.Tensor) -> torch.Tensor:
         """The skip's base (B, 10, 90) metres for config.skip_base (no gradient, no parameters):
@@ -299,10 +301,6 @@ def kalman_base(history: torch.Tensor, context: torch.Tensor,
     inputs are still only the five fields and a_t) and each step cast from where that velocity
     puts the robot: later_poses(rotate=False), a straight line. `kalman` holds the KalmanConfig
     fields. Computed in numpy in chunks, outside the autograd and ONNX graphs."""
-    import numpy as np
-
-    from frtools.core.kalman import KalmanConfig, kalman_forecast, poses_from_context
-
     config = KalmanConfig(**kalman)
     h = history.detach().cpu().numpy().astype(np.float32)
     c = context.detach().cpu().numpy().astype(np.float32)

@@ -48,7 +48,8 @@ def export_onnx(model: nn.Module, path: Path, *, opset: int = 17,
     example: tuple[torch.Tensor, ...] = (torch.zeros(2, C.HISTORY, C.J, device=device) + C.R_MAX,
                                          torch.zeros(2, C.CONTEXT_DIM, device=device))
     names: tuple[str, ...] = INPUT_NAMES
-    if getattr(model, "needs_base", False):
+    config = getattr(model, "config", None)
+    if config is not None and config.needs_base:
         example, names = (*example, torch.zeros(2, C.K, C.J, device=device) + C.R_MAX), \
             BASE_INPUT_NAMES
     # The legacy exporter warns about GRU batch sizes; the export is checked against PyTorch
