@@ -80,6 +80,7 @@ def anchors_from_contents(contents: LogContents, *, log_name: str | None = None,
         goal=goal_of(run, scene), scene_json=scene,
         log_forecaster=str(run.get("forecaster") or "") or None,
         command_limits=_limits(run.get("planner_command_limits")),
+        min_walk_mps=_min_walk(run.get("planner_min_walk_mps")),
         logged=logged_decisions(contents, samples.t_ns),
     )
 
@@ -89,6 +90,13 @@ def _limits(value: Any) -> tuple[float, float, float] | None:
     if not isinstance(value, list) or len(value) != 3:
         return None
     return (float(value[0]), float(value[1]), float(value[2]))
+
+
+def _min_walk(value: Any) -> float:
+    """planner_min_walk_mps of the run metadata (0.0 if absent: logs from before it, robots
+    without a walking threshold)."""
+    return float(value) if isinstance(value, int | float) and not isinstance(value, bool) \
+        else 0.0
 
 
 def interpolate_poses(odom: A.Stream, t_ns: NDArray[np.int64]) -> NDArray[np.float64]:

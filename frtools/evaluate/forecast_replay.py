@@ -72,6 +72,8 @@ class Anchors:
     """The forecaster the log was recorded with (frtools.run), None for other controllers."""
     command_limits: tuple[float, float, float] | None = None
     """The (vx, vy, wz) limits a planner run planned within (frtools.run), None for others."""
+    min_walk_mps: float = 0.0
+    """The robot's smallest walking speed the planner planned above (frtools.run), m/s."""
     logged: LoggedDecisions | None = None
     """The planner decisions the log recorded on /frtools/planner, matched to the anchors."""
 

@@ -85,7 +85,8 @@ def replay_decisions(anchors: Anchors, ranges: NDArray[np.float32], risk: NDArra
     from frtools.planner.config import default_config
     from frtools.planner.planner import FORWARD, PlannerState, decide
 
-    config = default_config().for_robot(anchors.command_limits)
+    config = default_config().for_robot(anchors.command_limits,
+                                        min_walk_mps=anchors.min_walk_mps)
     n = len(anchors)
     flag = np.zeros(n, dtype=bool)
     chosen = np.zeros(n, dtype=np.int64)

@@ -153,18 +153,28 @@ class PlannerConfig:
                                                 metadata=spec(in_file=False))
     """Forward and lateral command limits (m/s): the paper's 1.9 / 0.8, lowered by for_robot()
     to what the robot's locomotion can follow."""
+    min_walk_mps: float = field(default=0.0, metadata=spec(in_file=False))
+    """The smallest planar speed (m/s) the robot's locomotion walks at (0: any); set by
+    for_robot(). The planner neither slides nor realigns slower, and counts a candidate slower
+    than this as standing still (frtools.planner.planner.decide)."""
 
-    def for_robot(self, max_command: tuple[float, float, float] | None) -> PlannerConfig:
-        """This config with its command limits lowered to a robot's (vx, vy, wz) limits.
+    def for_robot(self, max_command: tuple[float, float, float] | None, *,
+                  min_walk_mps: float = 0.0) -> PlannerConfig:
+        """This config with its command limits lowered to a robot's (vx, vy, wz) limits and the
+        robot's smallest walking speed.
 
         A command the robot cannot follow is clipped inside the locomotion layer, where the
         planner's rate limits no longer see it: braking from a logged 1.9 m/s to a real 1.3 m/s
-        would then start late. None (a robot without limits) keeps the paper's."""
+        would then start late. None (a robot without limits) keeps the paper's. A planar
+        command slower than min_walk_mps leaves a legged robot standing (the go1 policy's), so a
+        braking slide at that speed would not move it."""
+        out = self if min_walk_mps == self.min_walk_mps else replace(
+            self, min_walk_mps=float(min_walk_mps))
         if max_command is None:
-            return self
+            return out
         vx, vy, wz = (float(v) for v in max_command)
-        return replace(self, command_limits=(min(self.command_limits[0], vx),
-                                             min(self.command_limits[1], vy)),
+        return replace(out, command_limits=(min(self.command_limits[0], vx),
+                                            min(self.command_limits[1], vy)),
                        yaw=replace(self.yaw, wz_max_rps=min(self.yaw.wz_max_rps, wz)))
 
 

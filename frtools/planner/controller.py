@@ -83,9 +83,11 @@ class PlannerController:
         self._offset = np.zeros(3)
         self._relax = 1.0
 
-    def limit_commands(self, max_command: tuple[float, float, float] | None) -> None:
-        """Plan within a robot's (vx, vy, wz) command limits (see PlannerConfig.for_robot)."""
-        self.config = self.config.for_robot(max_command)
+    def limit_commands(self, max_command: tuple[float, float, float] | None, *,
+                       min_walk_mps: float = 0.0) -> None:
+        """Plan within a robot's (vx, vy, wz) command limits and above its smallest walking
+        speed (see PlannerConfig.for_robot)."""
+        self.config = self.config.for_robot(max_command, min_walk_mps=min_walk_mps)
 
     def reset(self, *, scene: Scene, seed: int) -> None:
         """Start an episode: zero command, empty pose history, perturbations seeded by `seed`."""

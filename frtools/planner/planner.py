@@ -325,8 +325,9 @@ def decide(*, current: ArrayLike, forecast: ArrayLike, risk: float, risk_thresho
     cap = min(vx_max, cfg.speed.goal_speed_gain * goal_dist)
     if slow:
         cap = min(cap, vx_max * (1.0 - cfg.speed.risk_speed_slowdown * level))
+    walk = cfg.min_walk_mps
     if realigning:
-        cap = min(cap, cfg.speed.realign_speed_mps)
+        cap = min(cap, max(cfg.speed.realign_speed_mps, walk))
     np.minimum(speed, tab.nominal, out=speed)
     np.minimum(speed, cap, out=speed)
     speed[proximity] *= cfg.speed.proximity_speed_factor
@@ -360,12 +361,16 @@ def decide(*, current: ArrayLike, forecast: ArrayLike, risk: float, risk_thresho
     fractions = tab.fractions
     n_f = fractions.size
     v_mf = speed[:, None] * fractions  # (M, F)
+    if walk > 0.0:
+        # a legged robot stands at a slower command: each candidate speed goes to the nearer
+        # of standing and its walking speed
+        v_mf[v_mf < walk] = np.where(v_mf[v_mf < walk] < 0.5 * walk, 0.0, walk)
     vel_x, vel_y = v_mf * _COS_H[:, None], v_mf * _SIN_H[:, None]  # (M, F) each
     horizon = C.K * C.DT
     # a braking slide is possible only where some heading's current corridor is that short; its
     # two slides are then rolled out with the candidates (a candidate's conflict time does not
     # depend on the other motions tested with it)
-    brake_yield = cfg.speed.brake_yield_mps
+    brake_yield = max(cfg.speed.brake_yield_mps, walk)
     may_brake = not realigning and float(corr_now.min()) <= cfg.speed.current_proximity_m
     # no candidate's velocity exceeds |previous| + |target| (each component moves between the
     # two), which bounds how far any rollout gets

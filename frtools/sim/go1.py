@@ -68,6 +68,10 @@ plans within them. 1.9 / 0.8 m/s are the paper's envelope: the policy tracks 1.9
 within 0.01 m/s (trained to 1.5) and 0.8 m/s lateral; 1.2 rad/s is its training yaw range.
 benchmarks/locomotion.py measures tracking and falls over this envelope."""
 _COMMAND_LOW = -COMMAND_LIMIT
+MIN_WALK_MPS = 0.4
+"""The policy stands still at a planar command below about 0.3 m/s (forward or lateral: 0.1 and
+0.2 m/s give no motion, 0.3 m/s gives 0.22 forward and 0.15 lateral) and follows one of 0.4 m/s
+(0.38 forward, 0.36 lateral): the planner plans no slower motion (PlannerConfig.min_walk_mps)."""
 
 # --- Composition ----------------------------------------------------------------------------------
 GO1_PREFIX = "go1/"
@@ -152,6 +156,7 @@ class Go1Robot(LeggedState):
     name = "go1"
     max_command = tuple(float(v) for v in COMMAND_LIMIT)
     """(vx m/s, vy m/s, wz rad/s) per-axis limits step() clips commands to."""
+    min_walk_mps = MIN_WALK_MPS
     camera_forward_m = CAMERA_FORWARD_M
     camera_height_m = STAND_HEIGHT_M + CAMERA_UP_M
 

@@ -248,7 +248,8 @@ def _record(*, scene: Scene, robot: Locomotion | str, controller: Controller | s
         else ranges_source
     limit = getattr(ctrl, "limit_commands", None)
     if limit is not None:  # a planner plans within what the robot can follow
-        limit(getattr(loco, "max_command", None))
+        limit(getattr(loco, "max_command", None),
+              min_walk_mps=float(getattr(loco, "min_walk_mps", 0.0)))
     path = out_dir / T.log_name(scene.scene_id, ctrl.name, ctrl.forecaster)
     run_meta = {
         "cohort": scene.cohort, "split": scene.split, "index": scene.index,
@@ -267,6 +268,7 @@ def _record(*, scene: Scene, robot: Locomotion | str, controller: Controller | s
     if limit is not None and config is not None:
         # What the planner planned within (vx, vy m/s, wz rad/s), so replay decides the same way.
         run_meta["planner_command_limits"] = [*config.command_limits, config.yaw.wz_max_rps]
+        run_meta["planner_min_walk_mps"] = config.min_walk_mps
         # Which planner values drove the run (the tuner records candidates side by side).
         run_meta["planner_config_sha256"] = (
             hashlib.sha256(Path(config.source).read_bytes()).hexdigest() if config.source

@@ -121,3 +121,31 @@ def test_planner_replay_of_an_oracle_run_uses_what_the_oracle_knew_online(tmp_pa
     offline, _ = run_forecaster(fc, anchors)
     # the later-pose labels, up to grazing rays at obstacle edges (MuJoCo vs analytic geometry)
     assert np.abs(offline - anchors.future).mean() < 5e-3
+
+
+def test_a_go1_run_is_replayed_above_the_robots_walking_speed(tmp_path: Path) -> None:
+    # the planner plans go1's slides at its walking speed; replay must use the same threshold
+    # (the run metadata's planner_min_walk_mps) to decide the same way
+    from frtools.evaluate.forecast_replay import run_forecaster
+    from frtools.evaluate.planner_replay import replay_decisions
+    from frtools.planner.controller import PlannerController
+    from frtools.planner.forecasters import make_forecaster
+    from frtools.sim.go1 import MIN_WALK_MPS
+
+    path = record_scene(scene=make_scene("demo", "bench", CROSSING), robot="go1",
+                        controller=PlannerController(forecaster="persistence"),
+                        out_dir=tmp_path, seed=0, options=EpisodeOptions(depth=False))
+    anchors = load_anchors(path)
+    assert anchors.min_walk_mps == MIN_WALK_MPS
+    fc = make_forecaster("persistence")
+    ranges, risk = run_forecaster(fc, anchors)
+    dec = replay_decisions(anchors, ranges, risk, risk_threshold=fc.risk_threshold,
+                           goal=anchors.goal, forecaster_name=fc.name)
+    assert anchors.logged is not None
+    np.testing.assert_array_equal(dec.chosen, anchors.logged.chosen)
+    # each replayed planar command is the one the next tick logged as its previous command
+    # (the yaw rate follows the goal bearing, which replay takes from interpolated odometry)
+    next_tick = np.diff(anchors.t_ns) == round(C.DT * 1e9)
+    assert next_tick.mean() > 0.9
+    np.testing.assert_allclose(dec.command[:-1, :2][next_tick],
+                               anchors.logged.prev_command[1:, :2][next_tick], atol=1e-6)

@@ -202,6 +202,57 @@ def test_the_validity_check_rejects_a_forecast_that_disagrees_with_the_filter() 
     assert unchecked.field_source is FieldSource.FORECAST
 
 
+# --- a legged robot's smallest walking speed ----------------------------------------------------
+def test_a_braking_slide_is_never_slower_than_the_robot_walks() -> None:
+    # go1's policy stands still at a planar command below about 0.3 m/s: a 0.3 m/s braking
+    # slide left it in front of the wall (frtools/sim/go1.py MIN_WALK_MPS)
+    from frtools.sim.go1 import COMMAND_LIMIT, MIN_WALK_MPS
+
+    limits = (float(COMMAND_LIMIT[0]), float(COMMAND_LIMIT[1]), float(COMMAND_LIMIT[2]))
+    paper = default_config()
+    go1 = paper.for_robot(limits, min_walk_mps=MIN_WALK_MPS)
+    assert go1.min_walk_mps == MIN_WALK_MPS > paper.speed.brake_yield_mps
+    cur = wall(0.45)  # a wall across the field, inside the 0.58 m braking distance
+    fc = np.repeat(cur[None], C.K, axis=0)
+    slides = []
+    for cfg in (paper, go1):
+        state = PlannerState()
+        for _ in range(10):  # the rate limits reach the slide within 0.2 s
+            d = decide(current=cur, forecast=fc, risk=1.0, risk_threshold=0.5,
+                       goal_body=(8.0, 0.0), state=state, config=cfg)
+            assert d.braking
+            state = d.next_state()
+        assert d.command[0] == 0.0
+        slides.append(abs(float(d.command[1])))
+        # every candidate speed is standing still or at least the walking speed
+        bounds = d.speed_bound_mps
+        assert ((bounds == 0.0) | (bounds >= cfg.min_walk_mps)).all()
+    assert slides == pytest.approx([paper.speed.brake_yield_mps, MIN_WALK_MPS])
+
+
+def test_a_candidate_slower_than_the_robot_walks_is_planned_standing_or_walking() -> None:
+    go1 = default_config().for_robot(None, min_walk_mps=0.4)
+    # a wall 0.7 m ahead: the speed it leaves is below walking pace on every heading
+    cur = wall(0.7)
+    fc = np.repeat(cur[None], C.K, axis=0)
+    plain = decide(current=cur, forecast=fc, risk=0.0, risk_threshold=0.5, goal_body=(8.0, 0.0))
+    legged = decide(current=cur, forecast=fc, risk=0.0, risk_threshold=0.5,
+                    goal_body=(8.0, 0.0), config=go1)
+    # (the speed of each heading's best candidate: its bound, half of it, or standing)
+    bound = plain.speed_bound_mps
+    assert ((bound > 0.0) & (bound < 0.4)).all()
+    assert set(np.round(legged.speed_bound_mps, 9)) == {0.0, 0.4}
+    assert legged.speed_bound_mps[FORWARD] == 0.4  # 0.33 m/s goes up to walking pace
+    # further away nothing is below walking pace, and nothing changes
+    far = wall(1.3)
+    fc = np.repeat(far[None], C.K, axis=0)
+    np.testing.assert_array_equal(
+        decide(current=far, forecast=fc, risk=0.0, risk_threshold=0.5, goal_body=(8.0, 0.0),
+               config=go1).command,
+        decide(current=far, forecast=fc, risk=0.0, risk_threshold=0.5,
+               goal_body=(8.0, 0.0)).command)
+
+
 # --- normalisers from the robot's own limits -----------------------------------------------------
 def test_goal_progress_is_normalised_by_the_robots_own_speed_limit() -> None:
     open_field = np.full(C.J, C.R_MAX)
