@@ -107,7 +107,8 @@ def replay_decisions(anchors: Anchors, ranges: NDArray[np.float32], risk: NDArra
                                 heading=int(logged.prev_chosen[i]))
             d = decide(current=anchors.current[i], forecast=ranges[i], risk=float(risk[i]),
                        risk_threshold=risk_threshold, goal_body=goals[i], state=state,
-                       config=config)
+                       config=config, history=anchors.history[i],
+                       history_poses=anchors.history_poses[i])
             flag[i] = d.proximity[FORWARD]
             chosen[i], braking[i], used[i] = d.chosen, d.braking, d.used_forecast
             command[i] = d.command

@@ -16,34 +16,52 @@ from frtools import constants as C
 from frtools.planner.geometry import CORRIDOR_HALF_WIDTH, FORWARD, HEADINGS_RAD
 from frtools.planner.geometry import tables as _tables
 
+_COS_J = np.cos(C.BEARINGS_RAD)
+_SIN_J = np.sin(C.BEARINGS_RAD)
+
 SIDE_TIE_M = 0.25
 """Free corridor lengths toward the two sides closer than this count as equal when choosing a
 braking slide."""
 BLOCK_DEPTH_M = 0.3
 """The returns that block a corridor: those within this of its nearest one, along it."""
+DRIFT_MPS = 0.4
+"""A blocking surface whose returns drift across the corridor faster than this (m/s) is moving:
+the slide goes the other way, behind it. Measured on the go1 tune split's planner logs (seed 0,
+persistence and Kalman, 0.2 s between the oldest and newest history frame): static scenes read
+0.09 m/s at the median and above 0.3 m/s on 9-10 % of ticks (range noise); with a mover within
+1.3 m in front, the drift's sign is the mover's on 88-94 % of the ticks it exceeds 0.3 m/s."""
+DRIFT_BAND_M = 1.5
+"""Returns further than this across the corridor's centre line are not part of its block."""
 
 
 def brake_side(current: NDArray[np.float64], chosen: int, clearance: NDArray[np.float64],
                t: tuple[float, float, float], *, last_slide: float, lateral_mps: float,
-               goal_bearing: float) -> float:
+               goal_bearing: float, drift_mps: float = math.nan) -> float:
     """+1 (left) or -1 (right): the side of a braking slide.
 
     Out of a forecast obstacle's path first, where standing still would meet it (the slide
-    whose rollout conflicts later); then on with the last tick's braking slide while that
-    slide meets nothing (so the robot does not rock in front of a gap); then around the nearer
-    end of what blocks the chosen corridor (a staggered gate closing it from the right ends on
-    the left: its opening is there, not at its closed end against the corridor wall); then
+    whose rollout conflicts later); then behind a blocking surface that the range history sees
+    moving across the corridor (`drift_mps`, from `block_drift`: the slide against its motion,
+    so a crosser passes in front instead of being followed); then on with the last tick's
+    braking slide while that slide meets nothing (so the robot does not rock in front of a
+    gap); then around the nearer end of what blocks the chosen corridor (a staggered gate
+    closing it from the right ends on the left: its opening is there, not at its closed end
+    against the corridor wall); then
     toward the side whose headings have the longer free corridor; then on in the direction of
     a sidestep under way, else toward the goal's side.
 
     current: (J,) observed field; clearance: (M, K) corridor clearance; t: the conflict times
     (s, inf for none) of the slides to the left, to the right and of standing still, rolled out
     from the last command (frtools/planner/motion.py); last_slide: the last tick's slide (+1 /
-    -1, 0 when it was not braking); lateral_mps: the last command's vy."""
+    -1, 0 when it was not braking); lateral_mps: the last command's vy; drift_mps: the blocking
+    surface's velocity across the chosen heading (+ toward its left; NaN: unknown)."""
     if math.isfinite(t[2]) and t[0] != t[1]:
         # standing still would be hit: slide out of the path (a static corner beside the robot,
         # which stopping does not meet, is left to the rules below)
         return 1.0 if t[0] > t[1] else -1.0
+    if abs(drift_mps) > DRIFT_MPS:
+        # it moves across the corridor: slide the other way, behind it, not along with it
+        return -1.0 if drift_mps > 0.0 else 1.0
     if last_slide != 0.0 and math.isinf(t[0 if last_slide > 0 else 1]):
         # keep the braking slide of the last tick while it meets nothing: re-deciding every
         # tick from a field that changes as the robot slides makes it rock in front of a gap
@@ -58,6 +76,45 @@ def brake_side(current: NDArray[np.float64], chosen: int, clearance: NDArray[np.
     if abs(lateral_mps) > 1e-6:
         return 1.0 if lateral_mps > 0.0 else -1.0
     return 1.0 if goal_bearing >= 0.0 else -1.0
+
+
+def block_drift(history: NDArray[np.floating], poses: NDArray[np.floating], chosen: int) -> float:
+    """Velocity (m/s) across heading `chosen` of what blocks its corridor, from the range history.
+
+    The blocking returns are those of the newest frame within BLOCK_DEPTH_M, along the heading,
+    of the corridor's nearest one and within DRIFT_BAND_M across it; the oldest frame is taken
+    into the newest body frame by the odometry poses and its returns in the same band compared:
+    the drift is the change of their mean lateral offset over the frames' time span. + toward
+    the heading's left; NaN where nothing blocks the corridor or either frame has fewer than
+    three such returns. history: (H, J) ranges, oldest first; poses: (H, 3) x, y, yaw of each.
+    """
+    frames = np.asarray(history, dtype=np.float64)
+    pose = np.asarray(poses, dtype=np.float64)
+    now = frames[-1]
+    tables = _tables(0.0)
+    inside = tables.forward[chosen] & (now <= tables.max_range[chosen])
+    if not inside.any():
+        return math.nan
+    # the oldest frame's end points in the newest body frame
+    dx, dy = pose[0, :2] - pose[-1, :2]
+    c, s = math.cos(pose[-1, 2]), math.sin(pose[-1, 2])
+    rel = float(pose[0, 2] - pose[-1, 2])
+    old = frames[0]
+    seen = old < C.R_MAX - 1e-3
+    x_old = c * dx + s * dy + old * np.cos(C.BEARINGS_RAD + rel)
+    y_old = -s * dx + c * dy + old * np.sin(C.BEARINGS_RAD + rel)
+    heading = float(HEADINGS_RAD[chosen])
+    ch, sh = math.cos(heading), math.sin(heading)
+    x_now, y_now = now * _COS_J, now * _SIN_J
+    d0 = float((now * tables.cos[chosen])[inside].min())
+
+    def offset(x: NDArray[np.float64], y: NDArray[np.float64], valid: NDArray[np.bool_]) -> float:
+        along, across = x * ch + y * sh, y * ch - x * sh
+        band = valid & (np.abs(along - d0) <= BLOCK_DEPTH_M) & (np.abs(across) <= DRIFT_BAND_M)
+        return float(across[band].mean()) if np.count_nonzero(band) >= 3 else math.nan
+
+    span = (len(frames) - 1) * C.DT
+    return (offset(x_now, y_now, now < C.R_MAX - 1e-3) - offset(x_old, y_old, seen)) / span
 
 
 def _around_the_block(current: NDArray[np.float64], chosen: int) -> float:
@@ -87,4 +144,4 @@ def _around_the_block(current: NDArray[np.float64], chosen: int) -> float:
     return 1.0 if left < right else -1.0
 
 
-__all__ = ["BLOCK_DEPTH_M", "SIDE_TIE_M", "brake_side"]
+__all__ = ["BLOCK_DEPTH_M", "DRIFT_BAND_M", "DRIFT_MPS", "SIDE_TIE_M", "block_drift", "brake_side"]

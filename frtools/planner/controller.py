@@ -138,7 +138,8 @@ class PlannerController:
                           config=self.config,
                           perturbation=self._offset if self.perturb else None,
                           speed_relax=self._relax if self.perturb else 1.0,
-                          reference=reference, checked=checked[0])
+                          reference=reference, checked=checked[0], history=history,
+                          history_poses=self._poses)
         self._state = decision.next_state()
         self._ticks += 1
         forecast = ForecastRecord(forecaster=self.model.name, ranges=ranges[0],

@@ -18,7 +18,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from frtools import constants as C
-from frtools.planner.braking import brake_side
+from frtools.planner.braking import block_drift, brake_side
 from frtools.planner.config import PlannerConfig, default_config
 from frtools.planner.geometry import CORRIDOR_HALF_WIDTH as CORRIDOR_HALF_WIDTH
 from frtools.planner.geometry import COS_H as _COS_H
@@ -266,7 +266,8 @@ def decide(*, current: ArrayLike, forecast: ArrayLike, risk: float, risk_thresho
            goal_body: ArrayLike, state: PlannerState | None = None,
            config: PlannerConfig | None = None, perturbation: ArrayLike | None = None,
            speed_relax: float = 1.0, reference: ArrayLike | None = None,
-           checked: ArrayLike | None = None) -> Decision:
+           checked: ArrayLike | None = None, history: ArrayLike | None = None,
+           history_poses: ArrayLike | None = None) -> Decision:
     """One planner decision from one tick's inputs (pure).
 
     current: (J,) observed field; forecast: (K, J) the forecaster's field, step 1 first;
@@ -275,7 +276,9 @@ def decide(*, current: ArrayLike, forecast: ArrayLike, risk: float, risk_thresho
     added to the target command before limits (data collection only); speed_relax scales the
     safe-speed bound (data collection only, 1 otherwise); reference: (K, J) the auxiliary
     filter's field to check a learned forecast against (None: not checked); checked: (K, J) the
-    forecast in the reference's frame, compared in its place (None: forecast itself).
+    forecast in the reference's frame, compared in its place (None: forecast itself);
+    history, history_poses: (H, J) observed fields, oldest first, and the (H, 3) odometry poses
+    they were taken at, from which a braking slide sees a blocking surface move (None: unseen).
     When min(current) >= 5 m, or the forecast fails the check, the current field is planned on
     (persistence) with its analytic risk.
     """
@@ -425,8 +428,11 @@ def decide(*, current: ArrayLike, forecast: ArrayLike, risk: float, risk_thresho
     target = [float(vel_x[chosen, f_chosen]), float(vel_y[chosen, f_chosen]), 0.0]
     slide = 0.0
     if braking:
+        drift = (math.nan if history is None or history_poses is None else
+                 block_drift(np.asarray(history), np.asarray(history_poses), chosen))
         slide = brake_side(cur, chosen, clearance, slide_t, last_slide=st.slide,
-                           lateral_mps=float(st.command[1]), goal_bearing=goal_bearing)
+                           lateral_mps=float(st.command[1]), goal_bearing=goal_bearing,
+                           drift_mps=drift)
         target[:2] = (0.0, slide * brake_yield)
     # yaw: the paper's goal-alignment rule; heading_blend > 0 would also turn toward the chosen
     # heading (measured on tune: pipelines/planner.toml [yaw])

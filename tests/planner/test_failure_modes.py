@@ -202,6 +202,40 @@ def test_the_validity_check_rejects_a_forecast_that_disagrees_with_the_filter() 
     assert unchecked.field_source is FieldSource.FORECAST
 
 
+# --- a crosser in front of a braking robot ------------------------------------------------------
+def test_a_braking_slide_goes_behind_a_crosser_the_history_sees_moving() -> None:
+    # persistence's forecast is static, so without the history the slide went around the
+    # blocker's nearer end: the end it moves toward, and the robot slid along with it
+    from frtools.planner.braking import DRIFT_MPS, block_drift
+
+    poses = np.zeros((C.HISTORY, 3))
+    for vy in (1.0, -1.0):
+        # a 0.3 m disc 0.75 m ahead crossing at 1 m/s; the newest frame has it at y = 0
+        history = np.stack([disc_ranges((0.75, vy * (k - C.HISTORY + 1) * C.DT), 0.3)
+                            for k in range(C.HISTORY)])
+        cur = history[-1]
+        drift = block_drift(history, poses, FORWARD)
+        # (the visible face's centre moves less than the disc's: the estimate reads 0.66 m/s)
+        assert np.sign(drift) == np.sign(vy)
+        assert DRIFT_MPS < abs(drift) <= 1.0
+        d = decide(current=cur, forecast=np.repeat(cur[None], C.K, axis=0), risk=1.0,
+                   risk_threshold=0.5, goal_body=(8.0, 0.0), history=history,
+                   history_poses=poses)
+        assert d.braking
+        assert d.slide == -np.sign(vy)  # against its motion: behind it
+    # a static wall seen while the robot walks forward, sidesteps and turns does not read as
+    # a crosser (its own motion is taken out; what is left is the field's edge sweeping the wall)
+    wall_x = 0.8
+    walk = np.array([[0.08 * k, -0.02 * k, 0.01 * k] for k in range(C.HISTORY)])
+    frames = []
+    for x, _y, yaw in walk:  # an infinite wall: the sidestep does not change it
+        ray = C.BEARINGS_RAD + yaw
+        frames.append(np.minimum((wall_x + 0.32 - x) / np.cos(ray), C.R_MAX))
+    assert abs(block_drift(np.stack(frames), walk, FORWARD)) < DRIFT_MPS / 2
+    # nothing in the corridor: nothing to drift
+    assert math.isnan(block_drift(np.full((C.HISTORY, C.J), C.R_MAX), poses, FORWARD))
+
+
 # --- a legged robot's smallest walking speed ----------------------------------------------------
 def test_a_braking_slide_is_never_slower_than_the_robot_walks() -> None:
     # go1's policy stands still at a planar command below about 0.3 m/s: a 0.3 m/s braking
