@@ -44,7 +44,7 @@ import numpy as np
 from frtools.core.control import Controller
 from frtools.sim.controllers import GoalSeek, make_controller
 from frtools.sim.episode import EpisodeOptions, Frame, run_episode
-from frtools.sim.record import record_scene
+from frtools.sim.record import plan_within, record_scene
 from frtools.sim.robots import make_robot
 from frtools.sim.scenes import make_scene
 from frtools.sim.sensors import SCENE_GROUPS, DepthCamera, GeometryRanges
@@ -75,9 +75,7 @@ def _bare(scene: Any, robot: str, entry: str) -> tuple[float, float, float]:
     """(simulated s, wall s, CPU s) of an episode without a log."""
     controller = _controller(entry)
     loco = make_robot(robot)
-    limit = getattr(controller, "limit_commands", None)
-    if limit is not None:  # as record_scene does
-        limit(getattr(loco, "max_command", None))
+    plan_within(controller, loco)  # as record_scene does
     w0, c0 = _clocks()
     result = run_episode(scene=scene, robot=loco, controller=controller, seed=0,
                          ranges_source=GeometryRanges(), options=EpisodeOptions(depth=True))

@@ -239,6 +239,17 @@ def record_scene(*, scene: Scene, robot: Locomotion | str, controller: Controlle
                    seed=seed, ranges_source=ranges_source, options=options)[0]
 
 
+def plan_within(controller: Controller, robot: Locomotion) -> bool:
+    """Have a planner plan within what the robot can follow (its command limits and smallest
+    walking speed); False for a controller without such limits."""
+    limit = getattr(controller, "limit_commands", None)
+    if limit is None:
+        return False
+    limit(getattr(robot, "max_command", None),
+          min_walk_mps=float(getattr(robot, "min_walk_mps", 0.0)))
+    return True
+
+
 def _record(*, scene: Scene, robot: Locomotion | str, controller: Controller | str,
             out_dir: Path, seed: int, ranges_source: RangeSource | str,
             options: EpisodeOptions) -> tuple[Path, dict[str, Any]]:
@@ -246,10 +257,7 @@ def _record(*, scene: Scene, robot: Locomotion | str, controller: Controller | s
     ctrl = make_controller(controller) if isinstance(controller, str) else controller
     source = make_range_source(ranges_source) if isinstance(ranges_source, str) \
         else ranges_source
-    limit = getattr(ctrl, "limit_commands", None)
-    if limit is not None:  # a planner plans within what the robot can follow
-        limit(getattr(loco, "max_command", None),
-              min_walk_mps=float(getattr(loco, "min_walk_mps", 0.0)))
+    limited = plan_within(ctrl, loco)
     path = out_dir / T.log_name(scene.scene_id, ctrl.name, ctrl.forecaster)
     run_meta = {
         "cohort": scene.cohort, "split": scene.split, "index": scene.index,
@@ -265,7 +273,7 @@ def _record(*, scene: Scene, robot: Locomotion | str, controller: Controller | s
         "stop_on_collision": options.stop_on_collision, "depth": options.depth,
     }
     config = getattr(ctrl, "config", None)
-    if limit is not None and config is not None:
+    if limited and config is not None:
         # What the planner planned within (vx, vy m/s, wz rad/s), so replay decides the same way.
         run_meta["planner_command_limits"] = [*config.command_limits, config.yaw.wz_max_rps]
         run_meta["planner_min_walk_mps"] = config.min_walk_mps
@@ -436,4 +444,4 @@ def record_cohort(config: RecordConfig, *, progress: bool = True) -> RecordSumma
 
 
 __all__ = ["LogSink", "RecordConfig", "RecordSummary", "SceneRecord",
-           "record_cohort", "record_scene", "scene_range"]
+           "plan_within", "record_cohort", "record_scene", "scene_range"]
