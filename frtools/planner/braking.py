@@ -40,11 +40,12 @@ def brake_side(current: NDArray[np.float64], chosen: int, clearance: NDArray[np.
     """+1 (left) or -1 (right): the side of a braking slide.
 
     Out of a forecast obstacle's path first, where standing still would meet it (the slide
-    whose rollout conflicts later); then behind a blocking surface that the range history sees
-    moving across the corridor (`drift_mps`, from `block_drift`: the slide against its motion,
-    so a crosser passes in front instead of being followed); then on with the last tick's
-    braking slide while that slide meets nothing (so the robot does not rock in front of a
-    gap); then around the nearer end of what blocks the chosen corridor (a staggered gate
+    whose rollout conflicts later); then on with the last tick's braking slide while that
+    slide meets nothing (so the robot does not rock in front of a gap, nor between the two
+    sides as its own slide changes the drift it sees); then behind a blocking surface that the
+    range history sees moving across the corridor (`drift_mps`, from `block_drift`: the slide
+    against its motion, so a crosser passes in front instead of being followed); then around
+    the nearer end of what blocks the chosen corridor (a staggered gate
     closing it from the right ends on the left: its opening is there, not at its closed end
     against the corridor wall); then
     toward the side whose headings have the longer free corridor; then on in the direction of
@@ -59,13 +60,13 @@ def brake_side(current: NDArray[np.float64], chosen: int, clearance: NDArray[np.
         # standing still would be hit: slide out of the path (a static corner beside the robot,
         # which stopping does not meet, is left to the rules below)
         return 1.0 if t[0] > t[1] else -1.0
-    if abs(drift_mps) > DRIFT_MPS:
-        # it moves across the corridor: slide the other way, behind it, not along with it
-        return -1.0 if drift_mps > 0.0 else 1.0
     if last_slide != 0.0 and math.isinf(t[0 if last_slide > 0 else 1]):
         # keep the braking slide of the last tick while it meets nothing: re-deciding every
         # tick from a field that changes as the robot slides makes it rock in front of a gap
         return last_slide
+    if abs(drift_mps) > DRIFT_MPS:
+        # it moves across the corridor: slide the other way, behind it, not along with it
+        return -1.0 if drift_mps > 0.0 else 1.0
     side = _around_the_block(current, chosen)
     if side != 0.0:
         return side
