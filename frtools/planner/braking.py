@@ -1,6 +1,7 @@
 """The side of a braking slide: when the chosen corridor is blocked at the current pose, the
-planner stops its forward motion and slides sideways, out of a forecast obstacle's path, around
-the nearer end of what blocks the corridor, or toward the freer side (frtools.planner.planner).
+planner stops its forward motion and slides sideways, out of a forecast obstacle's path, behind
+a blocker the range history sees moving across the corridor, around the nearer end of what
+blocks it, or toward the freer side (frtools.planner.planner).
 
 Shapes: M = 11 headings, K = 10 forecast steps, J = 90 bearings.
 """
@@ -15,9 +16,7 @@ from numpy.typing import NDArray
 from frtools import constants as C
 from frtools.planner.geometry import CORRIDOR_HALF_WIDTH, FORWARD, HEADINGS_RAD
 from frtools.planner.geometry import tables as _tables
-
-_COS_J = np.cos(C.BEARINGS_RAD)
-_SIN_J = np.sin(C.BEARINGS_RAD)
+from frtools.planner.motion import NO_RETURN_M, obstacle_points
 
 SIDE_TIE_M = 0.25
 """Free corridor lengths toward the two sides closer than this count as equal when choosing a
@@ -45,11 +44,10 @@ def brake_side(current: NDArray[np.float64], chosen: int, clearance: NDArray[np.
     sides as its own slide changes the drift it sees); then behind a blocking surface that the
     range history sees moving across the corridor (`drift_mps`, from `block_drift`: the slide
     against its motion, so a crosser passes in front instead of being followed); then around
-    the nearer end of what blocks the chosen corridor (a staggered gate
-    closing it from the right ends on the left: its opening is there, not at its closed end
-    against the corridor wall); then
-    toward the side whose headings have the longer free corridor; then on in the direction of
-    a sidestep under way, else toward the goal's side.
+    the nearer end of what blocks the chosen corridor (a staggered gate closing it from the
+    right ends on the left: its opening is there, not at its closed end against the corridor
+    wall); then toward the side whose headings have the longer free corridor; then on in the
+    direction of a sidestep under way, else toward the goal's side.
 
     current: (J,) observed field; clearance: (M, K) corridor clearance; t: the conflict times
     (s, inf for none) of the slides to the left, to the right and of standing still, rolled out
@@ -92,22 +90,20 @@ def block_drift(history: NDArray[np.floating], poses: NDArray[np.floating], chos
     frames = np.asarray(history, dtype=np.float64)
     pose = np.asarray(poses, dtype=np.float64)
     now = frames[-1]
-    tables = _tables(0.0)
-    inside = tables.forward[chosen] & (now <= tables.max_range[chosen])
-    if not inside.any():
+    nearest = _corridor_nearest(now, chosen)
+    if nearest is None:
         return math.nan
+    d0 = float(nearest[0][nearest[1]])
     # the oldest frame's end points in the newest body frame
     dx, dy = pose[0, :2] - pose[-1, :2]
     c, s = math.cos(pose[-1, 2]), math.sin(pose[-1, 2])
     rel = float(pose[0, 2] - pose[-1, 2])
     old = frames[0]
-    seen = old < C.R_MAX - 1e-3
     x_old = c * dx + s * dy + old * np.cos(C.BEARINGS_RAD + rel)
     y_old = -s * dx + c * dy + old * np.sin(C.BEARINGS_RAD + rel)
+    points, seen = obstacle_points(now[None])  # the newest frame's end points
     heading = float(HEADINGS_RAD[chosen])
     ch, sh = math.cos(heading), math.sin(heading)
-    x_now, y_now = now * _COS_J, now * _SIN_J
-    d0 = float((now * tables.cos[chosen])[inside].min())
 
     def offset(x: NDArray[np.float64], y: NDArray[np.float64], valid: NDArray[np.bool_]) -> float:
         along, across = x * ch + y * sh, y * ch - x * sh
@@ -115,7 +111,20 @@ def block_drift(history: NDArray[np.floating], poses: NDArray[np.floating], chos
         return float(across[band].mean()) if np.count_nonzero(band) >= 3 else math.nan
 
     span = (len(frames) - 1) * C.DT
-    return (offset(x_now, y_now, now < C.R_MAX - 1e-3) - offset(x_old, y_old, seen)) / span
+    return (offset(points[0, :, 0], points[0, :, 1], seen[0])
+            - offset(x_old, y_old, old < NO_RETURN_M)) / span
+
+
+def _corridor_nearest(current: NDArray[np.float64], chosen: int
+                      ) -> tuple[NDArray[np.float64], int] | None:
+    """(each return's distance along heading `chosen`, the bearing index of the nearest return
+    inside its corridor); None when the corridor holds no return."""
+    tables = _tables(0.0)
+    inside = tables.forward[chosen] & (current <= tables.max_range[chosen])
+    if not inside.any():
+        return None
+    along: NDArray[np.float64] = current * tables.cos[chosen]
+    return along, int(np.flatnonzero(inside)[np.argmin(along[inside])])
 
 
 def _around_the_block(current: NDArray[np.float64], chosen: int) -> float:
@@ -125,13 +134,11 @@ def _around_the_block(current: NDArray[np.float64], chosen: int) -> float:
     The blocking surface is the run of neighbouring returns, from the corridor's nearest one,
     that lie within BLOCK_DEPTH_M of it along the heading; it ends on a side where a return
     further away follows it before the edge of the field."""
-    tables = _tables(0.0)
-    inside = tables.forward[chosen] & (current <= tables.max_range[chosen])
-    if not inside.any():
+    nearest = _corridor_nearest(current, chosen)
+    if nearest is None:
         return 0.0
-    along = current * tables.cos[chosen]
-    j0 = int(np.flatnonzero(inside)[np.argmin(along[inside])])
-    block = (along <= along[j0] + BLOCK_DEPTH_M) & (current < C.R_MAX - 1e-3)
+    along, j0 = nearest
+    block = (along <= along[j0] + BLOCK_DEPTH_M) & (current < NO_RETURN_M)
     across = current * np.sin(C.BEARINGS_RAD - HEADINGS_RAD[chosen])
     ends_left = np.flatnonzero(~block[j0:])
     ends_right = np.flatnonzero(~block[j0::-1])

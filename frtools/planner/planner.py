@@ -367,7 +367,8 @@ def decide(*, current: ArrayLike, forecast: ArrayLike, risk: float, risk_thresho
     if walk > 0.0:
         # a legged robot stands at a slower command: each candidate speed goes to the nearer
         # of standing and its walking speed
-        v_mf[v_mf < walk] = np.where(v_mf[v_mf < walk] < 0.5 * walk, 0.0, walk)
+        slower = v_mf < walk
+        v_mf[slower] = np.where(v_mf[slower] < 0.5 * walk, 0.0, walk)
     vel_x, vel_y = v_mf * _COS_H[:, None], v_mf * _SIN_H[:, None]  # (M, F) each
     horizon = C.K * C.DT
     # a braking slide is possible only where some heading's current corridor is that short; its
