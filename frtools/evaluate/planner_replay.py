@@ -83,6 +83,7 @@ def replay_decisions(anchors: Anchors, ranges: NDArray[np.float32], risk: NDArra
     replayed heading reproduces the logged one.
     """
     from frtools.planner.config import default_config
+    from frtools.planner.memory import FieldMemory
     from frtools.planner.planner import FORWARD, PlannerState, decide
 
     config = default_config().for_robot(anchors.command_limits,
@@ -98,6 +99,7 @@ def replay_decisions(anchors: Anchors, ranges: NDArray[np.float32], risk: NDArra
     logged = anchors.logged
     for run in segments(anchors.t_ns):
         state = PlannerState()
+        memory = FieldMemory.of(config)  # rebuilt from the run's own ticks, as it was recorded
         for i in range(run.start, run.stop):
             if logged is not None and logged.prev_chosen[i] >= 0:
                 # Open loop: the robot's state is what it logged (its previous command and
@@ -105,10 +107,14 @@ def replay_decisions(anchors: Anchors, ranges: NDArray[np.float32], risk: NDArra
                 # profile, a braking slide) chain through the replay.
                 state = replace(state, command=logged.prev_command[i],
                                 heading=int(logged.prev_chosen[i]))
+            remembered = None
+            if memory is not None:
+                memory.update(anchors.current[i], anchors.pose[i], float(anchors.t_s[i]))
+                remembered = memory.recall()
             d = decide(current=anchors.current[i], forecast=ranges[i], risk=float(risk[i]),
                        risk_threshold=risk_threshold, goal_body=goals[i], state=state,
                        config=config, history=anchors.history[i],
-                       history_poses=anchors.history_poses[i])
+                       history_poses=anchors.history_poses[i], remembered=remembered)
             flag[i] = d.proximity[FORWARD]
             chosen[i], braking[i], used[i] = d.chosen, d.braking, d.used_forecast
             command[i] = d.command

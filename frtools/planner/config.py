@@ -103,6 +103,17 @@ class YieldingConfig:
 
 
 @dataclass(frozen=True)
+class MemoryConfig:
+    """Returns that have left the field of view, kept as static obstacles
+    (frtools/planner/memory.py)."""
+
+    horizon_s: float
+    """A point not seen inside the field for this long (s) is forgotten."""
+    range_m: float
+    """Returns further than this (m) are not remembered."""
+
+
+@dataclass(frozen=True)
 class ValidityConfig:
     """The check of a learned forecast against the auxiliary Cartesian filter."""
 
@@ -143,6 +154,7 @@ class PlannerConfig:
     rate_limits: RateLimits
     utility: UtilityWeights
     yielding: YieldingConfig
+    memory: MemoryConfig
     validity: ValidityConfig
     risk: RiskConfig
     kalman: KalmanConfig

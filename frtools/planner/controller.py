@@ -42,6 +42,7 @@ from frtools.errors import UsageError
 from frtools.features import context_features
 from frtools.planner.config import PlannerConfig, default_config
 from frtools.planner.forecasters import Forecaster, FutureRayForecaster, make_forecaster
+from frtools.planner.memory import FieldMemory
 from frtools.planner.planner import PlannerState, decide, goal_in_body
 from frtools.seeding import rng
 
@@ -76,6 +77,8 @@ class PlannerController:
             else None)
         """The auxiliary Cartesian filter that checks a learned forecast (planner.validity)."""
         self.perturb = perturb
+        self.memory = FieldMemory.of(self.config)
+        """Returns that have left the field of view (frtools.planner.memory); None: off."""
         self._state = PlannerState()
         self._poses: NDArray[np.float64] = np.zeros((C.HISTORY, 3))
         self._ticks = 0
@@ -92,6 +95,8 @@ class PlannerController:
     def reset(self, *, scene: Scene, seed: int) -> None:
         """Start an episode: zero command, empty pose history, perturbations seeded by `seed`."""
         self._state = PlannerState()
+        if self.memory is not None:
+            self.memory.reset()
         self._ticks = 0
         self._rng = rng(seed, "planner-perturb")
         self._offset = np.zeros(3)
@@ -132,6 +137,10 @@ class PlannerController:
                                               poses=self._poses[None])[0][0]
         if self.perturb:
             self._perturbation()
+        remembered = None
+        if self.memory is not None:
+            self.memory.update(current, pose, self._ticks * C.DT)
+            remembered = self.memory.recall()
         decision = decide(current=current, forecast=ranges[0], risk=float(risk[0]),
                           risk_threshold=self.model.risk_threshold,
                           goal_body=goal_in_body(pose, obs.goal), state=self._state,
@@ -139,7 +148,7 @@ class PlannerController:
                           perturbation=self._offset if self.perturb else None,
                           speed_relax=self._relax if self.perturb else 1.0,
                           reference=reference, checked=checked[0], history=history,
-                          history_poses=self._poses)
+                          history_poses=self._poses, remembered=remembered)
         self._state = decision.next_state()
         self._ticks += 1
         forecast = ForecastRecord(forecaster=self.model.name, ranges=ranges[0],

@@ -38,6 +38,7 @@ from frtools.planner.geometry import rate_tables as _rate_tables
 from frtools.planner.geometry import slide_targets as _slide_targets
 from frtools.planner.geometry import tables as _tables
 from frtools.planner.geometry import window_index as _window_index
+from frtools.planner.memory import NO_POINTS
 from frtools.planner.motion import conflict_time, rollout
 from frtools.planner.validity import FieldSource, disagreement, select_field
 
@@ -267,7 +268,8 @@ def decide(*, current: ArrayLike, forecast: ArrayLike, risk: float, risk_thresho
            config: PlannerConfig | None = None, perturbation: ArrayLike | None = None,
            speed_relax: float = 1.0, reference: ArrayLike | None = None,
            checked: ArrayLike | None = None, history: ArrayLike | None = None,
-           history_poses: ArrayLike | None = None) -> Decision:
+           history_poses: ArrayLike | None = None,
+           remembered: ArrayLike | None = None) -> Decision:
     """One planner decision from one tick's inputs (pure).
 
     current: (J,) observed field; forecast: (K, J) the forecaster's field, step 1 first;
@@ -278,7 +280,9 @@ def decide(*, current: ArrayLike, forecast: ArrayLike, risk: float, risk_thresho
     filter's field to check a learned forecast against (None: not checked); checked: (K, J) the
     forecast in the reference's frame, compared in its place (None: forecast itself);
     history, history_poses: (H, J) observed fields, oldest first, and the (H, 3) odometry poses
-    they were taken at, from which a braking slide sees a blocking surface move (None: unseen).
+    they were taken at, from which a braking slide sees a blocking surface move (None: unseen);
+    remembered: (P, 2) body-frame points seen earlier that have left the field of view
+    (frtools.planner.memory), static obstacles in every forecast step's corridors (None: none).
     When min(current) >= 5 m, or the forecast fails the check, the current field is planned on
     (persistence) with its analytic risk.
     """
@@ -302,9 +306,17 @@ def decide(*, current: ArrayLike, forecast: ArrayLike, risk: float, risk_thresho
 
     # --- corridor clearance and radial window minimum, (M, K) ---------------------------------
     tables_mk = _clearance_tables(fields_m, tab.window_index, window_half_deg=win_half)
+    memory = (NO_POINTS if remembered is None
+              else np.asarray(remembered, dtype=np.float64).reshape(-1, 2))
     corr_now = tables_mk[0, :, 0]  # (M,) the current field's corridor clearance
     # step 1 takes in the current geometry: both tables at once, in place
     np.minimum(tables_mk[:, :, 1], tables_mk[:, :, 0], out=tables_mk[:, :, 1])
+    if len(memory):
+        # what has left the field stays where it was: every step's corridor meets it (the
+        # current corridor, which requests braking, is the field's alone)
+        np.minimum(tables_mk[0, :, 1:],
+                   remembered_clearance(memory, half_width_m=cfg.yielding.conflict_radius_m
+                                        )[:, None], out=tables_mk[0, :, 1:])
     clearance, c = tables_mk[0, :, 1:], tables_mk[1, :, 1:]
     proximity = predicted_proximity(clearance)
     # lower quartiles from one sort of both tables; safe_speed is monotone, so the quartile of
@@ -468,3 +480,17 @@ def _clearance_tables(fields_m: NDArray[np.float64], index: NDArray[np.intp] | N
     else:
         out[1] = window_minimum(fields_m, window_half_deg=window_half_deg).T
     return out
+
+
+def remembered_clearance(points_m: NDArray[np.float64], *,
+                         half_width_m: float) -> NDArray[np.float64]:
+    """(P, 2) body-frame obstacle points -> (M,) the corridor clearance they leave each heading:
+    the nearest one's distance along the heading among those ahead of the robot and within
+    half_width_m of its line; R_MAX where none."""
+    x, y = points_m[:, 0], points_m[:, 1]
+    along = np.outer(_COS_H, x) + np.outer(_SIN_H, y)  # (M, P)
+    across = np.outer(_COS_H, y) - np.outer(_SIN_H, x)
+    inside = (along > 0.0) & (np.abs(across) <= half_width_m)
+    clearance: NDArray[np.float64] = np.minimum.reduce(along, axis=-1, where=inside,
+                                                       initial=C.R_MAX)
+    return clearance
