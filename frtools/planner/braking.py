@@ -35,7 +35,8 @@ DRIFT_BAND_M = 1.5
 
 def brake_side(current: NDArray[np.float64], chosen: int, clearance: NDArray[np.float64],
                t: tuple[float, float, float], *, last_slide: float, lateral_mps: float,
-               goal_bearing: float, drift_mps: float = math.nan) -> float:
+               goal_bearing: float, drift_mps: float = math.nan,
+               unseen: tuple[bool, bool] = (False, False)) -> float:
     """+1 (left) or -1 (right): the side of a braking slide.
 
     Out of a forecast obstacle's path first, where standing still would meet it (the slide
@@ -53,12 +54,27 @@ def brake_side(current: NDArray[np.float64], chosen: int, clearance: NDArray[np.
     (s, inf for none) of the slides to the left, to the right and of standing still, rolled out
     from the last command (frtools/planner/motion.py); last_slide: the last tick's slide (+1 /
     -1, 0 when it was not braking); lateral_mps: the last command's vy; drift_mps: the blocking
-    surface's velocity across the chosen heading (+ toward its left; NaN: unknown)."""
+    surface's velocity across the chosen heading (+ toward its left; NaN: unknown); unseen:
+    whether the slides to the left and to the right meet a remembered point
+    (frtools.planner.memory) within the horizon."""
     if math.isfinite(t[2]) and t[0] != t[1]:
         # standing still would be hit: slide out of the path (a static corner beside the robot,
         # which stopping does not meet, is left to the rules below)
         return 1.0 if t[0] > t[1] else -1.0
-    if last_slide != 0.0 and math.isinf(t[0 if last_slide > 0 else 1]):
+    free = (math.isinf(t[0]) and not unseen[0], math.isinf(t[1]) and not unseen[1])
+    side = _preferred_side(current, chosen, clearance, last_slide=last_slide, slide_free=free,
+                           lateral_mps=lateral_mps, goal_bearing=goal_bearing, drift_mps=drift_mps)
+    if unseen[0 if side > 0 else 1] and free[1 if side > 0 else 0]:
+        # that slide would meet what the robot passed and can no longer see; the other is free
+        return -side
+    return side
+
+
+def _preferred_side(current: NDArray[np.float64], chosen: int, clearance: NDArray[np.float64], *,
+                    last_slide: float, slide_free: tuple[bool, bool], lateral_mps: float,
+                    goal_bearing: float, drift_mps: float) -> float:
+    """brake_side's rules after the first: +1 / -1."""
+    if last_slide != 0.0 and slide_free[0 if last_slide > 0 else 1]:
         # keep the braking slide of the last tick while it meets nothing: re-deciding every
         # tick from a field that changes as the robot slides makes it rock in front of a gap
         return last_slide

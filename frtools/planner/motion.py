@@ -70,15 +70,42 @@ def obstacle_points(plan_m: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.
     return points, r < NO_RETURN_M
 
 
-def conflict_time(positions: ArrayLike, plan_m: ArrayLike, *,
-                  radius_m: float) -> NDArray[np.float64]:
+def conflict_time(positions: ArrayLike, plan_m: ArrayLike, *, radius_m: float,
+                  static_points: ArrayLike | None = None) -> NDArray[np.float64]:
     """The first forecast time at which an obstacle point lies within `radius_m` of the robot.
 
-    positions: (..., K, 2) from `rollout`; plan_m: (K, J) forecast ranges, step 1 first.
-    Returns (...) seconds in (0, K DT], inf where no step conflicts.
+    positions: (..., K, 2) from `rollout`; plan_m: (K, J) forecast ranges, step 1 first;
+    static_points: (P, 2) body-frame points that stay where they are over the horizon (what
+    has left the field of view, frtools.planner.memory), each a conflict only for a motion that
+    brings the robot nearer to it than it is now. Returns (...) seconds in (0, K DT], inf where
+    no step conflicts.
     """
     pos = np.asarray(positions, dtype=np.float64)
-    r = np.asarray(plan_m, dtype=np.float64)
+    times = _forecast_conflict(pos, np.asarray(plan_m, dtype=np.float64), radius_m)
+    if static_points is None:
+        return times
+    fixed = np.asarray(static_points, dtype=np.float64).reshape(-1, 2)
+    if not len(fixed):
+        return times
+    flat = pos.reshape(-1, C.K, 2)
+    reach = float(np.sqrt((flat * flat).sum(axis=-1).max())) + radius_m
+    fixed = fixed[np.hypot(fixed[:, 0], fixed[:, 1]) <= reach]
+    if not len(fixed):
+        return times
+    d = flat[:, :, None, :] - fixed[None, None, :, :]  # (N, K, P, 2)
+    d2 = (d * d).sum(axis=-1)
+    # one already within the radius at the start conflicts only with motions that come nearer
+    near = ((d2 <= radius_m * radius_m) & (d2 < (fixed * fixed).sum(axis=-1))).any(axis=-1)
+    first = near.argmax(axis=-1)  # (N,) the earliest conflicting step
+    hit = near[np.arange(near.shape[0]), first]
+    fixed_t = np.where(hit, _T[first], np.inf).reshape(pos.shape[:-2])
+    out: NDArray[np.float64] = np.minimum(times, fixed_t)
+    return out
+
+
+def _forecast_conflict(pos: NDArray[np.float64], r: NDArray[np.float64],
+                       radius_m: float) -> NDArray[np.float64]:
+    """conflict_time against the forecast's end points alone."""
     flat = np.ascontiguousarray(pos.reshape(-1, C.K, 2))
     x, y = flat[..., 0], flat[..., 1]  # (N, K)
     # only points some candidate can reach at their step count: the rest are dropped before

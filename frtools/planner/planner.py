@@ -414,6 +414,13 @@ def decide(*, current: ArrayLike, forecast: ArrayLike, risk: float, risk_thresho
         t_conflict[:, 2:] = t_all[n_mf]
         if may_brake:  # left, right, standing still
             slide_t = (float(t_all[n_mf + 1]), float(t_all[n_mf + 2]), float(t_all[n_mf]))
+    unseen = (False, False)
+    if may_brake and len(memory):
+        # a braking slide that would meet what the robot passed and can no longer see
+        hits = np.isfinite(conflict_time(
+            rollout(_slide_targets(brake_yield)[:2], st.command, config=cfg),
+            np.full((C.K, C.J), C.R_MAX), radius_m=y.conflict_radius_m, static_points=memory))
+        unseen = (bool(hits[0]), bool(hits[1]))
     # goal progress that can be made along each heading within progress_horizon_s: at its speed,
     # but no further than its corridor is free (lower quartile over the horizon, less the
     # footprint), so a heading that a wall closes 2 m ahead is worth less than the gap beside it
@@ -445,7 +452,7 @@ def decide(*, current: ArrayLike, forecast: ArrayLike, risk: float, risk_thresho
                  block_drift(np.asarray(history), np.asarray(history_poses), chosen))
         slide = brake_side(cur, chosen, clearance, slide_t, last_slide=st.slide,
                            lateral_mps=float(st.command[1]), goal_bearing=goal_bearing,
-                           drift_mps=drift)
+                           drift_mps=drift, unseen=unseen)
         target[:2] = (0.0, slide * brake_yield)
     # yaw: the paper's goal-alignment rule; heading_blend > 0 would also turn toward the chosen
     # heading (measured on tune: pipelines/planner.toml [yaw])

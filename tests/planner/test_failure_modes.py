@@ -236,6 +236,22 @@ def test_a_braking_slide_goes_behind_a_crosser_the_history_sees_moving() -> None
     assert math.isnan(block_drift(np.full((C.HISTORY, C.J), C.R_MAX), poses, FORWARD))
 
 
+def test_a_braking_slide_does_not_go_into_what_the_robot_passed() -> None:
+    # a disc ahead brakes the robot; with nothing else the slide goes right (its rules' tie-break)
+    ahead = disc_ranges((0.75, 0.0), 0.3)
+    kwargs = dict(current=ahead, forecast=np.repeat(ahead[None], C.K, axis=0), risk=1.0,
+                  risk_threshold=0.5, goal_body=(8.0, 0.0))
+    free = decide(**kwargs)  # type: ignore[arg-type]
+    assert free.braking
+    assert free.slide == -1.0
+    # a post remembered 0.5 m to the right, out of view: the slide goes left instead
+    assert decide(**kwargs, remembered=np.array([[0.0, -0.5]])).slide == 1.0  # type: ignore[arg-type]
+    # one on the left changes nothing, and with both sides taken the rules' side stands
+    assert decide(**kwargs, remembered=np.array([[0.0, 0.5]])).slide == -1.0  # type: ignore[arg-type]
+    both = np.array([[0.0, 0.5], [0.0, -0.5]])
+    assert decide(**kwargs, remembered=both).slide == -1.0  # type: ignore[arg-type]
+
+
 # --- a legged robot's smallest walking speed ----------------------------------------------------
 def test_a_braking_slide_is_never_slower_than_the_robot_walks() -> None:
     # go1's policy stands still at a planar command below about 0.3 m/s: a 0.3 m/s braking

@@ -13,9 +13,11 @@ from frtools import constants as C
 from frtools.planner.config import default_config
 from frtools.planner.controller import PlannerController
 from frtools.planner.memory import FieldMemory
+from frtools.planner.motion import conflict_time, rollout
 from frtools.planner.planner import HEADINGS_DEG, PlannerState, decide, remembered_clearance
 
 EMPTY = np.full(C.J, C.R_MAX)
+
 
 
 def field_with(bearing_deg: float, range_m: float) -> np.ndarray:
@@ -109,3 +111,25 @@ def test_the_shipped_config_keeps_the_memory_off_and_a_config_can_turn_it_on() -
     memory = PlannerController(forecaster="persistence", config=on).memory
     assert memory is not None
     assert memory.horizon_s == 1.5
+
+
+def test_a_remembered_point_conflicts_only_with_a_motion_that_closes_on_it() -> None:
+    cfg = default_config()
+    radius = cfg.yielding.conflict_radius_m
+    plan = np.tile(EMPTY, (C.K, 1))  # nothing in the forecast
+    targets = np.array([[0.0, -0.4], [0.0, 0.4], [0.0, 0.0], [1.0, 0.0]])  # right, left, stop, on
+    pos = rollout(targets, [0.0, 0.0, 0.0], config=cfg)  # (4, K, 2)
+    beside = np.array([[0.0, -0.5]])  # 0.5 m to the right, outside the field
+    times = conflict_time(pos, plan, radius_m=radius, static_points=beside)
+    # brute force: the first step at which the robot is within the radius of it
+    d = np.hypot(pos[..., 0] - beside[0, 0], pos[..., 1] - beside[0, 1])
+    first = int(np.argmax(d[0] <= radius))
+    assert times[0] == pytest.approx(C.FUTURE_STEPS[first] * C.DT)
+    assert np.isinf(times[1:]).all()  # sliding away, standing, walking on past it
+    # a point already inside the radius (a wall brushed alongside) conflicts only with closing in
+    brushed = np.array([[0.0, -0.38]])
+    times = conflict_time(pos, plan, radius_m=radius, static_points=brushed)
+    assert np.isfinite(times[0])
+    assert np.isinf(times[1:3]).all()
+    assert np.isinf(conflict_time(pos, plan, radius_m=radius)).all()  # without it: nothing
+
