@@ -36,11 +36,13 @@ DRIFT_BAND_M = 1.5
 def brake_side(current: NDArray[np.float64], chosen: int, clearance: NDArray[np.float64],
                t: tuple[float, float, float], *, last_slide: float, lateral_mps: float,
                goal_bearing: float, drift_mps: float = math.nan,
-               unseen: tuple[bool, bool] = (False, False)) -> float:
-    """+1 (left) or -1 (right): the side of a braking slide.
+               unseen: tuple[bool, bool] = (False, False), t_back: float | None = None) -> float:
+    """+1 (left) or -1 (right): the side of a braking slide; 0: back away instead.
 
-    Out of a forecast obstacle's path first, where standing still would meet it (the slide
-    whose rollout conflicts later); then on with the last tick's braking slide while that
+    Out of a forecast obstacle's path first, where standing still would meet it (backing away
+    where that meets it later than either slide, else the slide whose rollout conflicts later;
+    a mover coming at the robot head-on, or faster than it slides, is met by both slides);
+    then on with the last tick's braking slide while that
     slide meets nothing (so the robot does not rock in front of a gap, nor between the two
     sides as its own slide changes the drift it sees); then behind a blocking surface that the
     range history sees moving across the corridor (`drift_mps`, from `block_drift`: the slide
@@ -56,7 +58,11 @@ def brake_side(current: NDArray[np.float64], chosen: int, clearance: NDArray[np.
     -1, 0 when it was not braking); lateral_mps: the last command's vy; drift_mps: the blocking
     surface's velocity across the chosen heading (+ toward its left; NaN: unknown); unseen:
     whether the slides to the left and to the right meet a remembered point
-    (frtools.planner.memory) within the horizon."""
+    (frtools.planner.memory) within the horizon; t_back: the conflict time of backing away
+    (None: the robot does not back away)."""
+    if math.isfinite(t[2]) and t_back is not None and t_back > max(t[0], t[1]):
+        # standing still would be hit, and either slide sooner than backing away
+        return 0.0
     if math.isfinite(t[2]) and t[0] != t[1]:
         # standing still would be hit: slide out of the path (a static corner beside the robot,
         # which stopping does not meet, is left to the rules below)

@@ -39,6 +39,9 @@ class SpeedConfig:
     """Current corridor clearance at or below which braking is requested, metres."""
     brake_yield_mps: float
     """Lateral speed toward the freer side while braking, m/s."""
+    backoff_mps: float
+    """Backward speed of a braking robot that a forecast obstacle would hit standing and whose
+    slides meet it no later (m/s); 0: it never backs away."""
 
 
 @dataclass(frozen=True)

@@ -85,11 +85,12 @@ def quartile_index(n: int) -> tuple[int, int, float]:
 
 @lru_cache(maxsize=16)
 def rate_tables(ax_accel: float, ax_decel: float, ay: float, ayaw: float, wz_max: float,
-                 vx_max: float, vy_max: float) -> tuple[NDArray[np.float64], ...]:
+                 vx_max: float, vy_max: float, vx_back: float = 0.0
+                 ) -> tuple[NDArray[np.float64], ...]:
     """(3,) arrays of rate_limit per set of limits (read-only): the largest fall and rise over
-    one tick, and the lower and upper command limits."""
+    one tick, and the lower and upper command limits (forward speed down to -vx_back)."""
     return (np.array([ax_decel, ay, ayaw]) * C.DT, np.array([ax_accel, ay, ayaw]) * C.DT,
-            np.array([0.0, -vy_max, -wz_max]), np.array([vx_max, vy_max, wz_max]))
+            np.array([-vx_back, -vy_max, -wz_max]), np.array([vx_max, vy_max, wz_max]))
 
 
 SIN_FWD = np.sin(np.deg2rad(C.FIELD_HALF_DEG))
@@ -146,6 +147,13 @@ def slide_targets(brake_yield_mps: float) -> NDArray[np.float64]:
     """(3, 2) the planar commands of a braking slide to the left, to the right, and of standing
     still (read-only)."""
     return np.array([[0.0, 1.0], [0.0, -1.0], [0.0, 0.0]]) * brake_yield_mps
+
+
+def backoff_speed(config: PlannerConfig) -> float:
+    """The backward speed of a braking robot (m/s): the config's, at least the robot's smallest
+    walking speed; 0 where the config never backs away."""
+    back = config.speed.backoff_mps
+    return max(back, config.min_walk_mps) if back > 0.0 else 0.0
 
 
 # --- Per-config tables of decide() ----------------------------------------------------------------

@@ -31,6 +31,7 @@ from frtools.planner.geometry import RIGHT_RUN as _RIGHT_RUN
 from frtools.planner.geometry import ROWS as _ROWS
 from frtools.planner.geometry import SIN_H as _SIN_H
 from frtools.planner.geometry import M as M
+from frtools.planner.geometry import backoff_speed as _backoff_speed
 from frtools.planner.geometry import decision_tables
 from frtools.planner.geometry import nominal_speeds as nominal_speeds
 from frtools.planner.geometry import quartile_index as _quartile_index
@@ -137,14 +138,15 @@ def rate_limit(target: ArrayLike, previous: ArrayLike, *,
                config: PlannerConfig) -> NDArray[np.float64]:
     """Limit the change from the previous command over one tick (DT), then clip to the limits.
 
-    target, previous: (3,) vx, vy (m/s), wz (rad/s). Forward speed is kept in [0, VX_MAX]:
-    every candidate heading points forward.
+    target, previous: (3,) vx, vy (m/s), wz (rad/s). Forward speed is kept in [-backoff,
+    VX_MAX]: every candidate heading points forward, and only a braking robot backs away.
     """
     tgt = np.asarray(target, dtype=np.float64)
     prev = np.asarray(previous, dtype=np.float64)
     rl = config.rate_limits
     down, up, lo_lim, hi_lim = _rate_tables(rl.ax_accel, rl.ax_decel, rl.ay, rl.ayaw,
-                                            config.yaw.wz_max_rps, *config.command_limits)
+                                            config.yaw.wz_max_rps, *config.command_limits,
+                                            _backoff_speed(config))
     out = np.minimum(np.maximum(tgt, prev - down), prev + up)  # np.clip's dispatch costs more
     limited: NDArray[np.float64] = np.minimum(np.maximum(out, lo_lim), hi_lim)
     return limited
@@ -188,7 +190,8 @@ class PlannerState:
     slow_profile: bool = False
     """The risk speed profile is on (hysteresis: on at the threshold, off well below it)."""
     slide: float = 0.0
-    """+1 / -1: the side of the last tick's braking slide; 0 when it was not braking."""
+    """+1 / -1: the side of the last tick's braking slide; 0 when it was not braking or backed
+    away."""
 
 
 @dataclass(frozen=True)
@@ -222,7 +225,7 @@ class Decision:
     risk_level: float = 0.0
     slow_profile: bool = False
     slide: float = 0.0
-    """+1 / -1: the side of a braking slide; 0 when not braking."""
+    """+1 / -1: the side of a braking slide; 0 when not braking, or backing away."""
 
     @property
     def used_forecast(self) -> bool:
@@ -387,26 +390,30 @@ def decide(*, current: ArrayLike, forecast: ArrayLike, risk: float, risk_thresho
     # two slides are then rolled out with the candidates (a candidate's conflict time does not
     # depend on the other motions tested with it)
     brake_yield = max(cfg.speed.brake_yield_mps, walk)
+    backoff = _backoff_speed(cfg)
     may_brake = not realigning and float(corr_now.min()) <= cfg.speed.current_proximity_m
     # no candidate's velocity exceeds |previous| + |target| (each component moves between the
     # two), which bounds how far any rollout gets
     top = float(speed.max())
     if may_brake:
-        top = max(top, brake_yield)
+        top = max(top, brake_yield, backoff)
     prev_x, prev_y = float(st.command[0]), float(st.command[1])
     reach_m = (top + math.hypot(prev_x, prev_y)) * horizon + y.conflict_radius_m
     slide_t = (math.inf, math.inf, math.inf)
+    t_back = None if backoff == 0.0 else math.inf
     if float(fields_m[1:].min()) > reach_m:
         t_conflict = None  # nothing the robot can reach
     else:
         # stopping is one motion whatever the heading: rolled out once, after the moving
-        # candidates (full speed of every heading, then reduced speed), then the two slides
+        # candidates (full speed of every heading, then reduced speed), then the two slides and
+        # backing away
         n_mf = 2 * M
-        targets = np.zeros((n_mf + 3 if may_brake else n_mf + 1, 2))
+        targets = np.zeros((n_mf + 4 if may_brake else n_mf + 1, 2))
         targets[:n_mf, 0] = vel_x[:, :2].T.reshape(-1)
         targets[:n_mf, 1] = vel_y[:, :2].T.reshape(-1)
         if may_brake:
-            targets[n_mf + 1:] = _slide_targets(brake_yield)[:2]
+            targets[n_mf + 1:n_mf + 3] = _slide_targets(brake_yield)[:2]
+            targets[n_mf + 3, 0] = -backoff
         t_all = conflict_time(rollout(targets, st.command, config=cfg), plan,
                               radius_m=y.conflict_radius_m)
         t_conflict = np.empty((M, n_f))
@@ -414,13 +421,19 @@ def decide(*, current: ArrayLike, forecast: ArrayLike, risk: float, risk_thresho
         t_conflict[:, 2:] = t_all[n_mf]
         if may_brake:  # left, right, standing still
             slide_t = (float(t_all[n_mf + 1]), float(t_all[n_mf + 2]), float(t_all[n_mf]))
+            if t_back is not None:
+                t_back = float(t_all[n_mf + 3])
     unseen = (False, False)
     if may_brake and len(memory):
-        # a braking slide that would meet what the robot passed and can no longer see
-        hits = np.isfinite(conflict_time(
-            rollout(_slide_targets(brake_yield)[:2], st.command, config=cfg),
-            np.full((C.K, C.J), C.R_MAX), radius_m=y.conflict_radius_m, static_points=memory))
-        unseen = (bool(hits[0]), bool(hits[1]))
+        # a braking slide, or backing away, that would meet what the robot passed and can no
+        # longer see
+        hits = conflict_time(
+            rollout(np.vstack([_slide_targets(brake_yield)[:2], [[-backoff, 0.0]]]), st.command,
+                    config=cfg),
+            np.full((C.K, C.J), C.R_MAX), radius_m=y.conflict_radius_m, static_points=memory)
+        unseen = (bool(np.isfinite(hits[0])), bool(np.isfinite(hits[1])))
+        if t_back is not None:
+            t_back = min(t_back, float(hits[2]))
     # goal progress that can be made along each heading within progress_horizon_s: at its speed,
     # but no further than its corridor is free (lower quartile over the horizon, less the
     # footprint), so a heading that a wall closes 2 m ahead is worth less than the gap beside it
@@ -452,8 +465,9 @@ def decide(*, current: ArrayLike, forecast: ArrayLike, risk: float, risk_thresho
                  block_drift(np.asarray(history), np.asarray(history_poses), chosen))
         slide = brake_side(cur, chosen, clearance, slide_t, last_slide=st.slide,
                            lateral_mps=float(st.command[1]), goal_bearing=goal_bearing,
-                           drift_mps=drift, unseen=unseen)
-        target[:2] = (0.0, slide * brake_yield)
+                           drift_mps=drift, unseen=unseen, t_back=t_back)
+        # 0: back away, straight
+        target[:2] = (0.0, slide * brake_yield) if slide != 0.0 else (-backoff, 0.0)
     # yaw: the paper's goal-alignment rule; heading_blend > 0 would also turn toward the chosen
     # heading (measured on tune: pipelines/planner.toml [yaw])
     blend = 0.0 if realigning else cfg.yaw.heading_blend

@@ -252,6 +252,46 @@ def test_a_braking_slide_does_not_go_into_what_the_robot_passed() -> None:
     assert decide(**kwargs, remembered=both).slide == -1.0  # type: ignore[arg-type]
 
 
+def test_a_braking_robot_backs_away_from_what_would_hit_it_whichever_way_it_slid() -> None:
+    # a wide front (a crowd, a door) 0.55 m ahead, coming at the robot at 1 m/s: standing is hit
+    # at 0.15 s and a 0.3 m/s slide as soon; backing away meets it later
+    def front(x: float) -> np.ndarray:
+        along = x / np.cos(C.BEARINGS_RAD)
+        return np.where(np.abs(x * np.tan(C.BEARINGS_RAD)) <= 1.0, along, C.R_MAX)
+
+    cur = front(0.55)
+    forecast = np.stack([front(0.55 - 1.0 * k * C.DT) for k in C.FUTURE_STEPS])
+    cfg = default_config()
+    assert cfg.speed.backoff_mps > 0.0
+    d = decide(current=cur, forecast=forecast, risk=1.0, risk_threshold=0.5,
+               goal_body=(8.0, 0.0), config=cfg)
+    assert d.braking
+    assert d.slide == 0.0
+    assert d.command[0] < 0.0  # backing, as fast as the rate limit allows from a stand
+    assert d.command[0] == pytest.approx(-cfg.rate_limits.ax_decel * C.DT)
+    assert d.command[1] == 0.0
+    # it keeps backing, down to its backoff speed and no faster
+    state = d.next_state()
+    for _ in range(5):
+        d = decide(current=cur, forecast=forecast, risk=1.0, risk_threshold=0.5,
+                   goal_body=(8.0, 0.0), config=cfg, state=state)
+        state = d.next_state()
+    assert d.command[0] == pytest.approx(-cfg.speed.backoff_mps)
+    # a planner that never backs away slides instead
+    never = dataclasses.replace(cfg, speed=dataclasses.replace(cfg.speed, backoff_mps=0.0))
+    d = decide(current=cur, forecast=forecast, risk=1.0, risk_threshold=0.5,
+               goal_body=(8.0, 0.0), config=never)
+    assert d.braking
+    assert d.slide != 0.0
+    assert d.command[0] == 0.0
+    # a static wall at the same distance does not come nearer: the robot slides, it does not back
+    d = decide(current=cur, forecast=np.repeat(cur[None], C.K, axis=0), risk=1.0,
+               risk_threshold=0.5, goal_body=(8.0, 0.0), config=cfg)
+    assert d.braking
+    assert d.slide != 0.0
+    assert d.command[0] >= 0.0
+
+
 # --- a legged robot's smallest walking speed ----------------------------------------------------
 def test_a_braking_slide_is_never_slower_than_the_robot_walks() -> None:
     # go1's policy stands still at a planar command below about 0.3 m/s: a 0.3 m/s braking
