@@ -20,6 +20,7 @@ from numpy.typing import NDArray
 from frtools import constants as C
 from frtools.evaluate.forecast_replay import Anchors, risk_threshold_of
 from frtools.evaluate.lead_time import EMPTY, MAX_LEAD_S, LeadTimes, lead_times
+from frtools.planner.config import PlannerConfig
 from frtools.planner.forecasters import Forecaster
 
 GOAL_AHEAD_M = 10.0
@@ -75,19 +76,21 @@ def _goals_body(anchors: Anchors, goal: tuple[float, float] | None) -> NDArray[n
 
 def replay_decisions(anchors: Anchors, ranges: NDArray[np.float32], risk: NDArray[np.float32],
                      *, risk_threshold: float, goal: tuple[float, float] | None,
-                     forecaster_name: str | None = None) -> TickDecisions:
+                     forecaster_name: str | None = None,
+                     planner_config: PlannerConfig | None = None) -> TickDecisions:
     """Run the planner at every anchor of one log with one forecaster's (ranges, risk).
 
     Where the log recorded planner decisions, each tick starts from the logged previous command
     and heading; `forecaster_name` equal to the log's own forecaster also measures how often the
-    replayed heading reproduces the logged one.
+    replayed heading reproduces the logged one. planner_config: the planner's values
+    (default: pipelines/planner.toml), within the log's robot limits.
     """
     from frtools.planner.config import default_config
     from frtools.planner.memory import FieldMemory
     from frtools.planner.planner import FORWARD, PlannerState, decide
 
-    config = default_config().for_robot(anchors.command_limits,
-                                        min_walk_mps=anchors.min_walk_mps)
+    config = (planner_config or default_config()).for_robot(anchors.command_limits,
+                                                            min_walk_mps=anchors.min_walk_mps)
     n = len(anchors)
     flag = np.zeros(n, dtype=bool)
     chosen = np.zeros(n, dtype=np.int64)

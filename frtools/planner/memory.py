@@ -24,12 +24,16 @@ from numpy.typing import ArrayLike, NDArray
 
 from frtools import constants as C
 from frtools.planner.config import PlannerConfig
+from frtools.planner.geometry import COS_H, SIN_H, slide_targets
+from frtools.planner.motion import conflict_time, rollout
 
 _HALF_RAD = math.radians(C.FIELD_HALF_DEG)
 _COS_J = np.cos(C.BEARINGS_RAD)
 _SIN_J = np.sin(C.BEARINGS_RAD)
 NO_POINTS = np.zeros((0, 2))
 """(0, 2): nothing remembered."""
+_EMPTY_PLAN = np.full((C.K, C.J), C.R_MAX)
+"""A forecast that sees nothing: the conflict test against remembered points alone."""
 
 
 class FieldMemory:
@@ -79,6 +83,32 @@ class FieldMemory:
         return points
 
 
+def remembered_clearance(points_m: NDArray[np.float64], *,
+                         half_width_m: float) -> NDArray[np.float64]:
+    """(P, 2) body-frame obstacle points -> (M,) the corridor clearance they leave each heading:
+    the nearest one's distance along the heading among those ahead of the robot and within
+    half_width_m of its line; R_MAX where none."""
+    x, y = points_m[:, 0], points_m[:, 1]
+    along = np.outer(COS_H, x) + np.outer(SIN_H, y)  # (M, P)
+    across = np.outer(COS_H, y) - np.outer(SIN_H, x)
+    inside = (along > 0.0) & (np.abs(across) <= half_width_m)
+    clearance: NDArray[np.float64] = np.minimum.reduce(along, axis=-1, where=inside,
+                                                       initial=C.R_MAX)
+    return clearance
+
+
+def unseen_conflicts(points_m: NDArray[np.float64], command: NDArray[np.float64], *,
+                     brake_yield: float, backoff: float, config: PlannerConfig
+                     ) -> tuple[tuple[bool, bool], float]:
+    """Whether the braking slides to the left and to the right meet a remembered point within
+    the horizon, and the conflict time (s, inf for none) of backing away at `backoff`, each
+    rolled out from the last command (frtools.planner.motion)."""
+    targets = np.vstack([slide_targets(brake_yield)[:2], [[-backoff, 0.0]]])
+    t = conflict_time(rollout(targets, command, config=config), _EMPTY_PLAN,
+                      radius_m=config.yielding.conflict_radius_m, static_points=points_m)
+    return (bool(np.isfinite(t[0])), bool(np.isfinite(t[1]))), float(t[2])
+
+
 def _to_body(xy: NDArray[np.float64], pose: NDArray[np.float64]) -> NDArray[np.float64]:
     """(P, 2) odometry-frame points -> the body frame of pose (x, y, yaw)."""
     c, s = math.cos(pose[2]), math.sin(pose[2])
@@ -87,4 +117,4 @@ def _to_body(xy: NDArray[np.float64], pose: NDArray[np.float64]) -> NDArray[np.f
     return out
 
 
-__all__ = ["NO_POINTS", "FieldMemory"]
+__all__ = ["NO_POINTS", "FieldMemory", "remembered_clearance", "unseen_conflicts"]

@@ -39,7 +39,7 @@ from frtools.planner.geometry import rate_tables as _rate_tables
 from frtools.planner.geometry import slide_targets as _slide_targets
 from frtools.planner.geometry import tables as _tables
 from frtools.planner.geometry import window_index as _window_index
-from frtools.planner.memory import NO_POINTS
+from frtools.planner.memory import NO_POINTS, remembered_clearance, unseen_conflicts
 from frtools.planner.motion import conflict_time, rollout
 from frtools.planner.validity import FieldSource, disagreement, select_field
 
@@ -425,15 +425,11 @@ def decide(*, current: ArrayLike, forecast: ArrayLike, risk: float, risk_thresho
                 t_back = float(t_all[n_mf + 3])
     unseen = (False, False)
     if may_brake and len(memory):
-        # a braking slide, or backing away, that would meet what the robot passed and can no
-        # longer see
-        hits = conflict_time(
-            rollout(np.vstack([_slide_targets(brake_yield)[:2], [[-backoff, 0.0]]]), st.command,
-                    config=cfg),
-            np.full((C.K, C.J), C.R_MAX), radius_m=y.conflict_radius_m, static_points=memory)
-        unseen = (bool(np.isfinite(hits[0])), bool(np.isfinite(hits[1])))
+        # a slide or backing away that would meet what the robot passed and can no longer see
+        unseen, t_unseen = unseen_conflicts(memory, st.command, brake_yield=brake_yield,
+                                            backoff=backoff, config=cfg)
         if t_back is not None:
-            t_back = min(t_back, float(hits[2]))
+            t_back = min(t_back, t_unseen)
     # goal progress that can be made along each heading within progress_horizon_s: at its speed,
     # but no further than its corridor is free (lower quartile over the horizon, less the
     # footprint), so a heading that a wall closes 2 m ahead is worth less than the gap beside it
@@ -466,7 +462,6 @@ def decide(*, current: ArrayLike, forecast: ArrayLike, risk: float, risk_thresho
         slide = brake_side(cur, chosen, clearance, slide_t, last_slide=st.slide,
                            lateral_mps=float(st.command[1]), goal_bearing=goal_bearing,
                            drift_mps=drift, unseen=unseen, t_back=t_back)
-        # 0: back away, straight
         target[:2] = (0.0, slide * brake_yield) if slide != 0.0 else (-backoff, 0.0)
     # yaw: the paper's goal-alignment rule; heading_blend > 0 would also turn toward the chosen
     # heading (measured on tune: pipelines/planner.toml [yaw])
@@ -502,16 +497,3 @@ def _clearance_tables(fields_m: NDArray[np.float64], index: NDArray[np.intp] | N
         out[1] = window_minimum(fields_m, window_half_deg=window_half_deg).T
     return out
 
-
-def remembered_clearance(points_m: NDArray[np.float64], *,
-                         half_width_m: float) -> NDArray[np.float64]:
-    """(P, 2) body-frame obstacle points -> (M,) the corridor clearance they leave each heading:
-    the nearest one's distance along the heading among those ahead of the robot and within
-    half_width_m of its line; R_MAX where none."""
-    x, y = points_m[:, 0], points_m[:, 1]
-    along = np.outer(_COS_H, x) + np.outer(_SIN_H, y)  # (M, P)
-    across = np.outer(_COS_H, y) - np.outer(_SIN_H, x)
-    inside = (along > 0.0) & (np.abs(across) <= half_width_m)
-    clearance: NDArray[np.float64] = np.minimum.reduce(along, axis=-1, where=inside,
-                                                       initial=C.R_MAX)
-    return clearance

@@ -149,3 +149,33 @@ def test_a_go1_run_is_replayed_above_the_robots_walking_speed(tmp_path: Path) ->
     assert next_tick.mean() > 0.9
     np.testing.assert_allclose(dec.command[:-1, :2][next_tick],
                                anchors.logged.prev_command[1:, :2][next_tick], atol=1e-6)
+
+
+def test_planner_replay_rebuilds_the_memory_of_what_left_the_field(tmp_path: Path) -> None:
+    # with the memory on ([memory] horizon_s > 0) a decision depends on every earlier tick's
+    # field; replay rebuilds the memory from the log's ticks and decides the same way
+    import dataclasses
+
+    from frtools.evaluate.forecast_replay import run_forecaster
+    from frtools.evaluate.planner_replay import replay_decisions
+    from frtools.planner.config import default_config
+    from frtools.planner.controller import PlannerController
+    from frtools.planner.forecasters import make_forecaster
+
+    off = default_config()
+    on = dataclasses.replace(off, memory=dataclasses.replace(off.memory, horizon_s=1.5))
+    path = record_scene(scene=make_scene("demo", "bench", 0), robot="base",
+                        controller=PlannerController(forecaster="persistence", config=on),
+                        out_dir=tmp_path, seed=0, options=EpisodeOptions(depth=False))
+    anchors = load_anchors(path)
+    fc = make_forecaster("persistence")
+    ranges, risk = run_forecaster(fc, anchors)
+    kwargs = dict(risk_threshold=fc.risk_threshold, goal=anchors.goal, forecaster_name=fc.name)
+    dec = replay_decisions(anchors, ranges, risk, planner_config=on,
+                           **kwargs)  # type: ignore[arg-type]
+    assert anchors.logged is not None
+    np.testing.assert_array_equal(dec.chosen, anchors.logged.chosen)
+    # without the memory some tick decides otherwise: the memory is what reproduced them
+    blind = replay_decisions(anchors, ranges, risk, planner_config=off,
+                             **kwargs)  # type: ignore[arg-type]
+    assert (blind.chosen != anchors.logged.chosen).sum() >= 5

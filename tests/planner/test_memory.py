@@ -12,9 +12,9 @@ import pytest
 from frtools import constants as C
 from frtools.planner.config import default_config
 from frtools.planner.controller import PlannerController
-from frtools.planner.memory import FieldMemory
+from frtools.planner.memory import FieldMemory, remembered_clearance
 from frtools.planner.motion import conflict_time, rollout
-from frtools.planner.planner import HEADINGS_DEG, PlannerState, decide, remembered_clearance
+from frtools.planner.planner import HEADINGS_DEG, PlannerState, decide
 
 EMPTY = np.full(C.J, C.R_MAX)
 
