@@ -90,6 +90,9 @@ class UtilityWeights:
     w_yield: float
     w_heading_change: float
     w_switch: float
+    confirm_switch: float
+    """1: a new heading is taken on the second tick running that it is the best (unless the
+    previous one must be left now); 0: at once (frtools/planner/hysteresis.py)."""
     w_command_change: float
 
 

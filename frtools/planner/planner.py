@@ -39,6 +39,7 @@ from frtools.planner.geometry import rate_tables as _rate_tables
 from frtools.planner.geometry import slide_targets as _slide_targets
 from frtools.planner.geometry import tables as _tables
 from frtools.planner.geometry import window_index as _window_index
+from frtools.planner.hysteresis import NO_PENDING, commit_heading, speed_profile
 from frtools.planner.memory import NO_POINTS, remembered_clearance, unseen_conflicts
 from frtools.planner.motion import conflict_time, rollout
 from frtools.planner.validity import FieldSource, disagreement, select_field
@@ -192,6 +193,8 @@ class PlannerState:
     slide: float = 0.0
     """+1 / -1: the side of the last tick's braking slide; 0 when it was not braking or backed
     away."""
+    pending: int = NO_PENDING
+    """A heading that was the best on the last tick without being taken (hysteresis.py)."""
 
 
 @dataclass(frozen=True)
@@ -226,6 +229,8 @@ class Decision:
     slow_profile: bool = False
     slide: float = 0.0
     """+1 / -1: the side of a braking slide; 0 when not braking, or backing away."""
+    pending: int = NO_PENDING
+    """The best heading of this tick where it was not yet taken (carried to the next)."""
 
     @property
     def used_forecast(self) -> bool:
@@ -248,22 +253,8 @@ class Decision:
         """The state to pass to the next tick's decide()."""
         return PlannerState(command=self.command, heading=self.chosen,
                             side_pressure=self.side_pressure, risk_level=self.risk_level,
-                            slow_profile=self.slow_profile, slide=self.slide)
-
-
-def speed_profile(risk: float, risk_threshold: float, state: PlannerState, *,
-                  config: PlannerConfig) -> tuple[float, bool]:
-    """The risk-dependent speed profile with hysteresis: (held risk level, profile on).
-
-    The level is the risk, or the previous level decayed with risk_memory_s if that is higher;
-    the profile turns on when the risk reaches its threshold and off only when the held level
-    has fallen below release_fraction x threshold, so a score flickering around the threshold
-    keeps it on instead of releasing the speed cap at every dip."""
-    s = config.speed
-    level = max(float(risk), state.risk_level * math.exp(-C.DT / s.risk_memory_s))
-    if risk >= risk_threshold:
-        return level, True
-    return level, state.slow_profile and level >= s.risk_release_fraction * risk_threshold
+                            slow_profile=self.slow_profile, slide=self.slide,
+                            pending=self.pending)
 
 
 def decide(*, current: ArrayLike, forecast: ArrayLike, risk: float, risk_threshold: float,
@@ -334,7 +325,7 @@ def decide(*, current: ArrayLike, forecast: ArrayLike, risk: float, risk_thresho
     goal_dist = math.hypot(goal_x, goal_y)
     goal_bearing = math.atan2(goal_y, goal_x)
     realigning = abs(goal_bearing) > _HALF_RAD
-    level, slow = speed_profile(risk, risk_threshold, st, config=cfg)
+    level, slow = speed_profile(risk, risk_threshold, st.risk_level, st.slow_profile, config=cfg)
     risk_active = risk >= risk_threshold
     speed = v_lo + frac * (v_hi - v_lo)
     if speed_relax != 1.0:
@@ -445,10 +436,14 @@ def decide(*, current: ArrayLike, forecast: ArrayLike, risk: float, risk_thresho
     best_f = utility_mf.argmax(axis=1)
     rows = _ROWS
     utility = utility_mf[rows, best_f]
-    chosen = int(utility.argmax())
     speed_chosen = v_mf[rows, best_f]
     conflict = (np.zeros(M, dtype=bool) if t_conflict is None
                 else np.isfinite(t_conflict[rows, best_f]))
+    prev = st.heading
+    chosen, pending = commit_heading(
+        int(utility.argmax()), prev, st.pending, confirm=u.confirm_switch > 0.0,
+        leave_now=bool(proximity[prev] or conflict[prev]
+                       or corr_now[prev] <= cfg.speed.current_proximity_m))
 
     # --- command ---------------------------------------------------------------------------------
     current_proximity = bool(corr_now[chosen] <= cfg.speed.current_proximity_m)
@@ -477,7 +472,7 @@ def decide(*, current: ArrayLike, forecast: ArrayLike, risk: float, risk_thresho
                     chosen=chosen, braking=braking, realigning=realigning, command=command,
                     field_source=source, disagreement_m=gap, conflict=conflict,
                     side_pressure=(left, right), risk_level=level, slow_profile=slow,
-                    slide=slide)
+                    slide=slide, pending=pending)
 
 
 def _clearance_tables(fields_m: NDArray[np.float64], index: NDArray[np.intp] | None, *,
