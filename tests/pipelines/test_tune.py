@@ -54,7 +54,7 @@ def planner(tmp_path: Path) -> Path:
 # --- a real demo run ------------------------------------------------------------------------------
 @pytest.fixture(scope="module")
 def demo_run(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
-    """brake_yield_mps 0.3 (the file's) against 0.6 on one demo tune scene, base robot."""
+    """brake_yield_mps of the file against 0.6 on one demo tune scene, base robot."""
     tmp = tmp_path_factory.mktemp("tune")
     planner = Path(shutil.copy(PIPELINES / "planner.toml", tmp / "planner.toml"))
     sweep = _sweep(tmp / "sweep.toml", "[values.speed]\n# the slide\nbrake_yield_mps = [0.6]\n")
@@ -69,7 +69,9 @@ def test_demo_sweep_scores_both_candidates_under_both_baselines(demo_run: dict[s
                                                                 ) -> None:
     assert demo_run["code"] == 0
     doc = demo_run["doc"]
-    assert [r["values"] for r in doc["runs"]] == [{"speed.brake_yield_mps": 0.3},
+    shipped = tomllib.loads((PIPELINES / "planner.toml").read_text())["speed"]["brake_yield_mps"]
+    assert shipped != 0.6
+    assert [r["values"] for r in doc["runs"]] == [{"speed.brake_yield_mps": shipped},
                                                   {"speed.brake_yield_mps": 0.6}]
     for run in doc["runs"]:
         rows = run["per_forecaster"]

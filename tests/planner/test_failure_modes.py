@@ -254,7 +254,7 @@ def test_a_braking_slide_does_not_go_into_what_the_robot_passed() -> None:
 
 def test_a_braking_robot_backs_away_from_what_would_hit_it_whichever_way_it_slid() -> None:
     # a wide front (a crowd, a door) 0.55 m ahead, coming at the robot at 1 m/s: standing is hit
-    # at 0.15 s and a 0.3 m/s slide as soon; backing away meets it later
+    # at 0.15 s and a slide as soon; backing away meets it later
     def front(x: float) -> np.ndarray:
         along = x / np.cos(C.BEARINGS_RAD)
         return np.where(np.abs(x * np.tan(C.BEARINGS_RAD)) <= 1.0, along, C.R_MAX)
@@ -299,7 +299,10 @@ def test_a_braking_slide_is_never_slower_than_the_robot_walks() -> None:
     from frtools.sim.go1 import COMMAND_LIMIT, MIN_WALK_MPS
 
     limits = (float(COMMAND_LIMIT[0]), float(COMMAND_LIMIT[1]), float(COMMAND_LIMIT[2]))
-    paper = default_config()
+    shipped = default_config()
+    # a slide slower than the robot walks (the shipped one is faster)
+    paper = dataclasses.replace(shipped,
+                                speed=dataclasses.replace(shipped.speed, brake_yield_mps=0.3))
     go1 = paper.for_robot(limits, min_walk_mps=MIN_WALK_MPS)
     assert go1.min_walk_mps == MIN_WALK_MPS > paper.speed.brake_yield_mps
     cur = wall(0.45)  # a wall across the field, inside the 0.58 m braking distance
@@ -318,6 +321,15 @@ def test_a_braking_slide_is_never_slower_than_the_robot_walks() -> None:
         bounds = d.speed_bound_mps
         assert ((bounds == 0.0) | (bounds >= cfg.min_walk_mps)).all()
     assert slides == pytest.approx([paper.speed.brake_yield_mps, MIN_WALK_MPS])
+    # a slide faster than the walking speed is left as it is
+    assert shipped.speed.brake_yield_mps > MIN_WALK_MPS
+    state = PlannerState()
+    fast = shipped.for_robot(limits, min_walk_mps=MIN_WALK_MPS)
+    for _ in range(10):
+        d = decide(current=cur, forecast=fc, risk=1.0, risk_threshold=0.5, goal_body=(8.0, 0.0),
+                   state=state, config=fast)
+        state = d.next_state()
+    assert abs(float(d.command[1])) == pytest.approx(shipped.speed.brake_yield_mps)
 
 
 def test_a_candidate_slower_than_the_robot_walks_is_planned_standing_or_walking() -> None:
