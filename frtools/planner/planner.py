@@ -380,7 +380,7 @@ def decide(*, current: ArrayLike, forecast: ArrayLike, risk: float, risk_thresho
     # a braking slide is possible only where some heading's current corridor is that short; its
     # two slides are then rolled out with the candidates (a candidate's conflict time does not
     # depend on the other motions tested with it)
-    brake_yield = max(cfg.speed.brake_yield_mps, walk)
+    brake_yield = min(max(cfg.speed.brake_yield_mps, walk), cfg.command_limits[1])
     backoff = _backoff_speed(cfg)
     may_brake = not realigning and float(corr_now.min()) <= cfg.speed.current_proximity_m
     # no candidate's velocity exceeds |previous| + |target| (each component moves between the

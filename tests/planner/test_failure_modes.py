@@ -330,6 +330,15 @@ def test_a_braking_slide_is_never_slower_than_the_robot_walks() -> None:
                    state=state, config=fast)
         state = d.next_state()
     assert abs(float(d.command[1])) == pytest.approx(shipped.speed.brake_yield_mps)
+    # and a robot that cannot sidestep that fast slides at its own lateral limit (go2: 0.5 m/s),
+    # the speed its slides are rolled out at too
+    narrow = shipped.for_robot((1.2, 0.5, 1.0))
+    state = PlannerState()
+    for _ in range(10):
+        d = decide(current=cur, forecast=fc, risk=1.0, risk_threshold=0.5, goal_body=(8.0, 0.0),
+                   state=state, config=narrow)
+        state = d.next_state()
+    assert abs(float(d.command[1])) == pytest.approx(0.5)
 
 
 def test_a_candidate_slower_than_the_robot_walks_is_planned_standing_or_walking() -> None:
