@@ -74,6 +74,8 @@ class Anchors:
     """The (vx, vy, wz) limits a planner run planned within (frtools.run), None for others."""
     min_walk_mps: float = 0.0
     """The robot's smallest walking speed the planner planned above (frtools.run), m/s."""
+    planner_config_sha256: str | None = None
+    """sha256 of the planner file a planner run used (frtools.run), None for other runs."""
     logged: LoggedDecisions | None = None
     """The planner decisions the log recorded on /frtools/planner, matched to the anchors."""
 

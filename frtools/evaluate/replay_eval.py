@@ -8,9 +8,11 @@ written to a temporary name and renamed into place, so a failed run never leaves
 
 from __future__ import annotations
 
+import hashlib
 import time
 from collections.abc import Sequence
 from concurrent.futures import ProcessPoolExecutor
+from functools import cache
 from multiprocessing import get_context
 from pathlib import Path
 from typing import Any
@@ -96,6 +98,8 @@ class _Run:
         """Figure 3 candidates: the best log per method and stratum kind (diagnostic.keep_best)."""
         self.replay_s = 0.0
         self.read_s = 0.0
+        self.other_planner: list[str] = []
+        """Planner logs recorded with another planner file than the one replay decides with."""
 
     @property
     def skipped(self) -> list[Skipped]:
@@ -131,6 +135,9 @@ class _Run:
         except (LogError, ValueError) as err:
             self.reasons.setdefault(path, []).append(f"forecast replay: {err}")
             return
+        if anchors.logged is not None and anchors.planner_config_sha256 not in (
+                None, _shipped_planner_sha256()):
+            self.other_planner.append(Path(anchors.log).name)
         if len(anchors):
             fields, scores = self._replay(anchors)
             if episode is not None and metrics is not None:
@@ -247,6 +254,7 @@ class _Run:
             diagnostic.keep_best(self.rollouts, rollout)
         self.read_s += other.read_s
         self.replay_s += other.replay_s
+        self.other_planner.extend(other.other_planner)
 
     def heatmaps(self) -> list[HeatmapTick]:
         """The chosen ticks in log order, else the HEATMAP_TICKS best (earlier logs win ties),
@@ -317,6 +325,14 @@ def _input_logs(inputs: Sequence[Path]) -> list[Path]:
     return found.logs
 
 
+@cache
+def _shipped_planner_sha256() -> str:
+    """sha256 of pipelines/planner.toml, the planner file planner replay decides with."""
+    from frtools.planner.config import DEFAULT_PATH
+
+    return hashlib.sha256(DEFAULT_PATH.read_bytes()).hexdigest()
+
+
 def run_replay_eval(cfg: ReplayEvalConfig) -> ReplayEvalResult:
     """Compute every table and figure from the logs and write the report folder `cfg.out`."""
     t_start = time.perf_counter()
@@ -362,6 +378,11 @@ def run_replay_eval(cfg: ReplayEvalConfig) -> ReplayEvalResult:
             notes.extend(seed_study.notes)
     elif not run.episodes:
         notes.append("no finished episode (no frtools.outcome): closed-loop tables left out")
+    if run.other_planner:
+        notes.append(f"{len(run.other_planner)} planner logs (e.g. {run.other_planner[0]}) were "
+                     "recorded with another planner file than pipelines/planner.toml (their "
+                     "planner_config_sha256); the planner replay decides with "
+                     "pipelines/planner.toml, so it need not reproduce their logged headings")
     heatmaps = run.heatmaps()
     if cfg.ticks and not heatmaps and run.acc.ticks:
         notes.append("no --tick matched a replayed log: "

@@ -179,3 +179,30 @@ def test_planner_replay_rebuilds_the_memory_of_what_left_the_field(tmp_path: Pat
     blind = replay_decisions(anchors, ranges, risk, planner_config=off,
                              **kwargs)  # type: ignore[arg-type]
     assert (blind.chosen != anchors.logged.chosen).sum() >= 5
+
+
+def test_replay_eval_notes_logs_recorded_with_another_planner_file(tmp_path: Path) -> None:
+    # planner replay decides with pipelines/planner.toml; a run recorded with another planner
+    # file gets a note saying so instead of a silently lower agreement
+    import shutil
+
+    from frtools.planner.config import DEFAULT_PATH, load_planner_config
+    from frtools.planner.controller import PlannerController
+
+    other = tmp_path / "planner.toml"
+    shutil.copy(DEFAULT_PATH, other)
+    other.write_text(other.read_text().replace("w_switch = 0.2", "w_switch = 0.3"))
+    scene = make_scene("demo", "bench", CROSSING)
+    for name, config in (("shipped", None), ("other", load_planner_config(other))):
+        record_scene(scene=scene, robot="base",
+                     controller=PlannerController(forecaster="persistence", config=config),
+                     out_dir=tmp_path / name, seed=0, options=EpisodeOptions(depth=False))
+    notes = {}
+    for name in ("shipped", "other"):
+        result = run_replay_eval(ReplayEvalConfig(
+            inputs=(tmp_path / name,), out=tmp_path / f"r-{name}", forecasters=("persistence",),
+            reference="", bootstrap=100, figures=False))
+        notes[name] = [n for n in result.notes if "another planner file" in n]
+    assert notes["shipped"] == []
+    assert len(notes["other"]) == 1
+    assert notes["other"][0].startswith("1 planner logs (e.g. demo-bench-0001")
