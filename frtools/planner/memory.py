@@ -8,8 +8,8 @@ odometry frame, each near return as it was last seen inside the field; a remembe
 inside the field is dropped (the current field sees it again or sees past it, so a mover that
 has gone is not remembered), and one older than `horizon_s` or further than `range_m` is
 forgotten. `recall` gives the remembered points in the current body frame; the planner takes
-them as static obstacles in its corridor clearance and in the conflict test of each candidate
-motion (frtools.planner.planner.decide).
+them as static obstacles in every forecast step's corridor clearance and in the conflict test
+of its braking slides and of backing away (frtools.planner.planner.decide).
 
 Deterministic: the same frames and poses in the same order give the same memory, so planner
 replay rebuilds it from a log's ticks.
@@ -46,7 +46,8 @@ class FieldMemory:
         """Returns further than this (m) are not remembered, nor points that end up further."""
         self._xy = np.zeros((0, 2))
         self._t = np.zeros(0)
-        self._pose = np.zeros(3)
+        self._outside = NO_POINTS
+        """The remembered points in the body frame of the last update (all outside the field)."""
 
     @classmethod
     def of(cls, config: PlannerConfig) -> FieldMemory | None:
@@ -58,12 +59,12 @@ class FieldMemory:
         """Forget everything (a new episode)."""
         self._xy = np.zeros((0, 2))
         self._t = np.zeros(0)
+        self._outside = NO_POINTS
 
     def update(self, current: ArrayLike, pose: ArrayLike, t_s: float) -> None:
         """Take in one tick's observed field (J,) at odometry pose (x, y, yaw) and time t_s."""
         x, y, yaw = (float(v) for v in np.asarray(pose, dtype=np.float64))
-        self._pose = np.array([x, y, yaw])
-        body = _to_body(self._xy, self._pose)
+        body = _to_body(self._xy, (x, y, yaw))
         r = np.hypot(body[:, 0], body[:, 1])
         keep = ((np.abs(np.arctan2(body[:, 1], body[:, 0])) > _HALF_RAD) & (r <= self.range_m)
                 & (t_s - self._t <= self.horizon_s))
@@ -74,13 +75,12 @@ class FieldMemory:
         seen = np.stack([x + c * bx - s * by, y + s * bx + c * by], axis=-1)
         self._xy = np.concatenate([self._xy[keep], seen])
         self._t = np.concatenate([self._t[keep], np.full(len(seen), float(t_s))])
+        # what was kept is outside the field, and this tick's returns are all inside it
+        self._outside = body[keep]
 
     def recall(self) -> NDArray[np.float64]:
         """(P, 2) the remembered points outside the field, in the body frame of the last update."""
-        body = _to_body(self._xy, self._pose)
-        outside = np.abs(np.arctan2(body[:, 1], body[:, 0])) > _HALF_RAD
-        points: NDArray[np.float64] = body[outside]
-        return points
+        return self._outside
 
 
 def remembered_clearance(points_m: NDArray[np.float64], *,
@@ -109,7 +109,7 @@ def unseen_conflicts(points_m: NDArray[np.float64], command: NDArray[np.float64]
     return (bool(np.isfinite(t[0])), bool(np.isfinite(t[1]))), float(t[2])
 
 
-def _to_body(xy: NDArray[np.float64], pose: NDArray[np.float64]) -> NDArray[np.float64]:
+def _to_body(xy: NDArray[np.float64], pose: tuple[float, float, float]) -> NDArray[np.float64]:
     """(P, 2) odometry-frame points -> the body frame of pose (x, y, yaw)."""
     c, s = math.cos(pose[2]), math.sin(pose[2])
     dx, dy = xy[:, 0] - pose[0], xy[:, 1] - pose[1]

@@ -491,4 +491,3 @@ def _clearance_tables(fields_m: NDArray[np.float64], index: NDArray[np.intp] | N
     else:
         out[1] = window_minimum(fields_m, window_half_deg=window_half_deg).T
     return out
-
