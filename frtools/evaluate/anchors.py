@@ -82,6 +82,7 @@ def anchors_from_contents(contents: LogContents, *, log_name: str | None = None,
         command_limits=_limits(run.get("planner_command_limits")),
         min_walk_mps=_min_walk(run.get("planner_min_walk_mps")),
         planner_config_sha256=str(run.get("planner_config_sha256") or "") or None,
+        planner_values_sha256=str(run.get("planner_values_sha256") or "") or None,
         logged=logged_decisions(contents, samples.t_ns),
     )
 

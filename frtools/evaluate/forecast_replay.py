@@ -76,6 +76,9 @@ class Anchors:
     """The robot's smallest walking speed the planner planned above (frtools.run), m/s."""
     planner_config_sha256: str | None = None
     """sha256 of the planner file a planner run used (frtools.run), None for other runs."""
+    planner_values_sha256: str | None = None
+    """sha256 of that file's values (frtools.planner.config.values_sha256), None for other runs
+    and for logs recorded before it was logged."""
     logged: LoggedDecisions | None = None
     """The planner decisions the log recorded on /frtools/planner, matched to the anchors."""
 

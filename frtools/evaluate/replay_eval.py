@@ -135,8 +135,7 @@ class _Run:
         except (LogError, ValueError) as err:
             self.reasons.setdefault(path, []).append(f"forecast replay: {err}")
             return
-        if anchors.logged is not None and anchors.planner_config_sha256 not in (
-                None, _shipped_planner_sha256()):
+        if anchors.logged is not None and _other_planner(anchors):
             self.other_planner.append(Path(anchors.log).name)
         if len(anchors):
             fields, scores = self._replay(anchors)
@@ -326,11 +325,21 @@ def _input_logs(inputs: Sequence[Path]) -> list[Path]:
 
 
 @cache
-def _shipped_planner_sha256() -> str:
-    """sha256 of pipelines/planner.toml, the planner file planner replay decides with."""
-    from frtools.planner.config import DEFAULT_PATH
+def _shipped_planner_sha256() -> tuple[str, str]:
+    """sha256 of pipelines/planner.toml, the planner file planner replay decides with, and of
+    its values (frtools.planner.config.values_sha256)."""
+    from frtools.planner.config import DEFAULT_PATH, values_sha256
 
-    return hashlib.sha256(DEFAULT_PATH.read_bytes()).hexdigest()
+    return hashlib.sha256(DEFAULT_PATH.read_bytes()).hexdigest(), values_sha256(DEFAULT_PATH)
+
+
+def _other_planner(anchors: Anchors) -> bool:
+    """The log was recorded with other planner values than the shipped file's: compared by
+    value where the log has the values' hash, else (older logs) by the file's bytes."""
+    shipped_file, shipped_values = _shipped_planner_sha256()
+    if anchors.planner_values_sha256 is not None:
+        return anchors.planner_values_sha256 != shipped_values
+    return anchors.planner_config_sha256 not in (None, shipped_file)
 
 
 def run_replay_eval(cfg: ReplayEvalConfig) -> ReplayEvalResult:

@@ -6,6 +6,8 @@ fall back to a default; the reasons for each value are comments in the TOML file
 
 from __future__ import annotations
 
+import hashlib
+import json
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
@@ -213,6 +215,14 @@ def load_planner_config(path: str | Path | None = None) -> PlannerConfig:
     data = read_toml(path, what="planner config")
     return coerce(PlannerConfig, data, source=str(path), wording=PLANNER_WORDING,
                   given={"source": str(path)})
+
+
+def values_sha256(path: str | Path | None = None) -> str:
+    """sha256 (hex) of a planner TOML file's values (default: pipelines/planner.toml): of its
+    parsed tables as canonical JSON, so that comments and layout do not change it."""
+    data = read_toml(Path(path) if path is not None else DEFAULT_PATH, what="planner config")
+    canonical = json.dumps(data, sort_keys=True, separators=(",", ":"))
+    return hashlib.sha256(canonical.encode()).hexdigest()
 
 
 _DEFAULT: PlannerConfig | None = None

@@ -37,6 +37,7 @@ from frtools.logs import topics as T
 from frtools.logs.typestore import typestore
 from frtools.logs.writer import LogWriter
 from frtools.paths import check_out_dir
+from frtools.planner.config import values_sha256
 from frtools.sim.controllers import make_controller
 from frtools.sim.episode import EpisodeOptions, Frame, run_episode
 from frtools.sim.locomotion import Locomotion
@@ -281,6 +282,9 @@ def _record(*, scene: Scene, robot: Locomotion | str, controller: Controller | s
         run_meta["planner_config_sha256"] = (
             hashlib.sha256(Path(config.source).read_bytes()).hexdigest() if config.source
             else None)
+        # ... and its values alone, which replay compares (a comment edit keeps them)
+        run_meta["planner_values_sha256"] = (
+            values_sha256(config.source) if config.source else None)
     with LogWriter(path, run_meta=run_meta, scene_json=scene.to_json()) as log:
         result = run_episode(scene=scene, robot=loco, controller=ctrl, seed=seed,
                              ranges_source=source, sink=LogSink(log, scene), options=options)

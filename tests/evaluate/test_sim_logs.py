@@ -192,17 +192,23 @@ def test_replay_eval_notes_logs_recorded_with_another_planner_file(tmp_path: Pat
     other = tmp_path / "planner.toml"
     shutil.copy(DEFAULT_PATH, other)
     other.write_text(other.read_text().replace("w_switch = 0.2", "w_switch = 0.3"))
+    # the shipped values with other comments and layout: the same planner
+    reworded = tmp_path / "reworded.toml"
+    reworded.write_text("# a copy\n" + DEFAULT_PATH.read_text().replace(
+        "w_switch = 0.2", "w_switch   =   0.2   # reworded"))
     scene = make_scene("demo", "bench", CROSSING)
-    for name, config in (("shipped", None), ("other", load_planner_config(other))):
+    for name, config in (("shipped", None), ("other", load_planner_config(other)),
+                         ("reworded", load_planner_config(reworded))):
         record_scene(scene=scene, robot="base",
                      controller=PlannerController(forecaster="persistence", config=config),
                      out_dir=tmp_path / name, seed=0, options=EpisodeOptions(depth=False))
     notes = {}
-    for name in ("shipped", "other"):
+    for name in ("shipped", "other", "reworded"):
         result = run_replay_eval(ReplayEvalConfig(
             inputs=(tmp_path / name,), out=tmp_path / f"r-{name}", forecasters=("persistence",),
             reference="", bootstrap=100, figures=False))
         notes[name] = [n for n in result.notes if "another planner file" in n]
     assert notes["shipped"] == []
+    assert notes["reworded"] == []
     assert len(notes["other"]) == 1
     assert notes["other"][0].startswith("1 planner logs (e.g. demo-bench-0001")

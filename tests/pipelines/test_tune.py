@@ -20,7 +20,7 @@ from frtools.config import set_toml_values
 from frtools.errors import ConfigError
 from frtools.evaluate.tuning import Scored, TuneConfig, load_sweep, write_choice
 from frtools.logs import read_log
-from frtools.planner.config import load_planner_config
+from frtools.planner.config import load_planner_config, values_sha256
 
 PIPELINES = Path(__file__).resolve().parents[2] / "pipelines"
 SCENES = "3:4"
@@ -98,6 +98,7 @@ def test_candidates_are_recorded_with_their_own_planner_file(demo_run: dict[str,
         for log in logs:
             meta = read_log(log, topics_wanted=[]).run_meta()
             assert meta["planner_config_sha256"] == sha
+            assert meta["planner_values_sha256"] == values_sha256(folder / "planner.toml")
             assert meta["split"] == "tune"
 
 
