@@ -20,6 +20,9 @@ from frtools.models.predictor import SKIP_BASES
 MODELS = ("predictor", "perception")
 DEVICES = ("auto", "cpu", "cuda")
 LR_SCHEDULES = ("constant", "cosine")
+RAY_WEIGHTINGS = ("paper", "uniform")
+"""How the ray loss weighs its entries: eq. ray-weight, or every entry alike (the MAE's own
+weighting; not the paper's, there to measure what its weights cost)."""
 
 # Paper section 5: the perception net trains with Adam at 1e-3, batch 128.
 _MODEL_DEFAULTS: dict[str, dict[str, Any]] = {
@@ -82,6 +85,12 @@ class TrainConfig:
     softmin_temperature: float = 0.05
     """Soft-min temperature, metres: sharp enough to track the nearest rays within a few cm,
     soft enough that gradient reaches the rays tied near the minimum."""
+    ray_weighting: str = "paper"
+    """How the ray loss weighs its entries (RAY_WEIGHTINGS): "paper" (eq. ray-weight:
+    near-term, center and near entries more, overestimates of near targets 3x) or "uniform"
+    (every entry alike, as the MAE counts them; not the paper's loss). On go1 paper-scale data
+    uniform weights reach a validation MAE of 0.305 m against the paper's 0.357, and the planner
+    on that model completes fewer tune scenes (docs/training.md, 2026-12-25 evening)."""
     overestimation_factor: float = 3.0
     """Clearance-loss multiplier for predicted minima above the target: overestimating
     clearance is the unsafe error; 3x matches eq. ray-weight's (1 + 2) for close rays."""
@@ -129,6 +138,8 @@ class TrainConfig:
              ">= 0 and below epochs (the mixture needs an epoch)"),
             ("skip_base", self.skip_base in SKIP_BASES, f"one of {', '.join(SKIP_BASES)}"),
             ("softmin_temperature", self.softmin_temperature > 0, "> 0"),
+            ("ray_weighting", self.ray_weighting in RAY_WEIGHTINGS,
+             f"one of {', '.join(RAY_WEIGHTINGS)}"),
             ("overestimation_factor", self.overestimation_factor >= 1, ">= 1"),
             ("trigger_smoothing", self.trigger_smoothing > 0, "> 0"),
             ("static_fp_rate", 0 <= self.static_fp_rate < 1, "in [0, 1)"),
@@ -187,5 +198,5 @@ def with_updates(config: TrainConfig, **changes: Any) -> TrainConfig:
     return replace(config, **changes).validate()
 
 
-__all__ = ["DEVICES", "LR_SCHEDULES", "MODELS", "TRAIN_WORDING", "TrainConfig", "build_config",
+__all__ = ["DEVICES", "LR_SCHEDULES", "MODELS", "RAY_WEIGHTINGS", "TRAIN_WORDING", "TrainConfig", "build_config",
            "read_toml", "scheduled_lr", "with_updates"]

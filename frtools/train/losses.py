@@ -2,7 +2,8 @@
 
 L_pred = L_ray + 0.5 L_clr + 0.5 L_trig + 0.25 L_risk, all averaged over the minibatch:
 - L_ray: smooth-L1 (beta 0.1) per entry, weighted by eq. ray-weight, weights normalised to unit
-  mean over all entries of the minibatch;
+  mean over all entries of the minibatch (`ray_weighting = "uniform"`: unweighted, not the
+  paper's);
 - L_clr: smooth-L1 between predicted and target soft minima over the horizon in the full, left,
   center and right regions, multiplied by `overestimation_factor` where the prediction is above
   the target;
@@ -44,6 +45,7 @@ class LossSettings:
     """The loss's open choices (see TrainConfig for the reasons behind the defaults)."""
 
     softmin_temperature: float = 0.05
+    ray_weighting: str = "paper"
     overestimation_factor: float = 3.0
     trigger_smoothing: float = 0.05
     clearance_weight: float = 0.5
@@ -54,6 +56,7 @@ class LossSettings:
     def from_config(cls, config: TrainConfig) -> LossSettings:
         """The loss fields of a TrainConfig."""
         return cls(softmin_temperature=config.softmin_temperature,
+                   ray_weighting=config.ray_weighting,
                    overestimation_factor=config.overestimation_factor,
                    trigger_smoothing=config.trigger_smoothing,
                    clearance_weight=config.clearance_weight,
@@ -131,8 +134,9 @@ def predictor_loss(ranges: torch.Tensor, risk_logit: torch.Tensor, *, target: to
     target_min: (B, 4) regional_soft_minima of `target`, if already known (the trainer
     computes them once per table); computed here otherwise.
     """
-    w = ray_weights(ranges, target)
-    ray = (w * F.smooth_l1_loss(ranges, target, beta=RAY_BETA, reduction="none")).mean()
+    per_entry = F.smooth_l1_loss(ranges, target, beta=RAY_BETA, reduction="none")
+    ray = ((ray_weights(ranges, target) * per_entry).mean() if settings.ray_weighting == "paper"
+           else per_entry.mean())
     pred_min = regional_soft_minima(ranges, settings.softmin_temperature)
     if target_min is None:
         with torch.no_grad():

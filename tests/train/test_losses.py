@@ -177,3 +177,22 @@ def test_validation_figures_are_the_replay_figures_in_minibatches():
                       ("val/trigger_spec", "trigger_specificity"),
                       ("val/risk_auroc", "risk_auroc"), ("val/risk_sens", "risk_sensitivity")):
         assert val[key] == replay[name] or (math.isnan(val[key]) and math.isnan(replay[name]))
+
+
+
+def test_uniform_ray_weighting_is_the_plain_smooth_l1_mean():
+    # "uniform" weighs every entry alike (the MAE's weighting): the ray term is the plain
+    # smooth-L1 mean; eq. ray-weight puts the weight on overestimated near targets instead
+    torch.manual_seed(1)
+    target = 0.3 + 5.0 * torch.rand(3, C.K, C.J)
+    pred = target + torch.where(target < 1.2, 0.3, 0.05)  # near entries overestimated most
+    logit = torch.zeros(3)
+    flags = dict(trigger=torch.zeros(3), encounter=torch.zeros(3))
+    uniform = predictor_loss(pred, logit, target=target,
+                             settings=LossSettings(ray_weighting="uniform"), **flags)
+    paper = predictor_loss(pred, logit, target=target, settings=LossSettings(), **flags)
+    plain = float(torch.nn.functional.smooth_l1_loss(pred, target, beta=0.1))
+    assert float(uniform["losses/ray"]) == pytest.approx(plain, rel=1e-6)
+    assert float(paper["losses/ray"]) > 2.0 * plain
+    for key in ("losses/clr", "losses/trig", "losses/risk"):  # the other terms are the paper's
+        assert float(uniform[key]) == pytest.approx(float(paper[key]), rel=1e-6)
