@@ -198,5 +198,5 @@ def with_updates(config: TrainConfig, **changes: Any) -> TrainConfig:
     return replace(config, **changes).validate()
 
 
-__all__ = ["DEVICES", "LR_SCHEDULES", "MODELS", "RAY_WEIGHTINGS", "TRAIN_WORDING", "TrainConfig", "build_config",
-           "read_toml", "scheduled_lr", "with_updates"]
+__all__ = ["DEVICES", "LR_SCHEDULES", "MODELS", "RAY_WEIGHTINGS", "TRAIN_WORDING", "TrainConfig",
+           "build_config", "read_toml", "scheduled_lr", "with_updates"]

@@ -60,7 +60,7 @@ def test_curriculum_needs_a_mixture_epoch(quick_config, tiny_dataset: Path,
         quick_config(tiny_dataset, tmp_path, epochs=2, curriculum_static_epochs=2).validate()
     with pytest.raises(ConfigError, match="skip_base"):
         quick_config(tiny_dataset, tmp_path, skip_base="warp").validate()
-    with pytest.raises(ConfigError, match="ray_weighting.*one of paper, uniform"):
+    with pytest.raises(ConfigError, match=r"ray_weighting.*one of paper, uniform"):
         quick_config(tiny_dataset, tmp_path, ray_weighting="flat").validate()
 
 
