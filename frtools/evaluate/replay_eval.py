@@ -99,7 +99,9 @@ class _Run:
         self.replay_s = 0.0
         self.read_s = 0.0
         self.other_planner: list[str] = []
-        """Planner logs recorded with another planner file than the one replay decides with."""
+        """Planner logs recorded with other planner values than the ones replay decides with."""
+        self.unverified_planner: list[str] = []
+        """Older planner logs (no values' hash) whose planner file's bytes differ from it."""
 
     @property
     def skipped(self) -> list[Skipped]:
@@ -135,8 +137,10 @@ class _Run:
         except (LogError, ValueError) as err:
             self.reasons.setdefault(path, []).append(f"forecast replay: {err}")
             return
-        if anchors.logged is not None and _other_planner(anchors):
-            self.other_planner.append(Path(anchors.log).name)
+        match = "same" if anchors.logged is None else planner_match(anchors)
+        if match != "same":
+            (self.other_planner if match == "other" else self.unverified_planner).append(
+                Path(anchors.log).name)
         if len(anchors):
             fields, scores = self._replay(anchors)
             if episode is not None and metrics is not None:
@@ -254,6 +258,7 @@ class _Run:
         self.read_s += other.read_s
         self.replay_s += other.replay_s
         self.other_planner.extend(other.other_planner)
+        self.unverified_planner.extend(other.unverified_planner)
 
     def heatmaps(self) -> list[HeatmapTick]:
         """The chosen ticks in log order, else the HEATMAP_TICKS best (earlier logs win ties),
@@ -333,13 +338,14 @@ def _shipped_planner_sha256() -> tuple[str, str]:
     return hashlib.sha256(DEFAULT_PATH.read_bytes()).hexdigest(), values_sha256(DEFAULT_PATH)
 
 
-def _other_planner(anchors: Anchors) -> bool:
-    """The log was recorded with other planner values than the shipped file's: compared by
-    value where the log has the values' hash, else (older logs) by the file's bytes."""
+def planner_match(anchors: Anchors) -> str:
+    """How a log's planner values compare with pipelines/planner.toml's: "same", "other" (its
+    planner_values_sha256 differs), or "unknown" (an older log without that key, whose planner
+    file's bytes differ: perhaps in its comments only). Logs of other controllers: "same"."""
     shipped_file, shipped_values = _shipped_planner_sha256()
     if anchors.planner_values_sha256 is not None:
-        return anchors.planner_values_sha256 != shipped_values
-    return anchors.planner_config_sha256 not in (None, shipped_file)
+        return "same" if anchors.planner_values_sha256 == shipped_values else "other"
+    return ("same" if anchors.planner_config_sha256 in (None, shipped_file) else "unknown")
 
 
 def run_replay_eval(cfg: ReplayEvalConfig) -> ReplayEvalResult:
@@ -389,9 +395,15 @@ def run_replay_eval(cfg: ReplayEvalConfig) -> ReplayEvalResult:
         notes.append("no finished episode (no frtools.outcome): closed-loop tables left out")
     if run.other_planner:
         notes.append(f"{len(run.other_planner)} planner logs (e.g. {run.other_planner[0]}) were "
-                     "recorded with another planner file than pipelines/planner.toml (their "
-                     "planner_config_sha256); the planner replay decides with "
+                     "recorded with other planner values than pipelines/planner.toml's (their "
+                     "planner_values_sha256); the planner replay decides with "
                      "pipelines/planner.toml, so it need not reproduce their logged headings")
+    if run.unverified_planner:
+        notes.append(f"{len(run.unverified_planner)} planner logs (e.g. "
+                     f"{run.unverified_planner[0]}) predate planner_values_sha256 and were "
+                     "recorded with a planner file whose bytes differ from "
+                     "pipelines/planner.toml's (perhaps in its comments only); where its values "
+                     "differ, the planner replay need not reproduce their logged headings")
     heatmaps = run.heatmaps()
     if cfg.ticks and not heatmaps and run.acc.ticks:
         notes.append("no --tick matched a replayed log: "

@@ -57,7 +57,8 @@ def epoch_lr(config: TrainConfig, epoch: int) -> float:
 # Fields that must match between a run and its resume, or the resumed run is another run.
 _RESUME_FIELDS = ("model", "batch_size", "lr", "lr_schedule", "seed", "softmin_temperature",
                   "overestimation_factor", "trigger_smoothing", "clearance_weight",
-                  "trigger_weight", "risk_weight", "curriculum_static_epochs", "skip_base")
+                  "trigger_weight", "risk_weight", "curriculum_static_epochs", "skip_base",
+                  "ray_weighting")
 PHASES = ("static", "mixture")
 """Curriculum phases (TrainConfig.curriculum_static_epochs), in the order a run goes through."""
 
@@ -362,9 +363,11 @@ def _check_resumable(state: dict[str, Any], *, config: TrainConfig, dataset_sha:
         raise TrainError(f"{where}: trained on another dataset (manifest sha256 "
                          f"{str(state.get('dataset_sha256'))[:12]}, now {dataset_sha[:12]}); "
                          "resume needs the same dataset")
-    # Runs saved before these fields existed trained without a curriculum, from the current field.
+    # Runs saved before these fields existed trained without a curriculum, from the current
+    # field, with the paper's ray weights.
     check_same_settings(state.get("config", {}), config, names=_RESUME_FIELDS, where=where,
-                        defaults={"curriculum_static_epochs": 0, "skip_base": "current"})
+                        defaults={"curriculum_static_epochs": 0, "skip_base": "current",
+                                  "ray_weighting": "paper"})
     require_keys(state, ("optimizer", "rng_state", "best_val_loss", "best_epoch", "bad_epochs"),
                  where=where)
 

@@ -135,8 +135,12 @@ def predictor_loss(ranges: torch.Tensor, risk_logit: torch.Tensor, *, target: to
     computes them once per table); computed here otherwise.
     """
     per_entry = F.smooth_l1_loss(ranges, target, beta=RAY_BETA, reduction="none")
-    ray = ((ray_weights(ranges, target) * per_entry).mean() if settings.ray_weighting == "paper"
-           else per_entry.mean())
+    if settings.ray_weighting == "paper":
+        ray = (ray_weights(ranges, target) * per_entry).mean()
+    elif settings.ray_weighting == "uniform":
+        ray = per_entry.mean()
+    else:
+        raise ValueError(f"ray_weighting {settings.ray_weighting!r}: not paper or uniform")
     pred_min = regional_soft_minima(ranges, settings.softmin_temperature)
     if target_min is None:
         with torch.no_grad():

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 
 import numpy as np
@@ -13,7 +14,7 @@ from frtools.core.scene import Scene
 from frtools.evaluate.anchors import load_anchors
 from frtools.evaluate.episodes import load_episode
 from frtools.evaluate.outcomes import episode_metrics
-from frtools.evaluate.replay_eval import run_replay_eval
+from frtools.evaluate.replay_eval import planner_match, run_replay_eval
 from frtools.evaluate.result import ReplayEvalConfig
 from frtools.logs.files import find_logs
 from frtools.sim.episode import EpisodeOptions
@@ -207,8 +208,19 @@ def test_replay_eval_notes_logs_recorded_with_another_planner_file(tmp_path: Pat
         result = run_replay_eval(ReplayEvalConfig(
             inputs=(tmp_path / name,), out=tmp_path / f"r-{name}", forecasters=("persistence",),
             reference="", bootstrap=100, figures=False))
-        notes[name] = [n for n in result.notes if "another planner file" in n]
+        notes[name] = [n for n in result.notes if "planner.toml" in n]
     assert notes["shipped"] == []
     assert notes["reworded"] == []
     assert len(notes["other"]) == 1
     assert notes["other"][0].startswith("1 planner logs (e.g. demo-bench-0001")
+    assert "other planner values" in notes["other"][0]
+    # a log from before planner_values_sha256 is compared by its planner file's bytes, which a
+    # comment edit changes: "unknown" (its own note), not "other"
+    logs = {name: load_anchors(next((tmp_path / name).rglob("*.mcap")))
+            for name in ("shipped", "other", "reworded")}
+    assert planner_match(logs["shipped"]) == "same"
+    assert planner_match(logs["reworded"]) == "same"
+    assert planner_match(logs["other"]) == "other"
+    before = {name: dataclasses.replace(a, planner_values_sha256=None) for name, a in logs.items()}
+    assert planner_match(before["shipped"]) == "same"  # the shipped file's own bytes
+    assert planner_match(before["reworded"]) == "unknown"

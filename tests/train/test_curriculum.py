@@ -64,6 +64,32 @@ def test_curriculum_needs_a_mixture_epoch(quick_config, tiny_dataset: Path,
         quick_config(tiny_dataset, tmp_path, ray_weighting="flat").validate()
 
 
+def test_the_loss_takes_every_loss_field_of_the_config(quick_config, tiny_dataset: Path,
+                                                       tmp_path: Path) -> None:
+    from dataclasses import fields
+
+    from frtools.train.losses import LossSettings
+
+    config = quick_config(tiny_dataset, tmp_path, ray_weighting="uniform",
+                          softmin_temperature=0.07, overestimation_factor=2.0,
+                          trigger_smoothing=0.06, clearance_weight=0.4, trigger_weight=0.3,
+                          risk_weight=0.2)
+    settings = LossSettings.from_config(config)
+    for f in fields(LossSettings):
+        assert getattr(settings, f.name) == getattr(config, f.name), f.name
+    assert settings != LossSettings()
+
+
+def test_resume_refuses_another_ray_weighting(quick_config, tiny_dataset: Path,
+                                              tmp_path: Path) -> None:
+    from frtools.errors import TrainError
+
+    train_predictor(quick_config(tiny_dataset, tmp_path / "run", epochs=1))
+    with pytest.raises(TrainError, match="ray_weighting"):
+        train_predictor(quick_config(tiny_dataset, tmp_path / "run", epochs=2, resume=True,
+                                     ray_weighting="uniform"))
+
+
 def _wall_field(x_wall: float, yaw_deg: float = 0.0) -> np.ndarray:
     """A wall x = x_wall (world) and a pillar seen from the origin at yaw `yaw_deg`."""
     world = C.BEARINGS_RAD + np.radians(yaw_deg)

@@ -179,7 +179,6 @@ def test_validation_figures_are_the_replay_figures_in_minibatches():
         assert val[key] == replay[name] or (math.isnan(val[key]) and math.isnan(replay[name]))
 
 
-
 def test_uniform_ray_weighting_is_the_plain_smooth_l1_mean():
     # "uniform" weighs every entry alike (the MAE's weighting): the ray term is the plain
     # smooth-L1 mean; eq. ray-weight puts the weight on overestimated near targets instead
