@@ -34,8 +34,8 @@ $(STAMP): pyproject.toml constraints.txt
 lint: $(STAMP)
 	@echo "lint: ruff check (the rules in pyproject.toml)"
 	@$(BIN)/ruff check frtools tests benchmarks pipelines
-	@echo "lint: mypy --strict frtools pipelines/tune.py"
-	@$(BIN)/mypy --strict frtools pipelines/tune.py
+	@echo "lint: mypy --strict frtools pipelines/tune.py pipelines/pool_trainings.py"
+	@$(BIN)/mypy --strict frtools pipelines/tune.py pipelines/pool_trainings.py
 
 test: $(STAMP) lint
 	$(BIN)/python -m pytest -q tests
