@@ -2,10 +2,14 @@
 
 from __future__ import annotations
 
+import functools
+import importlib.util
 import os
 import struct
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
+from types import ModuleType
 
 import pytest
 
@@ -67,3 +71,25 @@ class Damage:
 def damage() -> type[Damage]:
     """Helpers that damage a log's chunks (tests of CRC checking)."""
     return Damage
+
+
+# --- The repository's scripts as modules --------------------------------------------------------
+REPO = Path(__file__).resolve().parents[1]
+
+
+@functools.cache
+def _load_script(relative: str) -> ModuleType:
+    path = REPO / relative
+    spec = importlib.util.spec_from_file_location(path.stem + "_script", path)
+    assert spec is not None
+    assert spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+@pytest.fixture(scope="session")
+def repo_script() -> Callable[[str], ModuleType]:
+    """Load a script of the repository that is not in the package (pipelines/tune.py,
+    benchmarks/run_all.py) by its path from the repository root, once per session."""
+    return _load_script

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import importlib.util
 import json
 from pathlib import Path
 
@@ -12,11 +11,8 @@ SCRIPT = Path(__file__).resolve().parents[2] / "benchmarks" / "run_all.py"
 
 
 @pytest.fixture(scope="module")
-def run_all():
-    spec = importlib.util.spec_from_file_location("run_all", SCRIPT)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+def run_all(repo_script):
+    return repo_script("benchmarks/run_all.py")
 
 
 def test_every_benchmark_script_but_the_runner_is_found(run_all) -> None:

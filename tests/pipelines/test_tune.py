@@ -5,10 +5,10 @@ unknown keys, a table the planner loader does not know)."""
 from __future__ import annotations
 
 import hashlib
-import importlib.util
 import json
 import shutil
 import tomllib
+from collections.abc import Callable
 from pathlib import Path
 from types import ModuleType
 from typing import Any
@@ -27,16 +27,10 @@ SCENES = "3:4"
 """One demo tune scene that both baselines finish quickly (about 8 s simulated)."""
 
 
-def _tune_module() -> ModuleType:
-    spec = importlib.util.spec_from_file_location("tune_script", PIPELINES / "tune.py")
-    assert spec is not None
-    assert spec.loader is not None
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
-
-
-TUNE = _tune_module()
+@pytest.fixture(scope="module")
+def tune(repo_script: Callable[[str], ModuleType]) -> ModuleType:
+    """pipelines/tune.py as a module."""
+    return repo_script("pipelines/tune.py")
 
 
 def _sweep(path: Path, body: str, *, forecasters: str = '["persistence", "kalman"]') -> Path:
@@ -53,14 +47,14 @@ def planner(tmp_path: Path) -> Path:
 
 # --- a real demo run ------------------------------------------------------------------------------
 @pytest.fixture(scope="module")
-def demo_run(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
+def demo_run(tmp_path_factory: pytest.TempPathFactory, tune: ModuleType) -> dict[str, Any]:
     """brake_yield_mps of the file against 0.6 on one demo tune scene, base robot."""
     tmp = tmp_path_factory.mktemp("tune")
     planner = Path(shutil.copy(PIPELINES / "planner.toml", tmp / "planner.toml"))
     sweep = _sweep(tmp / "sweep.toml", "[values.speed]\n# the slide\nbrake_yield_mps = [0.6]\n")
     argv = ["--cohort", "demo", "--scenes", SCENES, "--sweep", str(sweep), "--planner",
             str(planner), "--work", str(tmp / "work")]
-    code = TUNE.main(argv)
+    code = tune.main(argv)
     return {"code": code, "planner": planner, "argv": argv, "work": tmp / "work",
             "doc": json.loads((tmp / "work" / "tune.json").read_text())}
 
@@ -120,10 +114,10 @@ def test_the_choice_is_written_in_place_with_its_scores(demo_run: dict[str, Any]
 
 
 def test_a_rerun_reuses_the_scored_candidates_and_does_not_pile_up_notes(
-        demo_run: dict[str, Any]) -> None:
+        demo_run: dict[str, Any], tune: ModuleType) -> None:
     before = demo_run["planner"].read_text()
     logs = {p: p.stat().st_mtime_ns for p in demo_run["work"].rglob("*.mcap")}
-    assert TUNE.main(demo_run["argv"]) == 0
+    assert tune.main(demo_run["argv"]) == 0
     assert demo_run["planner"].read_text() == before
     assert {p: p.stat().st_mtime_ns for p in demo_run["work"].rglob("*.mcap")} == logs
 
@@ -147,8 +141,8 @@ def test_a_winning_value_replaces_the_old_one(demo_run: dict[str, Any], tmp_path
 
 # --- plans and refusals ---------------------------------------------------------------------------
 def test_dry_run_prints_the_plan_of_the_shipped_sweep(capsys: pytest.CaptureFixture[str],
-                                                      tmp_path: Path) -> None:
-    assert TUNE.main(["--dry-run", "--work", str(tmp_path / "w")]) == 0
+                                                      tmp_path: Path, tune: ModuleType) -> None:
+    assert tune.main(["--dry-run", "--work", str(tmp_path / "w")]) == 0
     out = capsys.readouterr().out
     assert "on paper/tune scenes 0:60 (60) with robot base, forecasters persistence, kalman" in out
     for key in load_sweep(PIPELINES / "tune.toml").values:
@@ -156,8 +150,9 @@ def test_dry_run_prints_the_plan_of_the_shipped_sweep(capsys: pytest.CaptureFixt
     assert not (tmp_path / "w").exists()  # nothing recorded
 
 
-def test_the_bench_is_refused(capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:
-    code = TUNE.main(["--split", "bench", "--cohort", "demo", "--work", str(tmp_path / "w")])
+def test_the_bench_is_refused(capsys: pytest.CaptureFixture[str], tmp_path: Path,
+                              tune: ModuleType) -> None:
+    code = tune.main(["--split", "bench", "--cohort", "demo", "--work", str(tmp_path / "w")])
     assert code == 2
     assert capsys.readouterr().err.strip() == (
         "tune: --split bench: the bench is evaluated, never tuned on; planner values are "
@@ -175,9 +170,10 @@ def test_the_bench_is_refused(capsys: pytest.CaptureFixture[str], tmp_path: Path
 ])
 def test_bad_sweeps_are_refused_naming_the_key(forecasters: str, body: str, message: str,
                                                planner: Path, tmp_path: Path,
-                                               capsys: pytest.CaptureFixture[str]) -> None:
+                                               capsys: pytest.CaptureFixture[str],
+                                               tune: ModuleType) -> None:
     sweep = _sweep(tmp_path / "bad.toml", body, forecasters=forecasters)
-    code = TUNE.main(["--cohort", "demo", "--sweep", str(sweep), "--planner", str(planner),
+    code = tune.main(["--cohort", "demo", "--sweep", str(sweep), "--planner", str(planner),
                       "--work", str(tmp_path / "w")])
     err = capsys.readouterr().err
     assert code == 2
@@ -186,10 +182,11 @@ def test_bad_sweeps_are_refused_naming_the_key(forecasters: str, body: str, mess
 
 
 def test_a_table_the_planner_loader_does_not_know_is_refused_before_recording(
-        planner: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+        planner: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str],
+        tune: ModuleType) -> None:
     before = planner.read_text()
     sweep = _sweep(tmp_path / "s.toml", "[values.speed]\nbrake_yield_mps = [0.5]\n")
-    code = TUNE.main(["--cohort", "demo", "--scenes", SCENES, "--sweep", str(sweep),
+    code = tune.main(["--cohort", "demo", "--scenes", SCENES, "--sweep", str(sweep),
                       "--planner", str(planner), "--work", str(tmp_path / "w"),
                       "--table", "robots.{robot}.{section}"])
     assert code == 2
@@ -229,7 +226,7 @@ def test_record_planner_config_errors(extra: list[str], message: str, tmp_path: 
 
 
 def test_a_table_template_without_its_section_is_a_usage_error(
-        capsys: pytest.CaptureFixture[str]) -> None:
-    assert TUNE.main(["--dry-run", "--table", "robots.{nope}"]) == 2
+        capsys: pytest.CaptureFixture[str], tune: ModuleType) -> None:
+    assert tune.main(["--dry-run", "--table", "robots.{nope}"]) == 2
     assert "--table 'robots.{nope}': expected a table name with {section}" in \
         capsys.readouterr().err
