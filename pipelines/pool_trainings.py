@@ -82,7 +82,7 @@ def pool(paths: list[Path], *, method: str, draws: int = DRAWS, seed: int = 0) -
     if len(counts) != 1:
         raise UsageError(f"the tables hold {method} episodes for different scenes or simulator "
                          "seeds: each must cover the same bench")
-    scale = np.array([100.0] * 5 + [1.0])
+    scale = np.array([1.0 if m == "clearance_m" else 100.0 for m in METRICS])  # flags in %
     per_key = [(key, np.array([cell[m] for m in METRICS]).T)  # (trainings, metrics)
                for key, cell in sorted(episodes.items())]
     pooled_rows = np.concatenate([trained for _, trained in per_key])
