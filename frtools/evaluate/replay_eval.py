@@ -23,6 +23,7 @@ from frtools import constants as C
 from frtools.errors import EvalError, LogError, SceneError
 from frtools.evaluate import diagnostic
 from frtools.evaluate.anchors import REPLAY_TOPICS, anchors_from_contents
+from frtools.evaluate.collisions import CollisionCause, collision_cause
 from frtools.evaluate.episodes import (
     CLOSED_LOOP_TOPICS,
     Episode,
@@ -52,6 +53,7 @@ from frtools.logs.contract import check_log
 from frtools.logs.files import find_logs
 from frtools.logs.reader import LogContents
 from frtools.paths import staged_folder
+from frtools.planner.config import PlannerConfig
 from frtools.planner.forecasters import Forecaster, as_planned, make_forecaster
 
 HEATMAP_TICKS = 3
@@ -96,6 +98,8 @@ class _Run:
         """Figure 4 panels by (seed, scene id)."""
         self.rollouts: dict[str, diagnostic.Rollout] = {}
         """Figure 3 candidates: the best log per method and stratum kind (diagnostic.keep_best)."""
+        self.collisions: list[CollisionCause] = []
+        """Every collision of a simulation log taken apart, in log order."""
         self.replay_s = 0.0
         self.read_s = 0.0
         self.other_planner: list[str] = []
@@ -127,6 +131,10 @@ class _Run:
             metrics = episode_metrics(episode)
             self.episodes.append(metrics)
             self._trajectory(episode.scene_id, episode, metrics)
+            if metrics.collision == 1.0:
+                cause = collision_cause(episode, config=_planner_config())
+                if cause is not None:
+                    self.collisions.append(cause)
         except (EvalError, LogError, SceneError) as err:
             self.reasons.setdefault(path, []).append(str(err))
         if not (self.cfg.forecast_replay and self.forecasters):
@@ -246,6 +254,7 @@ class _Run:
         for path, reasons in other.reasons.items():
             self.reasons.setdefault(path, []).extend(reasons)
         self.episodes.extend(other.episodes)
+        self.collisions.extend(other.collisions)
         self.acc.merge(other.acc)
         self.planner.merge(other.planner)
         self.candidates.extend(other.candidates)
@@ -279,6 +288,14 @@ class _Run:
 
 # --- worker processes ----------------------------------------------------------------------------
 _WORKER: dict[str, Any] = {}
+
+
+@cache
+def _planner_config() -> PlannerConfig:
+    """pipelines/planner.toml's values: their rate limits shape the collision escapes."""
+    from frtools.planner.config import default_config
+
+    return default_config()
 
 
 def _init_worker(cfg: ReplayEvalConfig) -> None:
@@ -417,7 +434,8 @@ def run_replay_eval(cfg: ReplayEvalConfig) -> ReplayEvalResult:
         forecasts=forecasts, planner=run.planner if run.acc.ticks else None,
         heatmaps=heatmaps,
         trajectories=run.traj, forecasters=tuple(names), notes=notes, seeds=seed_study,
-        rollout=diagnostic.choose(list(run.rollouts.values()), reference=reference))
+        rollout=diagnostic.choose(list(run.rollouts.values()), reference=reference),
+        collisions=run.collisions)
     result.timings_s = {"read_s": run.read_s, "replay_s": run.replay_s,
                         "compute_s": time.perf_counter() - t_start}
     from frtools.evaluate.report import write_report

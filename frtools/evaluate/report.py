@@ -7,6 +7,7 @@ wall clock, so the same logs, options and seed give the same report.md, metrics.
 from __future__ import annotations
 
 import csv
+import dataclasses
 import json
 import math
 from pathlib import Path
@@ -16,6 +17,7 @@ import numpy as np
 
 from frtools import __version__
 from frtools.constants import SCHEMA_VERSION
+from frtools.evaluate import collisions as collision_causes
 from frtools.evaluate import diagnostic, plots
 from frtools.evaluate.episodes import DISPLAY_NAMES
 from frtools.evaluate.forecast_replay import METRIC_TITLES
@@ -217,6 +219,14 @@ def metrics_json(result: ReplayEvalResult, figures: dict[str, Any]) -> dict[str,
             "stuck_rule": {"window_s": STUCK_WINDOW_S, "min_progress_m": STUCK_PROGRESS_M},
             "behaviour_baseline": BASELINE_FORECASTER,
         }
+    if result.collisions:
+        doc["collisions"] = {
+            "rule": _COLLISION_RULE, "lookback_s": collision_causes.LOOKBACK_S,
+            "escape_horizon_s": collision_causes.ESCAPE_HORIZON_S,
+            "in_view_window_s": collision_causes.IN_VIEW_WINDOW_S,
+            "early_s": collision_causes.EARLY_S,
+            "by_method": [dataclasses.asdict(c)
+                          for c in collision_causes.summarise(result.collisions)]}
     if result.forecasts is not None:
         doc["forecast_replay"] = {"anchors": result.forecasts.anchors,
                                   "logs": result.forecasts.logs,
@@ -264,6 +274,8 @@ def _csvs(result: ReplayEvalResult, out: Path) -> None:
                              *[row.get(k, float("nan")) for k in PLANNER_COLUMNS]])
     _write_csv(out / "planner_replay.csv", ["forecaster", "privileged", "group",
                                             *PLANNER_COLUMNS], rows)
+    _write_csv(out / "collisions.csv", list(collision_causes.COLUMNS),
+               [[c.row()[k] for k in collision_causes.COLUMNS] for c in result.collisions])
 
 
 def report_markdown(result: ReplayEvalResult, figures: dict[str, Any]) -> str:
@@ -305,6 +317,7 @@ def report_markdown(result: ReplayEvalResult, figures: dict[str, Any]) -> str:
                   "one; toggles: changes of the logged braking and risk-profile states "
                   "(n/a where the log does not carry the state); braking share: share of "
                   "decisions that braked.", "",
+                  *_collisions_markdown(result),
                   "### Table II layout", "", table2_markdown(result.summaries), "",
                   "S_HD: completion in the high-dynamic stratum.", "",
                   "### Completion per stratum (Figure 5(b))", "", counts_markdown(result.summaries),
@@ -391,6 +404,40 @@ def report_markdown(result: ReplayEvalResult, figures: dict[str, Any]) -> str:
     lines += ["Every number above is in metrics.json and the CSV files next to this report "
               f"({', '.join(COLUMN_TITLES)} per episode in episodes.csv).", ""]
     return "\n".join(lines)
+
+
+_COLLISION_RULE = (
+    "the obstacle hit is the one nearest the root at the first contact; in view: some ray of "
+    "the 90-ray field, cast from the logged pose through the true geometry, meets it first; "
+    "escape: a constant command (each heading at 0.2-1.0 of the forward limit, standing, "
+    "backing, sliding) that, rolled out from the robot's velocity under the planner's rate "
+    "limits, keeps the root 0.35 m from every surface for the escape horizon")
+
+
+def _collisions_markdown(result: ReplayEvalResult) -> list[str]:
+    """The 'Collisions taken apart' table (nothing without a collision of a simulation log)."""
+    if not result.collisions:
+        return []
+    early = collision_causes.EARLY_S
+    order = {m.method: i for i, m in enumerate(result.summaries)}
+    by_method = sorted(collision_causes.summarise(result.collisions),
+                       key=lambda c: (order.get(c.method, len(order)), c.method))
+    rows = [[s.label, str(s.collisions), str(s.in_view), str(s.escape_early), str(s.planner),
+             str(s.no_escape), _fmt(s.median_lead_s, 2)] for s in by_method]
+    return ["### Collisions taken apart (privileged: the scene geometry)", "",
+            markdown_table(["Method", "collisions", "obstacle in view",
+                            f"escape >= {early:g} s before", "both", "no escape",
+                            "median escape lead (s)"], rows), "",
+            f"In view: on at least half of the ticks of the last "
+            f"{collision_causes.IN_VIEW_WINDOW_S:g} s before contact, some ray of the field met "
+            "the obstacle hit before anything else. Escape: some constant command (a heading at "
+            "up to the forward limit, standing, backing or sliding), rolled out for "
+            f"{collision_causes.ESCAPE_HORIZON_S:g} s from the robot's velocity under the "
+            "planner's rate limits, kept the root 0.35 m from every surface; 'no escape': none "
+            f"on any tick of the last {collision_causes.LOOKBACK_S:g} s. Both: seen, with a way "
+            "out at least a forecast horizon before contact, so the planner's to avoid. One row "
+            "per collision in collisions.csv; escape lead: how long before contact the last "
+            "tick with an escape was.", ""]
 
 
 FIGURE3_RULE = ("The rollout: among the planner logs of the reference method in the "

@@ -10,6 +10,7 @@ from typing import Any
 
 from frtools.errors import UsageError
 from frtools.evaluate.bootstrap import DRAWS
+from frtools.evaluate.collisions import CollisionCause
 from frtools.evaluate.diagnostic import HeatmapTick, Rollout
 from frtools.evaluate.episodes import Skipped
 from frtools.evaluate.forecast_replay import ForecastReplay
@@ -89,6 +90,9 @@ class ReplayEvalResult:
     tables above are then pooled over them)."""
     rollout: Rollout | None = None
     """The Figure 3 rollout (frtools.evaluate.diagnostic), None without a replayed planner log."""
+    collisions: list[CollisionCause] = field(default_factory=list)
+    """Every collision of a simulation log taken apart (frtools.evaluate.collisions), in log
+    order."""
 
 
 __all__ = ["DEFAULT_FORECASTERS", "HeatmapTick", "ReplayEvalConfig", "ReplayEvalResult",

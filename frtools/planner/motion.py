@@ -34,32 +34,34 @@ _STEP = np.repeat(np.arange(C.K), C.J).reshape(C.K, C.J)
 """(K, J) the step index of each forecast range."""
 
 
-def rollout(target: ArrayLike, previous: ArrayLike, *,
-            config: PlannerConfig) -> NDArray[np.float64]:
+def rollout(target: ArrayLike, previous: ArrayLike, *, config: PlannerConfig,
+            steps: int = C.K) -> NDArray[np.float64]:
     """Positions over the horizon of candidate planar commands, body frame of now.
 
     target: (..., 2) vx, vy the candidate asks for; previous: (2,) the command issued last tick.
     Each component moves from `previous` toward `target` at the planner's rate limits (forward
     acceleration / deceleration, lateral acceleration), as the issued command would; yaw is
-    neglected over the 0.5 s horizon. Returns (..., K, 2) metres at each forecast step.
+    neglected over the 0.5 s horizon. Returns (..., steps, 2) metres at each step of DT (the
+    forecast's K steps by default).
     """
     tgt = np.asarray(target, dtype=np.float64)[..., None, :]  # (..., 1, 2)
     prev = np.asarray(previous, dtype=np.float64)[:2]
     rl = config.rate_limits
     gap = tgt - prev
-    down, up = _reachable_change(rl.ax_accel, rl.ax_decel, rl.ay)
+    down, up = _reachable_change(rl.ax_accel, rl.ax_decel, rl.ay, steps)
     vel = prev + np.minimum(np.maximum(gap, down), up)  # (..., K, 2) at the end of each step
     out: NDArray[np.float64] = np.cumsum(vel, axis=-2) * C.DT
     return out
 
 
 @lru_cache(maxsize=8)
-def _reachable_change(ax_accel: float, ax_decel: float, ay: float
+def _reachable_change(ax_accel: float, ax_decel: float, ay: float, steps: int
                       ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """(K, 2) the most negative and the most positive change of (vx, vy) reachable by each
-    step's time, per set of rate limits (read-only)."""
-    up = np.array([ax_accel, ay]) * _T[:, None]
-    down = -(np.array([ax_decel, ay]) * _T[:, None])
+    """(steps, 2) the most negative and the most positive change of (vx, vy) reachable by each
+    step's time, per set of rate limits and step count (read-only)."""
+    t = np.arange(1, steps + 1) * C.DT
+    up = np.array([ax_accel, ay]) * t[:, None]
+    down = -(np.array([ax_decel, ay]) * t[:, None])
     return down, up
 
 
