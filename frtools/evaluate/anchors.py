@@ -25,7 +25,7 @@ from frtools.logs import read_log, topics
 from frtools.logs.contract import CHECK_TOPICS, LASER_SCAN, check_log
 from frtools.logs.reader import LogContents
 
-REPLAY_TOPICS = (*CHECK_TOPICS, topics.ODOM, topics.PLANNER)
+REPLAY_TOPICS = (*CHECK_TOPICS, topics.ODOM, topics.PLANNER, topics.CONTACT)
 TOLERANCE_NS = 10_000_000
 """A message within +-10 ms of a 20 Hz target time is that tick's message (build-dataset's
 default --tolerance-ms)."""

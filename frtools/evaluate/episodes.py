@@ -22,10 +22,12 @@ from frtools.errors import EvalError, LogError
 from frtools.evaluate.behaviour import DecisionTrace, decision_trace
 from frtools.logs import read_log, topics
 from frtools.logs.contract import CHECK_TOPICS, check_log
-from frtools.logs.reader import LogContents, decode_odometry
+from frtools.logs.reader import LogContents, decode, decode_odometry
 
 CLOSED_LOOP_TOPICS = (topics.ODOM,)
 """The topics the closed-loop metrics need (the forecast replay also needs /frtools/ranges)."""
+CONTACT_TYPE = "frtools_msgs/msg/ContactEvent"
+"""The message type of /frtools/contact."""
 PRIVILEGED_FORECASTERS = frozenset({"oracle"})
 """Forecasters that read simulator state; marked privileged in every table and plot."""
 
@@ -72,6 +74,9 @@ class Episode:
     run_meta: dict[str, Any] = field(default_factory=dict)
     decisions: DecisionTrace | None = None
     """The logged /frtools/planner decisions (None for a log without them)."""
+    obstacle_contacts: tuple[tuple[float, str], ...] = ()
+    """(episode time s, other body) of each logged /frtools/contact with an obstacle, in time
+    order (empty for a log without them, or read without that topic)."""
 
     @property
     def goal(self) -> tuple[float, float] | None:
@@ -167,7 +172,21 @@ def episode_from_contents(contents: LogContents, *, checked: bool = False) -> Ep
         stratum=str(run_meta.get("stratum") or "unknown"), outcome=outcome,
         scene_json=None if data is None else data.decode(), t_s=(t_ns - t0) / 1e9, odom=odom,
         run_meta=run_meta, decisions=decision_trace(contents),
+        obstacle_contacts=_obstacle_contacts(contents, t0),
     )
+
+
+def _obstacle_contacts(contents: LogContents, t0_ns: int) -> tuple[tuple[float, str], ...]:
+    """The logged contacts with obstacles as (episode time s, other body), in time order."""
+    out = []
+    for t_ns, data in contents.messages.get(topics.CONTACT, []):
+        try:
+            msg = decode(data, CONTACT_TYPE)
+        except LogError as err:
+            raise LogError(f"{contents.path}: topic {topics.CONTACT}: {err}") from err
+        if msg.kind == "obstacle":
+            out.append(((t_ns - t0_ns) / 1e9, str(msg.other_body)))
+    return tuple(sorted(out))
 
 
 def load_episode(path: Path | str) -> Episode:
@@ -175,7 +194,8 @@ def load_episode(path: Path | str) -> Episode:
     path = Path(path)
     if path.name.endswith(".partial"):
         raise EvalError(f"{path}: an unfinished log (.partial); left out")
-    contents = read_log(path, topics_wanted=[topics.ODOM, topics.PLANNER, *CHECK_TOPICS])
+    contents = read_log(path, topics_wanted=[topics.ODOM, topics.PLANNER, topics.CONTACT,
+                                             *CHECK_TOPICS])
     return episode_from_contents(contents)
 
 

@@ -407,11 +407,14 @@ def report_markdown(result: ReplayEvalResult, figures: dict[str, Any]) -> str:
 
 
 _COLLISION_RULE = (
-    "the obstacle hit is the one nearest the root at the first contact; in view: some ray of "
-    "the 90-ray field, cast from the logged pose through the true geometry, meets it first; "
-    "escape: a constant command (each heading at 0.2-1.0 of the forward limit, standing, "
-    "backing, sliding) that, rolled out from the robot's velocity under the planner's rate "
-    "limits, keeps the root 0.35 m from every surface for the escape horizon")
+    "the obstacle hit: the first logged obstacle contact's, else the nearest surface at the "
+    "first contact; in view: some ray of the 90-ray field, cast from the pose through the true "
+    "geometry, meets it first; escape: a constant command within the robot's limits (each "
+    f"heading at {min(collision_causes.ESCAPE_FRACTIONS):g}-"
+    f"{max(collision_causes.ESCAPE_FRACTIONS):g} of the forward limit, standing, backing, "
+    "sliding) that, rolled out from the robot's velocity under the planner's rate limits for "
+    f"the escape horizon, keeps the root {collision_causes.FOOTPRINT_M:g} m from the obstacle "
+    "hit and no nearer to the others than that or than it was")
 
 
 def _collisions_markdown(result: ReplayEvalResult) -> list[str]:
@@ -433,7 +436,9 @@ def _collisions_markdown(result: ReplayEvalResult) -> list[str]:
             "the obstacle hit before anything else. Escape: some constant command (a heading at "
             "up to the forward limit, standing, backing or sliding), rolled out for "
             f"{collision_causes.ESCAPE_HORIZON_S:g} s from the robot's velocity under the "
-            "planner's rate limits, kept the root 0.35 m from every surface; 'no escape': none "
+            "planner's rate limits, kept the root "
+            f"{collision_causes.FOOTPRINT_M:g} m from the obstacle hit (and no nearer to the "
+            "others than that or than it was); 'no escape': none "
             f"on any tick of the last {collision_causes.LOOKBACK_S:g} s. Both: seen, with a way "
             "out at least a forecast horizon before contact, so the planner's to avoid. One row "
             "per collision in collisions.csv; escape lead: how long before contact the last "

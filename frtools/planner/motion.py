@@ -41,8 +41,8 @@ def rollout(target: ArrayLike, previous: ArrayLike, *, config: PlannerConfig,
     target: (..., 2) vx, vy the candidate asks for; previous: (2,) the command issued last tick.
     Each component moves from `previous` toward `target` at the planner's rate limits (forward
     acceleration / deceleration, lateral acceleration), as the issued command would; yaw is
-    neglected over the 0.5 s horizon. Returns (..., steps, 2) metres at each step of DT (the
-    forecast's K steps by default).
+    neglected (the planner rolls out its 0.5 s horizon, frtools.evaluate.collisions 1.5 s).
+    Returns (..., steps, 2) metres at each step of DT (the forecast's K steps by default).
     """
     tgt = np.asarray(target, dtype=np.float64)[..., None, :]  # (..., 1, 2)
     prev = np.asarray(previous, dtype=np.float64)[:2]
