@@ -79,26 +79,39 @@ def anchors_from_contents(contents: LogContents, *, log_name: str | None = None,
         geometry_now=geometry_now.reshape(len(samples), C.J),
         goal=goal_of(run, scene), scene_json=scene,
         log_forecaster=str(run.get("forecaster") or "") or None,
-        command_limits=_limits(run.get("planner_command_limits")),
-        min_walk_mps=_min_walk(run.get("planner_min_walk_mps")),
+        command_limits=command_limits_of(run.get("planner_command_limits")),
+        min_walk_mps=min_walk_of(run.get("planner_min_walk_mps")),
         planner_config_sha256=str(run.get("planner_config_sha256") or "") or None,
         planner_values_sha256=str(run.get("planner_values_sha256") or "") or None,
         logged=logged_decisions(contents, samples.t_ns),
     )
 
 
-def _limits(value: Any) -> tuple[float, float, float] | None:
-    """planner_command_limits of the run metadata as (vx, vy, wz), None if absent or malformed."""
+def command_limits_of(value: Any) -> tuple[float, float, float] | None:
+    """planner_command_limits of the run metadata as (vx, vy, wz), None if absent or not a
+    list of three."""
     if not isinstance(value, list) or len(value) != 3:
         return None
     return (float(value[0]), float(value[1]), float(value[2]))
 
 
-def _min_walk(value: Any) -> float:
+def min_walk_of(value: Any) -> float:
     """planner_min_walk_mps of the run metadata (0.0 if absent: logs from before it, robots
     without a walking threshold)."""
     return float(value) if isinstance(value, int | float) and not isinstance(value, bool) \
         else 0.0
+
+
+def interpolate_states(t: NDArray[np.float64], values: NDArray[np.float64],
+                       q: NDArray[np.float64]) -> NDArray[np.float64]:
+    """(Q, C) odometry columns (N, C), sampled at times t (N,) ascending, linearly interpolated
+    at times q (Q,); column 2 is the yaw, unwrapped first (so a turn through +-pi interpolates
+    the short way) and wrapped back into [-pi, pi)."""
+    cols = np.asarray(values, dtype=np.float64).copy()
+    cols[:, 2] = np.unwrap(cols[:, 2])
+    out = np.stack([np.interp(q, t, cols[:, c]) for c in range(cols.shape[1])], axis=-1)
+    out[:, 2] = (out[:, 2] + np.pi) % (2 * np.pi) - np.pi
+    return out
 
 
 def interpolate_poses(odom: A.Stream, t_ns: NDArray[np.int64]) -> NDArray[np.float64]:
@@ -110,11 +123,7 @@ def interpolate_poses(odom: A.Stream, t_ns: NDArray[np.int64]) -> NDArray[np.flo
         return np.zeros((*np.shape(t_ns), 3))
     t = (odom.t_ns - odom.t_ns[0]).astype(np.float64)
     q = (flat - odom.t_ns[0]).astype(np.float64)
-    yaw = np.unwrap(state[:, 2])
-    out = np.stack([np.interp(q, t, state[:, 0]), np.interp(q, t, state[:, 1]),
-                    np.interp(q, t, yaw)], axis=-1)
-    out[:, 2] = (out[:, 2] + np.pi) % (2 * np.pi) - np.pi
-    return out.reshape(*np.shape(t_ns), 3)
+    return interpolate_states(t, state[:, :3], q).reshape(*np.shape(t_ns), 3)
 
 
 def logged_decisions(contents: LogContents, anchor_t_ns: NDArray[np.int64]

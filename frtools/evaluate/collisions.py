@@ -46,6 +46,7 @@ from numpy.typing import NDArray
 from frtools import constants as C
 from frtools.core.geometry import planar_ranges, surface_distance
 from frtools.core.scene import Obstacle, Scene
+from frtools.evaluate.anchors import command_limits_of, interpolate_states, min_walk_of
 from frtools.evaluate.episodes import Episode
 from frtools.evaluate.outcomes import run_seed
 from frtools.planner.config import PlannerConfig
@@ -70,10 +71,6 @@ forecast the time to see the conflict and take it."""
 SPEED_TOLERANCE_MPS = 0.2
 """A free motion this much faster (slower) than the robot's speed then counts as `faster`
 (`slower`)."""
-COLUMNS = ("method", "label", "scene_id", "stratum", "seed", "contact_s", "obstacle_id",
-           "obstacle_role", "contact_bearing_deg", "in_view_share", "last_seen_s",
-           "escape_lead_s", "escapes", "speed_mps", "log")
-"""collisions.csv's columns, in order."""
 
 
 @dataclass(frozen=True)
@@ -99,6 +96,10 @@ class CollisionCause:
     def row(self) -> dict[str, object]:
         """The collisions.csv row."""
         return dataclasses.asdict(self)
+
+
+COLUMNS = tuple(f.name for f in dataclasses.fields(CollisionCause))
+"""collisions.csv's columns, in order: CollisionCause's fields."""
 
 
 def _candidates(limits: tuple[float, float], walk_mps: float
@@ -199,7 +200,8 @@ def collision_cause(episode: Episode, *, config: PlannerConfig,
     last_seen = max(tc - float(ticks[seen].max()), 0.0) if seen.any() else math.inf
 
     # escapes, latest tick first
-    targets, kinds = _candidates(limits, _run_walk(episode))
+    walk = min_walk_of(episode.run_meta.get("planner_min_walk_mps"))
+    targets, kinds = _candidates(limits, walk)
     lead, escapes, speed = math.nan, "", math.nan
     for i in range(len(ticks) - 1, -1, -1):
         free = _free(alone, others, float(ticks[i]), poses[i], state[i, 3:5], targets, config)
@@ -246,14 +248,8 @@ def _nearest_point(obstacle: Obstacle, t_s: float, xy: tuple[float, float]
 
 
 def _state_at(episode: Episode, t_s: NDArray[np.float64]) -> NDArray[np.float64]:
-    """(T, 5) x, y, yaw, vx, vy of the odometry linearly interpolated at times t_s (yaw
-    unwrapped first, so a turn through +-pi interpolates the short way)."""
-    odom = episode.odom
-    yaw = np.unwrap(odom[:, 2])
-    cols = [odom[:, 0], odom[:, 1], yaw, odom[:, 3], odom[:, 4]]
-    out = np.stack([np.interp(t_s, episode.t_s, col) for col in cols], axis=-1)
-    out[:, 2] = (out[:, 2] + np.pi) % (2 * np.pi) - np.pi
-    return out
+    """(T, 5) x, y, yaw, vx, vy of the odometry linearly interpolated at times t_s."""
+    return interpolate_states(episode.t_s, episode.odom[:, :5], t_s)
 
 
 def _kinds(free: NDArray[np.bool_], targets: NDArray[np.float64], kinds: list[str],
@@ -281,22 +277,13 @@ def _median(values: list[float]) -> float:
     return float(np.median(values)) if values else math.nan
 
 
-def _run_walk(episode: Episode) -> float:
-    """The run's planner_min_walk_mps (0 if absent or malformed)."""
-    value = episode.run_meta.get("planner_min_walk_mps")
-    return float(value) if isinstance(value, int | float) and not isinstance(value, bool) \
-        else 0.0
-
-
 def _run_limits(episode: Episode) -> tuple[float, float] | None:
     """The run's planner_command_limits (forward, lateral), None if absent or malformed."""
-    value = episode.run_meta.get("planner_command_limits")
-    if not isinstance(value, list) or len(value) != 3:
-        return None
     try:
-        return float(value[0]), float(value[1])
+        limits = command_limits_of(episode.run_meta.get("planner_command_limits"))
     except (TypeError, ValueError):
         return None
+    return None if limits is None else limits[:2]
 
 
 @dataclass(frozen=True)

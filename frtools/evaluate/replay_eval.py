@@ -53,7 +53,7 @@ from frtools.logs.contract import check_log
 from frtools.logs.files import find_logs
 from frtools.logs.reader import LogContents
 from frtools.paths import staged_folder
-from frtools.planner.config import PlannerConfig
+from frtools.planner.config import default_config
 from frtools.planner.forecasters import Forecaster, as_planned, make_forecaster
 
 HEATMAP_TICKS = 3
@@ -132,7 +132,8 @@ class _Run:
             self.episodes.append(metrics)
             self._trajectory(episode.scene_id, episode, metrics)
             if metrics.collision == 1.0:
-                cause = collision_cause(episode, config=_planner_config())
+                # pipelines/planner.toml's rate limits shape the escapes
+                cause = collision_cause(episode, config=default_config())
                 if cause is not None:
                     self.collisions.append(cause)
         except (EvalError, LogError, SceneError) as err:
@@ -288,14 +289,6 @@ class _Run:
 
 # --- worker processes ----------------------------------------------------------------------------
 _WORKER: dict[str, Any] = {}
-
-
-@cache
-def _planner_config() -> PlannerConfig:
-    """pipelines/planner.toml's values: their rate limits shape the collision escapes."""
-    from frtools.planner.config import default_config
-
-    return default_config()
 
 
 def _init_worker(cfg: ReplayEvalConfig) -> None:

@@ -275,7 +275,7 @@ def _csvs(result: ReplayEvalResult, out: Path) -> None:
     _write_csv(out / "planner_replay.csv", ["forecaster", "privileged", "group",
                                             *PLANNER_COLUMNS], rows)
     _write_csv(out / "collisions.csv", list(collision_causes.COLUMNS),
-               [[c.row()[k] for k in collision_causes.COLUMNS] for c in result.collisions])
+               [list(c.row().values()) for c in result.collisions])
 
 
 def report_markdown(result: ReplayEvalResult, figures: dict[str, Any]) -> str:
