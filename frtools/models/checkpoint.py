@@ -24,7 +24,7 @@ from typing import Any
 
 import numpy as np
 import torch
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
 from frtools import constants as C
 from frtools.errors import ModelError
@@ -127,6 +127,18 @@ class LoadedPredictor:
     path: Path
     model_config: PredictorConfig = field(default_factory=PredictorConfig)
     """The architecture, with its skip base (what the forecaster's frame conversion assumes)."""
+    risk_calibration: tuple[NDArray[np.float64], NDArray[np.float64]] | None = None
+    """(score knots, risk knots) from validation (frtools.train.metrics.risk_calibration);
+    None for a model trained before it: its probability is used as it is."""
+
+    def calibrated(self, risk: ArrayLike) -> NDArray[np.float32]:
+        """The risk head's probability in the analytic risk's units (identity without a
+        calibration). Same shape as `risk`."""
+        r = np.asarray(risk, dtype=np.float64)
+        if self.risk_calibration is None:
+            return r.astype(np.float32)
+        xs, ys = self.risk_calibration
+        return np.interp(r, xs, ys).astype(np.float32)
 
     def skip_field(self, history: NDArray[np.floating],
                    context: NDArray[np.floating]) -> NDArray[np.float32] | None:
@@ -182,7 +194,9 @@ def load_predictor(path: Path | str) -> LoadedPredictor:
                            risk_threshold=float(data.get("risk_threshold", 0.5)),
                            config=dict(data.get("config", {})),
                            schema_version=int(data["schema_version"]), path=path,
-                           model_config=model.config)
+                           model_config=model.config,
+                           risk_calibration=_calibration(data.get("risk_calibration"),
+                                                         where=path))
 
 
 def open_onnx(path: Path, *, input_names: tuple[tuple[str, ...], ...], threads: int = 1
@@ -233,7 +247,29 @@ def _load_onnx(path: Path) -> LoadedPredictor:
     return LoadedPredictor(model=session,
                            risk_threshold=float(meta.get("frtools.risk_threshold", "0.5")),
                            config=config, schema_version=version, path=path,
-                           model_config=model_config)
+                           model_config=model_config,
+                           risk_calibration=_calibration(
+                               json.loads(meta["frtools.risk_calibration"])
+                               if "frtools.risk_calibration" in meta else None, where=path))
+
+
+def _calibration(stored: Any, *, where: Path
+                 ) -> tuple[NDArray[np.float64], NDArray[np.float64]] | None:
+    """A stored {"score": [...], "risk": [...]} calibration as arrays; ModelError naming the
+    file where it is malformed."""
+    if stored is None:
+        return None
+    try:
+        xs = np.asarray(stored["score"], dtype=np.float64)
+        ys = np.asarray(stored["risk"], dtype=np.float64)
+    except (KeyError, TypeError, ValueError) as err:
+        raise ModelError(f"{where}: risk_calibration is not a score / risk table ({err})"
+                         ) from err
+    if (xs.ndim != 1 or xs.shape != ys.shape or len(xs) < 2 or np.any(np.diff(xs) <= 0)
+            or np.any(np.diff(ys) < 0) or not np.all(np.isfinite(ys))):
+        raise ModelError(f"{where}: risk_calibration needs two or more increasing score knots "
+                         "with non-decreasing risks")
+    return xs, ys
 
 
 __all__ = ["FORMAT", "LoadedPredictor", "load_predictor", "model_from_checkpoint", "open_onnx",

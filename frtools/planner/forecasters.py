@@ -7,7 +7,8 @@
 - kalman: causal Cartesian Kalman rollout of the observed end points (frtools/core/kalman.py);
   analytic risk of its field.
 - futureray: the trained predictor (a train checkpoint or its ONNX export); its risk head, with
-  the risk threshold chosen in training.
+  the risk threshold chosen in training, both in the analytic risk's units through the model's
+  validation calibration (frtools.train.metrics.risk_calibration).
 - oracle: PRIVILEGED. Obstacles at their future positions (scene geometry), cast from the current
   pose; analytic risk. An upper bound for diagnostics, never an online method in a comparison.
 
@@ -157,11 +158,13 @@ class FutureRayFrames(NamedTuple):
     current: NDArray[np.float32]
     """(B, K, J) metres, the same forecast seen from the current pose (ego_unwarp)."""
     risk: NDArray[np.float32]
-    """(B,) the risk head's probability."""
+    """(B,) the risk head's probability, calibrated (LoadedPredictor.calibrated)."""
 
 
 class FutureRayForecaster:
-    """The trained predictor; its risk head and the risk threshold chosen in training.
+    """The trained predictor; its risk head and the risk threshold chosen in training, both
+    through the model's risk calibration where it has one (into the analytic risk's units: the
+    planner's speed cap reads the risk as a level).
 
     The model forecasts in the labels' frame, step k seen from the robot's later pose. frame
     "current" converts each step to the current pose with frtools.models.predictor.ego_unwarp:
@@ -185,7 +188,9 @@ class FutureRayForecaster:
         import torch
 
         torch.set_num_threads(1)
-        self.risk_threshold = float(self.loaded.risk_threshold)
+        # the threshold chosen in training, in the calibrated risk's units (the calibration is
+        # strictly increasing, so the same scores reach it)
+        self.risk_threshold = float(self.loaded.calibrated(self.loaded.risk_threshold))
 
     def in_frame(self, frame: str) -> FutureRayForecaster:
         """This forecaster (sharing the loaded model) in another frame."""
@@ -199,7 +204,8 @@ class FutureRayForecaster:
         """The model's field in its own (later-pose) frame and its risk, both clipped."""
         ranges, risk = self.loaded.predict(h, c, base)
         return (np.clip(np.asarray(ranges, dtype=np.float32), 1e-3, C.R_MAX),
-                np.clip(np.asarray(risk, dtype=np.float32).reshape(-1), 0.0, 1.0))
+                self.loaded.calibrated(np.clip(np.asarray(risk, dtype=np.float32).reshape(-1),
+                                               0.0, 1.0)))
 
     def forecast_frames(self, history: ArrayLike, context: ArrayLike,
                         current: ArrayLike) -> FutureRayFrames:

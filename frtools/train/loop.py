@@ -21,6 +21,7 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import torch
 
 from frtools import constants as C
@@ -34,7 +35,7 @@ from frtools.train.config import TrainConfig, scheduled_lr
 from frtools.train.data import SampleTensors, load_split, manifest_sha256, read_manifest
 from frtools.train.export import export_onnx
 from frtools.train.losses import LOSS_KEYS, LossSettings, predictor_loss
-from frtools.train.metrics import ForecastAccumulator
+from frtools.train.metrics import ForecastAccumulator, risk_calibration
 from frtools.train.runner import (
     EarlyStopping,
     MetricsLog,
@@ -165,6 +166,26 @@ def evaluate(model: FutureRayPredictor | None, data: SampleTensors, *, batch_siz
     losses = {"val/" + key.split("/")[1]: total / len(data) for key, total in sums.items()}
     losses["val/loss"] = losses.pop("val/total")
     return {**losses, **acc.result(static_fp_rate=static_fp_rate)}
+
+
+def calibrate_risk(model: FutureRayPredictor, data: SampleTensors, *,
+                   batch_size: int) -> dict[str, Any]:
+    """The risk head's calibration on `data` (frtools.train.metrics.risk_calibration), as stored
+    in best.pt and the ONNX metadata: {"score": [...], "risk": [...], "scale_m": ...}, the
+    analytic risk's scale taken from the planner's settings."""
+    model.eval()
+    scores = []
+    with torch.no_grad():
+        for start in range(0, len(data), batch_size):
+            sl = slice(start, start + batch_size)
+            _, logit = model(data.history[sl], data.context[sl],
+                             None if data.base is None else data.base[sl])
+            scores.append(torch.sigmoid(logit).cpu().numpy())
+    low = data.future.reshape(len(data), -1).min(dim=1).values.cpu().numpy()
+    scale = default_planner_config().risk.analytic_scale_m
+    xs, ys = risk_calibration(np.concatenate(scores) if scores else np.zeros(0), low,
+                              scale_m=scale)
+    return {"score": xs.tolist(), "risk": ys.tolist(), "scale_m": scale}
 
 
 def persistence_mae(data: SampleTensors) -> float:
@@ -336,9 +357,17 @@ def train_predictor(config: TrainConfig, *, on_epoch_end: EpochHook | None = Non
         raise TrainError(f"{out}: no epoch finished, so there is no best.pt")
     best = read_checkpoint(best_path)
     model.load_state_dict(best["model"])
+    best["risk_calibration"] = calibrate_risk(model, val, batch_size=config.eval_batch_size)
+    save_checkpoint(best_path, best)
+    knots = best["risk_calibration"]
+    console.print(f"risk calibration on val ({len(knots['score'])} knots): the threshold "
+                  f"{best['risk_threshold']:.3f} is level "
+                  f"{np.interp(best['risk_threshold'], knots['score'], knots['risk']):.3f} "
+                  "of the analytic risk")
     model.eval()
     export_onnx(model.cpu(), out / "best.onnx", opset=config.onnx_opset, metadata={
         "schema_version": C.SCHEMA_VERSION, "risk_threshold": best["risk_threshold"],
+        "risk_calibration": best["risk_calibration"],
         "config": config.to_dict(), "dataset_sha256": dataset_sha, "epoch": best["epoch"],
         "seed": config.seed, "model_config": model.config.to_dict()})
     result = TrainResult(out=out, best_epoch=int(best["epoch"]), epochs_run=epoch,

@@ -174,6 +174,57 @@ def auroc(scores: NDArray[np.floating], labels: NDArray[np.bool_]) -> float:
     return (rank_sum - n_pos * (n_pos + 1) / 2.0) / (n_pos * n_neg)
 
 
+CALIBRATION_KNOTS = 64
+"""At most this many knots in a risk calibration (risk_calibration)."""
+
+
+def risk_calibration(scores: NDArray[np.floating], later_minimum_m: NDArray[np.floating], *,
+                     scale_m: float, knots: int = CALIBRATION_KNOTS
+                     ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """The learned risk score mapped into the analytic risk's units, fitted on validation.
+
+    The planner's speed profile reads the risk as a level (its cap is vx_max (1 - 0.6 level)),
+    and the analytic risk of persistence, Kalman and the oracle is a graded
+    sigmoid((ENCOUNTER_RANGE - field minimum) / scale_m), while the risk head is a probability of
+    an encounter that saturates at 1 whether the nearest return will be at 1.6 m or 0.6 m. The
+    calibration is the mean analytic risk of the later geometry (later_minimum_m: each sample's
+    label minimum over the horizon and bearings) given the score: an isotonic (pooled adjacent
+    violators) fit over the distinct scores, kept at up to `knots` of them spread by sample count.
+
+    Returns (score knots, risk knots), both strictly increasing (a rising 1e-6 step is added to
+    flat stretches, so the order of scores and a threshold on them is kept), for np.interp.
+    Two knots (0, 0) and (1, 1) without samples.
+    """
+    s = np.asarray(scores, dtype=np.float64).reshape(-1)
+    low = np.asarray(later_minimum_m, dtype=np.float64).reshape(-1)
+    if len(s) == 0:
+        return np.array([0.0, 1.0]), np.array([0.0, 1.0])
+    target = 1.0 / (1.0 + np.exp(-(C.ENCOUNTER_RANGE - low) / scale_m))
+    values, inverse, counts = np.unique(s, return_inverse=True, return_counts=True)
+    sums = np.bincount(inverse, weights=target, minlength=len(values))
+    # pooled adjacent violators over the distinct scores, weighted by their sample counts
+    block_sum: list[float] = []
+    block_n: list[float] = []
+    block_len: list[int] = []
+    for total, n in zip(sums.tolist(), counts.tolist(), strict=True):
+        block_sum.append(total)
+        block_n.append(n)
+        block_len.append(1)
+        while len(block_sum) > 1 and (block_sum[-2] / block_n[-2] > block_sum[-1] / block_n[-1]):
+            total_last, n_last, len_last = block_sum.pop(), block_n.pop(), block_len.pop()
+            block_sum[-1] += total_last
+            block_n[-1] += n_last
+            block_len[-1] += len_last
+    fit = np.repeat(np.array(block_sum) / np.array(block_n), block_len)
+    # knots at distinct scores spread by cumulative sample count, both ends kept
+    cum = np.cumsum(counts) / counts.sum()
+    pick = np.unique(np.concatenate([[0, len(values) - 1], np.searchsorted(
+        cum, np.linspace(0.0, 1.0, max(knots, 2))[1:-1]).clip(0, len(values) - 1)]))
+    xs, ys = values[pick], fit[pick]
+    ys = np.maximum.accumulate(ys) + 1e-6 * np.arange(len(ys))
+    return xs, np.clip(ys, 0.0, 1.0)
+
+
 def risk_threshold(scores: NDArray[np.floating], labels: NDArray[np.bool_],
                    static: NDArray[np.bool_], *,
                    max_fp_rate: float) -> tuple[float, float, float]:
@@ -200,4 +251,4 @@ def risk_threshold(scores: NDArray[np.floating], labels: NDArray[np.bool_],
 
 __all__ = ["OVERESTIMATE_WITHIN", "PAPER_FIGURES", "VAL_KEYS", "ForecastAccumulator",
            "anchor_stats", "auroc", "forecast_metrics", "metrics_from_stats", "pool_stats",
-           "risk_threshold", "sensitivity_specificity"]
+           "risk_calibration", "risk_threshold", "sensitivity_specificity"]

@@ -129,6 +129,19 @@ def test_output_folder_and_checkpoint_contents(trained_run, tiny_dataset: Path) 
     assert best["seed"] == 3
     assert 0.0 <= best["risk_threshold"] <= 1.0
     assert best["risk_threshold"] == trained_run.risk_threshold
+    # the risk calibration: the best model's val scores against the val labels' minima, the
+    # same in the ONNX export
+    from frtools.models.checkpoint import load_predictor
+    from frtools.train.metrics import risk_calibration
+
+    scores = load_predictor(out / "best.pt").predict(s["history"], s["context"])[1]
+    xs, ys = risk_calibration(scores, s["future"].reshape(len(scores), -1).min(axis=1),
+                              scale_m=best["risk_calibration"]["scale_m"])
+    np.testing.assert_allclose(best["risk_calibration"]["score"], xs, atol=1e-6)
+    np.testing.assert_allclose(best["risk_calibration"]["risk"], ys, atol=1e-6)
+    exported = load_predictor(out / "best.onnx").risk_calibration
+    assert exported is not None
+    np.testing.assert_allclose(exported[1], ys, atol=1e-6)
     last = read_checkpoint(out / "last.pt")
     assert {"optimizer", "rng_state", "best_val_loss", "bad_epochs"} <= last.keys()
 
