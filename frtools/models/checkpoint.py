@@ -131,14 +131,29 @@ class LoadedPredictor:
     """(score knots, risk knots) from validation (frtools.train.metrics.risk_calibration);
     None for a model trained before it: its probability is used as it is."""
 
+    @property
+    def level_threshold(self) -> float:
+        """risk_threshold in the calibrated risk's units (itself without a calibration)."""
+        if self.risk_calibration is None:
+            return self.risk_threshold
+        xs, ys = self.risk_calibration
+        return float(np.float32(np.interp(self.risk_threshold, xs, ys)))
+
     def calibrated(self, risk: ArrayLike) -> NDArray[np.float32]:
         """The risk head's probability in the analytic risk's units (identity without a
-        calibration). Same shape as `risk`."""
+        calibration), float32, same shape as `risk`. A score at or above risk_threshold is at
+        or above level_threshold and one below it below, whatever the float32 rounding of the
+        interpolation (a threshold above every score stays out of reach)."""
         r = np.asarray(risk, dtype=np.float64)
         if self.risk_calibration is None:
             return r.astype(np.float32)
         xs, ys = self.risk_calibration
-        return np.interp(r, xs, ys).astype(np.float32)
+        level = np.interp(r, xs, ys).astype(np.float32)
+        at = np.float32(self.level_threshold)
+        below = np.nextafter(at, np.float32(-np.inf))
+        kept: NDArray[np.float32] = np.where(r >= self.risk_threshold, np.maximum(level, at),
+                                             np.minimum(level, below)).astype(np.float32)
+        return kept
 
     def skip_field(self, history: NDArray[np.floating],
                    context: NDArray[np.floating]) -> NDArray[np.float32] | None:
@@ -248,27 +263,29 @@ def _load_onnx(path: Path) -> LoadedPredictor:
                            risk_threshold=float(meta.get("frtools.risk_threshold", "0.5")),
                            config=config, schema_version=version, path=path,
                            model_config=model_config,
-                           risk_calibration=_calibration(
-                               json.loads(meta["frtools.risk_calibration"])
-                               if "frtools.risk_calibration" in meta else None, where=path))
+                           risk_calibration=_calibration(meta.get("frtools.risk_calibration"),
+                                                         where=path))
 
 
 def _calibration(stored: Any, *, where: Path
                  ) -> tuple[NDArray[np.float64], NDArray[np.float64]] | None:
-    """A stored {"score": [...], "risk": [...]} calibration as arrays; ModelError naming the
-    file where it is malformed."""
+    """A stored {"score": [...], "risk": [...]} calibration (a dict in best.pt, its JSON in the
+    ONNX metadata) as arrays; ModelError naming the file where it is malformed."""
     if stored is None:
         return None
     try:
-        xs = np.asarray(stored["score"], dtype=np.float64)
-        ys = np.asarray(stored["risk"], dtype=np.float64)
-    except (KeyError, TypeError, ValueError) as err:
+        table = json.loads(stored) if isinstance(stored, str) else stored
+        xs = np.asarray(table["score"], dtype=np.float64)
+        ys = np.asarray(table["risk"], dtype=np.float64)
+    except (KeyError, TypeError, ValueError) as err:  # JSONDecodeError is a ValueError
         raise ModelError(f"{where}: risk_calibration is not a score / risk table ({err})"
                          ) from err
-    if (xs.ndim != 1 or xs.shape != ys.shape or len(xs) < 2 or np.any(np.diff(xs) <= 0)
-            or np.any(np.diff(ys) < 0) or not np.all(np.isfinite(ys))):
+    if (xs.ndim != 1 or xs.shape != ys.shape or len(xs) < 2
+            or not (np.all(np.isfinite(xs)) and np.all(np.isfinite(ys)))
+            or np.any(np.diff(xs) <= 0) or np.any(np.diff(ys) < 0)
+            or ys[0] < 0.0 or ys[-1] > 1.0):
         raise ModelError(f"{where}: risk_calibration needs two or more increasing score knots "
-                         "with non-decreasing risks")
+                         "with non-decreasing risks in [0, 1]")
     return xs, ys
 
 

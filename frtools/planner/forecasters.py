@@ -188,9 +188,9 @@ class FutureRayForecaster:
         import torch
 
         torch.set_num_threads(1)
-        # the threshold chosen in training, in the calibrated risk's units (the calibration is
-        # strictly increasing, so the same scores reach it)
-        self.risk_threshold = float(self.loaded.calibrated(self.loaded.risk_threshold))
+        # the threshold chosen in training, in the calibrated risk's units (the same scores
+        # reach it: LoadedPredictor.calibrated)
+        self.risk_threshold = self.loaded.level_threshold
 
     def in_frame(self, frame: str) -> FutureRayForecaster:
         """This forecaster (sharing the loaded model) in another frame."""

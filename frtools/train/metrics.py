@@ -189,11 +189,12 @@ def risk_calibration(scores: NDArray[np.floating], later_minimum_m: NDArray[np.f
     an encounter that saturates at 1 whether the nearest return will be at 1.6 m or 0.6 m. The
     calibration is the mean analytic risk of the later geometry (later_minimum_m: each sample's
     label minimum over the horizon and bearings) given the score: an isotonic (pooled adjacent
-    violators) fit over the distinct scores, kept at up to `knots` of them spread by sample count.
+    violators) fit over the distinct scores, kept at up to `knots` of them spread by sample count,
+    with knots at 0 and 1 added where the scores do not reach them.
 
-    Returns (score knots, risk knots), both strictly increasing (a rising 1e-6 step is added to
-    flat stretches, so the order of scores and a threshold on them is kept), for np.interp.
-    Two knots (0, 0) and (1, 1) without samples.
+    Returns (score knots, risk knots) for np.interp, both strictly increasing and within [0, 1]
+    (the fit is squeezed and a rising 1e-6 step added per knot, so distinct scores stay
+    distinct). The identity (0, 0), (1, 1) without samples.
     """
     s = np.asarray(scores, dtype=np.float64).reshape(-1)
     low = np.asarray(later_minimum_m, dtype=np.float64).reshape(-1)
@@ -216,13 +217,21 @@ def risk_calibration(scores: NDArray[np.floating], later_minimum_m: NDArray[np.f
             block_n[-1] += n_last
             block_len[-1] += len_last
     fit = np.repeat(np.array(block_sum) / np.array(block_n), block_len)
-    # knots at distinct scores spread by cumulative sample count, both ends kept
+    # knots at distinct scores spread by cumulative sample count, the lowest and highest kept
     cum = np.cumsum(counts) / counts.sum()
     pick = np.unique(np.concatenate([[0, len(values) - 1], np.searchsorted(
         cum, np.linspace(0.0, 1.0, max(knots, 2))[1:-1]).clip(0, len(values) - 1)]))
-    xs, ys = values[pick], fit[pick]
-    ys = np.maximum.accumulate(ys) + 1e-6 * np.arange(len(ys))
-    return xs, np.clip(ys, 0.0, 1.0)
+    xs, ys = values[pick], np.clip(fit[pick], 0.0, 1.0)
+    # the whole score range [0, 1] is covered (scores outside the validation range get the
+    # nearest end's risk, one step apart, instead of ties), so there are always two knots
+    if xs[0] > 0.0:
+        xs, ys = np.concatenate([[0.0], xs]), np.concatenate([[ys[0]], ys])
+    if xs[-1] < 1.0:
+        xs, ys = np.concatenate([xs, [1.0]]), np.concatenate([ys, [ys[-1]]])
+    # strictly increasing within [0, 1]: squeezed by (n - 1) steps of 1e-6, one step added per knot
+    step = 1e-6
+    ys = np.maximum.accumulate(ys) * (1.0 - step * (len(ys) - 1)) + step * np.arange(len(ys))
+    return xs, ys
 
 
 def risk_threshold(scores: NDArray[np.floating], labels: NDArray[np.bool_],

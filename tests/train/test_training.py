@@ -141,6 +141,7 @@ def test_output_folder_and_checkpoint_contents(trained_run, tiny_dataset: Path) 
     np.testing.assert_allclose(best["risk_calibration"]["risk"], ys, atol=1e-6)
     exported = load_predictor(out / "best.onnx").risk_calibration
     assert exported is not None
+    np.testing.assert_allclose(exported[0], xs, atol=1e-6)
     np.testing.assert_allclose(exported[1], ys, atol=1e-6)
     last = read_checkpoint(out / "last.pt")
     assert {"optimizer", "rng_state", "best_val_loss", "bad_epochs"} <= last.keys()
