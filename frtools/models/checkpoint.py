@@ -130,6 +130,8 @@ class LoadedPredictor:
     risk_calibration: tuple[NDArray[np.float64], NDArray[np.float64]] | None = None
     """(score knots, risk knots) from validation (frtools.train.metrics.risk_calibration);
     None for a model trained before it: its probability is used as it is."""
+    calibration_scale_m: float | None = None
+    """The analytic risk scale the calibration was fitted in (None: not recorded)."""
 
     @property
     def level_threshold(self) -> float:
@@ -211,7 +213,8 @@ def load_predictor(path: Path | str) -> LoadedPredictor:
                            schema_version=int(data["schema_version"]), path=path,
                            model_config=model.config,
                            risk_calibration=_calibration(data.get("risk_calibration"),
-                                                         where=path))
+                                                         where=path),
+                           calibration_scale_m=_calibration_scale(data.get("risk_calibration")))
 
 
 def open_onnx(path: Path, *, input_names: tuple[tuple[str, ...], ...], threads: int = 1
@@ -264,7 +267,18 @@ def _load_onnx(path: Path) -> LoadedPredictor:
                            config=config, schema_version=version, path=path,
                            model_config=model_config,
                            risk_calibration=_calibration(meta.get("frtools.risk_calibration"),
-                                                         where=path))
+                                                         where=path),
+                           calibration_scale_m=_calibration_scale(
+                               meta.get("frtools.risk_calibration")))
+
+
+def _calibration_scale(stored: Any) -> float | None:
+    """The `scale_m` of a stored calibration (already validated by _calibration), if any."""
+    if stored is None:
+        return None
+    table = json.loads(stored) if isinstance(stored, str) else stored
+    scale = table.get("scale_m") if isinstance(table, dict) else None
+    return float(scale) if isinstance(scale, (int, float)) else None
 
 
 def _calibration(stored: Any, *, where: Path

@@ -29,6 +29,7 @@ sigmoid((1.65 m - field minimum) / 0.15 m) (planner.analytic_risk; pipelines/pla
 from __future__ import annotations
 
 import copy
+import math
 from pathlib import Path
 from typing import NamedTuple, Protocol
 
@@ -38,7 +39,7 @@ from numpy.typing import ArrayLike, NDArray
 from frtools import constants as C
 from frtools.core.control import Privileged
 from frtools.core.kalman import kalman_forecast, poses_from_context, relative_poses
-from frtools.errors import UsageError
+from frtools.errors import ModelError, UsageError
 from frtools.planner.config import PlannerConfig, default_config
 from frtools.planner.planner import analytic_risk
 
@@ -305,7 +306,14 @@ def make_forecaster(name: str, *, model_path: str | Path | None = None,
     if name == "futureray":
         if model_path is None:
             raise UsageError("the futureray forecaster needs --model PATH (best.pt or best.onnx)")
-        return FutureRayForecaster(model_path, frame=frame)
+        learned = FutureRayForecaster(model_path, frame=frame)
+        fitted = learned.loaded.calibration_scale_m
+        if fitted is not None and not math.isclose(fitted, cfg.risk.analytic_scale_m):
+            raise ModelError(f"{model_path}: its risk calibration was fitted in analytic risk "
+                             f"units of scale {fitted:g} m, the planner's [risk] analytic_scale_m "
+                             f"is {cfg.risk.analytic_scale_m:g} m; retrain the model with these "
+                             "planner settings")
+        return learned
     raise UsageError(f"unknown forecaster {name!r}; expected one of {', '.join(FORECASTERS)}")
 
 

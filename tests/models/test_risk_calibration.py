@@ -181,3 +181,17 @@ def test_a_malformed_calibration_in_the_onnx_metadata_fails_naming_the_file(
                                  "risk_calibration": "{not json", "model_config": cfg.to_dict()})
     with pytest.raises(ModelError, match=r"best\.onnx: risk_calibration is not a score"):
         load_predictor(path)
+
+
+def test_a_calibration_in_other_analytic_units_than_the_planners_is_refused(
+        tmp_path: Path) -> None:
+    from frtools.planner.config import default_config
+    from frtools.planner.forecasters import make_forecaster
+
+    model, cfg = tiny_model()
+    ours = default_config().risk.analytic_scale_m
+    path = save(tmp_path / "best.pt", model, cfg, risk_calibration={**KNOTS, "scale_m": 2 * ours})
+    with pytest.raises(ModelError, match=r"best\.pt: its risk calibration .* analytic_scale_m"):
+        make_forecaster("futureray", model_path=path)
+    same = save(tmp_path / "same.pt", model, cfg, risk_calibration={**KNOTS, "scale_m": ours})
+    assert make_forecaster("futureray", model_path=same).risk_threshold == pytest.approx(0.2)
