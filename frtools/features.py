@@ -63,6 +63,15 @@ def encounter_label(future: ArrayLike) -> NDArray[np.bool_]:
     return hit
 
 
+def encounter_risk(minimum_m: ArrayLike, *, scale_m: float) -> NDArray[np.float64]:
+    """The graded encounter: sigmoid((ENCOUNTER_RANGE - minimum) / scale_m), float64, the shape
+    of `minimum_m`; 0.5 at the encounter range. The planner's analytic risk of a field (its
+    minimum) and the risk calibration's target (the later geometry's minimum)."""
+    z = (C.ENCOUNTER_RANGE - np.asarray(minimum_m, dtype=np.float64)) / scale_m
+    risk: NDArray[np.float64] = 1.0 / (1.0 + np.exp(-z))
+    return risk
+
+
 def trigger_label(future: ArrayLike) -> NDArray[np.bool_]:
     """Center minimum over the horizon < TRIGGER_CENTER, or overall minimum <= TRIGGER_OVERALL.
 

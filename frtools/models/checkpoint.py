@@ -207,14 +207,13 @@ def load_predictor(path: Path | str) -> LoadedPredictor:
         return _load_onnx(path)
     data = read_checkpoint(path)
     model = model_from_checkpoint(data, where=str(path))
+    table, scale = _calibration(data.get("risk_calibration"), where=path)
     return LoadedPredictor(model=model,
                            risk_threshold=float(data.get("risk_threshold", 0.5)),
                            config=dict(data.get("config", {})),
                            schema_version=int(data["schema_version"]), path=path,
-                           model_config=model.config,
-                           risk_calibration=_calibration(data.get("risk_calibration"),
-                                                         where=path),
-                           calibration_scale_m=_calibration_scale(data.get("risk_calibration")))
+                           model_config=model.config, risk_calibration=table,
+                           calibration_scale_m=scale)
 
 
 def open_onnx(path: Path, *, input_names: tuple[tuple[str, ...], ...], threads: int = 1
@@ -262,31 +261,22 @@ def _load_onnx(path: Path) -> LoadedPredictor:
     if with_base != model_config.needs_base:
         raise ModelError(f"{path}: a model with skip base {model_config.skip_base!r} "
                          f"{'does not take' if with_base else 'needs'} a 'base' input")
+    table, scale = _calibration(meta.get("frtools.risk_calibration"), where=path)
     return LoadedPredictor(model=session,
                            risk_threshold=float(meta.get("frtools.risk_threshold", "0.5")),
                            config=config, schema_version=version, path=path,
-                           model_config=model_config,
-                           risk_calibration=_calibration(meta.get("frtools.risk_calibration"),
-                                                         where=path),
-                           calibration_scale_m=_calibration_scale(
-                               meta.get("frtools.risk_calibration")))
-
-
-def _calibration_scale(stored: Any) -> float | None:
-    """The `scale_m` of a stored calibration (already validated by _calibration), if any."""
-    if stored is None:
-        return None
-    table = json.loads(stored) if isinstance(stored, str) else stored
-    scale = table.get("scale_m") if isinstance(table, dict) else None
-    return float(scale) if isinstance(scale, (int, float)) else None
+                           model_config=model_config, risk_calibration=table,
+                           calibration_scale_m=scale)
 
 
 def _calibration(stored: Any, *, where: Path
-                 ) -> tuple[NDArray[np.float64], NDArray[np.float64]] | None:
-    """A stored {"score": [...], "risk": [...]} calibration (a dict in best.pt, its JSON in the
-    ONNX metadata) as arrays; ModelError naming the file where it is malformed."""
+                 ) -> tuple[tuple[NDArray[np.float64], NDArray[np.float64]] | None, float | None]:
+    """A stored {"score": [...], "risk": [...], "scale_m": ...} calibration (a dict in best.pt,
+    its JSON in the ONNX metadata) as LoadedPredictor's (risk_calibration, calibration_scale_m):
+    the arrays and the scale (None where not recorded); (None, None) without one. ModelError
+    naming the file where it is malformed."""
     if stored is None:
-        return None
+        return None, None
     try:
         table = json.loads(stored) if isinstance(stored, str) else stored
         xs = np.asarray(table["score"], dtype=np.float64)
@@ -300,7 +290,8 @@ def _calibration(stored: Any, *, where: Path
             or ys[0] < 0.0 or ys[-1] > 1.0):
         raise ModelError(f"{where}: risk_calibration needs two or more increasing score knots "
                          "with non-decreasing risks in [0, 1]")
-    return xs, ys
+    scale = table.get("scale_m")
+    return (xs, ys), float(scale) if isinstance(scale, int | float) else None
 
 
 __all__ = ["FORMAT", "LoadedPredictor", "load_predictor", "model_from_checkpoint", "open_onnx",

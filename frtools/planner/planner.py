@@ -18,6 +18,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from frtools import constants as C
+from frtools.features import encounter_risk
 from frtools.planner.braking import block_drift, brake_side
 from frtools.planner.config import PlannerConfig, default_config
 from frtools.planner.geometry import CORRIDOR_HALF_WIDTH as CORRIDOR_HALF_WIDTH
@@ -170,8 +171,8 @@ def analytic_risk(fields_m: ArrayLike, *, config: PlannerConfig) -> NDArray[np.f
     """
     f = np.asarray(fields_m, dtype=np.float64)
     low = f.reshape(f.shape[0], -1).min(axis=1)
-    z = (C.ENCOUNTER_RANGE - low) / config.risk.analytic_scale_m
-    risk: NDArray[np.float32] = (1.0 / (1.0 + np.exp(-z))).astype(np.float32)
+    risk: NDArray[np.float32] = encounter_risk(
+        low, scale_m=config.risk.analytic_scale_m).astype(np.float32)
     return risk
 
 

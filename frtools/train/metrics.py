@@ -24,7 +24,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from frtools import constants as C
-from frtools.features import encounter_label, trigger_label
+from frtools.features import encounter_label, encounter_risk, trigger_label
 
 PAPER_FIGURES: dict[str, float] = {
     "val/mae_all": 0.225,
@@ -200,7 +200,7 @@ def risk_calibration(scores: NDArray[np.floating], later_minimum_m: NDArray[np.f
     low = np.asarray(later_minimum_m, dtype=np.float64).reshape(-1)
     if len(s) == 0:
         return np.array([0.0, 1.0]), np.array([0.0, 1.0])
-    target = 1.0 / (1.0 + np.exp(-(C.ENCOUNTER_RANGE - low) / scale_m))
+    target = encounter_risk(low, scale_m=scale_m)
     values, inverse, counts = np.unique(s, return_inverse=True, return_counts=True)
     sums = np.bincount(inverse, weights=target, minlength=len(values))
     # pooled adjacent violators over the distinct scores, weighted by their sample counts
