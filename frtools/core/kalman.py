@@ -33,6 +33,7 @@ base (frtools/models/predictor.py) run it.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
@@ -286,16 +287,24 @@ def surface_velocity(pos: NDArray[np.float64], vel: NDArray[np.float64],
     return out
 
 
-def kalman_forecast(history: NDArray[np.float32], *, rel_poses: NDArray[np.float64],
-                    twist: NDArray[np.float64], config: KalmanConfig,
-                    ego: bool = True) -> NDArray[np.float32]:
-    """The Kalman rollout: (B, HISTORY, J) observed fields -> (B, K, J) forecast ranges (m).
+class _Tracked(NamedTuple):
+    """The rollout's frame-free part: the current frame's end points, their settled velocities
+    and the surface segments between them (kalman_forecast's steps 1, 2 and 4)."""
 
-    rel_poses: (B, HISTORY, 3) pose of each history frame in the current body frame;
-    twist: (B, 3) current body vx, vy (m/s), wz (rad/s) for the robot's own predicted motion;
-    ego: cast each step from the robot's predicted pose (True, the labels' frame) or from the
-    current pose (False, the planner's frame; twist is then unused).
-    """
+    pos: NDArray[np.float64]
+    """(B, J, 2) end points in the current body frame."""
+    vel: NDArray[np.float64]
+    """(B, J, 2) their velocities after settle, surface_velocity and the deadband."""
+    link: NDArray[np.bool_]
+    """(B, J - 1) neighbouring end points on one surface."""
+    isolated: NDArray[np.bool_]
+    """(B, J) end points linked to neither neighbour (a patch one bearing wide)."""
+    tangent: NDArray[np.float64]
+    """(B, J, 2) half a patch, across the ray."""
+
+
+def _tracked(history: NDArray[np.float32], rel_poses: NDArray[np.float64],
+             config: KalmanConfig) -> _Tracked:
     h = np.asarray(history, dtype=np.float64)
     pos, vel, valid = track(h, rel_poses, config=config)
     cur = h[:, -1]
@@ -310,20 +319,48 @@ def kalman_forecast(history: NDArray[np.float32], *, rel_poses: NDArray[np.float
     speed = np.linalg.norm(vel, axis=-1, keepdims=True)
     vel = np.where(speed >= config.static_speed_mps, vel, 0.0)
     tangent = np.stack([-_SIN, _COS], axis=-1) * (cur * np.tan(_HALF_STEP))[..., None]
+    return _Tracked(pos=pos, vel=vel, link=link, isolated=isolated, tangent=tangent)
 
+
+def _cast_from(tracked: _Tracked, at: NDArray[np.float64]) -> NDArray[np.float32]:
+    """The tracked points moved on k DT and cast from the poses `at` (B, K, 3) -> (B, K, J)."""
     steps = C.FUTURE_STEPS[None, :, None, None] * C.DT
-    moved = pos[:, None] + vel[:, None] * steps  # (B, K, J, 2)
-    tw = np.asarray(twist, dtype=np.float64)
-    at = _ego_rollout(tw if ego else np.zeros_like(tw))  # (B, K, 3) where each step is cast from
+    moved = tracked.pos[:, None] + tracked.vel[:, None] * steps  # (B, K, J, 2)
     c, s = np.cos(at[..., 2])[..., None], np.sin(at[..., 2])[..., None]
     rx, ry = moved[..., 0] - at[..., 0:1], moved[..., 1] - at[..., 1:2]
     local = np.stack([c * rx + s * ry, -s * rx + c * ry], axis=-1)  # (B, K, J, 2)
     # rotate the patch tangents into each step's frame too
-    tx, ty = tangent[:, None, :, 0], tangent[:, None, :, 1]
+    tx, ty = tracked.tangent[:, None, :, 0], tracked.tangent[:, None, :, 1]
     tloc = np.stack([c * tx + s * ty, -s * tx + c * ty], axis=-1)
     seg_a = np.concatenate([local[:, :, :-1], local - tloc], axis=2)
     seg_b = np.concatenate([local[:, :, 1:], local + tloc], axis=2)
-    ok = np.concatenate([link, isolated], axis=1)
+    ok = np.concatenate([tracked.link, tracked.isolated], axis=1)
     keep = np.flatnonzero(ok.any(axis=0))  # segments that exist in some batch element
     ok = np.broadcast_to(ok[:, None, keep], (*seg_a.shape[:2], keep.size))
     return cast_segments(seg_a[:, :, keep], seg_b[:, :, keep], ok).astype(np.float32)
+
+
+def kalman_forecast(history: NDArray[np.float32], *, rel_poses: NDArray[np.float64],
+                    twist: NDArray[np.float64], config: KalmanConfig,
+                    ego: bool = True) -> NDArray[np.float32]:
+    """The Kalman rollout: (B, HISTORY, J) observed fields -> (B, K, J) forecast ranges (m).
+
+    rel_poses: (B, HISTORY, 3) pose of each history frame in the current body frame;
+    twist: (B, 3) current body vx, vy (m/s), wz (rad/s) for the robot's own predicted motion;
+    ego: cast each step from the robot's predicted pose (True, the labels' frame) or from the
+    current pose (False, the planner's frame; twist is then unused).
+    """
+    tw = np.asarray(twist, dtype=np.float64)
+    return _cast_from(_tracked(history, rel_poses, config),
+                      _ego_rollout(tw if ego else np.zeros_like(tw)))
+
+
+def kalman_frames(history: NDArray[np.float32], *, rel_poses: NDArray[np.float64],
+                  twist: NDArray[np.float64], config: KalmanConfig
+                  ) -> tuple[NDArray[np.float32], NDArray[np.float32]]:
+    """kalman_forecast with ego=True and with ego=False, tracking the window once (the same
+    fields as the two calls give)."""
+    tracked = _tracked(history, rel_poses, config)
+    tw = np.asarray(twist, dtype=np.float64)
+    return (_cast_from(tracked, _ego_rollout(tw)),
+            _cast_from(tracked, _ego_rollout(np.zeros_like(tw))))

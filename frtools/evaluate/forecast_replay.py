@@ -14,7 +14,7 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
 from frtools import constants as C
 from frtools.core.control import Privileged
@@ -161,14 +161,39 @@ def run_forecaster(forecaster: Forecaster, anchors: Anchors, *, batch: int = FOR
                                    anchors.current[part],
                                    privileged=None if priv is None else priv[part],
                                    poses=anchors.history_poses[part])
-        r = np.asarray(r, dtype=np.float32)
-        if r.shape != (part.stop - part.start, C.K, C.J):
-            raise EvalError(f"forecaster {forecaster.name}: returned ranges of shape {r.shape} "
-                            f"for {part.stop - part.start} anchors of {anchors.log}, expected "
-                            f"({part.stop - part.start}, {C.K}, {C.J})")
-        ranges[part] = r
+        ranges[part] = _checked(forecaster, anchors, part, r)
         risk[part] = np.asarray(k, dtype=np.float32).reshape(-1)
     return ranges, risk
+
+
+def run_forecaster_pair(forecaster: Any, anchors: Anchors, *, batch: int = FORECAST_BATCH
+                        ) -> tuple[tuple[NDArray[np.float32], NDArray[np.float32]],
+                                   tuple[NDArray[np.float32], NDArray[np.float32]]]:
+    """run_forecaster of a kalman or futureray forecaster in the labels' frame and of
+    as_planned(it), from one pass (its forecast_pair): ((ranges, risk) later, (ranges, risk)
+    current). The same fields as the two runs give, at about half the cost."""
+    n = len(anchors)
+    out = [np.empty((n, C.K, C.J), dtype=np.float32), np.empty(n, dtype=np.float32),
+           np.empty((n, C.K, C.J), dtype=np.float32), np.empty(n, dtype=np.float32)]
+    for start in range(0, n, batch):
+        part = slice(start, min(start + batch, n))
+        pair = forecaster.forecast_pair(anchors.history[part], anchors.context[part],
+                                        anchors.current[part], poses=anchors.history_poses[part])
+        out[0][part] = _checked(forecaster, anchors, part, pair.later)
+        out[1][part] = np.asarray(pair.later_risk, dtype=np.float32).reshape(-1)
+        out[2][part] = _checked(forecaster, anchors, part, pair.current)
+        out[3][part] = np.asarray(pair.current_risk, dtype=np.float32).reshape(-1)
+    return (out[0], out[1]), (out[2], out[3])
+
+
+def _checked(forecaster: Any, anchors: Anchors, part: slice,
+             ranges: ArrayLike) -> NDArray[np.float32]:
+    r = np.asarray(ranges, dtype=np.float32)
+    if r.shape != (part.stop - part.start, C.K, C.J):
+        raise EvalError(f"forecaster {forecaster.name}: returned ranges of shape {r.shape} "
+                        f"for {part.stop - part.start} anchors of {anchors.log}, expected "
+                        f"({part.stop - part.start}, {C.K}, {C.J})")
+    return r
 
 
 class ForecastAccumulator:

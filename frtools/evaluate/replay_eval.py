@@ -35,6 +35,7 @@ from frtools.evaluate.forecast_replay import (
     Anchors,
     ForecastAccumulator,
     run_forecaster,
+    run_forecaster_pair,
 )
 from frtools.evaluate.outcomes import EpisodeMetrics, PairedSet, episode_metrics, pair_methods
 from frtools.evaluate.planner_replay import PlannerReplay
@@ -193,14 +194,19 @@ class _Run:
         for fc in self.forecasters:
             if getattr(fc, "privileged", False) and anchors.scene_json is None:
                 continue
-            ranges, risk = run_forecaster(fc, anchors)
+            planned = as_planned(fc)  # kalman, futureray: the current frame in the planner
+            both = None
+            if planned is not fc and hasattr(fc, "forecast_pair"):  # both frames in one pass
+                (ranges, risk), both = run_forecaster_pair(fc, anchors)
+            else:
+                ranges, risk = run_forecaster(fc, anchors)
             replayed[fc.name] = ranges
             self.acc.add(fc, anchors, ranges, risk)
             if getattr(fc, "privileged", False):  # the planner saw the closed-loop oracle
                 online, online_risk = run_forecaster(fc, anchors, online=True)
                 self.planner.add(fc, anchors, online, online_risk, goal=anchors.goal)
-            elif (planned := as_planned(fc)) is not fc:  # kalman, futureray: the current frame
-                p_ranges, p_risk = run_forecaster(planned, anchors)
+            elif planned is not fc:
+                p_ranges, p_risk = both or run_forecaster(planned, anchors)
                 self.planner.add(fc, anchors, p_ranges, p_risk, goal=anchors.goal)
             else:
                 self.planner.add(fc, anchors, ranges, risk, goal=anchors.goal)

@@ -28,7 +28,13 @@ from numpy.typing import ArrayLike, NDArray
 
 from frtools import constants as C
 from frtools.errors import ModelError
-from frtools.models.predictor import FutureRayPredictor, PredictorConfig, kalman_base
+from frtools.models.predictor import (
+    FutureRayPredictor,
+    Poses,
+    PredictorConfig,
+    ego_warp,
+    kalman_base,
+)
 
 FORMAT = "frtools.predictor"
 
@@ -167,6 +173,17 @@ class LoadedPredictor:
         h = torch.from_numpy(np.ascontiguousarray(history, dtype=np.float32))
         c = torch.from_numpy(np.ascontiguousarray(context, dtype=np.float32))
         return kalman_base(h, c, cfg.kalman).numpy()
+
+    def warp_base(self, history: torch.Tensor, context: torch.Tensor,
+                  poses: Poses) -> NDArray[np.float32] | None:
+        """(B, 10, 90) the ego_warp / translate skip base from later poses already computed,
+        for predict() to hand a torch model (the same field its forward would compute);
+        None for every other base and for an ONNX graph, which computes its own."""
+        cfg = self.model_config
+        if not (cfg.skip and cfg.skip_base in ("ego_warp", "translate")
+                and isinstance(self.model, torch.nn.Module)):
+            return None
+        return ego_warp(history, context, poses=poses).numpy()
 
     def predict(self, history: NDArray[np.floating], context: NDArray[np.floating],
                 base: NDArray[np.floating] | None = None

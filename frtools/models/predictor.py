@@ -281,15 +281,20 @@ def later_poses(history: torch.Tensor, context: torch.Tensor, *, rotate: bool = 
         return dx, dy, rate[:, None, None] * steps[None, :, None]
 
 
-def ego_warp(history: torch.Tensor, context: torch.Tensor, *,
-             rotate: bool = True) -> torch.Tensor:
+Poses = tuple[torch.Tensor, torch.Tensor, torch.Tensor]
+"""later_poses' (dx, dy, yaw), each (B, K, 1)."""
+
+
+def ego_warp(history: torch.Tensor, context: torch.Tensor, *, rotate: bool = True,
+             poses: Poses | None = None) -> torch.Tensor:
     """The current field (last of history (B, 5, J)) seen from the robot's later poses ->
     (B, K, J) metres: a static world and the poses of later_poses (a_t's body velocity held
-    and, with `rotate`, the history's yaw rate held). No gradient flows through it (it is the
-    skip's base, like the current field)."""
+    and, with `rotate`, the history's yaw rate held; `poses`: those already computed, so a
+    caller that also needs ego_unwarp matches the yaw once). No gradient flows through it (it
+    is the skip's base, like the current field)."""
     with torch.no_grad():
         cur = history[:, -1, :].clamp(RANGE_FLOOR, C.R_MAX)
-        return _pull(cur, *later_poses(history, context, rotate=rotate))
+        return _pull(cur, *(poses or later_poses(history, context, rotate=rotate)))
 
 
 def kalman_base(history: torch.Tensor, context: torch.Tensor,
@@ -315,7 +320,7 @@ def kalman_base(history: torch.Tensor, context: torch.Tensor,
 
 
 def ego_unwarp(ranges: torch.Tensor, history: torch.Tensor, context: torch.Tensor, *,
-               rotate: bool = True) -> torch.Tensor:
+               rotate: bool = True, poses: Poses | None = None) -> torch.Tensor:
     """Fields seen from the robot's later poses -> the same geometry seen from the current pose.
 
     ranges: (B, K, J) metres, step k seen from the k-th pose of later_poses(history, context)
@@ -327,10 +332,11 @@ def ego_unwarp(ranges: torch.Tensor, history: torch.Tensor, context: torch.Tenso
     the later pose's field of view (beside the robot once it has moved on) keeps the current
     field's range there: the later field says nothing about it. Occlusion edges (seen from one
     pose, hidden from the other) are not recovered. Zero velocity and zero yaw rate return
-    `ranges` unchanged. No gradient."""
+    `ranges` unchanged. poses: later_poses(history, context, rotate=rotate) where the caller has
+    them already. No gradient."""
     with torch.no_grad():
         b, k = ranges.shape[0], ranges.shape[1]
-        dx, dy, yaw = later_poses(history, context, rotate=rotate)    # (B, K, 1) each
+        dx, dy, yaw = poses or later_poses(history, context, rotate=rotate)  # (B, K, 1) each
         c, s = torch.cos(yaw), torch.sin(yaw)
         # the current pose seen from the later pose (x, y, yaw): R(-yaw) (-x, -y), -yaw
         bx, by = -(c * dx + s * dy), s * dx - c * dy
@@ -347,6 +353,6 @@ def count_parameters(model: nn.Module) -> int:
 
 
 __all__ = ["CLIPS", "EXPECTED_PARAMETERS", "RANGE_FLOOR", "SKIP_BASES", "SOFT_CLIP_BETA",
-           "WARP_ITERATIONS", "YAW_SEARCH_DEG", "FutureRayPredictor", "PredictorConfig",
+           "WARP_ITERATIONS", "YAW_SEARCH_DEG", "FutureRayPredictor", "Poses", "PredictorConfig",
            "count_parameters", "ego_unwarp", "ego_warp", "history_yaw", "kalman_base",
            "later_poses"]

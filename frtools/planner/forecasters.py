@@ -38,7 +38,12 @@ from numpy.typing import ArrayLike, NDArray
 
 from frtools import constants as C
 from frtools.core.control import Privileged
-from frtools.core.kalman import kalman_forecast, poses_from_context, relative_poses
+from frtools.core.kalman import (
+    kalman_forecast,
+    kalman_frames,
+    poses_from_context,
+    relative_poses,
+)
 from frtools.errors import ModelError, UsageError
 from frtools.planner.config import PlannerConfig, default_config
 from frtools.planner.planner import analytic_risk
@@ -135,6 +140,25 @@ class KalmanForecaster(_AnalyticRisk):
                  poses: ArrayLike | None = None) -> tuple[NDArray[np.float32],
                                                           NDArray[np.float32]]:
         """Track the window's end points and roll them out K steps."""
+        h, rel, twist = self._inputs(history, context, current, poses)
+        ranges = kalman_forecast(h, rel_poses=rel, twist=twist, config=self.config.kalman,
+                                 ego=self.frame == "later")
+        return ranges, analytic_risk(ranges, config=self.config)
+
+    def forecast_pair(self, history: ArrayLike, context: ArrayLike, current: ArrayLike, *,
+                      poses: ArrayLike | None = None) -> FramePair:
+        """The forecast in both frames, the window tracked once (what forecast() gives with
+        frame "later" and with frame "current")."""
+        h, rel, twist = self._inputs(history, context, current, poses)
+        later, here = kalman_frames(h, rel_poses=rel, twist=twist, config=self.config.kalman)
+        return FramePair(later=later, later_risk=analytic_risk(later, config=self.config),
+                         current=here, current_risk=analytic_risk(here, config=self.config))
+
+    @staticmethod
+    def _inputs(history: ArrayLike, context: ArrayLike, current: ArrayLike,
+                poses: ArrayLike | None) -> tuple[NDArray[np.float32], NDArray[np.float64],
+                                                  NDArray[np.float64]]:
+        """(history, history poses in the current body frame, twist) for the rollout."""
         h, c, _ = _check(history, context, current)
         if poses is None:
             rel = poses_from_context(c)
@@ -146,9 +170,18 @@ class KalmanForecaster(_AnalyticRisk):
             rel = relative_poses(p)
             wz = -rel[:, -2, 2] / C.DT  # yaw of the previous frame relative to now
         twist = np.stack([c[:, 0].astype(np.float64), c[:, 1].astype(np.float64), wz], axis=-1)
-        ranges = kalman_forecast(h, rel_poses=rel, twist=twist, config=self.config.kalman,
-                                 ego=self.frame == "later")
-        return ranges, analytic_risk(ranges, config=self.config)
+        return h, rel, twist
+
+
+class FramePair(NamedTuple):
+    """One forecast in the labels' frame and in the planner's (forecast_pair)."""
+
+    later: NDArray[np.float32]
+    """(B, K, J) metres, step k seen from the robot's later pose (frame "later")."""
+    later_risk: NDArray[np.float32]
+    current: NDArray[np.float32]
+    """(B, K, J) metres, step k seen from the current pose (frame "current")."""
+    current_risk: NDArray[np.float32]
 
 
 class FutureRayFrames(NamedTuple):
@@ -213,26 +246,28 @@ class FutureRayForecaster:
         """Run the model on (history, context); its field in both frames."""
         import torch
 
-        from frtools.models.predictor import ego_unwarp
+        from frtools.models.predictor import ego_unwarp, later_poses
 
         h, c, _ = _check(history, context, current)
         cfg = self.loaded.model_config
+        ht, ct = torch.from_numpy(h), torch.from_numpy(c)
         base = self.loaded.skip_field(h, c)
-        later, risk = self._predict(h, c, base)
         if base is not None and cfg.kalman is not None:
+            later, risk = self._predict(h, c, base)
             # The Kalman base cast again from the current pose, plus the learned change taken
             # into the current frame: converting the later-pose Kalman field itself moved the
             # holes its segment cast leaves at range jumps, so the corridors flickered.
             from frtools.models.predictor import kalman_base
 
-            ht, ct = torch.from_numpy(h), torch.from_numpy(c)
             change = (ego_unwarp(torch.from_numpy(later), ht, ct, rotate=False)
                       - ego_unwarp(torch.from_numpy(base), ht, ct, rotate=False)).numpy()
             here_np = kalman_base(ht, ct, cfg.kalman, ego=False).numpy() + change
             return FutureRayFrames(later=later, risk=risk, current=np.clip(
                 here_np, 1e-3, C.R_MAX).astype(np.float32))
-        here = ego_unwarp(torch.from_numpy(later), torch.from_numpy(h), torch.from_numpy(c),
-                          rotate=cfg.rotates)
+        # the yaw matched from the history once, for the model's warp base and the conversion
+        poses = later_poses(ht, ct, rotate=cfg.rotates)
+        later, risk = self._predict(h, c, self.loaded.warp_base(ht, ct, poses))
+        here = ego_unwarp(torch.from_numpy(later), ht, ct, rotate=cfg.rotates, poses=poses)
         return FutureRayFrames(later=later, current=here.numpy().astype(np.float32), risk=risk)
 
     def forecast(self, history: ArrayLike, context: ArrayLike, current: ArrayLike,
@@ -245,6 +280,13 @@ class FutureRayForecaster:
             return both.current, both.risk
         h, c, _ = _check(history, context, current)
         return self._predict(h, c)
+
+    def forecast_pair(self, history: ArrayLike, context: ArrayLike, current: ArrayLike, *,
+                      poses: ArrayLike | None = None) -> FramePair:
+        """The forecast in both frames from one pass of the model (forecast_frames)."""
+        both = self.forecast_frames(history, context, current)
+        return FramePair(later=both.later, later_risk=both.risk, current=both.current,
+                         current_risk=both.risk)
 
 
 class OracleForecaster(_AnalyticRisk):

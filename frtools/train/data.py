@@ -68,8 +68,12 @@ class SampleTensors:
 
 
     def with_base(self, field: Callable[[torch.Tensor, torch.Tensor], torch.Tensor], *,
-                  chunk: int = 4096) -> SampleTensors:
-        """A copy with base = field(history, context), computed in chunks without gradient."""
+                  chunk: int = 256) -> SampleTensors:
+        """A copy with base = field(history, context), computed in chunks without gradient.
+
+        Small chunks: the ego_warp base's yaw search holds (chunk, 37, 90) temporaries, which at
+        4,096 samples page through memory (the 10,155 go1 val samples took 3.7 s against 0.9 s
+        at 256; every sample's field is its own, so the chunk does not change a value)."""
         with torch.no_grad():
             base = torch.cat([field(self.history[i:i + chunk], self.context[i:i + chunk])
                               for i in range(0, len(self), chunk)])

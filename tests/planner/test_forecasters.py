@@ -381,3 +381,67 @@ def test_the_controller_plans_futureray_in_the_current_frame(tmp_path: Path) -> 
     assert any(f["chosen"] != FORWARD for f, _, _ in runs["later"])
     assert [f["disagreement_m"] for f, _, _ in runs["current"]] == \
         [f["disagreement_m"] for f, _, _ in runs["later"]]
+
+
+def turning_batch() -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Three anchors of a robot turning at 0.6 rad/s past a crossing cylinder and a wall: the
+    yaw match, the tracking and both casts all do something."""
+    mover = Obstacle(id=1, shape="cylinder", size=(0.3, 1.0), x0=3.0, y0=-1.5,
+                     role="crossing",
+                     segments=(Segment(t0_s=0.0, duration_s=10.0, vx_mps=0.0, vy_mps=1.2),))
+    poses, ranges, _ = drive(scene_with(WALL, mover), vx=1.2, wz=0.6, n=3 + C.HISTORY)
+    parts = [inputs(ranges[i:], poses[i:], vx=1.2) for i in range(3)]
+    h, ctx, cur, p = (np.concatenate(x) for x in zip(*parts, strict=True))
+    return h, ctx, cur, p
+
+
+def test_kalman_forecast_pair_is_both_frames_tracked_once() -> None:
+    from frtools.planner.forecasters import KalmanForecaster
+
+    h, ctx, cur, p = turning_batch()
+    kalman = make_forecaster("kalman")
+    assert isinstance(kalman, KalmanForecaster)
+    pair = kalman.forecast_pair(h, ctx, cur, poses=p)
+    for ranges, risk, frame in ((pair.later, pair.later_risk, "later"),
+                                (pair.current, pair.current_risk, "current")):
+        alone, alone_risk = make_forecaster("kalman", frame=frame).forecast(h, ctx, cur, poses=p)
+        np.testing.assert_array_equal(ranges, alone)
+        np.testing.assert_array_equal(risk, alone_risk)
+    assert np.abs(pair.later - pair.current).max() > 0.3  # the frames differ: a real check
+
+
+def test_futureray_forecast_pair_is_both_frames_from_one_pass(tmp_path: Path) -> None:
+    torch = pytest.importorskip("torch")
+    from frtools.models.checkpoint import FORMAT, save_checkpoint
+    from frtools.models.predictor import (
+        FutureRayPredictor,
+        PredictorConfig,
+        ego_unwarp,
+        later_poses,
+    )
+    from frtools.planner.forecasters import FutureRayForecaster
+
+    torch.manual_seed(3)  # a random range head: the learned change is not zero
+    cfg = PredictorConfig(frame_hidden=16, frame_embed=8, gru_hidden=8, context_hidden=16,
+                          range_hidden=16, risk_hidden=8, skip_base="ego_warp")
+    path = save_checkpoint(tmp_path / "best.pt", {
+        "format": FORMAT, "schema_version": C.SCHEMA_VERSION,
+        "model": FutureRayPredictor(cfg).state_dict(), "model_config": cfg.to_dict(),
+        "config": {}, "risk_threshold": 0.5})
+    h, ctx, cur, p = turning_batch()
+    yaw = later_poses(torch.from_numpy(h), torch.from_numpy(ctx))[2][:, -1, 0]
+    assert float(yaw.abs().min()) > 0.05  # the yaw match the pass shares found the turn
+    fr = make_forecaster("futureray", model_path=path)
+    assert isinstance(fr, FutureRayForecaster)
+    pair = fr.forecast_pair(h, ctx, cur, poses=p)
+    later, risk = fr.forecast(h, ctx, cur, poses=p)
+    here, here_risk = fr.in_frame("current").forecast(h, ctx, cur, poses=p)
+    np.testing.assert_array_equal(pair.later, later)  # the model's own warp base, in its graph
+    np.testing.assert_array_equal(pair.current, here)
+    # the conversion with the shared yaw match is the one that matches it again
+    np.testing.assert_array_equal(pair.current, np.clip(ego_unwarp(
+        torch.from_numpy(later), torch.from_numpy(h), torch.from_numpy(ctx)).numpy(), 1e-3,
+        C.R_MAX))
+    np.testing.assert_array_equal(pair.later_risk, risk)
+    np.testing.assert_array_equal(pair.current_risk, here_risk)
+    assert np.abs(pair.later - pair.current).max() > 0.1
