@@ -173,6 +173,19 @@ run replay-eval "$FRTOOLS" replay-eval "$RUNS/bench" --out "$REPORTS" \
 fi
 
 [ "$DRY" = 1 ] && exit 0
+step "wall time per step ($EXECUTOR x $WORKERS workers; reruns of a step added up)"
+"$PYTHON" - "$TIMES" <<'PY'
+import csv, sys
+rows = list(csv.DictReader(open(sys.argv[1]), delimiter="\t"))
+groups: dict[str, float] = {}
+for row in rows:  # the twelve bench runs as one line, each step's reruns added up
+    name = "bench" if row["step"].startswith("bench-") else row["step"]
+    groups[name] = groups.get(name, 0.0) + float(row["wall_s"])
+for name, seconds in groups.items():
+    print(f"  {name:<14} {seconds:8.1f} s")
+total = sum(groups.values())
+print(f"  {'total':<14} {total:8.1f} s ({total / 60:.1f} min)")
+PY
 cat <<MSG
 
 Paper-scale run finished. Outputs:
