@@ -288,8 +288,8 @@ def surface_velocity(pos: NDArray[np.float64], vel: NDArray[np.float64],
 
 
 class _Tracked(NamedTuple):
-    """The rollout's frame-free part: the current frame's end points, their settled velocities
-    and the surface segments between them (kalman_forecast's steps 1, 2 and 4)."""
+    """The rollout's frame-free part: the current frame's end points and their settled
+    velocities (steps 1, 2 and 4 of the module docstring) and the surfaces step 5 casts."""
 
     pos: NDArray[np.float64]
     """(B, J, 2) end points in the current body frame."""

@@ -20,7 +20,7 @@ from frtools import constants as C
 from frtools.core.control import Privileged
 from frtools.core.scene import Scene
 from frtools.errors import EvalError
-from frtools.planner.forecasters import Forecaster
+from frtools.planner.forecasters import Forecaster, FutureRayForecaster, KalmanForecaster
 from frtools.train.metrics import anchor_stats, metrics_from_stats, pool_stats
 
 DEFAULT_RISK_THRESHOLD = 0.5
@@ -166,7 +166,8 @@ def run_forecaster(forecaster: Forecaster, anchors: Anchors, *, batch: int = FOR
     return ranges, risk
 
 
-def run_forecaster_pair(forecaster: Any, anchors: Anchors, *, batch: int = FORECAST_BATCH
+def run_forecaster_pair(forecaster: KalmanForecaster | FutureRayForecaster, anchors: Anchors,
+                        *, batch: int = FORECAST_BATCH
                         ) -> tuple[tuple[NDArray[np.float32], NDArray[np.float32]],
                                    tuple[NDArray[np.float32], NDArray[np.float32]]]:
     """run_forecaster of a kalman or futureray forecaster in the labels' frame and of

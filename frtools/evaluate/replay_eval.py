@@ -55,7 +55,13 @@ from frtools.logs.files import find_logs
 from frtools.logs.reader import LogContents
 from frtools.paths import staged_folder
 from frtools.planner.config import default_config
-from frtools.planner.forecasters import Forecaster, as_planned, make_forecaster
+from frtools.planner.forecasters import (
+    Forecaster,
+    FutureRayForecaster,
+    KalmanForecaster,
+    as_planned,
+    make_forecaster,
+)
 
 HEATMAP_TICKS = 3
 """Ticks shown as Figure 3(a) heatmaps: those where the geometry closes in the most."""
@@ -195,8 +201,8 @@ class _Run:
             if getattr(fc, "privileged", False) and anchors.scene_json is None:
                 continue
             planned = as_planned(fc)  # kalman, futureray: the current frame in the planner
-            both = None
-            if planned is not fc and hasattr(fc, "forecast_pair"):  # both frames in one pass
+            both = None  # kalman and futureray give both frames from one pass
+            if planned is not fc and isinstance(fc, KalmanForecaster | FutureRayForecaster):
                 (ranges, risk), both = run_forecaster_pair(fc, anchors)
             else:
                 ranges, risk = run_forecaster(fc, anchors)

@@ -176,9 +176,10 @@ class LoadedPredictor:
 
     def warp_base(self, history: torch.Tensor, context: torch.Tensor,
                   poses: Poses) -> NDArray[np.float32] | None:
-        """(B, 10, 90) the ego_warp / translate skip base from later poses already computed,
-        for predict() to hand a torch model (the same field its forward would compute);
-        None for every other base and for an ONNX graph, which computes its own."""
+        """(B, 10, 90) the ego_warp / translate skip base from later poses already computed
+        (later_poses(history, context, rotate=model_config.rotates): the poses the model's own
+        base assumes), for predict() to hand a torch model (the same field its forward would
+        compute); None for every other base and for an ONNX graph, which computes its own."""
         cfg = self.model_config
         if not (cfg.skip and cfg.skip_base in ("ego_warp", "translate")
                 and isinstance(self.model, torch.nn.Module)):

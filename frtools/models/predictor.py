@@ -289,12 +289,15 @@ def ego_warp(history: torch.Tensor, context: torch.Tensor, *, rotate: bool = Tru
              poses: Poses | None = None) -> torch.Tensor:
     """The current field (last of history (B, 5, J)) seen from the robot's later poses ->
     (B, K, J) metres: a static world and the poses of later_poses (a_t's body velocity held
-    and, with `rotate`, the history's yaw rate held; `poses`: those already computed, so a
-    caller that also needs ego_unwarp matches the yaw once). No gradient flows through it (it
-    is the skip's base, like the current field)."""
+    and, with `rotate`, the history's yaw rate held; `poses`: later_poses(history, context,
+    rotate=rotate) already computed, so a caller that also needs ego_unwarp matches the yaw
+    once; `rotate` is then unused). No gradient flows through it (it is the skip's base, like
+    the current field)."""
     with torch.no_grad():
         cur = history[:, -1, :].clamp(RANGE_FLOOR, C.R_MAX)
-        return _pull(cur, *(poses or later_poses(history, context, rotate=rotate)))
+        if poses is None:
+            poses = later_poses(history, context, rotate=rotate)
+        return _pull(cur, *poses)
 
 
 def kalman_base(history: torch.Tensor, context: torch.Tensor,
@@ -336,7 +339,8 @@ def ego_unwarp(ranges: torch.Tensor, history: torch.Tensor, context: torch.Tenso
     them already. No gradient."""
     with torch.no_grad():
         b, k = ranges.shape[0], ranges.shape[1]
-        dx, dy, yaw = poses or later_poses(history, context, rotate=rotate)  # (B, K, 1) each
+        dx, dy, yaw = poses if poses is not None else later_poses(history, context,
+                                                                  rotate=rotate)  # (B, K, 1)
         c, s = torch.cos(yaw), torch.sin(yaw)
         # the current pose seen from the later pose (x, y, yaw): R(-yaw) (-x, -y), -yaw
         bx, by = -(c * dx + s * dy), s * dx - c * dy

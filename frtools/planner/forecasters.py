@@ -363,6 +363,7 @@ __all__ = [
     "FORECASTERS",
     "FRAMES",
     "Forecaster",
+    "FramePair",
     "FutureRayForecaster",
     "FutureRayFrames",
     "KalmanForecaster",

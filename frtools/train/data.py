@@ -73,7 +73,9 @@ class SampleTensors:
 
         Small chunks: the ego_warp base's yaw search holds (chunk, 37, 90) temporaries, which at
         4,096 samples page through memory (the 10,155 go1 val samples took 3.7 s against 0.9 s
-        at 256; every sample's field is its own, so the chunk does not change a value)."""
+        at 256). Every sample's field is its own; only torch's threaded kernels may round a
+        value one float32 step differently for another split (the paper-scale go1 training
+        gave bit-identical weights with 256 and 4,096)."""
         with torch.no_grad():
             base = torch.cat([field(self.history[i:i + chunk], self.context[i:i + chunk])
                               for i in range(0, len(self), chunk)])
