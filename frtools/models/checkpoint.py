@@ -18,6 +18,7 @@ import json
 import os
 import pickle
 import re
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -119,6 +120,13 @@ def model_from_checkpoint(data: dict[str, Any], *, where: str) -> FutureRayPredi
     return model.eval()
 
 
+def threshold_level(risk_threshold: float, scores: Sequence[float] | NDArray[np.float64],
+                    risks: Sequence[float] | NDArray[np.float64]) -> float:
+    """A risk threshold (a score) in the calibrated risk's units, rounded to float32 as the
+    forecaster hands risks to the planner: np.interp over the calibration's knots."""
+    return float(np.float32(np.interp(risk_threshold, scores, risks)))
+
+
 @dataclass
 class LoadedPredictor:
     """A trained predictor ready for inference, from best.pt or best.onnx."""
@@ -144,8 +152,7 @@ class LoadedPredictor:
         """risk_threshold in the calibrated risk's units (itself without a calibration)."""
         if self.risk_calibration is None:
             return self.risk_threshold
-        xs, ys = self.risk_calibration
-        return float(np.float32(np.interp(self.risk_threshold, xs, ys)))
+        return threshold_level(self.risk_threshold, *self.risk_calibration)
 
     def calibrated(self, risk: ArrayLike) -> NDArray[np.float32]:
         """The risk head's probability in the analytic risk's units (identity without a
@@ -313,4 +320,4 @@ def _calibration(stored: Any, *, where: Path
 
 
 __all__ = ["FORMAT", "LoadedPredictor", "load_predictor", "model_from_checkpoint", "open_onnx",
-           "read_checkpoint", "read_tagged_checkpoint", "save_checkpoint"]
+           "read_checkpoint", "read_tagged_checkpoint", "save_checkpoint", "threshold_level"]

@@ -259,8 +259,9 @@ class FutureRayForecaster:
             # holes its segment cast leaves at range jumps, so the corridors flickered.
             from frtools.models.predictor import kalman_base
 
-            change = (ego_unwarp(torch.from_numpy(later), ht, ct, rotate=False)
-                      - ego_unwarp(torch.from_numpy(base), ht, ct, rotate=False)).numpy()
+            straight = later_poses(ht, ct, rotate=False)  # the base's poses, for both
+            change = (ego_unwarp(torch.from_numpy(later), ht, ct, poses=straight)
+                      - ego_unwarp(torch.from_numpy(base), ht, ct, poses=straight)).numpy()
             here_np = kalman_base(ht, ct, cfg.kalman, ego=False).numpy() + change
             return FutureRayFrames(later=later, risk=risk, current=np.clip(
                 here_np, 1e-3, C.R_MAX).astype(np.float32))

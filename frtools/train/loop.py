@@ -27,7 +27,7 @@ import torch
 from frtools import constants as C
 from frtools.console import make_console
 from frtools.errors import TrainError
-from frtools.models.checkpoint import FORMAT, read_checkpoint, save_checkpoint
+from frtools.models.checkpoint import FORMAT, read_checkpoint, save_checkpoint, threshold_level
 from frtools.models.predictor import FutureRayPredictor, PredictorConfig, count_parameters
 from frtools.planner.config import default_config as default_planner_config
 from frtools.seeding import derive_seed, seed_torch
@@ -362,7 +362,7 @@ def train_predictor(config: TrainConfig, *, on_epoch_end: EpochHook | None = Non
     knots = best["risk_calibration"]
     console.print(f"risk calibration on val ({len(knots['score'])} knots): the threshold "
                   f"{best['risk_threshold']:.3f} is level "
-                  f"{np.interp(best['risk_threshold'], knots['score'], knots['risk']):.3f} "
+                  f"{threshold_level(best['risk_threshold'], knots['score'], knots['risk']):.3f} "
                   "of the analytic risk")
     model.eval()
     export_onnx(model.cpu(), out / "best.onnx", opset=config.onnx_opset, metadata={
