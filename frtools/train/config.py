@@ -91,7 +91,7 @@ class TrainConfig:
     (every entry alike, as the MAE counts them; not the paper's loss). On go1 paper-scale data
     uniform weights train to the paper's MAE while the clearance and trigger terms are on (0.352
     against 0.357 m) and to 0.309 m without them, where the planner on the model completes 44 of
-    60 tune scenes against 55 (docs/training.md, "2026-12-25, evening")."""
+    60 tune scenes against 55 (docs/training_history.md, "2026-12-25, evening")."""
     overestimation_factor: float = 3.0
     """Clearance-loss multiplier for predicted minima above the target: overestimating
     clearance is the unsafe error; 3x matches eq. ray-weight's (1 + 2) for close rays."""

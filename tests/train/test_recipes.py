@@ -1,5 +1,5 @@
 """The shipped training recipes: pipelines/train.toml (the closed-loop one) and
-pipelines/train_openloop.toml (the open-loop one, docs/training.md "2026-12-25, last")."""
+pipelines/train_openloop.toml (the open-loop one, docs/training_history.md "2026-12-25, last")."""
 
 from __future__ import annotations
 
