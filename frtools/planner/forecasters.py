@@ -315,13 +315,20 @@ class OracleForecaster(_AnalyticRisk):
                              "every batch element (it is a privileged diagnostic)")
         p = np.asarray(poses, dtype=np.float64).reshape(b, -1, 3)[:, -1]
         steps = C.FUTURE_STEPS * C.DT
-        origins = [np.repeat(p[i:i + 1], C.K, axis=0) if priv.future_poses is None
-                   else np.asarray(priv.future_poses, dtype=np.float64).reshape(C.K, 3)
-                   for i, priv in enumerate(privileged)]
-        ranges = np.stack([
-            planar_ranges(priv.scene, priv.t_s + steps, origins[i], C.BEARINGS_RAD)
-            for i, priv in enumerate(privileged)
-        ]).astype(np.float32)
+        origins = np.stack([np.repeat(p[i:i + 1], C.K, axis=0) if priv.future_poses is None
+                            else np.asarray(priv.future_poses, dtype=np.float64).reshape(C.K, 3)
+                            for i, priv in enumerate(privileged)])  # (B, K, 3)
+        times = np.stack([priv.t_s + steps for priv in privileged])  # (B, K)
+        # one cast per scene (a replayed log's anchors share theirs): every ray is cast on its
+        # own, so the ranges are those of one call per anchor
+        ranges = np.empty((b, C.K, C.J), dtype=np.float32)
+        groups: dict[int, list[int]] = {}
+        for i, priv in enumerate(privileged):
+            groups.setdefault(id(priv.scene), []).append(i)
+        for rows in groups.values():
+            cast = planar_ranges(privileged[rows[0]].scene, times[rows].reshape(-1),
+                                 origins[rows].reshape(-1, 3), C.BEARINGS_RAD)
+            ranges[rows] = cast.reshape(len(rows), C.K, C.J)
         return ranges, analytic_risk(ranges, config=self.config)
 
 

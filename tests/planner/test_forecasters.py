@@ -180,6 +180,31 @@ def test_oracle_is_future_geometry_from_the_current_pose() -> None:
         oracle.forecast(h, ctx, cur)
 
 
+def test_oracle_batch_of_two_scenes_equals_each_anchor_alone() -> None:
+    # replay hands the oracle a log's anchors as one batch (one cast per scene); a batch that
+    # mixes scenes, times and the later-pose frame must give each anchor's own field
+    crossing = scene_with(Obstacle(id=0, shape="cylinder", size=(0.3, 1.0), x0=2.0, y0=-2.0,
+                                   role="crossing", segments=(Segment(
+                                       t0_s=0.0, duration_s=10.0, vx_mps=0.0, vy_mps=2.0),)))
+    boxed = scene_with(Obstacle(id=0, shape="box", size=(0.4, 0.6, 1.0), x0=2.5, y0=0.3,
+                                role="static"))
+    poses, ranges, t = drive(crossing, vx=1.0)
+    h, ctx, cur, p = inputs(ranges, poses, vx=1.0)
+    later = np.column_stack([1.0 + 0.05 * np.arange(1, C.K + 1), np.zeros(C.K), np.zeros(C.K)])
+    privileged = [Privileged(scene=crossing, t_s=float(t[C.HISTORY - 1])),
+                  Privileged(scene=boxed, t_s=0.3),
+                  Privileged(scene=crossing, t_s=0.1, future_poses=later)]
+    oracle = make_forecaster("oracle")
+    batch = (np.repeat(h, 3, axis=0), np.repeat(ctx, 3, axis=0), np.repeat(cur, 3, axis=0))
+    out, risk = oracle.forecast(*batch, privileged, poses=np.repeat(p, 3, axis=0))
+    for i, priv in enumerate(privileged):
+        alone, alone_risk = oracle.forecast(h, ctx, cur, [priv], poses=p)
+        np.testing.assert_array_equal(out[i], alone[0])
+        assert risk[i] == alone_risk[0]
+    assert not np.array_equal(out[0], out[1])  # two scenes, two fields
+    assert out[1].min() < 2.5 < out[0][:, C.J // 2].min()  # the box ahead, the crosser not yet
+
+
 def test_kalman_of_an_empty_field_is_empty() -> None:
     h = np.full((1, C.HISTORY, C.J), C.R_MAX, dtype=np.float32)
     ctx = context_features(h, vx=1.0, vy=0.0, yaw=0.0)
