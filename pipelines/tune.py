@@ -2,6 +2,7 @@
 """Choose the planner's open values on the tune split and write them into pipelines/planner.toml.
 
     python pipelines/tune.py --cohort paper --robot base --work runs/tune/base --workers 2
+    python pipelines/tune.py --cohort paper --robot go1 --seeds 0,1 --workers 2
     python pipelines/tune.py --cohort demo --scenes 0:1 --dry-run
 
 The sweep (keys, values, strategy, score weights) is pipelines/tune.toml; what is run and scored
@@ -36,6 +37,18 @@ def _scenes(text: str | None) -> tuple[int, int] | None:
         raise UsageError(f"--scenes {text!r}: expected START:STOP, e.g. 0:20") from None
 
 
+def _seeds(text: str | None, single: int | None) -> tuple[int, ...]:
+    if text is not None and single is not None:
+        raise UsageError("--seed and --seeds: give one of them")
+    if text is None:
+        return (0 if single is None else single,)
+    try:
+        return tuple(int(part) for part in text.split(","))
+    except ValueError:
+        raise UsageError(f"--seeds {text!r}: expected comma-separated integers, e.g. 0,1") \
+            from None
+
+
 def parse_args(argv: list[str] | None) -> tuple[TuneConfig, bool]:
     """The tuning run the command line asks for, and whether it is a dry run."""
     p = argparse.ArgumentParser(prog="pipelines/tune.py", description=__doc__.split("\n")[0])
@@ -50,7 +63,10 @@ def parse_args(argv: list[str] | None) -> tuple[TuneConfig, bool]:
     p.add_argument("--robot", default="base", help="base, go1 or go2")
     p.add_argument("--scenes", default=None, help="index range START:STOP of the split")
     p.add_argument("--workers", type=int, default=1, help="recording worker processes")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seeds", default=None,
+                   help="simulator seeds, comma-separated (default 0): each candidate runs the "
+                   "split under every one and its score pools them")
+    p.add_argument("--seed", type=int, default=None, help="one simulator seed (as --seeds N)")
     p.add_argument("--table", default="{section}",
                    help="planner.toml table the values go to, e.g. 'robots.{robot}.{section}'")
     p.add_argument("--dry-run", action="store_true", help="print the plan; record nothing")
@@ -58,7 +74,8 @@ def parse_args(argv: list[str] | None) -> tuple[TuneConfig, bool]:
     work = args.work or Path("runs") / "tune" / f"{args.cohort}-{args.robot}"
     config = TuneConfig(sweep=args.sweep, work=work, planner=args.planner, cohort=args.cohort,
                         split=args.split, robot=args.robot, scenes=_scenes(args.scenes),
-                        workers=args.workers, seed=args.seed, table=args.table)
+                        workers=args.workers, seeds=_seeds(args.seeds, args.seed),
+                        table=args.table)
     return config, bool(args.dry_run)
 
 
@@ -75,8 +92,11 @@ def main(argv: list[str] | None = None) -> int:
                                                           sort_keys=True) + "\n")
         for run in result.runs:
             per = ", ".join(f"{f} {row['score']:.3f}" for f, row in run.per_forecaster.items())
+            gain = run.vs_current
+            paired = ("" if gain is None else f"; paired gain over the current values "
+                      f"{gain['gain']:+.3f} [{gain['lo']:+.3f}, {gain['hi']:+.3f}]")
             print(f"score {run.score:.3f} ({per}) for "
-                  + ", ".join(f"{k} = {v:g}" for k, v in run.values.items()))
+                  + ", ".join(f"{k} = {v:g}" for k, v in run.values.items()) + paired)
         path = write_choice(result)
         assert result.chosen is not None
         print(f"wrote {path}: " + ", ".join(f"{k} = {v:g}"

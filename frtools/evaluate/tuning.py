@@ -7,7 +7,13 @@ by the mean over those forecasters of
 
     score = completion - collision_weight * collision - stuck_weight * stuck
 
-(rates over the recorded episodes, in [0, 1]; stuck as replay-eval defines it). The best
+(rates over the recorded episodes, in [0, 1]; stuck as replay-eval defines it), over every
+(scene, simulator seed) episode when several seeds are run. Each candidate after the first is
+also compared with the current values episode by episode: the paired gain of its score, with a
+95 % interval from the within-stratum bootstrap over scenes (a scene drawn with all its seeds),
+as replay-eval computes its differences; `[score] require_paired_gain = true` lets a candidate
+replace the incumbent only where that interval against the incumbent lies above zero, so a win
+within the closed loop's noise keeps the file. The best
 candidate's values are written into planner.toml in place, each with its score and the scores of
 the values tried beside it as comment lines; every other line of the file is kept. FutureRay is
 never a tuning forecaster and the bench is never a tuning split: planner values are chosen where
@@ -52,6 +58,8 @@ class Sweep:
     stuck_weight: float
     values: dict[str, tuple[float, ...]]
     """'section.key' of planner.toml -> the values to try, in the file's order."""
+    require_paired_gain: bool = False
+    """A candidate beats the incumbent only if its paired gain's 95 % interval is above 0."""
 
 
 def _number(value: Any, *, where: str) -> float:
@@ -89,12 +97,19 @@ def load_sweep(path: Path | str) -> Sweep:
             swept[f"{section}.{key}"] = tuple(_number(v, where=where) for v in candidates)
     if not swept:
         raise ConfigError(f"{src}: no [values.SECTION] keys to sweep")
+    require = score.get("require_paired_gain", False)
+    if not isinstance(require, bool):
+        raise ConfigError(f"{src}: score.require_paired_gain must be true or false, got "
+                          f"{require!r}")
+    unknown_score = set(score) - {"collision_weight", "stuck_weight", "require_paired_gain"}
+    if unknown_score:
+        raise ConfigError(f"{src}: unknown key score.{sorted(unknown_score)[0]}")
     return Sweep(source=src, strategy=strategy, forecasters=forecasters,
                  collision_weight=_number(score.get("collision_weight", 1.0),
                                           where=f"{src}: score.collision_weight"),
                  stuck_weight=_number(score.get("stuck_weight", 0.0),
                                       where=f"{src}: score.stuck_weight"),
-                 values=swept)
+                 values=swept, require_paired_gain=require)
 
 
 @dataclass(frozen=True)
@@ -112,7 +127,9 @@ class TuneConfig:
     scenes: tuple[int, int] | None = None
     """Half-open index range of the tune split (None: all of it)."""
     workers: int = 1
-    seed: int = 0
+    seeds: tuple[int, ...] = (0,)
+    """Simulator seeds: each candidate runs the split under every one (the same scenes, another
+    sensor-noise stream each), and scores pool the (scene, seed) episodes."""
     table: str = "{section}"
     """Where the values go in planner.toml: the table name, with {section} (and {robot}) filled
     in; e.g. 'robots.{robot}.{section}' for a per-robot table."""
@@ -132,6 +149,9 @@ class TuneConfig:
         if not ok:
             raise UsageError(f"--table {self.table!r}: expected a table name with {{section}} "
                              "(and optionally {robot}), e.g. 'robots.{robot}.{section}'")
+        if not self.seeds or len(set(self.seeds)) != len(self.seeds):
+            raise UsageError(f"--seeds {','.join(map(str, self.seeds))}: expected one or more "
+                             "distinct simulator seeds, e.g. 0,1")
 
     def scene_range(self) -> tuple[int, int]:
         """The [start, stop) indices to record; UsageError outside the split."""
@@ -163,6 +183,10 @@ class Scored:
     per_forecaster: dict[str, dict[str, float]]
     """forecaster -> episodes, completion, collision, stuck, timeout rates and its score."""
     folder: str
+    episodes: list[dict[str, Any]] = field(default_factory=list)
+    """One row per recorded episode: forecaster, scene, seed, stratum and its score."""
+    vs_current: dict[str, float] | None = None
+    """The paired gain over the current values' run: gain, lo, hi (95 %), scenes."""
 
 
 @dataclass
@@ -201,6 +225,17 @@ def current_values(config: TuneConfig, sweep: Sweep) -> Candidate:
     return tuple(out)
 
 
+def _episode_score(m: EpisodeMetrics, sweep: Sweep) -> float:
+    """One episode's score (its flags as 0 / 1; a flag it cannot have, such as stuck without a
+    goal, counts 0)."""
+    def flag(name: str) -> float:
+        v = float(getattr(m, name))
+        return v if math.isfinite(v) else 0.0
+
+    return (flag("completion") - sweep.collision_weight * flag("collision")
+            - sweep.stuck_weight * flag("stuck"))
+
+
 def _scores(metrics: list[EpisodeMetrics], sweep: Sweep) -> dict[str, float]:
     n = len(metrics)
 
@@ -215,50 +250,120 @@ def _scores(metrics: list[EpisodeMetrics], sweep: Sweep) -> dict[str, float]:
     return row
 
 
-def _record(config: TuneConfig, *, forecaster: str, planner_file: Path, out: Path) -> list[Path]:
+def _record(config: TuneConfig, *, forecaster: str, planner_file: Path, out: Path,
+            seed: int) -> list[Path]:
     from frtools.sim.record import RecordConfig, record_cohort
 
     summary = record_cohort(RecordConfig(
         cohort=config.cohort, split=config.split, out_dir=out, robot=config.robot,
-        scenes=config.scenes, workers=config.workers, seed=config.seed, controller="planner",
+        scenes=config.scenes, workers=config.workers, seed=seed, controller="planner",
         forecaster=forecaster, planner_config=planner_file, depth=False), progress=False)
     return [r.path for r in summary.records]
 
 
+def _log_folder(folder: Path, forecaster: str, seed: int, seeds: tuple[int, ...]) -> Path:
+    """Where a candidate's logs of one forecaster and seed go (one seed: FOLDER/FORECASTER, as
+    before seeds were added, so earlier work folders are reused)."""
+    return folder / forecaster if len(seeds) == 1 else folder / forecaster / f"seed{seed}"
+
+
+def _candidate_key(text: str, config: TuneConfig, sweep: Sweep) -> str:
+    seeds: int | list[int] = config.seeds[0] if len(config.seeds) == 1 else list(config.seeds)
+    return json.dumps([text, config.cohort, config.split, config.robot, config.scenes, seeds,
+                       sweep.forecasters])
+
+
+def _episode_rows(folder: Path, config: TuneConfig, sweep: Sweep) -> list[dict[str, Any]]:
+    """The per-episode rows of a scored candidate, read again from its logs (for a scores.json
+    written before it held them)."""
+    rows = []
+    for forecaster in sweep.forecasters:
+        for seed in config.seeds:
+            for path in sorted(_log_folder(folder, forecaster, seed, config.seeds).glob("*.mcap")):
+                m = episode_metrics(load_episode(path))
+                rows.append({"forecaster": forecaster, "scene": m.scene_id, "seed": seed,
+                             "stratum": m.stratum, "score": _episode_score(m, sweep)})
+    return rows
+
+
 def run_candidate(config: TuneConfig, sweep: Sweep, candidate: Candidate) -> Scored:
-    """Record the tune split under each baseline with these values and score them; a folder
-    already holding this candidate's scores (same values, split, robot, scenes, seed) is
-    reused."""
+    """Record the tune split under each baseline and seed with these values and score them; a
+    folder already holding this candidate's scores (same values, split, robot, scenes, seeds)
+    is reused."""
     from frtools.planner.config import load_planner_config
 
     values = dict(zip(sweep.values, candidate, strict=True))
     text = set_toml_values(config.planner.read_text(),
                            {config.table_of(k): v for k, v in values.items()},
                            source=str(config.planner))
-    key = json.dumps([text, config.cohort, config.split, config.robot, config.scenes,
-                      config.seed, sweep.forecasters])
+    key = _candidate_key(text, config, sweep)
     folder = config.work / f"c-{hashlib.sha256(key.encode()).hexdigest()[:12]}"
     done = folder / "scores.json"
     if done.exists():
         saved = json.loads(done.read_text())
         ordered = {f: saved["per_forecaster"][f] for f in sweep.forecasters}  # sweep order
         return Scored(values=values, score=saved["score"], per_forecaster=ordered,
-                      folder=str(folder))
+                      folder=str(folder),
+                      episodes=saved.get("episodes") or _episode_rows(folder, config, sweep))
     folder.mkdir(parents=True, exist_ok=True)
     planner_file = folder / "planner.toml"
     planner_file.write_text(text)
     load_planner_config(planner_file)  # the loader accepts it (else ConfigError naming it)
     per: dict[str, dict[str, float]] = {}
+    episodes: list[dict[str, Any]] = []
     for forecaster in sweep.forecasters:
-        paths = _record(config, forecaster=forecaster, planner_file=planner_file,
-                        out=folder / forecaster)
-        per[forecaster] = _scores([episode_metrics(load_episode(p)) for p in paths], sweep)
+        metrics: list[EpisodeMetrics] = []
+        for seed in config.seeds:
+            paths = _record(config, forecaster=forecaster, planner_file=planner_file,
+                            out=_log_folder(folder, forecaster, seed, config.seeds), seed=seed)
+            for path in paths:
+                m = episode_metrics(load_episode(path))
+                metrics.append(m)
+                episodes.append({"forecaster": forecaster, "scene": m.scene_id, "seed": seed,
+                                 "stratum": m.stratum, "score": _episode_score(m, sweep)})
+        per[forecaster] = _scores(metrics, sweep)
     score = sum(row["score"] for row in per.values()) / len(per)
     tmp = done.with_suffix(".json.partial")
-    tmp.write_text(json.dumps({"values": values, "score": score, "per_forecaster": per},
-                              indent=2, sort_keys=True) + "\n")
+    tmp.write_text(json.dumps({"values": values, "score": score, "per_forecaster": per,
+                               "episodes": episodes}, indent=2, sort_keys=True) + "\n")
     os.replace(tmp, done)
-    return Scored(values=values, score=score, per_forecaster=per, folder=str(folder))
+    return Scored(values=values, score=score, per_forecaster=per, folder=str(folder),
+                  episodes=episodes)
+
+
+def paired_gain(candidate: Scored, incumbent: Scored, *, draws: int = 20_000,
+                seed: int = 0) -> dict[str, float]:
+    """The candidate's score gain over the incumbent's, paired by (scene, seed) episode (each
+    the mean over the forecasters of its score difference), with its 95 % interval from the
+    within-stratum bootstrap over scenes that resamples a scene with all its seeds
+    (frtools.evaluate.bootstrap). Returns gain, lo, hi and the number of scenes; UsageError
+    where the two were not run on the same episodes."""
+    import numpy as np
+
+    from frtools.evaluate.bootstrap import paired_bootstrap
+
+    def table(s: Scored) -> dict[tuple[str, int], dict[str, Any]]:
+        out: dict[tuple[str, int], dict[str, Any]] = {}
+        for row in s.episodes:
+            cell = out.setdefault((row["scene"], int(row["seed"])),
+                                  {"stratum": row["stratum"], "scores": {}})
+            cell["scores"][row["forecaster"]] = float(row["score"])
+        return out
+
+    a, b = table(candidate), table(incumbent)
+    if not a or a.keys() != b.keys() or any(
+            a[k]["scores"].keys() != b[k]["scores"].keys() for k in a):
+        raise UsageError(f"{candidate.folder} and {incumbent.folder}: not the same episodes "
+                         "(scenes, seeds and forecasters); cannot pair them")
+    keys = sorted(a)
+    diff = np.array([np.mean([a[k]["scores"][f] - b[k]["scores"][f] for f in a[k]["scores"]])
+                     for k in keys])
+    strata = np.array([a[k]["stratum"] for k in keys])
+    scenes = np.array([k[0] for k in keys])
+    res = paired_bootstrap(diff, strata, draws=draws, seed_parts=("tune", seed),
+                           clusters=scenes).overall
+    return {"gain": float(res.estimate[0]), "lo": float(res.lo[0]), "hi": float(res.hi[0]),
+            "scenes": float(len(set(scenes.tolist())))}
 
 
 def _grid(sweep: Sweep, base: Candidate) -> Iterator[Candidate]:
@@ -266,6 +371,15 @@ def _grid(sweep: Sweep, base: Candidate) -> Iterator[Candidate]:
     for combo in itertools.product(*sweep.values.values()):
         if combo != base:
             yield combo
+
+
+def beats(candidate: Scored, incumbent: Scored, sweep: Sweep, *, seed: int = 0) -> bool:
+    """Whether the candidate replaces the incumbent: a higher score, and with
+    `require_paired_gain` a paired gain whose 95 % interval lies above zero."""
+    if candidate.score <= incumbent.score:
+        return False
+    return (not sweep.require_paired_gain
+            or paired_gain(candidate, incumbent, seed=seed)["lo"] > 0.0)
 
 
 def tune(config: TuneConfig) -> TuneResult:
@@ -279,8 +393,11 @@ def tune(config: TuneConfig) -> TuneResult:
 
     def run(candidate: Candidate) -> Scored:
         if candidate not in cache:
-            cache[candidate] = run_candidate(config, sweep, candidate)
-            result.runs.append(cache[candidate])
+            scored = run_candidate(config, sweep, candidate)
+            if cache:  # the current values ran first
+                scored.vs_current = paired_gain(scored, cache[base], seed=config.seeds[0])
+            cache[candidate] = scored
+            result.runs.append(scored)
         return cache[candidate]
 
     keys = list(sweep.values)
@@ -288,7 +405,7 @@ def tune(config: TuneConfig) -> TuneResult:
     if sweep.strategy == "grid":
         for candidate in _grid(sweep, base):
             scored = run(candidate)
-            if scored.score > best_scored.score:
+            if beats(scored, best_scored, sweep, seed=config.seeds[0]):
                 best, best_scored = candidate, scored
         for i, key in enumerate(keys):
             result.trials[key] = [(v, max(s.score for c, s in cache.items() if c[i] == v))
@@ -302,7 +419,7 @@ def tune(config: TuneConfig) -> TuneResult:
                 candidate = (*incumbent[:i], value, *incumbent[i + 1:])
                 scored = run(candidate)
                 trials.append((value, scored.score))
-                if scored.score > best_scored.score:
+                if beats(scored, best_scored, sweep, seed=config.seeds[0]):
                     best, best_scored = candidate, scored
             result.trials[key] = trials
     result.chosen = best_scored
@@ -326,8 +443,13 @@ def plan_lines(config: TuneConfig) -> list[str]:
              f"{', '.join(sweep.forecasters)}",
              f"score = completion - {sweep.collision_weight:g} collision - "
              f"{sweep.stuck_weight:g} stuck, mean over the forecasters",
+             f"simulator seeds {', '.join(map(str, config.seeds))}: "
+             f"{scenes * len(config.seeds)} episodes per forecaster and candidate"
+             + ("; a candidate must beat the incumbent with a paired 95 % interval above 0"
+                if sweep.require_paired_gain else ""),
              f"strategy {sweep.strategy}: at most {runs} candidate runs, "
-             f"{runs * scenes * len(sweep.forecasters)} episodes, in {config.work}",
+             f"{runs * scenes * len(config.seeds) * len(sweep.forecasters)} episodes, in "
+             f"{config.work}",
              "run 1: the current values"]
     for i, (key, vals) in enumerate(sweep.values.items()):
         target = config.table_of(key)
@@ -344,12 +466,17 @@ def write_choice(result: TuneResult) -> Path:
     cfg, sweep, chosen = result.config, result.sweep, result.chosen
     assert chosen is not None
     scenes = f" scenes {cfg.scenes[0]}:{cfg.scenes[1]}" if cfg.scenes else ""
+    seeds = f", seeds {','.join(map(str, cfg.seeds))}" if cfg.seeds != (0,) else ""
     per = ", ".join(f"{f} {row['score']:.3f}" for f, row in chosen.per_forecaster.items())
+    gain = chosen.vs_current
+    paired = ([] if gain is None else
+              [f"paired gain over the values before {gain['gain']:+.3f} "
+               f"[{gain['lo']:+.3f}, {gain['hi']:+.3f}] (95 %, {gain['scenes']:.0f} scenes)"])
     notes = {cfg.table_of(key): [
         f"{chosen.values[key]:g} chosen by pipelines/tune.py on {cfg.cohort}/{cfg.split}{scenes}, "
-        f"robot {cfg.robot}",
+        f"robot {cfg.robot}{seeds}",
         f"score {chosen.score:.3f} ({per}); score = completion - {sweep.collision_weight:g} "
-        f"collision - {sweep.stuck_weight:g} stuck",
+        f"collision - {sweep.stuck_weight:g} stuck", *paired,
         "tried " + ", ".join(f"{v:g}: {s:.3f}" for v, s in trials)]
         for key, trials in result.trials.items()}
     text = set_toml_values(cfg.planner.read_text(),
@@ -370,15 +497,16 @@ def result_json(result: TuneResult) -> dict[str, Any]:
     cfg = result.config
     return {"sweep": result.sweep.source, "strategy": result.sweep.strategy,
             "planner": str(cfg.planner), "cohort": cfg.cohort, "split": cfg.split,
-            "robot": cfg.robot, "scenes": cfg.scenes, "seed": cfg.seed,
+            "robot": cfg.robot, "scenes": cfg.scenes, "seeds": list(cfg.seeds),
+            "require_paired_gain": result.sweep.require_paired_gain,
             "forecasters": list(result.sweep.forecasters),
             "weights": {"collision": result.sweep.collision_weight,
                         "stuck": result.sweep.stuck_weight},
             "runs": [{"values": r.values, "score": r.score, "per_forecaster": r.per_forecaster,
-                      "folder": r.folder} for r in result.runs],
+                      "vs_current": r.vs_current, "folder": r.folder} for r in result.runs],
             "chosen": None if result.chosen is None else result.chosen.values,
             "trials": {k: [list(t) for t in v] for k, v in result.trials.items()}}
 
 
-__all__ = ["BASELINES", "Sweep", "TuneConfig", "TuneResult", "load_sweep", "plan_lines",
-           "result_json", "run_candidate", "tune", "write_choice"]
+__all__ = ["BASELINES", "Sweep", "TuneConfig", "TuneResult", "beats", "load_sweep", "paired_gain",
+           "plan_lines", "result_json", "run_candidate", "tune", "write_choice"]

@@ -17,8 +17,8 @@ import pytest
 
 from frtools.cli import main as frtools_main
 from frtools.config import set_toml_values
-from frtools.errors import ConfigError
-from frtools.evaluate.tuning import Scored, TuneConfig, load_sweep, write_choice
+from frtools.errors import ConfigError, UsageError
+from frtools.evaluate.tuning import Scored, TuneConfig, beats, load_sweep, paired_gain, write_choice
 from frtools.logs import read_log
 from frtools.planner.config import load_planner_config, values_sha256
 
@@ -139,6 +139,106 @@ def test_a_winning_value_replaces_the_old_one(demo_run: dict[str, Any], tmp_path
     assert "# tune: tried 0.3: 0.250, 0.6: 0.750\nbrake_yield_mps = 0.6\n" in planner.read_text()
 
 
+# --- several seeds and the paired gain ------------------------------------------------------------
+@pytest.fixture(scope="module")
+def two_seed_run(tmp_path_factory: pytest.TempPathFactory, tune: ModuleType) -> dict[str, Any]:
+    """The demo sweep of demo_run under simulator seeds 0 and 1."""
+    tmp = tmp_path_factory.mktemp("tune2")
+    planner = Path(shutil.copy(PIPELINES / "planner.toml", tmp / "planner.toml"))
+    sweep = _sweep(tmp / "sweep.toml", "[values.speed]\nbrake_yield_mps = [0.6]\n")
+    code = tune.main(["--cohort", "demo", "--scenes", SCENES, "--seeds", "0,1", "--sweep",
+                      str(sweep), "--planner", str(planner), "--work", str(tmp / "work")])
+    return {"code": code, "planner": planner, "work": tmp / "work",
+            "doc": json.loads((tmp / "work" / "tune.json").read_text())}
+
+
+def test_each_candidate_runs_every_seed_and_pools_them(two_seed_run: dict[str, Any],
+                                                       demo_run: dict[str, Any]) -> None:
+    assert two_seed_run["code"] == 0
+    doc = two_seed_run["doc"]
+    assert doc["seeds"] == [0, 1]
+    for run in doc["runs"]:
+        for forecaster in ("persistence", "kalman"):
+            assert run["per_forecaster"][forecaster]["episodes"] == 2.0  # 1 scene x 2 seeds
+            seeds = {read_log(p).run_meta()["seed"]
+                     for p in (Path(run["folder"]) / forecaster).glob("seed*/*.mcap")}
+            assert seeds == {0, 1}
+    # seed 0 alone is demo_run's recording: the same episodes, so the same seed-0 scores
+    one = {r["values"]["speed.brake_yield_mps"]: r for r in demo_run["doc"]["runs"]}
+    for run in doc["runs"]:
+        episodes = json.loads((Path(run["folder"]) / "scores.json").read_text())["episodes"]
+        seed0 = {e["forecaster"]: e["score"] for e in episodes if e["seed"] == 0}
+        alone = one[run["values"]["speed.brake_yield_mps"]]["per_forecaster"]
+        assert seed0 == {f: alone[f]["score"] for f in seed0}
+
+
+def test_the_paired_gain_is_reported_and_written_beside_the_choice(
+        two_seed_run: dict[str, Any]) -> None:
+    first, second = two_seed_run["doc"]["runs"]
+    assert first["vs_current"] is None  # the current values themselves
+    gain = second["vs_current"]
+    assert gain["scenes"] == 1.0
+    assert gain["gain"] == pytest.approx(second["score"] - first["score"])
+    assert gain["lo"] <= gain["gain"] <= gain["hi"]
+    text = two_seed_run["planner"].read_text()
+    assert f"demo/tune scenes {SCENES}, robot base, seeds 0,1" in text
+    chosen = two_seed_run["doc"]["chosen"]["speed.brake_yield_mps"]
+    if chosen != first["values"]["speed.brake_yield_mps"]:
+        assert "# tune: paired gain over the values before" in text
+
+
+def _scored(scores: dict[tuple[str, int, str], float], *, strata: dict[str, str]) -> Scored:
+    """A candidate's episodes from (scene, seed, forecaster) -> score."""
+    rows = [{"scene": sc, "seed": seed, "forecaster": f, "stratum": strata[sc], "score": v}
+            for (sc, seed, f), v in scores.items()]
+    by_f: dict[str, list[float]] = {}
+    for (_, _, f), v in scores.items():
+        by_f.setdefault(f, []).append(v)
+    mean = sum(sum(v) / len(v) for v in by_f.values()) / len(by_f)
+    return Scored(values={}, score=mean, per_forecaster={}, folder="f", episodes=rows)
+
+
+STRATA = {"s0": "static", "s1": "static", "d0": "dynamic", "d1": "dynamic"}
+
+
+def test_paired_gain_pairs_episodes_and_resamples_scenes() -> None:
+    keys = [(sc, seed, f) for sc in STRATA for seed in (0, 1) for f in ("persistence", "kalman")]
+    base = {k: 1.0 for k in keys}
+    # one scene collides in both seeds under Kalman with the candidate
+    worse = dict(base)
+    worse[("d1", 0, "kalman")] = worse[("d1", 1, "kalman")] = 0.0
+    inc, cand = _scored(base, strata=STRATA), _scored(worse, strata=STRATA)
+    gain = paired_gain(cand, inc, draws=4000)
+    # two of the 8 (scene, seed) rows lose half a point (the mean over the two forecasters)
+    assert gain["gain"] == pytest.approx(-0.125)
+    assert gain["scenes"] == 4.0
+    assert gain["lo"] < gain["gain"] < gain["hi"] <= 0.0  # resampled scenes: 0 or 1 bad scene
+    same = paired_gain(inc, inc, draws=500)
+    assert same["gain"] == same["lo"] == same["hi"] == 0.0
+    other = dict(base)
+    del other[("s0", 1, "kalman")]
+    with pytest.raises(UsageError, match="not the same episodes"):
+        paired_gain(_scored(other, strata=STRATA), inc)
+
+
+def test_a_gain_within_the_noise_keeps_the_incumbent_when_asked(tmp_path: Path) -> None:
+    keys = [(sc, seed, f) for sc in STRATA for seed in (0, 1) for f in ("persistence", "kalman")]
+    base = {k: 0.5 for k in keys}
+    lucky = dict(base)
+    lucky[("s0", 0, "persistence")] = 1.0  # one episode better: a higher score, not a sure one
+    sure = {k: 1.0 for k in keys}  # every episode better
+    inc = _scored(base, strata=STRATA)
+    plain = load_sweep(_sweep(tmp_path / "a.toml", "[values.speed]\nbrake_yield_mps = [0.6]\n"))
+    strict = load_sweep(_sweep(tmp_path / "b.toml", "require_paired_gain = true\n"
+                               "[values.speed]\nbrake_yield_mps = [0.6]\n"))
+    assert strict.require_paired_gain
+    assert not plain.require_paired_gain
+    assert beats(_scored(lucky, strata=STRATA), inc, plain)
+    assert not beats(_scored(lucky, strata=STRATA), inc, strict)
+    assert beats(_scored(sure, strata=STRATA), inc, strict)
+    assert not beats(inc, inc, plain)
+
+
 # --- plans and refusals ---------------------------------------------------------------------------
 def test_dry_run_prints_the_plan_of_the_shipped_sweep(capsys: pytest.CaptureFixture[str],
                                                       tmp_path: Path, tune: ModuleType) -> None:
@@ -167,6 +267,10 @@ def test_the_bench_is_refused(capsys: pytest.CaptureFixture[str], tmp_path: Path
      "values.speed.no_such_key: no such key in"),
     ('["persistence"]', "[values.speed]\nbrake_yield_mps = []\n",
      "values.speed.brake_yield_mps must be a non-empty list of numbers"),
+    ('["persistence"]', "require_paired_gain = 1\n[values.speed]\nbrake_yield_mps = [0.5]\n",
+     "score.require_paired_gain must be true or false"),
+    ('["persistence"]', "collision_weigth = 2.0\n[values.speed]\nbrake_yield_mps = [0.5]\n",
+     "unknown key score.collision_weigth"),
 ])
 def test_bad_sweeps_are_refused_naming_the_key(forecasters: str, body: str, message: str,
                                                planner: Path, tmp_path: Path,
