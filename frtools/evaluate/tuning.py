@@ -245,8 +245,9 @@ def _scores(metrics: list[EpisodeMetrics], sweep: Sweep) -> dict[str, float]:
 
     row = {"episodes": float(n), **{k: rate(k) for k in ("completion", "collision", "stuck",
                                                          "timeout")}}
-    row["score"] = (row["completion"] - sweep.collision_weight * row["collision"]
-                    - sweep.stuck_weight * row["stuck"])
+    # the mean of the episodes' own scores, so that paired gains add up to score differences
+    # (the same as from the rates above wherever every flag is known, as in simulation)
+    row["score"] = sum(_episode_score(m, sweep) for m in metrics) / n if n else 0.0
     return row
 
 
@@ -268,7 +269,8 @@ def _log_folder(folder: Path, forecaster: str, seed: int, seeds: tuple[int, ...]
 
 
 def _candidate_key(text: str, config: TuneConfig, sweep: Sweep) -> str:
-    seeds: int | list[int] = config.seeds[0] if len(config.seeds) == 1 else list(config.seeds)
+    seeds: int | list[int] = (config.seeds[0] if len(config.seeds) == 1
+                              else sorted(config.seeds))
     return json.dumps([text, config.cohort, config.split, config.robot, config.scenes, seeds,
                        sweep.forecasters])
 
@@ -302,9 +304,14 @@ def run_candidate(config: TuneConfig, sweep: Sweep, candidate: Candidate) -> Sco
     if done.exists():
         saved = json.loads(done.read_text())
         ordered = {f: saved["per_forecaster"][f] for f in sweep.forecasters}  # sweep order
+        if "episodes" not in saved:  # written before scores.json held them: from its logs
+            saved["episodes"] = _episode_rows(folder, config, sweep)
+            if saved["episodes"]:
+                tmp = done.with_suffix(".json.partial")
+                tmp.write_text(json.dumps(saved, indent=2, sort_keys=True) + "\n")
+                os.replace(tmp, done)
         return Scored(values=values, score=saved["score"], per_forecaster=ordered,
-                      folder=str(folder),
-                      episodes=saved.get("episodes") or _episode_rows(folder, config, sweep))
+                      folder=str(folder), episodes=saved["episodes"])
     folder.mkdir(parents=True, exist_ok=True)
     planner_file = folder / "planner.toml"
     planner_file.write_text(text)
@@ -394,7 +401,7 @@ def tune(config: TuneConfig) -> TuneResult:
     def run(candidate: Candidate) -> Scored:
         if candidate not in cache:
             scored = run_candidate(config, sweep, candidate)
-            if cache:  # the current values ran first
+            if cache and scored.episodes and cache[base].episodes:  # the current values first
                 scored.vs_current = paired_gain(scored, cache[base], seed=config.seeds[0])
             cache[candidate] = scored
             result.runs.append(scored)

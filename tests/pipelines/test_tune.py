@@ -173,18 +173,38 @@ def test_each_candidate_runs_every_seed_and_pools_them(two_seed_run: dict[str, A
 
 
 def test_the_paired_gain_is_reported_and_written_beside_the_choice(
-        two_seed_run: dict[str, Any]) -> None:
+        two_seed_run: dict[str, Any], tmp_path: Path) -> None:
+    from frtools.evaluate.tuning import TuneResult
+
     first, second = two_seed_run["doc"]["runs"]
     assert first["vs_current"] is None  # the current values themselves
     gain = second["vs_current"]
     assert gain["scenes"] == 1.0
     assert gain["gain"] == pytest.approx(second["score"] - first["score"])
-    assert gain["lo"] <= gain["gain"] <= gain["hi"]
-    text = two_seed_run["planner"].read_text()
-    assert f"demo/tune scenes {SCENES}, robot base, seeds 0,1" in text
-    chosen = two_seed_run["doc"]["chosen"]["speed.brake_yield_mps"]
-    if chosen != first["values"]["speed.brake_yield_mps"]:
-        assert "# tune: paired gain over the values before" in text
+    assert f"demo/tune scenes {SCENES}, robot base, seeds 0,1" in \
+        two_seed_run["planner"].read_text()
+    # a chosen candidate carries its gain into the file, beside its score
+    planner = Path(shutil.copy(PIPELINES / "planner.toml", tmp_path / "planner.toml"))
+    config = TuneConfig(sweep=tmp_path / "unused.toml", work=tmp_path, planner=planner,
+                        cohort="demo", scenes=(3, 4), seeds=(0, 1))
+    sweep = load_sweep(_sweep(tmp_path / "s.toml", "[values.speed]\nbrake_yield_mps = [0.6]\n"))
+    chosen = Scored(values={"speed.brake_yield_mps": 0.6}, score=0.75, per_forecaster={},
+                    folder="f", vs_current={"gain": 0.0625, "lo": 0.0125, "hi": 0.125,
+                                            "scenes": 4.0})
+    write_choice(TuneResult(config=config, sweep=sweep, chosen=chosen,
+                            trials={"speed.brake_yield_mps": [(0.8, 0.6875), (0.6, 0.75)]}))
+    text = planner.read_text()
+    assert ("# tune: paired gain over the values before +0.062 [+0.013, +0.125] (95 %, 4 "
+            "scenes)\n# tune: tried 0.8: 0.688, 0.6: 0.750\nbrake_yield_mps = 0.6\n") in text
+
+
+def test_one_seed_work_folders_keep_their_name(demo_run: dict[str, Any]) -> None:
+    # the key of a one-seed candidate is the one it had before seeds came in, so a rerun of an
+    # earlier work folder reuses its logs
+    first = demo_run["doc"]["runs"][0]
+    text = Path(first["folder"], "planner.toml").read_text()
+    key = json.dumps([text, "demo", "tune", "base", [3, 4], 0, ["persistence", "kalman"]])
+    assert Path(first["folder"]).name == f"c-{hashlib.sha256(key.encode()).hexdigest()[:12]}"
 
 
 def _scored(scores: dict[tuple[str, int, str], float], *, strata: dict[str, str]) -> Scored:
@@ -212,7 +232,13 @@ def test_paired_gain_pairs_episodes_and_resamples_scenes() -> None:
     # two of the 8 (scene, seed) rows lose half a point (the mean over the two forecasters)
     assert gain["gain"] == pytest.approx(-0.125)
     assert gain["scenes"] == 4.0
-    assert gain["lo"] < gain["gain"] < gain["hi"] <= 0.0  # resampled scenes: 0 or 1 bad scene
+    # a draw holds d1 (both its seeds) 0, 1 or 2 times among the two dynamic scenes
+    assert (gain["lo"], gain["hi"]) == (-0.25, 0.0)
+    # a scene drawn with all its seeds: opposite gains in its two seeds cancel in every draw
+    mixed = dict(base)
+    mixed[("d1", 0, "kalman")], mixed[("d1", 1, "kalman")] = 0.0, 2.0
+    both = paired_gain(_scored(mixed, strata=STRATA), inc, draws=2000)
+    assert both["gain"] == both["lo"] == both["hi"] == 0.0
     same = paired_gain(inc, inc, draws=500)
     assert same["gain"] == same["lo"] == same["hi"] == 0.0
     other = dict(base)
