@@ -36,7 +36,8 @@ DRIFT_BAND_M = 1.5
 def brake_side(current: NDArray[np.float64], chosen: int, clearance: NDArray[np.float64],
                t: tuple[float, float, float], *, last_slide: float, lateral_mps: float,
                goal_bearing: float, drift_mps: float = math.nan,
-               unseen: tuple[bool, bool] = (False, False), t_back: float | None = None) -> float:
+               unseen: tuple[bool, bool] = (False, False), t_back: float | None = None,
+               leave_following: bool = False) -> float:
     """+1 (left) or -1 (right): the side of a braking slide; 0: back away instead.
 
     Out of a forecast obstacle's path first, where standing still would meet it (backing away
@@ -59,7 +60,8 @@ def brake_side(current: NDArray[np.float64], chosen: int, clearance: NDArray[np.
     surface's velocity across the chosen heading (+ toward its left; NaN: unknown); unseen:
     whether the slides to the left and to the right meet a remembered point
     (frtools.planner.memory) within the horizon; t_back: the conflict time of backing away
-    (None: the robot does not back away)."""
+    (None: the robot does not back away); leave_following: a kept slide that moves the way the
+    blocking surface drifts is not kept (the drift rule then slides behind it)."""
     if math.isfinite(t[2]) and t_back is not None and t_back > max(t[0], t[1]):
         # standing still would be hit, and either slide sooner than backing away
         return 0.0
@@ -69,7 +71,8 @@ def brake_side(current: NDArray[np.float64], chosen: int, clearance: NDArray[np.
         return 1.0 if t[0] > t[1] else -1.0
     free = (math.isinf(t[0]) and not unseen[0], math.isinf(t[1]) and not unseen[1])
     side = _preferred_side(current, chosen, clearance, last_slide=last_slide, slide_free=free,
-                           lateral_mps=lateral_mps, goal_bearing=goal_bearing, drift_mps=drift_mps)
+                           lateral_mps=lateral_mps, goal_bearing=goal_bearing, drift_mps=drift_mps,
+                           leave_following=leave_following)
     if unseen[0 if side > 0 else 1] and free[1 if side > 0 else 0]:
         # that slide would meet what the robot passed and can no longer see; the other is free
         return -side
@@ -78,9 +81,11 @@ def brake_side(current: NDArray[np.float64], chosen: int, clearance: NDArray[np.
 
 def _preferred_side(current: NDArray[np.float64], chosen: int, clearance: NDArray[np.float64], *,
                     last_slide: float, slide_free: tuple[bool, bool], lateral_mps: float,
-                    goal_bearing: float, drift_mps: float) -> float:
+                    goal_bearing: float, drift_mps: float, leave_following: bool = False) -> float:
     """brake_side's rules after the first: +1 / -1."""
-    if last_slide != 0.0 and slide_free[0 if last_slide > 0 else 1]:
+    following = (leave_following and abs(drift_mps) > DRIFT_MPS
+                 and (drift_mps > 0.0) == (last_slide > 0.0))
+    if last_slide != 0.0 and slide_free[0 if last_slide > 0 else 1] and not following:
         # keep the braking slide of the last tick while it meets nothing: re-deciding every
         # tick from a field that changes as the robot slides makes it rock in front of a gap
         return last_slide

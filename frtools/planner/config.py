@@ -44,6 +44,10 @@ class SpeedConfig:
     backoff_mps: float
     """Backward speed of a braking robot that a forecast obstacle would hit standing and whose
     slides meet it no later (m/s); 0: it never backs away."""
+    leave_following_slide: float
+    """1: a braking slide kept from the last tick is given up where the range history sees the
+    blocking surface drift the same way faster than DRIFT_MPS (the robot would follow a crosser
+    along its path), so the slide goes behind it; 0: kept while it meets nothing."""
 
 
 @dataclass(frozen=True)

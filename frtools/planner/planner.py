@@ -457,7 +457,8 @@ def decide(*, current: ArrayLike, forecast: ArrayLike, risk: float, risk_thresho
                  block_drift(np.asarray(history), np.asarray(history_poses), chosen))
         slide = brake_side(cur, chosen, clearance, slide_t, last_slide=st.slide,
                            lateral_mps=float(st.command[1]), goal_bearing=goal_bearing,
-                           drift_mps=drift, unseen=unseen, t_back=t_back)
+                           drift_mps=drift, unseen=unseen, t_back=t_back,
+                           leave_following=cfg.speed.leave_following_slide > 0.0)
         target[:2] = (0.0, slide * brake_yield) if slide != 0.0 else (-backoff, 0.0)
     # yaw: the paper's goal-alignment rule; heading_blend > 0 would also turn toward the chosen
     # heading (measured on tune: pipelines/planner.toml [yaw])

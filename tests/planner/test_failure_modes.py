@@ -236,6 +236,30 @@ def test_a_braking_slide_goes_behind_a_crosser_the_history_sees_moving() -> None
     assert math.isnan(block_drift(np.full((C.HISTORY, C.J), C.R_MAX), poses, FORWARD))
 
 
+def test_a_slide_that_follows_a_crosser_is_given_up_when_asked() -> None:
+    # sliding left last tick while the blocker ahead drifts left too: kept by default (the
+    # slide meets nothing), given up for the side behind it with leave_following_slide
+    cfg = default_config()
+    leave = dataclasses.replace(cfg, speed=dataclasses.replace(cfg.speed,
+                                                               leave_following_slide=1.0))
+    poses = np.zeros((C.HISTORY, 3))
+    state = PlannerState(command=np.array([0.0, 0.8, 0.0]), slide=1.0)
+    for vy, kept, left_alone in ((1.0, 1.0, -1.0), (-1.0, 1.0, 1.0)):
+        history = np.stack([disc_ranges((0.75, vy * (k - C.HISTORY + 1) * C.DT), 0.3)
+                            for k in range(C.HISTORY)])
+        cur = history[-1]
+        args = {"current": cur, "forecast": np.repeat(cur[None], C.K, axis=0), "risk": 1.0,
+                "risk_threshold": 0.5, "goal_body": (8.0, 0.0), "history": history,
+                "history_poses": poses, "state": state}
+        by_default, asked = decide(**args, config=cfg), decide(**args, config=leave)
+        assert by_default.braking
+        assert asked.braking
+        assert by_default.slide == kept
+        # drifting left (vy > 0): the left slide follows it and goes; drifting right it is
+        # already behind it and stays
+        assert asked.slide == left_alone
+
+
 def test_a_braking_slide_does_not_go_into_what_the_robot_passed() -> None:
     # a disc ahead brakes the robot; with nothing else the slide goes right (its rules' tie-break)
     ahead = disc_ranges((0.75, 0.0), 0.3)
