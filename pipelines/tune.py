@@ -20,7 +20,14 @@ import sys
 from pathlib import Path
 
 from frtools.errors import FrtoolsError, UsageError
-from frtools.evaluate.tuning import TuneConfig, plan_lines, result_json, tune, write_choice
+from frtools.evaluate.tuning import (
+    TuneConfig,
+    plan_lines,
+    result_json,
+    scored_line,
+    tune,
+    write_choice,
+)
 
 HERE = Path(__file__).resolve().parent
 
@@ -86,17 +93,11 @@ def main(argv: list[str] | None = None) -> int:
         if dry_run:
             print("\n".join(plan_lines(config)))
             return 0
-        result = tune(config)
+        result = tune(config, on_scored=lambda k, most, run: print(
+            f"[{k}/{most}] {scored_line(run)}", flush=True))
         config.work.mkdir(parents=True, exist_ok=True)
         (config.work / "tune.json").write_text(json.dumps(result_json(result), indent=2,
                                                           sort_keys=True) + "\n")
-        for run in result.runs:
-            per = ", ".join(f"{f} {row['score']:.3f}" for f, row in run.per_forecaster.items())
-            gain = run.vs_current
-            paired = ("" if gain is None else f"; paired gain over the current values "
-                      f"{gain['gain']:+.3f} [{gain['lo']:+.3f}, {gain['hi']:+.3f}]")
-            print(f"score {run.score:.3f} ({per}) for "
-                  + ", ".join(f"{k} = {v:g}" for k, v in run.values.items()) + paired)
         path = write_choice(result)
         assert result.chosen is not None
         print(f"wrote {path}: " + ", ".join(f"{k} = {v:g}"

@@ -31,7 +31,7 @@ import itertools
 import json
 import math
 import os
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -389,14 +389,29 @@ def beats(candidate: Scored, incumbent: Scored, sweep: Sweep, *, seed: int = 0) 
             or paired_gain(candidate, incumbent, seed=seed)["lo"] > 0.0)
 
 
-def tune(config: TuneConfig) -> TuneResult:
-    """Run the sweep and choose; nothing is written into planner.toml (see `write_choice`)."""
+def scored_line(scored: Scored) -> str:
+    """One candidate's score, per forecaster, its values and its paired gain, on one line."""
+    per = ", ".join(f"{f} {row['score']:.3f}" for f, row in scored.per_forecaster.items())
+    gain = scored.vs_current
+    paired = ("" if gain is None else f"; paired gain over the current values "
+              f"{gain['gain']:+.3f} [{gain['lo']:+.3f}, {gain['hi']:+.3f}]")
+    return (f"score {scored.score:.3f} ({per}) for "
+            + ", ".join(f"{k} = {v:g}" for k, v in scored.values.items()) + paired)
+
+
+def tune(config: TuneConfig, *,
+         on_scored: Callable[[int, int, Scored], None] | None = None) -> TuneResult:
+    """Run the sweep and choose; nothing is written into planner.toml (see `write_choice`).
+    `on_scored(k, most, scored)` is called as each candidate is scored (the k-th of at most
+    `most` runs), so a long sweep can report as it goes."""
     config.validate()
     config.scene_range()
     sweep = load_sweep(config.sweep)
     base = current_values(config, sweep)
     result = TuneResult(config=config, sweep=sweep)
     cache: dict[Candidate, Scored] = {}
+
+    most = _run_count(sweep, base)
 
     def run(candidate: Candidate) -> Scored:
         if candidate not in cache:
@@ -405,6 +420,8 @@ def tune(config: TuneConfig) -> TuneResult:
                 scored.vs_current = paired_gain(scored, cache[base], seed=config.seeds[0])
             cache[candidate] = scored
             result.runs.append(scored)
+            if on_scored is not None:
+                on_scored(len(result.runs), most, scored)
         return cache[candidate]
 
     keys = list(sweep.values)
@@ -433,6 +450,13 @@ def tune(config: TuneConfig) -> TuneResult:
     return result
 
 
+def _run_count(sweep: Sweep, base: Candidate) -> int:
+    """The most candidate runs a sweep makes from the current values `base`."""
+    if sweep.strategy == "grid":
+        return len(list(_grid(sweep, base)))
+    return 1 + sum(sum(v != base[i] for v in vals) for i, vals in enumerate(sweep.values.values()))
+
+
 def plan_lines(config: TuneConfig) -> list[str]:
     """What `tune` would run, for --dry-run (reads the sweep and planner files only)."""
     config.validate()
@@ -440,11 +464,7 @@ def plan_lines(config: TuneConfig) -> list[str]:
     sweep = load_sweep(config.sweep)
     base = current_values(config, sweep)
     scenes = stop - start
-    if sweep.strategy == "grid":
-        runs = len(list(_grid(sweep, base)))
-    else:
-        runs = 1 + sum(sum(v != base[i] for v in vals)
-                       for i, vals in enumerate(sweep.values.values()))
+    runs = _run_count(sweep, base)
     lines = [f"tune {config.planner} on {config.cohort}/{config.split} scenes {start}:{stop} "
              f"({scenes}) with robot {config.robot}, forecasters "
              f"{', '.join(sweep.forecasters)}",
@@ -516,4 +536,4 @@ def result_json(result: TuneResult) -> dict[str, Any]:
 
 
 __all__ = ["BASELINES", "Sweep", "TuneConfig", "TuneResult", "beats", "load_sweep", "paired_gain",
-           "plan_lines", "result_json", "run_candidate", "tune", "write_choice"]
+           "plan_lines", "result_json", "run_candidate", "scored_line", "tune", "write_choice"]

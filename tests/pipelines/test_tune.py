@@ -122,6 +122,27 @@ def test_a_rerun_reuses_the_scored_candidates_and_does_not_pile_up_notes(
     assert {p: p.stat().st_mtime_ns for p in demo_run["work"].rglob("*.mcap")} == logs
 
 
+def test_each_candidate_is_reported_as_it_is_scored(demo_run: dict[str, Any], tmp_path: Path,
+                                                    capsys: pytest.CaptureFixture[str],
+                                                    tune: ModuleType) -> None:
+    # a rerun over a copy of the work folder scores from the cache and reports every candidate
+    work = Path(shutil.copytree(demo_run["work"], tmp_path / "work"))
+    planner = Path(shutil.copy(PIPELINES / "planner.toml", tmp_path / "planner.toml"))
+    argv = [*demo_run["argv"]]
+    argv[argv.index("--planner") + 1], argv[argv.index("--work") + 1] = str(planner), str(work)
+    capsys.readouterr()
+    assert tune.main(argv) == 0
+    lines = capsys.readouterr().out.splitlines()
+    runs = demo_run["doc"]["runs"]
+    assert lines[0] == (f"[1/2] score {runs[0]['score']:.3f} (persistence "
+                        f"{runs[0]['per_forecaster']['persistence']['score']:.3f}, kalman "
+                        f"{runs[0]['per_forecaster']['kalman']['score']:.3f}) for "
+                        "speed.brake_yield_mps = 0.8")
+    assert lines[1].startswith(f"[2/2] score {runs[1]['score']:.3f} (")
+    assert "speed.brake_yield_mps = 0.6; paired gain over the current values " in lines[1]
+    assert lines[2].startswith(f"wrote {planner}: speed.brake_yield_mps = ")
+
+
 def test_a_winning_value_replaces_the_old_one(demo_run: dict[str, Any], tmp_path: Path) -> None:
     from frtools.evaluate.tuning import TuneResult
 
