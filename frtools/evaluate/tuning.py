@@ -40,6 +40,13 @@ from frtools.config import read_toml, set_toml_values
 from frtools.errors import ConfigError, UsageError
 from frtools.evaluate.episodes import load_episode
 from frtools.evaluate.outcomes import EpisodeMetrics, episode_metrics
+from frtools.evaluate.tune_scores import (
+    Scored,
+    episode_score,
+    forecaster_scores,
+    paired_gain,
+    scored_line,
+)
 
 TUNE_SPLIT = "tune"
 BASELINES = ("persistence", "kalman")
@@ -175,21 +182,6 @@ Candidate = tuple[float, ...]
 
 
 @dataclass
-class Scored:
-    """One candidate's tune runs."""
-
-    values: dict[str, float]
-    score: float
-    per_forecaster: dict[str, dict[str, float]]
-    """forecaster -> episodes, completion, collision, stuck, timeout rates and its score."""
-    folder: str
-    episodes: list[dict[str, Any]] = field(default_factory=list)
-    """One row per recorded episode: forecaster, scene, seed, stratum and its score."""
-    vs_current: dict[str, float] | None = None
-    """The paired gain over the current values' run: gain, lo, hi (95 %), scenes."""
-
-
-@dataclass
 class TuneResult:
     """Every candidate run, the choice and what was written."""
 
@@ -225,32 +217,6 @@ def current_values(config: TuneConfig, sweep: Sweep) -> Candidate:
     return tuple(out)
 
 
-def _episode_score(m: EpisodeMetrics, sweep: Sweep) -> float:
-    """One episode's score (its flags as 0 / 1; a flag it cannot have, such as stuck without a
-    goal, counts 0)."""
-    def flag(name: str) -> float:
-        v = float(getattr(m, name))
-        return v if math.isfinite(v) else 0.0
-
-    return (flag("completion") - sweep.collision_weight * flag("collision")
-            - sweep.stuck_weight * flag("stuck"))
-
-
-def _scores(metrics: list[EpisodeMetrics], sweep: Sweep) -> dict[str, float]:
-    n = len(metrics)
-
-    def rate(name: str) -> float:
-        vals = [getattr(m, name) for m in metrics if math.isfinite(getattr(m, name))]
-        return sum(vals) / len(vals) if vals else 0.0
-
-    row = {"episodes": float(n), **{k: rate(k) for k in ("completion", "collision", "stuck",
-                                                         "timeout")}}
-    # the mean of the episodes' own scores, so that paired gains add up to score differences
-    # (the same as from the rates above wherever every flag is known, as in simulation)
-    row["score"] = sum(_episode_score(m, sweep) for m in metrics) / n if n else 0.0
-    return row
-
-
 def _record(config: TuneConfig, *, forecaster: str, planner_file: Path, out: Path,
             seed: int) -> list[Path]:
     from frtools.sim.record import RecordConfig, record_cohort
@@ -275,6 +241,13 @@ def _candidate_key(text: str, config: TuneConfig, sweep: Sweep) -> str:
                        sweep.forecasters])
 
 
+def _row(forecaster: str, seed: int, m: EpisodeMetrics, sweep: Sweep) -> dict[str, Any]:
+    """One episode's row of a candidate's scores.json."""
+    return {"forecaster": forecaster, "scene": m.scene_id, "seed": seed, "stratum": m.stratum,
+            "score": episode_score(m, collision_weight=sweep.collision_weight,
+                                   stuck_weight=sweep.stuck_weight)}
+
+
 def _episode_rows(folder: Path, config: TuneConfig, sweep: Sweep) -> list[dict[str, Any]]:
     """The per-episode rows of a scored candidate, read again from its logs (for a scores.json
     written before it held them)."""
@@ -283,8 +256,7 @@ def _episode_rows(folder: Path, config: TuneConfig, sweep: Sweep) -> list[dict[s
         for seed in config.seeds:
             for path in sorted(_log_folder(folder, forecaster, seed, config.seeds).glob("*.mcap")):
                 m = episode_metrics(load_episode(path))
-                rows.append({"forecaster": forecaster, "scene": m.scene_id, "seed": seed,
-                             "stratum": m.stratum, "score": _episode_score(m, sweep)})
+                rows.append(_row(forecaster, seed, m, sweep))
     return rows
 
 
@@ -326,9 +298,9 @@ def run_candidate(config: TuneConfig, sweep: Sweep, candidate: Candidate) -> Sco
             for path in paths:
                 m = episode_metrics(load_episode(path))
                 metrics.append(m)
-                episodes.append({"forecaster": forecaster, "scene": m.scene_id, "seed": seed,
-                                 "stratum": m.stratum, "score": _episode_score(m, sweep)})
-        per[forecaster] = _scores(metrics, sweep)
+                episodes.append(_row(forecaster, seed, m, sweep))
+        per[forecaster] = forecaster_scores(metrics, collision_weight=sweep.collision_weight,
+                                            stuck_weight=sweep.stuck_weight)
     score = sum(row["score"] for row in per.values()) / len(per)
     tmp = done.with_suffix(".json.partial")
     tmp.write_text(json.dumps({"values": values, "score": score, "per_forecaster": per,
@@ -336,41 +308,6 @@ def run_candidate(config: TuneConfig, sweep: Sweep, candidate: Candidate) -> Sco
     os.replace(tmp, done)
     return Scored(values=values, score=score, per_forecaster=per, folder=str(folder),
                   episodes=episodes)
-
-
-def paired_gain(candidate: Scored, incumbent: Scored, *, draws: int = 20_000,
-                seed: int = 0) -> dict[str, float]:
-    """The candidate's score gain over the incumbent's, paired by (scene, seed) episode (each
-    the mean over the forecasters of its score difference), with its 95 % interval from the
-    within-stratum bootstrap over scenes that resamples a scene with all its seeds
-    (frtools.evaluate.bootstrap). Returns gain, lo, hi and the number of scenes; UsageError
-    where the two were not run on the same episodes."""
-    import numpy as np
-
-    from frtools.evaluate.bootstrap import paired_bootstrap
-
-    def table(s: Scored) -> dict[tuple[str, int], dict[str, Any]]:
-        out: dict[tuple[str, int], dict[str, Any]] = {}
-        for row in s.episodes:
-            cell = out.setdefault((row["scene"], int(row["seed"])),
-                                  {"stratum": row["stratum"], "scores": {}})
-            cell["scores"][row["forecaster"]] = float(row["score"])
-        return out
-
-    a, b = table(candidate), table(incumbent)
-    if not a or a.keys() != b.keys() or any(
-            a[k]["scores"].keys() != b[k]["scores"].keys() for k in a):
-        raise UsageError(f"{candidate.folder} and {incumbent.folder}: not the same episodes "
-                         "(scenes, seeds and forecasters); cannot pair them")
-    keys = sorted(a)
-    diff = np.array([np.mean([a[k]["scores"][f] - b[k]["scores"][f] for f in a[k]["scores"]])
-                     for k in keys])
-    strata = np.array([a[k]["stratum"] for k in keys])
-    scenes = np.array([k[0] for k in keys])
-    res = paired_bootstrap(diff, strata, draws=draws, seed_parts=("tune", seed),
-                           clusters=scenes).overall
-    return {"gain": float(res.estimate[0]), "lo": float(res.lo[0]), "hi": float(res.hi[0]),
-            "scenes": float(len(set(scenes.tolist())))}
 
 
 def _grid(sweep: Sweep, base: Candidate) -> Iterator[Candidate]:
@@ -387,16 +324,6 @@ def beats(candidate: Scored, incumbent: Scored, sweep: Sweep, *, seed: int = 0) 
         return False
     return (not sweep.require_paired_gain
             or paired_gain(candidate, incumbent, seed=seed)["lo"] > 0.0)
-
-
-def scored_line(scored: Scored) -> str:
-    """One candidate's score, per forecaster, its values and its paired gain, on one line."""
-    per = ", ".join(f"{f} {row['score']:.3f}" for f, row in scored.per_forecaster.items())
-    gain = scored.vs_current
-    paired = ("" if gain is None else f"; paired gain over the current values "
-              f"{gain['gain']:+.3f} [{gain['lo']:+.3f}, {gain['hi']:+.3f}]")
-    return (f"score {scored.score:.3f} ({per}) for "
-            + ", ".join(f"{k} = {v:g}" for k, v in scored.values.items()) + paired)
 
 
 def tune(config: TuneConfig, *,
