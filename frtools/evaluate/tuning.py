@@ -191,6 +191,8 @@ class TuneResult:
     chosen: Scored | None = None
     trials: dict[str, list[tuple[float, float]]] = field(default_factory=dict)
     """swept key -> (value, score) tried for it (coordinate: with the others at their best)."""
+    gains: dict[str, list[tuple[float, dict[str, float] | None]]] = field(default_factory=dict)
+    """swept key -> (value, that run's paired gain over the current values; None for them)."""
 
 
 def current_values(config: TuneConfig, sweep: Sweep) -> Candidate:
@@ -359,20 +361,27 @@ def tune(config: TuneConfig, *,
             if beats(scored, best_scored, sweep, seed=config.seeds[0]):
                 best, best_scored = candidate, scored
         for i, key in enumerate(keys):
-            result.trials[key] = [(v, max(s.score for c, s in cache.items() if c[i] == v))
-                                  for v in sweep.values[key]]
+            tops = [max((s for c, s in cache.items() if c[i] == v), key=lambda s: s.score)
+                    for v in sweep.values[key]]
+            result.trials[key] = [(v, s.score) for v, s in zip(sweep.values[key], tops,
+                                                                strict=True)]
+            result.gains[key] = [(v, s.vs_current) for v, s in zip(sweep.values[key], tops,
+                                                                   strict=True)]
     else:
         for i, key in enumerate(keys):
             incumbent = best
-            trials = [] if incumbent[i] in sweep.values[key] else \
-                [(incumbent[i], best_scored.score)]
+            kept = incumbent[i] in sweep.values[key]
+            trials = [] if kept else [(incumbent[i], best_scored.score)]
+            gains = [] if kept else [(incumbent[i], best_scored.vs_current)]
             for value in sweep.values[key]:
                 candidate = (*incumbent[:i], value, *incumbent[i + 1:])
                 scored = run(candidate)
                 trials.append((value, scored.score))
+                gains.append((value, scored.vs_current))
                 if beats(scored, best_scored, sweep, seed=config.seeds[0]):
                     best, best_scored = candidate, scored
             result.trials[key] = trials
+            result.gains[key] = gains
     result.chosen = best_scored
     return result
 
@@ -412,6 +421,23 @@ def plan_lines(config: TuneConfig) -> list[str]:
     return lines
 
 
+def _gain_lines(gains: list[tuple[float, dict[str, float] | None]]) -> list[str]:
+    """The tried values' paired gains over the values before, as comment lines of at most
+    about 90 characters; none where no tried value has one."""
+    parts = [f"{v:g}: {g['gain']:+.3f} [{g['lo']:+.3f}, {g['hi']:+.3f}]"
+             for v, g in gains if g is not None]
+    if not parts:
+        return []
+    lines, line = [], "paired gains over the values before (95 %):"
+    for part in parts:
+        if len(line) + len(part) + 2 > 90:
+            lines.append(line + ",")
+            line = "  " + part
+        else:
+            line = f"{line} {part}" if line.endswith(":") else f"{line}, {part}"
+    return [*lines, line]
+
+
 def write_choice(result: TuneResult) -> Path:
     """Write the chosen values, with their scores as comment lines, into planner.toml in place
     (checked with the planner loader before it replaces the file)."""
@@ -429,8 +455,11 @@ def write_choice(result: TuneResult) -> Path:
     notes = {cfg.table_of(key): [
         f"{chosen.values[key]:g} chosen by pipelines/tune.py on {cfg.cohort}/{cfg.split}{scenes}, "
         f"robot {cfg.robot}{seeds}",
+        *(["a value had to beat the one before with a paired 95 % interval above 0"]
+          if sweep.require_paired_gain else []),
         f"score {chosen.score:.3f} ({per}); score = completion - {sweep.collision_weight:g} "
         f"collision - {sweep.stuck_weight:g} stuck", *paired,
+        *_gain_lines(result.gains.get(key, [])),
         "tried " + ", ".join(f"{v:g}: {s:.3f}" for v, s in trials)]
         for key, trials in result.trials.items()}
     text = set_toml_values(cfg.planner.read_text(),
@@ -459,7 +488,8 @@ def result_json(result: TuneResult) -> dict[str, Any]:
             "runs": [{"values": r.values, "score": r.score, "per_forecaster": r.per_forecaster,
                       "vs_current": r.vs_current, "folder": r.folder} for r in result.runs],
             "chosen": None if result.chosen is None else result.chosen.values,
-            "trials": {k: [list(t) for t in v] for k, v in result.trials.items()}}
+            "trials": {k: [list(t) for t in v] for k, v in result.trials.items()},
+            "gains": {k: [[value, gain] for value, gain in v] for k, v in result.gains.items()}}
 
 
 __all__ = ["BASELINES", "Sweep", "TuneConfig", "TuneResult", "beats", "load_sweep", "paired_gain",

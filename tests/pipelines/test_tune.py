@@ -102,15 +102,25 @@ def test_the_choice_is_written_in_place_with_its_scores(demo_run: dict[str, Any]
     lines = text.splitlines()
     # Every original line but the rewritten key is still there, in order.
     kept = [ln for ln in lines if not ln.startswith(("# tune:", "brake_yield_mps ="))]
-    assert kept == [ln for ln in original if not ln.startswith("brake_yield_mps =")]
+    assert kept == [ln for ln in original if not ln.startswith(("# tune:", "brake_yield_mps ="))]
+    # the other keys' notes from an earlier sweep are kept as they were
+    key_line = original.index(next(ln for ln in original if ln.startswith("brake_yield_mps =")))
+    own = set(range(key_line - 6, key_line))  # the rewritten key's own old notes, just above it
+    old_notes = [ln for k, ln in enumerate(original) if ln.startswith("# tune:") and k not in own]
+    assert all(ln in lines for ln in old_notes)
     chosen = demo_run["doc"]["chosen"]["speed.brake_yield_mps"]
     assert load_planner_config(demo_run["planner"]).speed.brake_yield_mps == chosen
     i = lines.index(f"brake_yield_mps = {chosen!r}")
     runs = {r["values"]["speed.brake_yield_mps"]: r["score"] for r in demo_run["doc"]["runs"]}
-    assert lines[i - 3].startswith(f"# tune: {chosen:g} chosen by pipelines/tune.py on "
+    assert lines[i - 4].startswith(f"# tune: {chosen:g} chosen by pipelines/tune.py on "
                                    f"demo/tune scenes {SCENES}, robot base")
     assert lines[i - 1] == "# tune: tried " + ", ".join(f"{v:g}: {s:.3f}"
                                                         for v, s in runs.items())
+    # the tried value's paired gain over the file's value (which has none: it is the file's)
+    gain = demo_run["doc"]["runs"][1]["vs_current"]
+    assert lines[i - 2] == (f"# tune: paired gains over the values before (95 %): 0.6: "
+                            f"{gain['gain']:+.3f} [{gain['lo']:+.3f}, {gain['hi']:+.3f}]")
+    assert demo_run["doc"]["gains"]["speed.brake_yield_mps"] == [[0.8, None], [0.6, gain]]
 
 
 def test_a_rerun_reuses_the_scored_candidates_and_does_not_pile_up_notes(
@@ -154,9 +164,10 @@ def test_a_winning_value_replaces_the_old_one(demo_run: dict[str, Any], tmp_path
                    folder=r["folder"]) for r in demo_run["doc"]["runs"]]
     result = TuneResult(config=config, sweep=sweep, runs=runs, chosen=runs[1],
                         trials={"speed.brake_yield_mps": [(0.3, 0.25), (0.6, 0.75)]})
+    tried_before = planner.read_text().count("# tune: tried")
     write_choice(result)
     assert load_planner_config(planner).speed.brake_yield_mps == 0.6
-    assert planner.read_text().count("# tune: tried") == 1
+    assert planner.read_text().count("# tune: tried") == tried_before  # replaced, not added
     assert "# tune: tried 0.3: 0.250, 0.6: 0.750\nbrake_yield_mps = 0.6\n" in planner.read_text()
 
 
@@ -212,11 +223,19 @@ def test_the_paired_gain_is_reported_and_written_beside_the_choice(
     chosen = Scored(values={"speed.brake_yield_mps": 0.6}, score=0.75, per_forecaster={},
                     folder="f", vs_current={"gain": 0.0625, "lo": 0.0125, "hi": 0.125,
                                             "scenes": 4.0})
+    gains = [(0.3, {"gain": -0.34, "lo": -0.471, "hi": -0.225, "scenes": 4.0}),
+             (0.5, {"gain": -0.023, "lo": -0.054, "hi": 0.006, "scenes": 4.0}),
+             (0.6, chosen.vs_current), (0.8, None)]
     write_choice(TuneResult(config=config, sweep=sweep, chosen=chosen,
-                            trials={"speed.brake_yield_mps": [(0.8, 0.6875), (0.6, 0.75)]}))
+                            trials={"speed.brake_yield_mps": [(0.3, 0.4), (0.5, 0.7),
+                                                              (0.6, 0.75), (0.8, 0.6875)]},
+                            gains={"speed.brake_yield_mps": gains}))
     text = planner.read_text()
-    assert ("# tune: paired gain over the values before +0.062 [+0.013, +0.125] (95 %, 4 "
-            "scenes)\n# tune: tried 0.8: 0.688, 0.6: 0.750\nbrake_yield_mps = 0.6\n") in text
+    assert ("# tune: paired gain over the values before +0.062 [+0.013, +0.125] (95 %, 4 scenes)\n"
+            "# tune: paired gains over the values before (95 %): 0.3: -0.340 [-0.471, -0.225],\n"
+            "# tune:   0.5: -0.023 [-0.054, +0.006], 0.6: +0.062 [+0.013, +0.125]\n"
+            "# tune: tried 0.3: 0.400, 0.5: 0.700, 0.6: 0.750, 0.8: 0.688\n"
+            "brake_yield_mps = 0.6\n") in text
 
 
 def test_one_seed_work_folders_keep_their_name(demo_run: dict[str, Any]) -> None:
