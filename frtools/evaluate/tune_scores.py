@@ -8,7 +8,10 @@ import math
 from dataclasses import dataclass, field
 from typing import Any
 
+import numpy as np
+
 from frtools.errors import UsageError
+from frtools.evaluate.bootstrap import paired_bootstrap
 from frtools.evaluate.outcomes import EpisodeMetrics
 
 
@@ -64,10 +67,6 @@ def paired_gain(candidate: Scored, incumbent: Scored, *, draws: int = 20_000,
     within-stratum bootstrap over scenes that resamples a scene with all its seeds
     (frtools.evaluate.bootstrap). Returns gain, lo, hi and the number of scenes; UsageError
     where the two were not run on the same episodes."""
-    import numpy as np
-
-    from frtools.evaluate.bootstrap import paired_bootstrap
-
     def table(s: Scored) -> dict[tuple[str, int], dict[str, Any]]:
         out: dict[tuple[str, int], dict[str, Any]] = {}
         for row in s.episodes:
@@ -92,15 +91,19 @@ def paired_gain(candidate: Scored, incumbent: Scored, *, draws: int = 20_000,
             "scenes": float(len(set(scenes.tolist())))}
 
 
+def gain_text(gain: dict[str, float]) -> str:
+    """A paired gain as '+0.006 [-0.054, +0.058]'."""
+    return f"{gain['gain']:+.3f} [{gain['lo']:+.3f}, {gain['hi']:+.3f}]"
+
+
 def scored_line(scored: Scored) -> str:
     """One candidate's score, per forecaster, its values and its paired gain, on one line."""
     per = ", ".join(f"{f} {row['score']:.3f}" for f, row in scored.per_forecaster.items())
     gain = scored.vs_current
-    paired = ("" if gain is None else f"; paired gain over the current values "
-              f"{gain['gain']:+.3f} [{gain['lo']:+.3f}, {gain['hi']:+.3f}]")
+    paired = "" if gain is None else f"; paired gain over the current values {gain_text(gain)}"
     return (f"score {scored.score:.3f} ({per}) for "
             + ", ".join(f"{k} = {v:g}" for k, v in scored.values.items()) + paired)
 
 
-
-__all__ = ["Scored", "episode_score", "forecaster_scores", "paired_gain", "scored_line"]
+__all__ = ["Scored", "episode_score", "forecaster_scores", "gain_text", "paired_gain",
+           "scored_line"]

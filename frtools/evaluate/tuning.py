@@ -44,6 +44,7 @@ from frtools.evaluate.tune_scores import (
     Scored,
     episode_score,
     forecaster_scores,
+    gain_text,
     paired_gain,
     scored_line,
 )
@@ -424,8 +425,7 @@ def plan_lines(config: TuneConfig) -> list[str]:
 def _gain_lines(gains: list[tuple[float, dict[str, float] | None]]) -> list[str]:
     """The tried values' paired gains over the values before, as comment lines of at most
     about 90 characters; none where no tried value has one."""
-    parts = [f"{v:g}: {g['gain']:+.3f} [{g['lo']:+.3f}, {g['hi']:+.3f}]"
-             for v, g in gains if g is not None]
+    parts = [f"{v:g}: {gain_text(g)}" for v, g in gains if g is not None]
     if not parts:
         return []
     lines, line = [], "paired gains over the values before (95 %):"
@@ -450,8 +450,8 @@ def write_choice(result: TuneResult) -> Path:
     per = ", ".join(f"{f} {row['score']:.3f}" for f, row in chosen.per_forecaster.items())
     gain = chosen.vs_current
     paired = ([] if gain is None else
-              [f"paired gain over the values before {gain['gain']:+.3f} "
-               f"[{gain['lo']:+.3f}, {gain['hi']:+.3f}] (95 %, {gain['scenes']:.0f} scenes)"])
+              [f"paired gain over the values before {gain_text(gain)} "
+               f"(95 %, {gain['scenes']:.0f} scenes)"])
     notes = {cfg.table_of(key): [
         f"{chosen.values[key]:g} chosen by pipelines/tune.py on {cfg.cohort}/{cfg.split}{scenes}, "
         f"robot {cfg.robot}{seeds}",
